@@ -1,0 +1,21 @@
+# Parameters of the skobj_ros recognizer (defaults; see README "Parameters").
+# Use: ros2 run skobj_ros recognizer --ros-args --params-file config/recognizer.yaml
+# "/**" applies to the node whatever it is renamed to (__node:=...).
+/**:
+  ros__parameters:
+    model_path: ""              # empty = bundled default model (models/pc3d_synth.safetensors)
+    backend: auto               # auto | eager
+    num_threads: 0              # torch threads, 0 = one per core
+    warmup: true
+    qos: sensor_data            # sensor_data (best effort) | reliable
+    qos_depth: 100
+    window_sec: 2.0
+    stride_sec: 0.5
+    min_frames: 8
+    sync_slop: 0.05
+    object_mode: ""             # "" = the model's | all | most_relevant
+    object_score_threshold: 0.1
+    object_timeout_sec: 1.0
+    image_width: 1920
+    image_height: 1080
+    max_persons: 8

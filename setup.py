@@ -1,0 +1,33 @@
+"""ament_python build of skobj_ros (colcon on a ROS install, or pip on a plain machine)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'skobj_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*', 'bench', 'bench.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/models', glob('models/*')),
+        ('share/' + package_name + '/data', glob('data/*.mcap')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='skobj_ros developers',
+    maintainer_email='skobj-ros@example.com',
+    description='Skeleton + object action recognition (PoseConv3D) for ROS 2.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'recognizer = skobj_ros.nodes.recognizer_node:main',
+            'skobj_ros = skobj_ros.__main__:main',
+        ],
+    },
+)

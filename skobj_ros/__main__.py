@@ -1,0 +1,51 @@
+"""``python -m skobj_ros``: the one command-line entry for every tool of the package."""
+
+import importlib
+import sys
+
+#: subcommand -> (module, function, one-line help). Modules are imported only when used,
+#: so ``--help`` and light tools do not pay for torch or rclpy.
+COMMANDS = {
+    'recognizer': ('skobj_ros.nodes.recognizer_node', 'main',
+                   'run the online recognizer node (takes --ros-args ...)'),
+    'make-checkpoint': ('skobj_ros.checkpoint', 'main',
+                        'write a checkpoint with deterministic random weights (bring-up, tests)'),
+    'synth': ('skobj_ros.synth', 'main', 'generate a synthetic assembly data set (pickle)'),
+}
+
+USAGE = 'usage: python -m skobj_ros COMMAND [ARGS...]   (python -m skobj_ros COMMAND --help)'
+
+
+def print_help(stream=sys.stdout):
+    """Print the list of subcommands."""
+    print(USAGE, file=stream)
+    print('\ncommands:', file=stream)
+    for name, (_, _, text) in COMMANDS.items():
+        print(f'  {name:<16} {text}', file=stream)
+
+
+def main(argv=None):
+    """Run the subcommand named first in ``argv``; return its exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ('-h', '--help', 'help'):
+        print_help()
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f'skobj_ros: unknown command {name!r}', file=sys.stderr)
+        print_help(sys.stderr)
+        return 2
+    module, func, _ = COMMANDS[name]
+    if name == 'recognizer':
+        if rest and rest[0] in ('-h', '--help'):
+            print('usage: python -m skobj_ros recognizer [--ros-args -p NAME:=VALUE '
+                  '--params-file FILE -r FROM:=TO ...]\nParameters: see config/recognizer.yaml '
+                  'and README "Parameters".')
+            return 0
+        rest = [sys.argv[0]] + rest  # rclpy expects argv[0]
+    code = getattr(importlib.import_module(module), func)(rest)
+    return int(code or 0)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

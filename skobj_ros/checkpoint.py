@@ -1,0 +1,503 @@
+"""
+PC3D checkpoints: safetensors weights plus the metadata needed to use them.
+
+A checkpoint is one ``.safetensors`` file.  Its tensors are the PC3D state
+dict; its header metadata holds, under ``skobj_ros``, the JSON of a
+:class:`ModelMeta` (class names, input encoding, network size, provenance).
+Everything a node needs to encode heatmaps the way the network was trained is
+therefore in the file, and a file can be checked against what a caller expects
+before any weight is used.
+
+Pickle-based formats (``torch.save`` ``.pt``/``.pth``, ``.pkl``, ``.ckpt``)
+can run code when loaded, so they are refused by name and by content; nothing
+here calls ``torch.load`` or ``pickle``.
+"""
+
+from dataclasses import asdict, dataclass, field, fields
+import hashlib
+import json
+import math
+import os
+from pathlib import Path
+import tempfile
+
+import safetensors.torch
+from skobj_ros.layout import (COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES, num_channels,
+                              OBJECT_MODES)
+from skobj_ros.model import PC3D
+import torch
+
+#: Version of the metadata layout; bumped when a field changes meaning.
+SCHEMA_VERSION = 1
+#: Header-metadata key holding the ModelMeta JSON.
+METADATA_KEY = 'skobj_ros'
+SUFFIX = '.safetensors'
+#: Suffixes of pickle-based formats, refused before the file is opened.
+PICKLE_SUFFIXES = ('.pt', '.pth', '.pkl', '.pickle', '.ckpt')
+#: safetensors' own header limit (100 MB); anything larger is not a header.
+MAX_HEADER_BYTES = 100_000_000
+
+
+class CheckpointError(ValueError):
+    """A checkpoint cannot be used; ``str(e)`` is one line meant for users."""
+
+
+def _fail(name, value, requirement):
+    raise CheckpointError(f'metadata field {name!r} must be {requirement}, got {value!r}')
+
+
+def _is_int(value):
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _int_field(name, value, low, high):
+    if not _is_int(value) or not low <= value <= high:
+        _fail(name, value, f'an integer in [{low}, {high}]')
+    return value
+
+
+def _float_field(name, value, low, high, low_open=False):
+    ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
+          and math.isfinite(value) and low <= value <= high
+          and not (low_open and value == low))
+    if not ok:
+        bracket = '(' if low_open else '['
+        _fail(name, value, f'a number in {bracket}{low}, {high}]')
+    return float(value)
+
+
+def _choice_field(name, value, choices):
+    if value not in choices:
+        _fail(name, value, f'one of {choices}')
+    return value
+
+
+def _names_field(name, value, allow_empty):
+    ok = (isinstance(value, (list, tuple))
+          and all(isinstance(v, str) and v.strip() for v in value)
+          and len(set(value)) == len(value)
+          and (allow_empty or len(value) > 0))
+    if not ok:
+        _fail(name, value, 'a list of unique non-empty strings'
+              + ('' if allow_empty else ' (at least one)'))
+    return tuple(value)
+
+
+def _check_schema(value):
+    if not _is_int(value) or value < 1:
+        _fail('schema', value, 'a positive integer')
+    if value > SCHEMA_VERSION:
+        raise CheckpointError(
+            f'metadata schema {value} is newer than this skobj_ros reads '
+            f'({SCHEMA_VERSION}); update skobj_ros')
+
+
+def _ints_field(name, value, length, low, high):
+    ok = (isinstance(value, (list, tuple)) and len(value) == length
+          and all(_is_int(v) and low <= v <= high for v in value))
+    if not ok:
+        _fail(name, value, f'{length} integers in [{low}, {high}]')
+    return tuple(value)
+
+
+@dataclass(frozen=True)
+class ModelMeta:
+    """
+    What a PC3D checkpoint was trained on and how its input must be encoded.
+
+    Constructing one validates every field (raising :class:`CheckpointError`),
+    so an invalid description can neither be saved nor loaded.  Sequences are
+    stored as tuples; ``in_channels`` is derived from the modality and the
+    joint/object lists and, when given, must agree with them.
+    """
+
+    class_names: tuple
+    joint_names: tuple = COCO17_JOINTS
+    object_classes: tuple = IKEA_OBJECT_CLASSES
+    modality: str = 'both'
+    clip_len: int = 48
+    heatmap_size: tuple = (56, 56)
+    sigma: float = 0.6
+    object_mode: str = 'all'
+    object_score_threshold: float = 0.1
+    base_channels: int = 32
+    stage_blocks: tuple = (4, 6, 3)
+    in_channels: int = None
+    provenance: dict = field(default_factory=dict)
+    schema: int = SCHEMA_VERSION
+
+    def __post_init__(self):
+        def put(name, value):
+            object.__setattr__(self, name, value)
+
+        _check_schema(self.schema)
+        put('class_names', _names_field('class_names', self.class_names, False))
+        put('modality', _choice_field('modality', self.modality, MODALITIES))
+        put('joint_names', _names_field('joint_names', self.joint_names,
+                                        self.modality == 'objects'))
+        put('object_classes', _names_field('object_classes', self.object_classes,
+                                           self.modality == 'skeleton'))
+        _int_field('clip_len', self.clip_len, 1, 1024)
+        put('heatmap_size', _ints_field('heatmap_size', self.heatmap_size, 2, 8, 1024))
+        put('sigma', _float_field('sigma', self.sigma, 0.0, 100.0, low_open=True))
+        _choice_field('object_mode', self.object_mode, OBJECT_MODES)
+        put('object_score_threshold', _float_field(
+            'object_score_threshold', self.object_score_threshold, 0.0, 1.0))
+        _int_field('base_channels', self.base_channels, 1, 1024)
+        put('stage_blocks', _ints_field('stage_blocks', self.stage_blocks, 3, 1, 64))
+        derived = num_channels(self.modality, len(self.joint_names), len(self.object_classes))
+        if self.in_channels is None:
+            put('in_channels', derived)
+        elif not _is_int(self.in_channels) or self.in_channels != derived:
+            _fail('in_channels', self.in_channels,
+                  f'{derived} ({self.modality!r} with {len(self.joint_names)} joints and '
+                  f'{len(self.object_classes)} object classes)')
+        if not isinstance(self.provenance, dict):
+            _fail('provenance', self.provenance, 'a JSON object')
+        try:
+            # A JSON round trip normalizes tuples to lists, so a loaded meta equals the saved one.
+            put('provenance', json.loads(json.dumps(self.provenance)))
+        except (TypeError, ValueError) as e:
+            raise CheckpointError(f"metadata field 'provenance' is not JSON-serializable: {e}")
+
+    @property
+    def num_classes(self):
+        """Return the number of action classes the network predicts."""
+        return len(self.class_names)
+
+    def to_dict(self):
+        """Return a JSON-ready dict (lists, not tuples) of every field."""
+        d = asdict(self)
+        for key, value in d.items():
+            if isinstance(value, tuple):
+                d[key] = list(value)
+        return d
+
+    @classmethod
+    def from_dict(cls, d):
+        """Build from :meth:`to_dict` output; every field must be present and valid."""
+        if not isinstance(d, dict):
+            raise CheckpointError(f'metadata must be a JSON object, got {type(d).__name__}')
+        names = [f.name for f in fields(cls)]
+        if 'schema' in d:
+            _check_schema(d['schema'])  # a newer schema explains unknown fields better
+        unknown = sorted(set(d) - set(names))
+        if unknown:
+            raise CheckpointError(f'metadata has unknown field {unknown[0]!r}')
+        missing = [n for n in names if n not in d]
+        if missing:
+            raise CheckpointError(f'metadata field {missing[0]!r} is missing')
+        return cls(**d)
+
+
+def build_model(meta, dropout=0.5):
+    """Return a freshly initialized PC3D of the size ``meta`` describes."""
+    return PC3D(meta.in_channels, meta.num_classes, base_channels=meta.base_channels,
+                stage_blocks=meta.stage_blocks, dropout=dropout)
+
+
+def _tensor_spec(meta):
+    """Names, shapes and dtypes of the state dict ``meta`` implies (no memory allocated)."""
+    with torch.device('meta'):
+        model = build_model(meta)
+    return {k: (tuple(v.shape), v.dtype) for k, v in model.state_dict().items()}
+
+
+def _size_text(meta):
+    return (f'{meta.num_classes} classes, {meta.in_channels} input channels, '
+            f'base_channels {meta.base_channels}, stage_blocks {list(meta.stage_blocks)}')
+
+
+def _check_tensors(tensors, meta, where):
+    """Raise on the first tensor that the network built from ``meta`` would not accept."""
+    spec = _tensor_spec(meta)
+    for name, (shape, dtype) in spec.items():
+        if name not in tensors:
+            raise CheckpointError(f'{where}: tensor {name!r} is missing ({_size_text(meta)})')
+        tensor = tensors[name]
+        if tuple(tensor.shape) != shape:
+            raise CheckpointError(
+                f'{where}: tensor {name!r} has shape {list(tensor.shape)} but the metadata '
+                f'({_size_text(meta)}) needs {list(shape)}')
+        if tensor.dtype != dtype:
+            raise CheckpointError(
+                f'{where}: tensor {name!r} has dtype {tensor.dtype} but {dtype} is needed')
+    extra = [name for name in tensors if name not in spec]
+    if extra:
+        raise CheckpointError(f'{where}: unexpected tensor {extra[0]!r} ({_size_text(meta)})')
+
+
+def checkpoint_id(path, data):
+    """Return ``<stem>-<first 12 hex of sha256>``: short, stable and content-bound."""
+    return f'{Path(path).stem}-{hashlib.sha256(data).hexdigest()[:12]}'
+
+
+def save_checkpoint(path, model, meta):
+    """
+    Write ``model``'s weights and ``meta`` atomically; return the checkpoint id.
+
+    The state dict is checked against the network ``meta`` describes first, so
+    a file whose metadata lies about its tensors is never written.  Tensors are
+    stored as contiguous CPU copies (float32 for floating-point ones), whatever
+    the model's device, dtype or memory format.
+    """
+    path = Path(path)
+    if path.suffix != SUFFIX:
+        raise CheckpointError(f'checkpoint path must end in {SUFFIX}: {path}')
+    if not isinstance(meta, ModelMeta):
+        raise CheckpointError(f'meta must be a ModelMeta, got {type(meta).__name__}')
+    tensors = {}
+    for name, value in model.state_dict().items():
+        value = value.detach().to('cpu')
+        if value.is_floating_point():
+            value = value.to(torch.float32)
+        tensors[name] = value.contiguous()
+    _check_tensors(tensors, meta, f'refusing to save {path}')
+    # One key only: safetensors writes header metadata from a hash map, so several keys
+    # would come out in a random order and the same weights would get different ids.
+    header = {METADATA_KEY: json.dumps(meta.to_dict(), sort_keys=True)}
+    data = safetensors.torch.save(tensors, metadata=header)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
+    try:
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return checkpoint_id(path, data)
+
+
+def _read_file(path):
+    path = Path(path)
+    if path.suffix.lower() in PICKLE_SUFFIXES:
+        raise CheckpointError(
+            f'refusing {path}: {path.suffix} files are pickle/torch archives, which can run '
+            f'code when loaded; only {SUFFIX} checkpoints are loaded')
+    if not path.exists():
+        raise CheckpointError(f'checkpoint not found: {path}')
+    if path.is_dir():
+        raise CheckpointError(f'checkpoint path is a directory, not a file: {path}')
+    try:
+        return path.read_bytes()
+    except OSError as e:
+        raise CheckpointError(f'cannot read checkpoint {path}: {e.strerror or e}')
+
+
+def _parse_header(path, data):
+    """
+    Validate the safetensors framing by hand and return the header dict.
+
+    Done before safetensors sees the bytes so that pickles and torch archives
+    get a message saying what they are, and truncation is named as such.
+    """
+    if not data:
+        raise CheckpointError(f'checkpoint file is empty: {path}')
+    if data[:1] == b'\x80':
+        raise CheckpointError(
+            f'{path} is a pickle file, not safetensors; pickles can run code and will not '
+            'be loaded')
+    if data[:2] == b'PK':
+        raise CheckpointError(
+            f'{path} is a zip archive (torch.save .pt/.pth format, which holds a pickle), '
+            'not safetensors; it will not be loaded')
+    if len(data) < 8:
+        raise CheckpointError(f'checkpoint file is truncated ({len(data)} bytes): {path}')
+    size = int.from_bytes(data[:8], 'little')
+    if size < 2 or size > MAX_HEADER_BYTES or data[8:9] != b'{':
+        raise CheckpointError(
+            f'{path} is not a safetensors file (no safetensors header); pickle/torch '
+            'archives will not be loaded')
+    if 8 + size > len(data):
+        raise CheckpointError(
+            f'checkpoint file is truncated (header needs {size} bytes, '
+            f'{len(data) - 8} present): {path}')
+    try:
+        header = json.loads(data[8:8 + size].decode('utf-8'))
+    except (UnicodeDecodeError, ValueError):
+        header = None
+    if not isinstance(header, dict):
+        raise CheckpointError(f'{path} is not a safetensors file (header is not a JSON object)')
+    payload = len(data) - 8 - size
+    ends = [entry['data_offsets'][1] for key, entry in header.items()
+            if key != '__metadata__' and isinstance(entry, dict)
+            and isinstance(entry.get('data_offsets'), list) and len(entry['data_offsets']) == 2
+            and _is_int(entry['data_offsets'][1])]
+    if ends and max(ends) > payload:
+        raise CheckpointError(
+            f'checkpoint file is truncated (tensor data needs {max(ends)} bytes, '
+            f'{payload} present): {path}')
+    return header
+
+
+def _meta_from_header(path, header):
+    metadata = header.get('__metadata__')
+    if not isinstance(metadata, dict) or METADATA_KEY not in metadata:
+        raise CheckpointError(
+            f'{path} has no {METADATA_KEY!r} metadata; it is not a skobj_ros checkpoint')
+    try:
+        raw = json.loads(metadata[METADATA_KEY])
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f'{path}: checkpoint metadata is corrupt (invalid JSON: {e})')
+    try:
+        return ModelMeta.from_dict(raw)
+    except CheckpointError as e:
+        raise CheckpointError(f'{path}: {e}') from None
+
+
+def _same(actual, expected):
+    if isinstance(actual, tuple):
+        return isinstance(expected, (list, tuple)) and tuple(expected) == actual
+    if isinstance(actual, float):
+        return (isinstance(expected, (int, float)) and not isinstance(expected, bool)
+                and math.isclose(actual, expected, rel_tol=1e-9, abs_tol=1e-12))
+    return type(actual) is type(expected) and actual == expected
+
+
+def check_expectations(meta, expect, where='checkpoint'):
+    """
+    Raise if ``meta`` contradicts any value in ``expect`` (``None`` values are skipped).
+
+    Keys are ModelMeta field names plus ``num_classes``; unknown keys are a
+    caller bug and raise too, rather than silently checking nothing.
+    """
+    if not expect:
+        return
+    allowed = {f.name for f in fields(ModelMeta)} | {'num_classes'}
+    for key, expected in expect.items():
+        if key not in allowed:
+            raise CheckpointError(f'cannot check unknown checkpoint field {key!r}')
+        if expected is None:
+            continue
+        actual = getattr(meta, key)
+        if not _same(actual, expected):
+            shown = list(actual) if isinstance(actual, tuple) else actual
+            wanted = list(expected) if isinstance(expected, tuple) else expected
+            raise CheckpointError(
+                f'{where}: {key} is {shown!r} in the checkpoint but {wanted!r} is required')
+
+
+def read_checkpoint_meta(path):
+    """Return ``(meta, checkpoint_id)`` without loading any weights."""
+    data = _read_file(path)
+    meta = _meta_from_header(path, _parse_header(path, data))
+    return meta, checkpoint_id(path, data)
+
+
+def load_checkpoint(path, expect=None):
+    """
+    Load a checkpoint; return ``(model, meta, checkpoint_id)``, the model in eval mode.
+
+    ``expect`` holds values the caller relies on (``{'clip_len': 48,
+    'num_classes': 33, ...}``); a contradiction raises before any weight is
+    read.  The file is read once, so the id, the checks and the weights all
+    describe the same bytes.
+    """
+    data = _read_file(path)
+    meta = _meta_from_header(path, _parse_header(path, data))
+    check_expectations(meta, expect, str(path))
+    try:
+        tensors = safetensors.torch.load(data)
+    except Exception as e:  # safetensors raises its own error types; users get one line.
+        detail = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise CheckpointError(f'{path}: unreadable safetensors data ({detail})') from None
+    _check_tensors(tensors, meta, str(path))
+    model = build_model(meta)
+    try:
+        model.load_state_dict(tensors, strict=True)
+    except RuntimeError as e:
+        raise CheckpointError(f'{path}: weights do not fit the network ({e})') from None
+    model.eval()
+    return model, meta, checkpoint_id(path, data)
+
+
+def _fill_random(model, generator):
+    """
+    Overwrite every tensor with seeded values resembling a trained network.
+
+    Unlike the training init (zeroed residual BN, tiny classifier) every branch
+    contributes and logits spread over a few units, so bring-up and tests
+    exercise the whole network.
+    """
+    with torch.no_grad():
+        for name, tensor in model.state_dict().items():
+            shape = tensor.shape
+            if name.endswith('num_batches_tracked'):
+                tensor.zero_()
+                continue
+            if tensor.dim() == 5:
+                fan_out = shape[0] * shape[2] * shape[3] * shape[4]
+                value = torch.randn(shape, generator=generator) * math.sqrt(2.0 / fan_out)
+            elif name.endswith('conv3.bn.weight'):
+                value = torch.rand(shape, generator=generator) * 0.3
+            elif name.endswith('bn.weight'):
+                value = 0.5 + 0.5 * torch.rand(shape, generator=generator)
+            elif name.endswith('running_var'):
+                value = 0.5 + torch.rand(shape, generator=generator)
+            elif name.endswith(('bn.bias', 'running_mean')):
+                value = 0.1 * torch.randn(shape, generator=generator)
+            elif name.endswith('fc_cls.weight'):
+                value = torch.randn(shape, generator=generator) / math.sqrt(shape[1])
+            else:
+                value = 0.01 * torch.randn(shape, generator=generator)
+            tensor.copy_(value)
+
+
+def make_random_checkpoint(path, seed=0, class_names=None, clip_len=48, heatmap_size=(56, 56),
+                           modality='both', object_mode='all', base_channels=32,
+                           stage_blocks=(4, 6, 3), joint_names=COCO17_JOINTS,
+                           object_classes=IKEA_OBJECT_CLASSES, sigma=0.6,
+                           object_score_threshold=0.1):
+    """
+    Write an untrained checkpoint with seeded weights; return ``(meta, checkpoint_id)``.
+
+    For tests and bring-up without a trained model.  The file has no timestamp,
+    so the same arguments give a byte-identical file (and the same id).
+    ``class_names`` defaults to 33 placeholders, IKEA ASM's number of actions.
+    """
+    if class_names is None:
+        class_names = [f'class_{i:02d}' for i in range(33)]
+    meta = ModelMeta(
+        class_names=class_names, joint_names=joint_names, object_classes=object_classes,
+        modality=modality, clip_len=clip_len, heatmap_size=heatmap_size, sigma=sigma,
+        object_mode=object_mode, object_score_threshold=object_score_threshold,
+        base_channels=base_channels, stage_blocks=stage_blocks,
+        provenance={'command': 'make_random_checkpoint', 'seed': int(seed), 'dataset': None,
+                    'epochs': 0, 'note': 'random weights, untrained'})
+    model = build_model(meta)
+    _fill_random(model, torch.Generator().manual_seed(int(seed)))
+    return meta, save_checkpoint(path, model, meta)
+
+
+def main(argv=None):
+    """Run ``python -m skobj_ros make-checkpoint``: write a random-weight checkpoint."""
+    import argparse
+    import sys
+    parser = argparse.ArgumentParser(
+        prog='python -m skobj_ros make-checkpoint',
+        description='Write a PC3D checkpoint with deterministic random weights (bring-up and '
+                    'tests; it recognizes nothing).')
+    parser.add_argument('path', help='output .safetensors file')
+    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--classes', type=int, default=33, help='number of action classes')
+    parser.add_argument('--clip-len', type=int, default=48)
+    parser.add_argument('--size', type=int, default=56, help='heatmap height = width')
+    parser.add_argument('--modality', choices=MODALITIES, default='both')
+    parser.add_argument('--object-mode', choices=OBJECT_MODES, default='all')
+    parser.add_argument('--base-channels', type=int, default=32)
+    args = parser.parse_args(argv)
+    try:
+        meta, cid = make_random_checkpoint(
+            args.path, seed=args.seed, class_names=[f'class_{i:02d}' for i in range(args.classes)],
+            clip_len=args.clip_len, heatmap_size=(args.size, args.size), modality=args.modality,
+            object_mode=args.object_mode, base_channels=args.base_channels)
+    except CheckpointError as exc:
+        print(f'make-checkpoint: {exc}', file=sys.stderr)
+        return 2
+    print(f'wrote {args.path} (model id {cid}, {meta.in_channels} channels, '
+          f'{len(meta.class_names)} classes)')
+    return 0

@@ -1,0 +1,46 @@
+"""
+Names and index conventions shared by every part of the package.
+
+Keeping them in one module means the encoder, the synthetic generator, the
+checkpoints and the nodes cannot disagree about which channel is the left
+wrist or which class id is a table leg.
+"""
+
+#: COCO-17 keypoint names, in the order of the ``joint`` field of a skeleton cloud.
+COCO17_JOINTS = (
+    'nose', 'left_eye', 'right_eye', 'left_ear', 'right_ear',
+    'left_shoulder', 'right_shoulder', 'left_elbow', 'right_elbow',
+    'left_wrist', 'right_wrist', 'left_hip', 'right_hip',
+    'left_knee', 'right_knee', 'left_ankle', 'right_ankle',
+)
+NUM_JOINTS = len(COCO17_JOINTS)
+
+#: Left joints and their right counterparts; a horizontal flip swaps them.
+COCO17_LEFT = (1, 3, 5, 7, 9, 11, 13, 15)
+COCO17_RIGHT = (2, 4, 6, 8, 10, 12, 14, 16)
+
+#: The two hand joints used by the "most relevant object" heuristic.
+LEFT_WRIST = 9
+RIGHT_WRIST = 10
+
+#: IKEA ASM's seven furniture-part classes, in ``class_id`` order.
+IKEA_OBJECT_CLASSES = (
+    'table_top', 'leg', 'shelf', 'side_panel',
+    'front_panel', 'bottom_panel', 'rear_panel',
+)
+
+#: Object selection modes of the paper: every instance, or one per class.
+OBJECT_MODES = ('all', 'most_relevant')
+
+#: Which input streams become heatmap channels.
+MODALITIES = ('skeleton', 'objects', 'both')
+
+
+def num_channels(modality, num_joints=NUM_JOINTS,
+                 num_object_classes=len(IKEA_OBJECT_CLASSES)):
+    """Return the number of heatmap channels a modality produces."""
+    if modality not in MODALITIES:
+        raise ValueError(f'modality must be one of {MODALITIES}, got {modality!r}')
+    joints = num_joints if modality in ('skeleton', 'both') else 0
+    objects = num_object_classes if modality in ('objects', 'both') else 0
+    return joints + objects

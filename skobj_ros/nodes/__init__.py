@@ -1,0 +1,1 @@
+"""rclpy nodes: thin wiring of topics and parameters onto the core modules."""

@@ -1,0 +1,224 @@
+"""
+The recognition core: messages in, one result per window out, no ROS.
+
+The node, offline bag inference and the benchmarks all drive this one
+class, so they cannot disagree about synchronization, windowing, encoding
+or the model. Work is split in two so a node can hold its lock only for the
+cheap part: :meth:`Recognizer.snapshot` copies the window into a clip dict
+(microseconds), :meth:`Recognizer.run` encodes and classifies it (the
+expensive part, safe to run while new messages keep arriving).
+"""
+
+from dataclasses import dataclass
+import time
+
+import numpy as np
+
+from skobj_ros.encoding import build_pipeline
+from skobj_ros.layout import OBJECT_MODES
+from skobj_ros.sync import Synchronizer
+from skobj_ros.window import frames_to_clip, SlidingWindow
+
+#: Version of the ``action_result`` JSON schema (see README, "Topic contract").
+RESULT_SCHEMA = 'skobj_ros/action_result/1'
+
+#: Extra history the window keeps beyond ``window_sec`` so frames that arrive ahead
+#: of a (sim-time) clock tick do not push the tick's own window out of the buffer.
+LOOKAHEAD_SEC = 0.5
+
+
+@dataclass
+class RecognizerConfig:
+    """Online settings; the model's own settings come from its checkpoint."""
+
+    window_sec: float = 2.0
+    stride_sec: float = 0.5
+    min_frames: int = 8
+    sync_slop: float = 0.05
+    object_mode: str = ''  # '' = the checkpoint's mode
+    object_score_threshold: float = 0.1
+    image_width: int = 1920
+    image_height: int = 1080
+    max_persons: int = 8
+
+    def validate(self):
+        """Raise ValueError naming the first setting out of range."""
+        checks = (
+            ('window_sec', 0.05 <= self.window_sec <= 60.0, 'must be in [0.05, 60] s'),
+            ('stride_sec', 0.01 <= self.stride_sec <= 60.0, 'must be in [0.01, 60] s'),
+            ('min_frames', 1 <= self.min_frames <= 10000, 'must be in [1, 10000]'),
+            ('sync_slop', 0.0 <= self.sync_slop <= 10.0, 'must be in [0, 10] s'),
+            ('object_mode', self.object_mode in ('',) + OBJECT_MODES,
+             f"must be '' (the model's) or one of {OBJECT_MODES}"),
+            ('object_score_threshold', 0.0 <= self.object_score_threshold <= 1.0,
+             'must be in [0, 1]'),
+            ('image_width', 1 <= self.image_width <= 100000, 'must be in [1, 100000]'),
+            ('image_height', 1 <= self.image_height <= 100000, 'must be in [1, 100000]'),
+            ('max_persons', 1 <= self.max_persons <= 64, 'must be in [1, 64]'),
+        )
+        for name, ok, why in checks:
+            if not ok:
+                raise ValueError(f'{name}={getattr(self, name)!r}: {why}')
+
+
+@dataclass
+class Snapshot:
+    """A window copied out of the recognizer, ready to be encoded and classified."""
+
+    clip: dict
+    stamp: float
+    window_start: float
+    frames: int
+    persons: int
+    object_frames: int
+    newest_received: float
+
+
+class Recognizer:
+    """Synchronizer + sliding window + encoder + model for one camera stream."""
+
+    def __init__(self, backend, meta, checkpoint_id, config=None):
+        self.config = config or RecognizerConfig()
+        self.config.validate()
+        self.backend = backend
+        self.meta = meta
+        self.checkpoint_id = checkpoint_id
+        self.window = SlidingWindow(self.config.window_sec + LOOKAHEAD_SEC)
+        self.sync = Synchronizer(self.config.sync_slop,
+                                 buffer_sec=max(10.0, 2 * self.config.window_sec))
+        self._last_end = float('-inf')  # stamp of the newest frame already classified
+        self._build_pipeline()
+
+    # -- configuration -------------------------------------------------------------------------
+    @property
+    def object_mode(self):
+        """Return the object mode in force: the override, else the checkpoint's."""
+        return self.config.object_mode or self.meta.object_mode
+
+    def _build_pipeline(self):
+        self.pipeline = build_pipeline(
+            clip_len=self.meta.clip_len,
+            heatmap_size=tuple(self.meta.heatmap_size),
+            modality=self.meta.modality,
+            object_mode=self.object_mode,
+            object_score_threshold=self.config.object_score_threshold,
+            sigma=self.meta.sigma,
+            train=False,
+            num_joints=len(self.meta.joint_names),
+            num_object_classes=len(self.meta.object_classes),
+        )
+
+    def reconfigure(self, **changes):
+        """Apply runtime changes atomically; raise ValueError and keep the old ones if bad."""
+        fields = dict(vars(self.config))
+        unknown = set(changes) - set(fields)
+        if unknown:
+            raise ValueError(f'unknown setting(s): {sorted(unknown)}')
+        fields.update(changes)
+        candidate = RecognizerConfig(**fields)
+        candidate.validate()
+        self.config = candidate
+        self.window.window_sec = candidate.window_sec + LOOKAHEAD_SEC
+        self.sync.slop = candidate.sync_slop
+        self._build_pipeline()
+
+    # -- input -----------------------------------------------------------------------------------
+    def add_skeletons(self, skeletons):
+        """Push one parsed skeleton frame; return a reset reason string or None."""
+        reason = self.window.push(skeletons)
+        if reason == 'backwards':
+            self._last_end = float('-inf')
+        return reason
+
+    def add_objects(self, objects):
+        """Buffer one parsed object message; return True if it reset the buffer."""
+        return self.sync.add_objects(objects)
+
+    def reset(self):
+        """Forget every buffered message (e.g. after a time jump)."""
+        self.window.clear()
+        self.sync.clear()
+        self._last_end = float('-inf')
+
+    # -- inference -------------------------------------------------------------------------------
+    def warmup(self):
+        """Run one window of a still person through the pipeline so the first real one is fast."""
+        t = self.meta.clip_len
+        v = len(self.meta.joint_names)
+        rng = np.random.default_rng(0)
+        kp = rng.uniform(400, 800, (1, 1, v, 2)).astype(np.float32).repeat(t, axis=1)
+        clip = {'keypoint': kp, 'keypoint_score': np.ones((1, t, v), np.float32),
+                'object_xy': np.full((t, 1, 2), 600, np.float32),
+                'object_score': np.ones((t, 1), np.float32),
+                'object_class': np.zeros((t, 1), np.int64),
+                'img_shape': (self.config.image_height, self.config.image_width),
+                'total_frames': t}
+        return self.backend(self.pipeline(clip)['imgs'])
+
+    def snapshot(self, now=None):
+        """
+        Copy the current window out, or return (None, reason) when it must be skipped.
+
+        With ``now`` (the clock time of the tick, given under sim time), frames
+        stamped after it wait for a later tick, so the window a tick sees does
+        not depend on how far message delivery ran ahead of the clock: online
+        replay and offline bag inference then cut identical windows.
+        """
+        frames = self.window.frames()
+        if now is not None:
+            frames = [f for f in frames if f.stamp <= now + 1e-9]
+        if not frames or frames[-1].stamp <= self._last_end:
+            return None, 'no_fresh_skeletons'
+        end = frames[-1].stamp
+        frames = [f for f in frames if f.stamp >= end - self.config.window_sec - 1e-9]
+        if len(frames) < self.config.min_frames:
+            return None, 'too_few_frames'
+        self._last_end = end
+        paired = self.sync.pair(frames)
+        clip = frames_to_clip(
+            paired, num_joints=len(self.meta.joint_names),
+            img_shape=(self.config.image_height, self.config.image_width),
+            max_persons=self.config.max_persons)
+        snap = Snapshot(
+            clip=clip,
+            stamp=float(end),
+            window_start=float(frames[0].stamp),
+            frames=len(frames),
+            persons=int(clip['keypoint'].shape[0]),
+            object_frames=sum(1 for f in paired if f.objects is not None),
+            newest_received=max(f.received for f in frames),
+        )
+        return snap, None
+
+    def run(self, snap):
+        """Encode and classify a snapshot; return the result dict (latency filled by caller)."""
+        t0 = time.perf_counter()
+        imgs = self.pipeline(dict(snap.clip))['imgs']
+        t1 = time.perf_counter()
+        probs = np.asarray(self.backend(imgs), dtype=np.float64)
+        t2 = time.perf_counter()
+        return self.make_result(snap, probs, encode_ms=(t1 - t0) * 1e3,
+                                inference_ms=(t2 - t1) * 1e3)
+
+    def make_result(self, snap, probs, encode_ms=0.0, inference_ms=0.0):
+        """Build the ``action_result`` dict (schema RESULT_SCHEMA) from class probabilities."""
+        names = self.meta.class_names
+        best = int(np.argmax(probs))
+        return {
+            'schema': RESULT_SCHEMA,
+            'stamp': snap.stamp,
+            'window_start': snap.window_start,
+            'label': names[best],
+            'label_index': best,
+            'score': float(probs[best]),
+            'scores': {name: float(p) for name, p in zip(names, probs)},
+            'frames': snap.frames,
+            'persons': snap.persons,
+            'object_frames': snap.object_frames,
+            'object_mode': self.object_mode,
+            'modality': self.meta.modality,
+            'encode_ms': round(encode_ms, 3),
+            'inference_ms': round(inference_ms, 3),
+            'latency_ms': None,
+            'model': self.checkpoint_id,
+        }

@@ -1,0 +1,43 @@
+"""
+Test-session isolation: DDS on localhost only, a private domain, logs in a temp dir.
+
+Set before anything imports rclpy, so every context this session creates and
+every child process it starts inherits them.
+"""
+
+import faulthandler
+import os
+import tempfile
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.pop('ROS_LOCALHOST_ONLY', None)
+os.environ['ROS_DOMAIN_ID'] = str(5 + os.getpid() % 90)
+os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='skobj_ros_test_log_')
+
+# A Fast DDS participant teardown can hang holding the GIL (ENVIRONMENT.md): dump the
+# stacks and exit instead of hanging CI forever.
+faulthandler.dump_traceback_later(float(os.environ.get('SKOBJ_TEST_HANG_S', '840')), exit=True)
+
+
+import pytest  # noqa: E402  (the environment above must be set first)
+
+
+@pytest.fixture(scope='session')
+def ros_context():
+    """Return one rclpy context for the whole session, shut down at its end."""
+    import rclpy
+    from rclpy.context import Context
+    context = Context()
+    rclpy.init(context=context)
+    yield context
+    rclpy.shutdown(context=context)
+
+
+@pytest.fixture(scope='session')
+def small_checkpoint(tmp_path_factory):
+    """Return a small random-weight checkpoint (fast to run) made by the package's own code."""
+    from skobj_ros.checkpoint import make_random_checkpoint
+    path = tmp_path_factory.mktemp('ckpt') / 'random_small.safetensors'
+    make_random_checkpoint(str(path), seed=0, class_names=[f'action {i}' for i in range(5)],
+                           clip_len=16, heatmap_size=(32, 32), base_channels=8)
+    return path

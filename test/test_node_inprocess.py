@@ -1,0 +1,162 @@
+"""The recognizer node on real rclpy, driven by publishers in the same process."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+from rosharness import (objects_msg, RELIABLE, ResultCollector, skeleton_msg, SpinThread,
+                        wait_until)
+from sensor_msgs.msg import PointCloud2
+from skobj_ros.nodes import recognizer_node
+from skobj_ros.nodes.recognizer_node import RecognizerNode, StartupError
+
+pytestmark = pytest.mark.ros
+
+RESULT_KEYS = {'schema', 'stamp', 'window_start', 'label', 'score', 'scores', 'frames',
+               'persons', 'latency_ms', 'model', 'object_frames', 'object_mode', 'modality'}
+
+
+class Cell:
+    """A recognizer plus a client node that feeds it and collects its results."""
+
+    def __init__(self, context, checkpoint, name, **params):
+        params = {'model_path': str(checkpoint), 'stride_sec': 0.2, 'window_sec': 1.0,
+                  'min_frames': 5, 'qos': 'reliable', 'object_timeout_sec': 0.3, **params}
+        overrides = [Parameter(k, value=v) for k, v in params.items()]
+        self.node = RecognizerNode(context=context, namespace=name,
+                                   parameter_overrides=overrides)
+        self.client = rclpy.create_node(f'{name}_client', namespace=name, context=context)
+        self.pub_sk = self.client.create_publisher(PointCloud2, 'skeletons', RELIABLE)
+        self.pub_obj = self.client.create_publisher(PointCloud2, 'objects', RELIABLE)
+        self.results = ResultCollector(self.client)
+        self.spin = SpinThread(self.node, self.client)
+        # Matched in both directions before anything is published (reliable QoS loses
+        # nothing after that).
+        assert wait_until(lambda: self.pub_sk.get_subscription_count() == 1
+                          and self.pub_obj.get_subscription_count() == 1
+                          and self.node.sub_skeletons.get_publisher_count() == 1
+                          and self.node.sub_objects.get_publisher_count() == 1
+                          and self.results.matched())
+
+    def close(self):
+        self.spin.stop()
+        self.client.destroy_node()
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def cell(ros_context, small_checkpoint, request):
+    made = []
+
+    def make(**params):
+        made.append(Cell(ros_context, small_checkpoint, f'cell_{request.node.name[5:20]}'
+                         f'_{len(made)}', **params))
+        return made[-1]
+    yield make
+    for c in made:
+        c.close()
+
+
+def stream(cell, seconds, fps=30.0, objects=True, bad_every=0):
+    """Publish a paced skeleton (+ object) stream; return (first, last) stamps and bad count."""
+    rng = np.random.default_rng(1)
+    n = int(seconds * fps)
+    t0 = time.time()
+    bad = 0
+    for i in range(n):
+        stamp = t0 + i / fps
+        cell.pub_sk.publish(skeleton_msg(stamp, rng=rng))
+        if objects:
+            cell.pub_obj.publish(objects_msg(stamp, rng=rng))
+        if bad_every and i % bad_every == 0:
+            broken = skeleton_msg(stamp + 0.5 / fps, rng=rng)
+            broken.data = bytes(broken.data[:-3])  # truncated
+            cell.pub_sk.publish(broken)
+            cell.pub_obj.publish(objects_msg(stamp, rng=rng, num_classes=50))
+            bad += 1
+        # Pace like a camera; the assertions below never depend on this timing.
+        time.sleep(max(0.0, t0 + (i + 1) / fps - time.time()))
+    return t0, t0 + (n - 1) / fps, n, bad
+
+
+def test_stream_gives_one_result_per_stride_with_valid_schema(cell):
+    c = cell()
+    first, last, n, _ = stream(c, 3.0)
+    assert wait_until(lambda: c.node.received['skeletons'] == n and len(c.results.results) >= 8)
+    results = c.results.snapshot()
+    # 3 s at a 0.2 s stride = 15 timer ticks; the first ~0.2 s has fewer than min_frames.
+    assert 10 <= len(results) <= 16, len(results)
+    names = set(c.node.core.meta.class_names)
+    for r in results:
+        assert RESULT_KEYS <= set(r)
+        assert r['schema'] == 'skobj_ros/action_result/1'
+        assert set(r['scores']) == names and r['label'] in names
+        assert math.isclose(sum(r['scores'].values()), 1.0, abs_tol=1e-6)
+        assert r['score'] == max(r['scores'].values())
+        assert first - 1e-6 <= r['window_start'] <= r['stamp'] <= last + 1e-6
+        assert r['stamp'] - r['window_start'] <= 1.0 + 1e-6
+        assert 5 <= r['frames'] <= 31 and r['persons'] == 1
+        assert r['object_frames'] > 0 and r['latency_ms'] >= 0
+        assert r['model'] == c.node.core.checkpoint_id
+    assert c.results.labels[:len(results)] == [r['label'] for r in results]
+    # No fresh skeletons after the stream: no more labels (no stale results).
+    assert wait_until(lambda: c.node.worker.idle()
+                      and len(c.results.snapshot()) == c.node.windows)
+    count = len(c.results.snapshot())
+    ticks = c.node.skipped['no_fresh_skeletons']
+    assert wait_until(lambda: c.node.skipped['no_fresh_skeletons'] >= ticks + 3)
+    assert len(c.results.snapshot()) == count == c.node.windows
+
+
+def test_silent_object_stream_degrades_to_skeleton_only_and_recovers(cell):
+    c = cell()
+    stream(c, 1.2, objects=False)
+    assert wait_until(lambda: len(c.results.results) >= 3)
+    assert all(r['object_frames'] == 0 for r in c.results.snapshot())
+    assert c.node._objects_silent
+    before = len(c.results.snapshot())
+    stream(c, 1.2, objects=True)
+    assert wait_until(lambda: any(r['object_frames'] > 0
+                                  for r in c.results.snapshot()[before:]))
+    assert not c.node._objects_silent
+
+
+def test_malformed_messages_are_rejected_while_good_ones_flow(cell):
+    c = cell()
+    first, last, n, bad = stream(c, 2.0, bad_every=4)
+    assert wait_until(lambda: c.node.received['skeletons'] == n
+                      and sum(c.node.rejected.values()) == 2 * bad)
+    assert c.node.rejected[('skeletons', 'truncated')] == bad
+    assert c.node.rejected[('objects', 'index_range')] == bad
+    assert c.node.received['objects'] == n
+    assert wait_until(lambda: len(c.results.results) >= 6)
+    for r in c.results.snapshot():
+        # every window holds only good frames: at most one per 1/30 s
+        assert r['frames'] <= 31
+
+
+def test_runtime_parameters_are_validated(cell):
+    c = cell()
+    node = c.node
+    res = node.set_parameters([Parameter('stride_sec', value=-1.0)])[0]
+    assert not res.successful and 'stride_sec' in res.reason
+    assert node.get_parameter('stride_sec').value == 0.2
+    res = node.set_parameters([Parameter('object_mode', value='bogus')])[0]
+    assert not res.successful and 'object_mode' in res.reason
+    res = node.set_parameters([Parameter('model_path', value='/x')])[0]
+    assert not res.successful
+    res = node.set_parameters([Parameter('object_mode', value='most_relevant'),
+                               Parameter('stride_sec', value=0.25)])[0]
+    assert res.successful
+    assert node.core.object_mode == 'most_relevant'
+    assert node.core.config.stride_sec == 0.25
+    assert math.isclose(node.timer.timer_period_ns, 0.25e9)
+
+
+def test_no_model_refuses_to_start_with_help(ros_context, monkeypatch):
+    monkeypatch.setattr(recognizer_node, 'default_model_path', lambda: None)
+    with pytest.raises(StartupError, match='make-checkpoint'):
+        RecognizerNode(context=ros_context, namespace='nomodel')
