@@ -1,0 +1,198 @@
+"""
+The live demo: a synthetic assembly cell and the recognizer, over real DDS.
+
+``python -m skobj_ros demo`` starts two processes — the recognizer with
+the bundled model and ``demo-source``, which plays a scripted sequence of
+actions from the synthetic generator in real time — then listens to both
+and prints each recognized action beside the ground truth, ending with an
+accuracy line. It works without a terminal (CI, ``</dev/null``), ends
+everything on Ctrl-C, and exits non-zero if the recognizer fails.
+
+Ground truth travels on ``ground_truth`` (``std_msgs/String``, the label
+name), one message right after each skeleton frame, as in the demo bag; the
+label is in force from the message's time (its arrival time here, its log
+time in a bag), which on one machine is the frame's stamp to a millisecond.
+"""
+
+import argparse
+from collections import Counter
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+
+def _ensure_local_dds():
+    """Keep DDS on this machine, in a private domain, with logs in a temp dir."""
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_DOMAIN_ID', str(5 + os.getpid() % 90))
+    os.environ.setdefault('ROS_LOG_DIR', tempfile.mkdtemp(prefix='skobj_ros_demo_log_'))
+
+
+def window_truth(truth, start, end):
+    """Return the majority ground-truth label over frames stamped in [start, end], or None."""
+    labels = [label for stamp, label in truth if start - 1e-6 <= stamp <= end + 1e-6]
+    return Counter(labels).most_common(1)[0][0] if labels else None
+
+
+# -- the source process -----------------------------------------------------------------------
+def source_main(argv=None):
+    """Run ``demo-source``: publish a synthetic assembly stream in real time."""
+    parser = argparse.ArgumentParser(
+        prog='python -m skobj_ros demo-source',
+        description='Publish a scripted synthetic assembly stream (skeletons, objects, '
+                    'ground_truth) in real time.')
+    parser.add_argument('--segments', type=int, default=24, help='actions in the script')
+    parser.add_argument('--seconds', type=float, default=60.0, help='stop after this long')
+    parser.add_argument('--seed', type=int, default=7)
+    parser.add_argument('--wait', type=float, default=60.0,
+                        help='wait this long for a subscriber before starting')
+    args, ros_args = parser.parse_known_args(argv)
+
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import PointCloud2
+    from skobj_ros.clouds import objects_to_cloud, skeletons_to_cloud
+    from skobj_ros.synth import generate_stream
+    from std_msgs.msg import String
+
+    stream = generate_stream(n_segments=args.segments, seed=args.seed)
+    fps = float(stream['fps'])
+    n = min(len(stream['stamp']), int(args.seconds * fps))
+    rclpy.init(args=[sys.argv[0]] + ros_args)
+    node = rclpy.create_node('demo_source')
+    pub_sk = node.create_publisher(PointCloud2, 'skeletons', qos_profile_sensor_data)
+    pub_obj = node.create_publisher(PointCloud2, 'objects', qos_profile_sensor_data)
+    pub_gt = node.create_publisher(String, 'ground_truth', 100)
+    try:
+        deadline = time.monotonic() + args.wait
+        while pub_sk.get_subscription_count() == 0 and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        t0 = time.time()
+        for i in range(n):
+            stamp = t0 + i / fps
+            valid = stream['object_score'][i] > 0
+            pub_sk.publish(skeletons_to_cloud(stream['keypoint'][:, i], stream['keypoint_score'][:, i],
+                                              stamp))
+            pub_obj.publish(objects_to_cloud(stream['object_xy'][i][valid],
+                                             stream['object_score'][i][valid],
+                                             stream['object_class'][i][valid], stamp))
+            label = stream['classes'][int(stream['label'][i])]
+            pub_gt.publish(String(data=label))
+            time.sleep(max(0.0, t0 + (i + 1) / fps - time.time()))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+# -- the orchestrator ---------------------------------------------------------------------------
+def _start(args, stderr=None):
+    return subprocess.Popen([sys.executable, '-m', 'skobj_ros', *args], env=dict(os.environ),
+                            stdin=subprocess.DEVNULL, start_new_session=True, stderr=stderr)
+
+
+def _stop(proc, timeout=5.0):
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def main(argv=None):
+    """Run ``python -m skobj_ros demo``; return 0 on success, non-zero if the recognizer failed."""
+    parser = argparse.ArgumentParser(
+        prog='python -m skobj_ros demo',
+        description='Live demo: the recognizer against a synthetic assembly cell over DDS.')
+    parser.add_argument('--seconds', type=float, default=60.0)
+    parser.add_argument('--seed', type=int, default=7)
+    parser.add_argument('--model', default='', help='checkpoint (default: the bundled model)')
+    parser.add_argument('--stride', type=float, default=0.5)
+    parser.add_argument('--window', type=float, default=2.0)
+    args = parser.parse_args(argv)
+    _ensure_local_dds()
+
+    import rclpy
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    ns = '/skobj_demo'
+    rec_log = tempfile.TemporaryFile(mode='w+')
+    rec = _start(['recognizer', '--ros-args', '-r', f'__ns:={ns}',
+                  '-p', f'model_path:={args.model}', '-p', f'stride_sec:={args.stride}',
+                  '-p', f'window_sec:={args.window}'], stderr=rec_log)
+    src = None
+    rclpy.init()
+    node = rclpy.create_node('demo_monitor', namespace=ns)
+    reliable = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                          reliability=ReliabilityPolicy.RELIABLE)
+    truth, results = [], []
+    node.create_subscription(String, 'ground_truth',
+                             lambda m: truth.append((time.time(), m.data)), reliable)
+    node.create_subscription(String, 'action_result',
+                             lambda m: results.append(json.loads(m.data)), reliable)
+    correct = shown = 0
+    code = 0
+    print(f'skobj_ros demo: starting the recognizer and a {args.seconds:.0f} s synthetic cell ...',
+          flush=True)
+    try:
+        deadline = time.monotonic() + 120
+        while node.count_publishers(f'{ns}/action_result') == 0:
+            rclpy.spin_once(node, timeout_sec=0.1)
+            if rec.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError('the recognizer did not start')
+        src = _start(['demo-source', '--seconds', str(args.seconds), '--seed', str(args.seed),
+                      '--ros-args', '-r', f'__ns:={ns}'])
+        t_start = None
+        print(f'{"time":>6}  {"recognized":<36} {"score":>5}   {"ground truth":<36}', flush=True)
+        while True:
+            rclpy.spin_once(node, timeout_sec=0.1)
+            while shown < len(results):
+                r = results[shown]
+                shown += 1
+                t_start = t_start or r['window_start']
+                gt = window_truth(truth, r['window_start'], r['stamp'])
+                ok = gt == r['label']
+                correct += ok
+                print(f'{r["stamp"] - t_start:6.1f}  {r["label"]:<36} {r["score"]:5.2f}   '
+                      f'{gt or "?":<36} {"ok" if ok else "--"}', flush=True)
+            if rec.poll() is not None:
+                raise RuntimeError(f'the recognizer exited with code {rec.returncode}')
+            if src.poll() is not None:
+                end = time.monotonic() + 2 * args.stride + 1.0  # drain the last windows
+                while time.monotonic() < end:
+                    rclpy.spin_once(node, timeout_sec=0.05)
+                if shown == len(results):
+                    break
+    except KeyboardInterrupt:
+        print('\ninterrupted', flush=True)
+        code = 130
+    except RuntimeError as exc:
+        print(f'demo: {exc}', file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        for proc in (src, rec):
+            if proc is not None:
+                _stop(proc)
+        rec_log.seek(0)
+        err = rec_log.read()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    if code == 1 and err:
+        print(err.strip().splitlines()[-1], file=sys.stderr)
+    if shown:
+        print(f'accuracy {100.0 * correct / shown:.1f}% over {shown} windows', flush=True)
+    elif code == 0:
+        print('demo: the recognizer published no result', file=sys.stderr)
+        code = 1
+    if code == 0 and rec.returncode not in (0, None, -signal.SIGINT):
+        code = 1
+    return code
