@@ -174,7 +174,7 @@ class Recognizer:
         if len(frames) < self.config.min_frames:
             return None, 'too_few_frames'
         self._last_end = end
-        paired = self.sync.pair(frames)
+        paired = self.sync.pair(frames, until=now)
         clip = frames_to_clip(
             paired, num_joints=len(self.meta.joint_names),
             img_shape=(self.config.image_height, self.config.image_width),

@@ -89,15 +89,23 @@ class Synchronizer:
         self._array = None
         return reset
 
-    def pair(self, skeletons_list):
-        """Return one Frame per skeleton frame, with the nearest objects within slop or None."""
+    def pair(self, skeletons_list, until=None):
+        """
+        Return one Frame per skeleton frame, with the nearest objects within slop or None.
+
+        With ``until`` only object messages stamped at or before it are
+        candidates, so a window cut at a clock tick pairs the same way however
+        far delivery ran ahead of the clock (online replay = offline).
+        """
         if not skeletons_list:
             return []
-        if not self._stamps:
-            return [Frame(s, None) for s in skeletons_list]
         if self._array is None:
             self._array = np.asarray(self._stamps, dtype=np.float64)
         stamps = self._array
+        if until is not None:
+            stamps = stamps[:np.searchsorted(stamps, until + 1e-9, side='right')]
+        if not stamps.size:
+            return [Frame(s, None) for s in skeletons_list]
         t = np.fromiter((s.stamp for s in skeletons_list), dtype=np.float64,
                         count=len(skeletons_list))
         right = np.searchsorted(stamps, t, side='left')

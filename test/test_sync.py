@@ -128,3 +128,13 @@ def test_rejects_bad_parameters():
         Synchronizer(slop=-1)
     with pytest.raises(ValueError):
         Synchronizer(max_messages=0)
+
+
+def test_pair_until_ignores_objects_stamped_after_the_tick():
+    sync = Synchronizer(slop=0.05)
+    sync.add_objects(Objects(stamp=1.00))
+    sync.add_objects(Objects(stamp=1.03))
+    frame = Skeletons(stamp=1.02)
+    assert sync.pair([frame])[0].objects.stamp == 1.03
+    assert sync.pair([frame], until=1.02)[0].objects.stamp == 1.00
+    assert sync.pair([frame], until=0.5)[0].objects is None

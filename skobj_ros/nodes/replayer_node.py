@@ -1,0 +1,273 @@
+"""
+``python -m skobj_ros replay BAG``: publish a recorded bag, optionally driving ``/clock``.
+
+Timing lives in :func:`play` (no ROS in it); the node only owns publishers.
+Messages go out at their original relative log times scaled by ``--rate``,
+as the recorded bytes (header stamps untouched) with the QoS the bag's
+publishers offered (:func:`skobj_ros.bags.playback_qos`).
+
+With ``--clock`` the replayer publishes ``rosgraph_msgs/Clock`` at
+``--clock-hz`` carrying bag log time minus a lag (``CLOCK_LAG_SEC``, 20 ms of
+bag time): every message is published before the clock reaches its log time,
+so a recognizer with ``use_sim_time:=true`` has the messages a tick needs
+when the tick fires.  ``infer-bag`` cuts its windows with the same lag and
+gets the same windows.  With ``--loop`` the bag restarts and the clock jumps
+back to its start; rclpy's sim-time timer then re-arms one period after the
+jump and the recognizer's window resets on the backwards stamps.
+"""
+
+import argparse
+import importlib
+import signal
+import sys
+import threading
+import time
+
+from builtin_interfaces.msg import Time
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+from skobj_ros.bags import BagError, open_bag, playback_qos
+from skobj_ros.offline import CLOCK_LAG_SEC
+
+
+def message_class(typename):
+    """Return the installed rclpy message class of ``pkg/msg/Type``, or raise BagError."""
+    try:
+        pkg, kind, name = typename.split('/')
+        return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+    except (ValueError, ImportError, AttributeError):
+        raise BagError(f'message type {typename} is not installed here; cannot publish it') \
+            from None
+
+
+def to_rclpy(src, cls):
+    """
+    Return a decoded bag message as an instance of the rclpy class ``cls``, field by field.
+
+    For bags whose layout of a type differs from the installed one (another
+    distribution, another tool): fields are matched by name, fields the bag
+    lacks keep their defaults, fields only the bag has are dropped.
+    """
+    msg = cls()
+    for name, spec in cls.get_fields_and_field_types().items():
+        if not hasattr(src, name):
+            continue
+        value = getattr(src, name)
+        current = getattr(msg, name)
+        if hasattr(current, 'get_fields_and_field_types'):
+            value = to_rclpy(value, type(current))
+        elif _element_type(spec) is not None:
+            item_cls = message_class(_element_type(spec))
+            value = [to_rclpy(v, item_cls) for v in value]
+        elif hasattr(value, 'tolist'):
+            value = value.tolist()
+        setattr(msg, name, value)
+    return msg
+
+
+def _element_type(spec):
+    """Return ``pkg/msg/Type`` for a field spec holding messages (sequence or array), else None."""
+    if not (spec.startswith('sequence<') or '[' in spec):
+        return None
+    inner = spec[len('sequence<'):-1].split(',')[0] if spec.startswith('sequence<') else spec
+    inner = inner.split('[')[0].strip()
+    if '/' not in inner:
+        return None
+    parts = inner.split('/')
+    return f'{parts[0]}/msg/{parts[-1]}'
+
+
+def play(bag, publish, topics=None, rate=1.0, loop=False, clock=None, clock_hz=100.0,
+         lag=CLOCK_LAG_SEC, stop=None, now=time.monotonic):
+    """
+    Publish a bag's messages at their relative log times; return the number of passes made.
+
+    ``publish(message)`` sends one :class:`~skobj_ros.bags.Message`;
+    ``clock(ns)`` (optional) sends a clock value.  Before a clock value ``c``
+    goes out, every message logged up to ``c + lag`` has been published, and
+    the clock runs on until it reaches the last message's log time.
+    ``stop`` (a threading.Event) ends playback early.
+    """
+    if rate <= 0:
+        raise ValueError(f'rate must be > 0, got {rate}')
+    stop = stop or threading.Event()
+    start, end = bag.start_ns, bag.end_ns
+    if start is None:
+        return 0
+    lag_ns = int(round(lag * 1e9))
+    period = 1.0 / clock_hz
+    passes = 0
+    while not stop.is_set():
+        passes += 1
+        wall0 = now()
+        messages = bag.messages(topics)
+        pending = next(messages, None)
+        next_clock = wall0
+        while not stop.is_set():
+            wall = now()
+            position = start + round((wall - wall0) * rate * 1e9)
+            while pending is not None and pending.log_ns <= position:
+                publish(pending)
+                pending = next(messages, None)
+            if clock is not None and wall >= next_clock:
+                clock(min(position, end + lag_ns) - lag_ns)
+                next_clock = max(next_clock + period, wall)
+            clock_done = clock is None or position >= end + lag_ns
+            if pending is None and clock_done:
+                break
+            due = [next_clock] if clock is not None and not clock_done else []
+            if pending is not None:
+                due.append(wall0 + (pending.log_ns - start) * 1e-9 / rate)
+            delay = min(due) - now()
+            if delay > 0:
+                stop.wait(delay)
+        if not loop:
+            break
+    return passes
+
+
+def qos_profile(spec):
+    """Return the rclpy QoSProfile of a QosSpec."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL if spec.history == 'keep_all' else HistoryPolicy.KEEP_LAST,
+        depth=max(1, int(spec.depth)),
+        reliability=(ReliabilityPolicy.BEST_EFFORT if spec.reliability == 'best_effort'
+                     else ReliabilityPolicy.RELIABLE),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.durability == 'transient_local'
+                    else DurabilityPolicy.VOLATILE))
+
+
+class ReplayerNode(Node):
+    """Publishers for a bag's topics (recorded names unless remapped) and ``/clock``."""
+
+    def __init__(self, bag, topics, remap=None, clock=False, **kwargs):
+        super().__init__('replayer', **kwargs)
+        remap = remap or {}
+        self.bag = bag
+        self.publishers_by_topic = {}
+        self._convert = {}
+        for topic in topics:
+            info = bag.topics[topic]
+            cls = message_class(info.msgtype)
+            name = remap.get(topic, topic)
+            self.publishers_by_topic[topic] = self.create_publisher(
+                cls, name, qos_profile(playback_qos(info)))
+            if not bag.layout_is_jazzy(topic):
+                self._convert[topic] = cls
+        self.clock_publisher = None
+        if clock:
+            self.clock_publisher = self.create_publisher(
+                Clock, '/clock', QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+
+    def publish(self, message):
+        """Publish one bag message: its recorded bytes, or a converted message."""
+        cls = self._convert.get(message.topic)
+        if cls is None:
+            self.publishers_by_topic[message.topic].publish(message.raw)
+        else:
+            self.publishers_by_topic[message.topic].publish(
+                to_rclpy(self.bag.decode(message), cls))
+
+    def publish_clock(self, ns):
+        """Publish ``/clock`` = ``ns`` nanoseconds of bag time."""
+        ns = max(0, int(ns))
+        self.clock_publisher.publish(
+            Clock(clock=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)))
+
+    def matched(self):
+        """Return whether every publisher has at least one subscriber."""
+        pubs = list(self.publishers_by_topic.values())
+        if self.clock_publisher is not None:
+            pubs.append(self.clock_publisher)
+        return all(p.get_subscription_count() > 0 for p in pubs)
+
+
+def parse_remaps(pairs):
+    """Return ``{bag topic: published name}`` from ``from:=to`` strings."""
+    out = {}
+    for pair in pairs or ():
+        src, sep, dst = pair.partition(':=')
+        if not sep or not src or not dst:
+            raise ValueError(f'--remap {pair!r}: expected FROM:=TO')
+        out['/' + src.lstrip('/')] = dst
+    return out
+
+
+def build_parser():
+    """Return the argparse parser of ``python -m skobj_ros replay``."""
+    parser = argparse.ArgumentParser(
+        prog='python -m skobj_ros replay',
+        description='Publish a recorded bag with its original timing (header stamps '
+                    'untouched, recorded QoS); --clock drives /clock for use_sim_time nodes.')
+    parser.add_argument('bag', help='rosbag2 folder, or an .mcap / .db3 file')
+    parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor')
+    parser.add_argument('--loop', action='store_true', help='restart at the end (Ctrl-C ends)')
+    parser.add_argument('--clock', action='store_true', help='publish /clock with bag time')
+    parser.add_argument('--clock-hz', type=float, default=100.0, help='/clock rate (wall)')
+    parser.add_argument('--topics', nargs='+', help='replay only these bag topics')
+    parser.add_argument('--remap', action='append', default=[], metavar='FROM:=TO',
+                        help='publish bag topic FROM as TO (repeatable)')
+    parser.add_argument('--skeletons', help='skeleton topic (checked; default: ends in '
+                                            '"skeletons")')
+    parser.add_argument('--objects', help='object topic (checked; default: ends in "objects")')
+    parser.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='S',
+                        help='wait up to S seconds until every topic has a subscriber')
+    return parser
+
+
+def main(argv=None):
+    """Run ``python -m skobj_ros replay``; exit 2 with one line on a bad bag or argument."""
+    args = build_parser().parse_args(argv)
+    stop = threading.Event()
+    try:
+        remap = parse_remaps(args.remap)
+        if args.rate <= 0:
+            raise ValueError(f'--rate must be > 0, got {args.rate}')
+        bag = open_bag(args.bag)
+    except (BagError, ValueError) as exc:
+        print(f'replay: {exc}', file=sys.stderr)
+        return 2
+    with bag:
+        try:
+            bag.pick_roles(args.skeletons, args.objects)
+            topics = args.topics or list(bag.topics)
+            topics = ['/' + t.lstrip('/') for t in topics]
+            missing = [t for t in topics if t not in bag.topics]
+            if missing:
+                raise BagError(f'{bag.path}: no topic {missing[0]!r} in this bag '
+                               f'(topics: {", ".join(bag.topics)})')
+            for topic in topics:
+                message_class(bag.topics[topic].msgtype)
+        except BagError as exc:
+            print(f'replay: {exc}', file=sys.stderr)
+            return 2
+        rclpy.init(args=[sys.argv[0]], signal_handler_options=SignalHandlerOptions.NO)
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, lambda *_: stop.set())
+        node = None
+        try:
+            node = ReplayerNode(bag, topics, remap=remap, clock=args.clock)
+            deadline = time.monotonic() + args.wait_for_subscribers
+            while (args.wait_for_subscribers and not node.matched()
+                   and time.monotonic() < deadline and not stop.is_set()):
+                stop.wait(0.02)
+            passes = play(bag, node.publish, topics, rate=args.rate, loop=args.loop,
+                          clock=node.publish_clock if args.clock else None,
+                          clock_hz=args.clock_hz, stop=stop)
+            print(f'replayed {bag.path} ({passes} pass{"es" if passes != 1 else ""})',
+                  file=sys.stderr)
+        except BagError as exc:
+            print(f'replay: {exc}', file=sys.stderr)
+            return 2
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,361 @@
+"""Bag I/O, offline inference on bags and the demo bag, without DDS."""
+
+import json
+from pathlib import Path
+import threading
+
+import numpy as np
+import pytest
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import PointCloud2
+from skobj_ros import offline
+from skobj_ros.bags import (BagError, BagWriter, jazzy_typestore, open_bag, playback_qos,
+                            POINTCLOUD2, QosSpec, STRING)
+from skobj_ros.clouds import objects_to_cloud, skeletons_from_cloud, skeletons_to_cloud
+from skobj_ros.nodes import replayer_node
+from std_msgs.msg import String
+
+T0_NS = 1_700_000_000 * 1_000_000_000
+FPS = 25
+LABELS = ['action 0', 'action 1', 'action 2']
+
+#: Keys of the node's action_result JSON (README "Topic contract").
+RESULT_KEYS = {'schema', 'stamp', 'window_start', 'label', 'label_index', 'score', 'scores',
+               'frames', 'persons', 'object_frames', 'object_mode', 'modality', 'encode_ms',
+               'inference_ms', 'latency_ms', 'model'}
+
+
+def frame_ns(i):
+    return T0_NS + i * 1_000_000_000 // FPS
+
+
+def body(i):
+    """Return one person [1, 17, 2] that moves with the frame index."""
+    rng = np.random.default_rng(i)
+    return (np.array([[[900.0 + 3 * i, 500.0]]]) + rng.normal(0, 40, (1, 17, 2))).astype(
+        np.float32)
+
+
+def write_stream(path, seconds=3.0, storage='mcap', prefix='/cam', qos=None, order=None):
+    """Write a skeleton + object + ground-truth bag; return the frame count."""
+    n = int(seconds * FPS)
+    rows = []
+    for i in range(n):
+        ns = frame_ns(i)
+        sk = skeletons_to_cloud(body(i), np.full((1, 17), 0.9, np.float32), ns * 1e-9)
+        sk.header.stamp.sec, sk.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        obj = objects_to_cloud([[950.0, 520.0], [300.0, 800.0]], [0.9, 0.4], [1, 3],
+                               sk.header.stamp)
+        rows += [(f'{prefix}/skeletons', ns, serialize_message(sk)),
+                 (f'{prefix}/objects', ns, serialize_message(obj)),
+                 (f'{prefix}/ground_truth', ns,
+                  serialize_message(String(data=LABELS[(i // 25) % 3])))]
+    if order is not None:
+        rows = [rows[j] for j in order(len(rows))]
+    with BagWriter(path, storage=storage) as w:
+        w.add_topic(f'{prefix}/skeletons', POINTCLOUD2, qos or [QosSpec('best_effort')])
+        w.add_topic(f'{prefix}/objects', POINTCLOUD2)
+        w.add_topic(f'{prefix}/ground_truth', STRING)
+        for topic, ns, raw in rows:
+            w.write(topic, ns, raw)
+    return n
+
+
+@pytest.mark.parametrize('storage,name', [('mcap', 'bag'), ('sqlite3', 'bag'),
+                                          ('mcap', 'bag.mcap')])
+def test_round_trip_keeps_stamps_order_types_and_qos(tmp_path, storage, name):
+    path = tmp_path / name
+    shuffled = np.random.default_rng(0).permutation
+    n = write_stream(path, storage=storage, order=shuffled)
+    with open_bag(path) as bag:
+        assert bag.storage == storage
+        assert set(bag.topics) == {'/cam/skeletons', '/cam/objects', '/cam/ground_truth'}
+        sk = bag.topics['/cam/skeletons']
+        assert sk.msgtype == POINTCLOUD2 and sk.count == n and sk.has_definition
+        assert [q.reliability for q in sk.qos] == ['best_effort']
+        # No recorded profile: a replay offers rosbag2's default, reliable depth 100.
+        assert bag.topics['/cam/objects'].qos == ()
+        assert playback_qos(bag.topics['/cam/objects']) == QosSpec('reliable', depth=100)
+        assert playback_qos(sk).reliability == 'best_effort'
+        assert (bag.start_ns, bag.end_ns) == (frame_ns(0), frame_ns(n - 1))
+        log = [(m.topic, m.log_ns) for m in bag.messages()]
+        assert [t for _, t in log] == sorted(t for _, t in log)  # written shuffled
+        frames = [skeletons_from_cloud(msg) for m, msg in bag.decoded(['/cam/skeletons'])]
+    assert len(log) == 3 * n and len(frames) == n
+    for i, f in enumerate(frames):
+        assert round(f.stamp * 1e9) == frame_ns(i)
+        np.testing.assert_array_equal(f.keypoints, body(i))
+
+
+def _mcap_record(op, body_bytes):
+    return bytes([op]) + len(body_bytes).to_bytes(8, 'little') + body_bytes
+
+
+def _mcap_str(text):
+    data = text.encode() if isinstance(text, str) else text
+    return len(data).to_bytes(4, 'little') + data
+
+
+def write_foreign_mcap(path, rows, schemas):
+    """
+    Write an unchunked MCAP without summary or rosbag2 metadata, as small tools do.
+
+    ``schemas`` maps topic -> (schema name, ros2msg text); ``rows`` are (topic, ns, cdr).
+    """
+    out = [b'\x89MCAP0\r\n', _mcap_record(0x01, _mcap_str('ros2') + _mcap_str('handmade'))]
+    ids = {}
+    for k, (topic, (name, text)) in enumerate(schemas.items(), start=1):
+        ids[topic] = k
+        out.append(_mcap_record(0x03, k.to_bytes(2, 'little') + _mcap_str(name)
+                                + _mcap_str('ros2msg') + _mcap_str(text)))
+        out.append(_mcap_record(0x04, k.to_bytes(2, 'little') + k.to_bytes(2, 'little')
+                                + _mcap_str(topic) + _mcap_str('cdr') + (0).to_bytes(4, 'little')))
+    for seq, (topic, ns, raw) in enumerate(rows):
+        out.append(_mcap_record(0x05, ids[topic].to_bytes(2, 'little') + seq.to_bytes(4, 'little')
+                                + ns.to_bytes(8, 'little') + ns.to_bytes(8, 'little') + raw))
+    out.append(_mcap_record(0x0F, (0).to_bytes(4, 'little')))
+    out.append(_mcap_record(0x02, bytes(20)))
+    out.append(b'\x89MCAP0\r\n')
+    Path(path).write_bytes(b''.join(out))
+
+
+def test_bare_mcap_from_another_tool_is_decoded_by_its_own_layout(tmp_path):
+    cloud_def = jazzy_typestore().generate_msgdef(POINTCLOUD2, ros_version=2)[0]
+    # This tool's String carries one more field than ROS 2's: decode with the file's layout.
+    label_def = 'string data\nuint32 seq\n'
+    sk = skeletons_to_cloud(body(0), np.full((1, 17), 0.8, np.float32), 12.5)
+    label = b'\x00\x01\x00\x00' + (4).to_bytes(4, 'little') + b'abc\x00' + (7).to_bytes(
+        4, 'little')
+    path = tmp_path / 'foxglove_like.mcap'
+    write_foreign_mcap(path, [('/a/skeletons', 12_500_000_000, bytes(serialize_message(sk))),
+                              ('/a/ground_truth', 12_600_000_000, label)],
+                       {'/a/skeletons': ('sensor_msgs/PointCloud2', cloud_def),
+                        '/a/ground_truth': ('std_msgs/String', label_def)})
+    with open_bag(path) as bag:
+        assert bag.topics['/a/skeletons'].msgtype == POINTCLOUD2  # ROS 1 style name normalized
+        roles = bag.pick_roles()
+        assert (roles.skeletons, roles.objects, roles.ground_truth) == (
+            '/a/skeletons', None, '/a/ground_truth')
+        decoded = list(bag.decoded())
+        assert bag.layout_is_jazzy('/a/skeletons')
+        assert not bag.layout_is_jazzy('/a/ground_truth')
+    frame = skeletons_from_cloud(decoded[0][1])
+    assert frame.stamp == 12.5
+    np.testing.assert_array_equal(frame.keypoints, body(0))
+    assert (decoded[1][1].data, decoded[1][1].seq) == ('abc', 7)
+    # A replay republishes it as the installed type, matched field by field.
+    assert replayer_node.to_rclpy(decoded[1][1], String) == String(data='abc')
+    assert replayer_node.to_rclpy(decoded[0][1], PointCloud2) == sk
+
+
+def _bad_bag(tmp_path, case):
+    if case == 'missing':
+        return tmp_path / 'nothing_here', 'no such bag'
+    if case == 'truncated':
+        write_stream(tmp_path / 'good.mcap', seconds=1.0)
+        data = (tmp_path / 'good.mcap').read_bytes()
+        (tmp_path / 'cut.mcap').write_bytes(data[:len(data) // 2])
+        return tmp_path / 'cut.mcap', 'truncated'
+    if case == 'corrupt':
+        write_stream(tmp_path / 'db', seconds=1.0, storage='sqlite3')
+        (tmp_path / 'db' / 'db.db3').write_bytes(b'not a database' * 100)
+        return tmp_path / 'db', 'corrupt'
+    if case == 'corrupt_message':
+        write_stream(tmp_path / 'good.mcap', seconds=1.0)
+        data = bytearray((tmp_path / 'good.mcap').read_bytes())
+        data[1500:1600] = b'\xff' * 100
+        (tmp_path / 'bad.mcap').write_bytes(bytes(data))
+        return tmp_path / 'bad.mcap', 'corrupt message'
+    if case == 'wrong_type':
+        with BagWriter(tmp_path / 'w.mcap') as w:
+            w.add_topic('/cam/skeletons', STRING)
+            w.write('/cam/skeletons', T0_NS, serialize_message(String(data='x')))
+        return tmp_path / 'w.mcap', '/cam/skeletons is std_msgs/msg/String, but the skeletons ' \
+                                    'role needs sensor_msgs/msg/PointCloud2'
+    if case == 'no_skeletons':
+        with BagWriter(tmp_path / 'n.mcap') as w:
+            w.add_topic('/cam/objects', POINTCLOUD2)
+            w.write('/cam/objects', T0_NS, serialize_message(
+                objects_to_cloud([[1.0, 2.0]], [0.5], [0], 1.0)))
+        return tmp_path / 'n.mcap', 'no skeleton topic'
+    raise AssertionError(case)
+
+
+@pytest.mark.parametrize('case', ['missing', 'truncated', 'corrupt', 'corrupt_message',
+                                  'wrong_type', 'no_skeletons'])
+def test_bad_bags_get_one_line_errors_naming_the_problem(tmp_path, case, capsys,
+                                                         small_checkpoint):
+    path, expected = _bad_bag(tmp_path, case)
+    with pytest.raises(BagError, match=expected) as err:
+        with open_bag(path) as bag:
+            bag.pick_roles()
+            for _ in bag.decoded():
+                pass
+    assert str(path) in str(err.value) and '\n' not in str(err.value)
+    # Both command-line tools stop with exit 2 and that one line, no traceback.
+    assert offline.main([str(path), '--model', str(small_checkpoint)]) == 2
+    if case != 'corrupt_message':  # found only while reading: a replay would start first
+        assert replayer_node.main([str(path)]) == 2
+    lines = [x for x in capsys.readouterr().err.splitlines() if x.strip()]
+    assert lines[0].startswith('infer-bag: ') and expected in lines[0]
+
+
+def test_several_candidates_or_a_named_topic_of_the_wrong_type_are_refused(tmp_path):
+    write_stream(tmp_path / 'a', seconds=0.2, prefix='/left')
+    with open_bag(tmp_path / 'a') as bag:
+        with pytest.raises(BagError, match='no topic .*/right/skeletons'):
+            bag.pick_roles(skeletons='/right/skeletons')
+        with pytest.raises(BagError, match='objects role needs'):
+            bag.pick_roles(objects='/left/ground_truth')
+
+
+@pytest.fixture(scope='module')
+def labelled_checkpoint(tmp_path_factory):
+    """Return a small random checkpoint whose classes are the ground-truth labels."""
+    from skobj_ros.checkpoint import make_random_checkpoint
+    path = tmp_path_factory.mktemp('ckpt') / 'labels.safetensors'
+    make_random_checkpoint(str(path), seed=1, class_names=LABELS, clip_len=16,
+                           heatmap_size=(32, 32), base_channels=8)
+    return path
+
+
+PARAMS = {'stride_sec': 0.5, 'window_sec': 1.0, 'min_frames': 5, 'num_threads': 1}
+
+
+def test_infer_bag_cuts_windows_on_the_stride_grid_and_scores_ground_truth(
+        tmp_path, labelled_checkpoint):
+    n = write_stream(tmp_path / 'b.mcap', seconds=3.0)
+    params = offline.resolve_params(dict(PARAMS, model_path=str(labelled_checkpoint)))
+    with open_bag(tmp_path / 'b.mcap') as bag:
+        report = offline.infer_bag(bag, offline.build_recognizer(params))
+    results = report.results
+    stamps = [frame_ns(i) * 1e-9 for i in range(n)]
+    # Grid points k * 0.5 s from the first frame to one stride past the last; each window
+    # ends at the newest frame at or before its grid point and holds window_sec of frames.
+    grid = np.arange(1, 7) * 0.5 + stamps[0]
+    ends = [max(s for s in stamps if s <= g + 1e-9) for g in grid]
+    assert [r['stamp'] for r in results] == pytest.approx(ends, abs=1e-6)
+    for r in results:
+        assert set(r) == RESULT_KEYS
+        assert r['stamp'] - r['window_start'] <= 1.0 + 1e-6
+        assert r['frames'] == r['object_frames'] == round((r['stamp'] - r['window_start'])
+                                                          * FPS) + 1
+        assert r['latency_ms'] >= r['inference_ms'] > 0
+    truth = [LABELS[(round((r['stamp'] - stamps[0]) * FPS) // 25) % 3] for r in results]
+    hits = [t == r['label'] for t, r in zip(truth, results)]
+    m = report.metrics
+    assert m['windows'] == len(results)
+    assert m['top1'] == pytest.approx(np.mean(hits))
+    per = {c: np.mean([h for t, h in zip(truth, hits) if t == c]) for c in set(truth)}
+    assert m['mean_class_accuracy'] == pytest.approx(np.mean(list(per.values())))
+
+
+def test_infer_bag_command_writes_one_json_line_per_window(
+        tmp_path, labelled_checkpoint, capsys):
+    write_stream(tmp_path / 'b', seconds=2.0, storage='sqlite3')
+    (tmp_path / 'p.yaml').write_text('/**:\n  ros__parameters:\n    window_sec: 1.0\n'
+                                     '    min_frames: 5\n')
+    out = tmp_path / 'r.jsonl'
+    code = offline.main([str(tmp_path / 'b'), '--model', str(labelled_checkpoint), '--out',
+                         str(out), '--params-file', str(tmp_path / 'p.yaml'),
+                         '-p', 'stride_sec:=1', '-p', 'num_threads:=1'])
+    assert code == 0
+    lines = [json.loads(x) for x in out.read_text().splitlines()]
+    # Grid points 1 s and 2 s after the first frame (the one at 0 s has too few frames).
+    assert len(lines) == 2 and all(set(x) == RESULT_KEYS for x in lines)
+    assert [x['stamp'] - T0_NS * 1e-9 for x in lines] == pytest.approx([1.0, 1.96], abs=1e-6)
+    printed = capsys.readouterr().out
+    assert '2 windows' in printed and 'top-1' in printed and 'mAcc' in printed
+    assert offline.main([str(tmp_path / 'b'), '--model', str(labelled_checkpoint),
+                         '-p', 'bogus:=1']) == 2
+    assert 'unknown recognizer parameter' in capsys.readouterr().err
+
+
+def test_make_demo_bag_has_skeletons_objects_and_ground_truth_on_one_clock(tmp_path):
+    from skobj_ros.synth import ACTIONS
+    frames, used = offline.make_demo_bag(tmp_path / 'demo.mcap', seconds=3.0, seed=3)
+    assert frames == 75 and set(used) <= set(ACTIONS)
+    with open_bag(tmp_path / 'demo.mcap') as bag:
+        assert {t: i.count for t, i in bag.topics.items()} == {
+            '/skeletons': 75, '/objects': 75, '/ground_truth': 75}
+        roles = bag.pick_roles()
+        assert roles.ground_truth == '/ground_truth'
+        for m, msg in bag.decoded():
+            if m.topic != '/ground_truth':
+                assert msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec \
+                    == m.log_ns
+            else:
+                assert msg.data in ACTIONS
+
+
+def test_shipped_demo_bag_is_small_and_readable():
+    path = Path(__file__).resolve().parent.parent / 'data' / 'demo.mcap'
+    assert path.stat().st_size < 5_000_000
+    with open_bag(path) as bag:
+        roles = bag.pick_roles()
+        assert (roles.skeletons, roles.objects, roles.ground_truth) == (
+            '/skeletons', '/objects', '/ground_truth')
+        assert bag.topics['/skeletons'].count >= 25 * 30
+
+
+class FakeTime:
+    """A clock for play(): waiting advances it, nothing sleeps."""
+
+    def __init__(self):
+        self.t = 100.0
+        self.stopped = threading.Event()
+
+    def now(self):
+        return self.t
+
+    def is_set(self):
+        return self.stopped.is_set()
+
+    def wait(self, seconds):
+        self.t += seconds
+
+
+def test_play_keeps_relative_timing_and_publishes_before_the_clock(tmp_path):
+    write_stream(tmp_path / 'b.mcap', seconds=1.0)
+    fake = FakeTime()
+    events = []
+    with open_bag(tmp_path / 'b.mcap') as bag:
+        passes = replayer_node.play(
+            bag, lambda m: events.append(('msg', fake.t, m.log_ns)), rate=2.0, loop=False,
+            clock=lambda ns: events.append(('clock', fake.t, ns)), stop=fake, now=fake.now)
+    assert passes == 1
+    msgs = [e for e in events if e[0] == 'msg']
+    assert len(msgs) == 75
+    # Published at (log time - start) / rate after the start, to within the clock period.
+    for _, wall, ns in msgs:
+        assert wall - 100.0 == pytest.approx((ns - T0_NS) * 1e-9 / 2.0, abs=1e-6)
+    lag_ns = round(offline.CLOCK_LAG_SEC * 1e9)
+    clocks = [e for e in events if e[0] == 'clock']
+    logged = np.array([m[2] for m in msgs])
+    published = 0
+    for kind, _, ns in events:
+        if kind == 'msg':
+            published += 1
+        else:  # every message the clock (plus the lag) has passed is already out
+            assert published >= np.count_nonzero(logged <= ns + lag_ns)
+    assert clocks[0][2] == T0_NS - lag_ns and clocks[-1][2] == frame_ns(24)
+    assert np.all(np.diff([c[2] for c in clocks]) > 0)
+    assert np.diff([c[1] for c in clocks]) == pytest.approx(0.01)
+
+
+def test_play_loop_restarts_and_the_clock_jumps_back(tmp_path):
+    write_stream(tmp_path / 'b.mcap', seconds=0.4)
+    fake = FakeTime()
+    clocks = []
+
+    def clock(ns):
+        clocks.append(ns)
+        if len(clocks) > 150:
+            fake.stopped.set()
+    with open_bag(tmp_path / 'b.mcap') as bag:
+        passes = replayer_node.play(bag, lambda m: None, loop=True, clock=clock, stop=fake,
+                                    now=fake.now)
+    assert passes >= 3
+    jumps = [i for i in range(1, len(clocks)) if clocks[i] < clocks[i - 1]]
+    assert len(jumps) == passes - 1
+    assert all(clocks[i] == T0_NS - round(offline.CLOCK_LAG_SEC * 1e9) for i in jumps)
