@@ -19,3 +19,7 @@
     image_width: 1920
     image_height: 1080
     max_persons: 8
+    expected_classes: []        # checkpoint must have these action classes; [] = any
+    expected_object_classes: [] # checkpoint must have these object classes; [] = any
+    max_stamp_ahead_sec: 60.0   # reject stamps further ahead of the node clock; 0 = off
+    diagnostics_period_sec: 1.0 # /diagnostics period, steady clock

@@ -11,6 +11,21 @@ COMMANDS = {
     'make-checkpoint': ('skobj_ros.checkpoint', 'main',
                         'write a checkpoint with deterministic random weights (bring-up, tests)'),
     'synth': ('skobj_ros.synth', 'main', 'generate a synthetic assembly data set (pickle)'),
+    'train': ('skobj_ros.train', 'main', 'train PC3D on an annotation pickle'),
+    'evaluate': ('skobj_ros.evaluate', 'main', 'mAcc / top-1 / confusion matrix of a model'),
+    'ablation': ('skobj_ros.ablation', 'main', "train and evaluate the paper's ablation rows"),
+    'demo': ('skobj_ros.demo', 'main', 'live demo: recognizer vs a synthetic cell over DDS'),
+    'demo-source': ('skobj_ros.demo', 'source_main',
+                    'publish a scripted synthetic assembly stream in real time'),
+    'record': ('skobj_ros.nodes.recorder_node', 'main', 'record topics into a bag (MCAP/sqlite3)'),
+    'replay': ('skobj_ros.nodes.replayer_node', 'main',
+               'replay a bag (--rate, --loop, --clock for use_sim_time)'),
+    'infer-bag': ('skobj_ros.offline', 'main',
+                  'recognize a bag offline (JSON lines; top-1/mAcc with ground truth)'),
+    'make-demo-bag': ('skobj_ros.offline', 'demo_main',
+                      'write the synthetic demo bag (skeletons, objects, ground truth)'),
+    'bench': ('skobj_ros.bench', 'main',
+              'benchmark backends, encoder, online node, infer-bag (--json, --quick)'),
 }
 
 USAGE = 'usage: python -m skobj_ros COMMAND [ARGS...]   (python -m skobj_ros COMMAND --help)'
@@ -43,7 +58,10 @@ def main(argv=None):
                   'and README "Parameters".')
             return 0
         rest = [sys.argv[0]] + rest  # rclpy expects argv[0]
-    code = getattr(importlib.import_module(module), func)(rest)
+    try:
+        code = getattr(importlib.import_module(module), func)(rest)
+    except KeyboardInterrupt:  # Ctrl-C before a tool installed its own handling (imports)
+        return 130
     return int(code or 0)
 
 

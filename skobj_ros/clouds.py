@@ -140,6 +140,11 @@ def _data_bytes(kind, data):
                          f'not a byte buffer ({err})') from None
 
 
+#: Largest point_step accepted: far above any real layout, well below numpy's dtype limit
+#: (2**31), which would otherwise fail with a ValueError instead of a rejection.
+MAX_POINT_STEP = 65536
+
+
 def _layout(kind, spec, fields, point_step, bigendian):
     """Check the required fields against point_step and return the structured dtype."""
     key = (kind, spec, fields, point_step, bigendian)
@@ -148,6 +153,9 @@ def _layout(kind, spec, fields, point_step, bigendian):
         return cached
     if point_step <= 0:
         raise CloudError(kind, 'point_step', point_step, 'layout', 'must be > 0')
+    if point_step > MAX_POINT_STEP:
+        raise CloudError(kind, 'point_step', point_step, 'layout',
+                         f'must be at most {MAX_POINT_STEP} bytes')
     found = {}
     for name, offset, datatype, count in fields:
         if name in found and any(name == req for req, _ in spec):

@@ -75,8 +75,8 @@ def source_main(argv=None):
         for i in range(n):
             stamp = t0 + i / fps
             valid = stream['object_score'][i] > 0
-            pub_sk.publish(skeletons_to_cloud(stream['keypoint'][:, i], stream['keypoint_score'][:, i],
-                                              stamp))
+            pub_sk.publish(skeletons_to_cloud(stream['keypoint'][:, i],
+                                              stream['keypoint_score'][:, i], stamp))
             pub_obj.publish(objects_to_cloud(stream['object_xy'][i][valid],
                                              stream['object_score'][i][valid],
                                              stream['object_class'][i][valid], stamp))

@@ -128,6 +128,11 @@ class Recognizer:
         reason = self.window.push(skeletons)
         if reason == 'backwards':
             self._last_end = float('-inf')
+            newest = self.sync.newest_stamp
+            if newest is not None and newest > skeletons.stamp + self.sync.reset_backwards_sec:
+                # Objects still on the old timeline can never pair with frames of the new one
+                # (if objects jumped back first, their buffer already restarted).
+                self.sync.clear()
         return reason
 
     def add_objects(self, objects):

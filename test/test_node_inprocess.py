@@ -102,7 +102,10 @@ def test_stream_gives_one_result_per_stride_with_valid_schema(cell):
         assert r['object_frames'] > 0 and r['latency_ms'] >= 0
         assert r['model'] == c.node.core.checkpoint_id
     assert c.results.labels[:len(results)] == [r['label'] for r in results]
-    # No fresh skeletons after the stream: no more labels (no stale results).
+    # No fresh skeletons after the stream: no more labels (no stale results). Once every
+    # frame is in and one tick found nothing new, the last window has been cut.
+    ticks = c.node.skipped['no_fresh_skeletons']
+    assert wait_until(lambda: c.node.skipped['no_fresh_skeletons'] > ticks)
     assert wait_until(lambda: c.node.worker.idle()
                       and len(c.results.snapshot()) == c.node.windows)
     count = len(c.results.snapshot())

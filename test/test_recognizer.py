@@ -76,3 +76,12 @@ def test_reconfigure_rejects_bad_values_and_keeps_old(core):
     assert core.config.stride_sec == 0.5
     core.reconfigure(object_mode='most_relevant', window_sec=0.5)
     assert core.object_mode == 'most_relevant' and core.config.window_sec == 0.5
+
+
+def test_skeleton_timeline_reset_drops_objects_of_the_old_timeline(core):
+    rng = np.random.default_rng(0)
+    for i in range(10):
+        core.add_skeletons(frame(100 + i / 30, rng))
+        core.add_objects(objects(100 + i / 30))
+    assert core.add_skeletons(frame(5.0, rng)) == 'backwards'
+    assert len(core.sync) == 0

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
+from rclpy.parameter import Parameter
 
 
 @dataclass(frozen=True)
@@ -28,8 +29,9 @@ class Param:
 PARAMS = (
     Param('model_path', '', 'PC3D checkpoint (.safetensors); empty = the bundled default model',
           read_only=True),
-    Param('backend', 'auto', 'inference backend: auto, eager (reference)', read_only=True,
-          choices=('auto', 'eager')),
+    Param('backend', 'auto',
+          'inference backend: auto (fastest here), eager (reference), fp32, bf16 (AMX / '
+          'AVX512-BF16 CPUs)', read_only=True, choices=('auto', 'eager', 'fp32', 'bf16')),
     Param('num_threads', 0, 'torch intra-op threads; 0 = one per core', read_only=True,
           bounds=(0, 256)),
     Param('warmup', True, 'run one inference at start so the first window is not slow',
@@ -58,16 +60,47 @@ PARAMS = (
     Param('image_height', 1080, 'camera image height, pixels', bounds=(1, 100000)),
     Param('max_persons', 8, 'persons per window encoded (the most persistent tracks)',
           bounds=(1, 64)),
+    Param('expected_classes', [],
+          'action class names the checkpoint must have, in order; empty = any', read_only=True),
+    Param('expected_object_classes', [],
+          'object class names the checkpoint must have, in order; empty = any', read_only=True),
+    Param('max_stamp_ahead_sec', 60.0,
+          'messages stamped further ahead of the node clock are rejected; 0 = no check',
+          bounds=(0.0, 1e9)),
+    Param('diagnostics_period_sec', 1.0,
+          'period of /diagnostics on the steady clock (published while sim time is paused)',
+          read_only=True, bounds=(0.05, 60.0)),
 )
 
 PARAMS_BY_NAME = {p.name: p for p in PARAMS}
 
 
+def declared_default(param):
+    """
+    Return what to pass to ``declare_parameter`` as the default of ``param``.
+
+    An empty list cannot carry its element type (rclpy would declare a byte
+    array), and a params file's ``[]`` arrives as "not set"; string-array
+    parameters are therefore declared by type alone, unset meaning empty.
+    """
+    if isinstance(param.default, list):
+        return Parameter.Type.STRING_ARRAY
+    return param.default
+
+
+def read_value(node, param):
+    """Return the value of a declared ``param`` on ``node``, an unset string array as []."""
+    if isinstance(param.default, list):
+        return list(node.get_parameter_or(param.name, Parameter(param.name, value=[])).value
+                    or [])
+    return node.get_parameter(param.name).value
+
+
 def descriptor(param):
     """Build the rcl ParameterDescriptor (type, range, description) for ``param``."""
     kind = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
-            float: ParameterType.PARAMETER_DOUBLE,
-            str: ParameterType.PARAMETER_STRING}[type(param.default)]
+            float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
+            list: ParameterType.PARAMETER_STRING_ARRAY}[type(param.default)]
     text = param.description
     if param.choices:
         text += f' (one of: {", ".join(repr(c) for c in param.choices)})'
@@ -91,6 +124,10 @@ def check_value(name, value):
     expected = type(param.default)
     if expected is float and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
+    if expected is list:
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+            return f'{name} must be a list of strings, got {type(value).__name__} {value!r}'
+        return None
     if not isinstance(value, expected) or (expected is int and isinstance(value, bool)):
         return f'{name} must be {expected.__name__}, got {type(value).__name__} {value!r}'
     if param.choices is not None and value not in param.choices:

@@ -13,13 +13,17 @@ thread pool is needed: rclpy's MultiThreadedExecutor busy-polls and, on a
 
 from collections import Counter
 import json
+import math
 import queue
 import sys
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -27,8 +31,9 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from skobj_ros.checkpoint import CheckpointError, load_checkpoint
 from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
+from skobj_ros.diagnostics import Diagnostics, NodeState
 from skobj_ros.inference import make_backend, set_threads
-from skobj_ros.nodes.params import check_value, descriptor, PARAMS
+from skobj_ros.nodes.params import check_value, declared_default, descriptor, PARAMS, read_value
 from skobj_ros.paths import default_model_path
 from skobj_ros.recognizer import Recognizer, RecognizerConfig
 from std_msgs.msg import String
@@ -42,6 +47,18 @@ NO_MODEL_HELP = (
     'Train one with `python -m skobj_ros train ...`, or for a bring-up with random weights run '
     '`python -m skobj_ros make-checkpoint /tmp/random.safetensors` and pass '
     '`-p model_path:=/tmp/random.safetensors`.')
+
+
+#: Checkpoint fields checked at start against the parameters that set them.
+EXPECT_PARAMS = {'class_names': 'expected_classes', 'object_classes': 'expected_object_classes'}
+
+#: Seconds the inference thread may take to finish its window at shutdown (SIGINT/SIGTERM must
+#: end the process within 2 s; a window is well under a second on the default model).
+STOP_TIMEOUT_SEC = 1.0
+
+
+#: [bags] Timer callbacks per stride under sim time (each grid point is still cut once).
+SIM_SUBTICKS = 10
 
 
 class StartupError(RuntimeError):
@@ -84,9 +101,17 @@ class InferenceWorker:
             finally:
                 self._idle.set()
 
-    def stop(self, timeout=5.0):
-        """Finish the window in progress, then end the thread."""
-        self._queue.put(None)
+    def stop(self, timeout=STOP_TIMEOUT_SEC):
+        """Drop a queued window, let the one in progress finish (``timeout`` s), end the thread."""
+        while True:
+            try:
+                self._queue.put_nowait(None)
+                break
+            except queue.Full:
+                try:
+                    self._queue.get_nowait()
+                except queue.Empty:
+                    pass
         self._thread.join(timeout)
 
 
@@ -95,9 +120,16 @@ class RecognizerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('recognizer', **kwargs)
-        for param in PARAMS:
-            self.declare_parameter(param.name, param.default, descriptor(param))
-        p = {param.name: self.get_parameter(param.name).value for param in PARAMS}
+        #: Steady clock of arrival times, silence and ages (seconds); tests may replace it.
+        self.steady = time.monotonic
+        self._closing = False
+        try:
+            for param in PARAMS:
+                self.declare_parameter(param.name, declared_default(param), descriptor(param))
+        except ParameterException as exc:
+            self.destroy_node()
+            raise StartupError(f'bad parameter: {exc}') from None
+        p = {param.name: read_value(self, param) for param in PARAMS}
 
         config = RecognizerConfig(**{k: p[k] for k in CORE_PARAMS})
         try:
@@ -105,20 +137,27 @@ class RecognizerNode(Node):
             if not model_path:
                 raise StartupError(NO_MODEL_HELP)
             config.validate()
-            model, meta, checkpoint_id = load_checkpoint(str(model_path))
+            expect = {key: tuple(p[name]) or None for key, name in EXPECT_PARAMS.items()}
+            model, meta, checkpoint_id = load_checkpoint(str(model_path), expect=expect)
             set_threads(p['num_threads'])
             backend = make_backend(p['backend'], model)
         except (StartupError, CheckpointError, ValueError) as exc:
             self.destroy_node()
-            raise StartupError(str(exc)) from None
+            raise StartupError(_with_param_hint(str(exc))) from None
         self.core = Recognizer(backend, meta, checkpoint_id, config)
         self.lock = threading.Lock()
         self.rejected = Counter()
         self.skipped = Counter()
         self.received = Counter()
         self.windows = 0
+        self.resets = Counter()  # 'topic/reason' -> buffer resets (stamps jumped)
+        self.object_silent_episodes = 0
         self._objects_silent = False
         self._last_objects_received = None
+        self._last_skeletons_received = None
+        self._max_stamp_ahead = p['max_stamp_ahead_sec']
+        self.diagnostics = Diagnostics(self.get_fully_qualified_name().lstrip('/'),
+                                       now=self.steady())
 
         depth = p['qos_depth']
         reliability = (ReliabilityPolicy.BEST_EFFORT if p['qos'] == 'sensor_data'
@@ -135,12 +174,27 @@ class RecognizerNode(Node):
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.add_post_set_parameters_callback(self.after_set_parameters)
 
+        self.pub_diagnostics = self.create_publisher(
+            DiagnosticArray, '/diagnostics',
+            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE))
+
         if p['warmup']:
             t0 = time.perf_counter()
-            self.core.warmup()
+            try:
+                self.core.warmup()
+            except Exception as exc:  # noqa: BLE001 - one line for the user, not a traceback
+                self.destroy_node()
+                raise StartupError(f'warm-up inference failed: {exc!r}') from None
             self.get_logger().info(f'warm-up inference {1e3 * (time.perf_counter() - t0):.0f} ms')
         self.worker = InferenceWorker(self.run_window)
-        self.timer = self.create_timer(config.stride_sec, self.on_timer)
+        # [bags] sim time: see tick_period() and on_timer.
+        self._sim_tick = None
+        self.timer = self.create_timer(self.tick_period(config.stride_sec), self.on_timer)
+        # Steady clock: the report keeps coming while sim time is paused or jumps.
+        self.diagnostics_timer = self.create_timer(
+            p['diagnostics_period_sec'], self.publish_diagnostics,
+            clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f'model {checkpoint_id} ({meta.modality}, {len(meta.class_names)} classes, '
             f'clip {meta.clip_len}x{meta.heatmap_size[0]}x{meta.heatmap_size[1]}, '
@@ -150,106 +204,205 @@ class RecognizerNode(Node):
     # -- input callbacks -----------------------------------------------------------------------
     def on_skeletons(self, msg):
         """Parse and push one skeleton frame; bad messages are counted and dropped whole."""
-        cfg = self.core.config
         try:
+            cfg = self.core.config
             frame = skeletons_from_cloud(msg, num_joints=len(self.core.meta.joint_names),
                                          image_size=(cfg.image_width, cfg.image_height),
-                                         received=time.monotonic())
+                                         received=self.steady())
+            self._check_stamp('skeletons', frame.stamp)
+            with self.lock:
+                reset = self.core.add_skeletons(frame)
+                self.received['skeletons'] += 1
+                self._last_skeletons_received = frame.received
         except CloudError as exc:
             self._reject('skeletons', exc)
             return
         except Exception as exc:  # noqa: BLE001 - a callback must never raise
             self._reject('skeletons', exc, reason='internal')
             return
-        self.received['skeletons'] += 1
-        with self.lock:
-            reset = self.core.add_skeletons(frame)
-        if reset == 'backwards':
-            self.get_logger().info('skeleton stamps went back by more than 1 s (bag loop or '
-                                   'clock reset): window reset')
-        elif reset:
-            self.get_logger().debug(f'skeleton window reset ({reset})')
+        if reset:
+            self._note_reset('skeletons', reset)
 
     def on_objects(self, msg):
         """Parse and buffer one object message; bad messages are counted and dropped whole."""
-        cfg = self.core.config
         try:
+            cfg = self.core.config
             objects = objects_from_cloud(msg, num_classes=len(self.core.meta.object_classes),
                                          image_size=(cfg.image_width, cfg.image_height),
-                                         received=time.monotonic())
+                                         received=self.steady())
+            self._check_stamp('objects', objects.stamp)
+            with self.lock:
+                reset = self.core.add_objects(objects)
+                self.received['objects'] += 1
+                self._last_objects_received = objects.received
         except CloudError as exc:
             self._reject('objects', exc)
             return
         except Exception as exc:  # noqa: BLE001 - a callback must never raise
             self._reject('objects', exc, reason='internal')
             return
-        self.received['objects'] += 1
-        with self.lock:
-            reset = self.core.add_objects(objects)
-            self._last_objects_received = objects.received
         if reset:
-            self.get_logger().info('object stamps went back: object buffer reset')
+            self._note_reset('objects', 'backwards')
         if self._objects_silent:
             self._objects_silent = False
             self.get_logger().info('object stream is back: object channels restored')
 
+    def _check_stamp(self, kind, stamp):
+        """
+        Reject a stamp too far ahead of the node clock (a broken producer clock).
+
+        Accepting it would jump the window into the future and the next good
+        frame would reset it, so one bad stamp would cost every frame held.
+        An unset clock (sim time before the first /clock) checks nothing.
+        """
+        ahead = self._max_stamp_ahead
+        if not ahead:
+            return
+        now = self.get_clock().now().nanoseconds * 1e-9
+        if now > 0 and stamp > now + ahead:
+            raise CloudError(kind, 'header.stamp', f'{stamp:.3f}', 'stamp',
+                             f'{stamp - now:.0f} s ahead of the node clock '
+                             f'(max_stamp_ahead_sec = {ahead:g})')
+
+    def _note_reset(self, topic, reason):
+        with self.lock:
+            self.resets[f'{topic}/{reason}'] += 1
+            count = self.resets[f'{topic}/{reason}']
+        if reason == 'backwards':
+            what = 'window' if topic == 'skeletons' else 'object buffer'
+            self.get_logger().info(
+                f'{topic} stamps went back by more than 1 s (bag loop or clock reset): '
+                f'{what} reset ({count} so far)', throttle_duration_sec=1.0)
+        else:
+            self.get_logger().debug(f'{topic} window reset ({reason})')
+
     def _reject(self, topic, exc, reason=None):
         reason = reason or getattr(exc, 'reason', 'invalid')
-        self.rejected[(topic, reason)] += 1
-        self.get_logger().warning(f'rejected {topic} message: {exc}',
-                                  throttle_duration_sec=5.0)
+        with self.lock:
+            self.rejected[(topic, reason)] += 1
+        if reason == 'internal':
+            self.get_logger().error(f'{topic} message dropped on an internal error: {exc!r}',
+                                    throttle_duration_sec=5.0)
+        else:
+            self.get_logger().warning(f'rejected {topic} message: {exc}',
+                                      throttle_duration_sec=5.0)
+
+    def _skip(self, reason):
+        with self.lock:
+            self.skipped[reason] += 1
 
     # -- inference -------------------------------------------------------------------------------
     def on_timer(self):
         """Cut the window if it is ready and the worker is free; never raises."""
         try:
             self._check_object_stream()
-            if not self.worker.idle():
-                self.skipped['busy'] += 1
-                return
-            # Under sim time the tick's clock value cuts the window (see Recognizer.snapshot).
+            # [bags] Under sim time the tick's grid point (a multiple of the stride, however late
+            # the callback runs) cuts the window, as infer-bag does (see Recognizer.snapshot).
+            # The timer runs SIM_SUBTICKS times per stride and each grid point is cut once, so
+            # ticks stay on the grid after a backwards clock jump (bag loop), where rclpy re-arms
+            # the timer one period after the jump, off the grid.
             now = None
             if self.get_parameter('use_sim_time').value:
-                now = self.get_clock().now().nanoseconds * 1e-9
+                stride = self.core.config.stride_sec
+                clock = self.get_clock().now().nanoseconds * 1e-9
+                now = math.floor(clock / stride + 1e-6) * stride
+                if now == self._sim_tick:
+                    return
+                self._sim_tick = now
+            # [/bags]
+            if not self.worker.idle():
+                self._skip('busy')
+                return
             with self.lock:
                 snap, why = self.core.snapshot(now)
             if snap is None:
-                self.skipped[why] += 1
+                self._skip(why)
                 return
             self.worker.submit(snap)
         except Exception as exc:  # noqa: BLE001 - keep recognizing after a bad window
-            self.skipped['error'] += 1
+            self._skip('error')
             self.get_logger().error(f'window failed: {exc!r}', throttle_duration_sec=5.0)
 
     def run_window(self, snap):
         """Encode, classify and publish one window (inference thread); never raises."""
+        if self._closing:
+            return
         try:
+            t0 = time.perf_counter()
             result = self.core.run(snap)
-            result['latency_ms'] = round(1e3 * (time.monotonic() - snap.newest_received), 3)
+            run_ms = 1e3 * (time.perf_counter() - t0)
+            result['latency_ms'] = round(1e3 * (self.steady() - snap.newest_received), 3)
+            if self._closing:  # shutting down: the publishers may be gone
+                return
             self.pub_action.publish(String(data=result['label']))
             self.pub_result.publish(String(data=json.dumps(result)))
-            self.windows += 1
+            with self.lock:
+                self.windows += 1
+            self.diagnostics.record_window(run_ms, result['latency_ms'])
         except Exception as exc:  # noqa: BLE001 - keep recognizing after a bad window
-            self.skipped['error'] += 1
+            if self._closing:
+                return
+            self._skip('error')
             self.get_logger().error(f'inference failed: {exc!r}', throttle_duration_sec=5.0)
 
     def destroy_node(self):
         """Stop the inference thread before the node's entities go away."""
+        self._closing = True
         if hasattr(self, 'worker'):
             self.worker.stop()
         return super().destroy_node()
 
     def _check_object_stream(self):
+        """Enter a silent-object episode (warned once) when objects stop while skeletons flow."""
         if self.core.meta.modality == 'skeleton':
             return
         last = self._last_objects_received
         timeout = self.get_parameter('object_timeout_sec').value
-        silent = last is None or time.monotonic() - last > timeout
+        silent = last is None or self.steady() - last > timeout
         if silent and not self._objects_silent and self.received['skeletons']:
             self._objects_silent = True
+            self.object_silent_episodes += 1
             self.get_logger().warning(
                 f'object stream silent for more than {timeout} s: recognizing from skeletons '
                 'only until objects come back')
+
+    # -- diagnostics -----------------------------------------------------------------------------
+    def node_state(self):
+        """Return a consistent copy of the counters for the health report."""
+        now = self.steady()
+        cfg = self.core.config
+
+        def age(last):
+            return None if last is None else now - last
+        with self.lock:
+            return NodeState(
+                received=dict(self.received), rejected=dict(self.rejected),
+                skipped=dict(self.skipped), windows=self.windows, resets=dict(self.resets),
+                skeleton_age=age(self._last_skeletons_received),
+                object_age=age(self._last_objects_received),
+                objects_used=self.core.meta.modality != 'skeleton',
+                objects_silent=self._objects_silent,
+                silent_episodes=self.object_silent_episodes,
+                object_timeout_sec=self.get_parameter('object_timeout_sec').value,
+                object_mode=self.core.object_mode, stride_sec=cfg.stride_sec,
+                window_sec=cfg.window_sec, min_frames=cfg.min_frames)
+
+    def publish_diagnostics(self):
+        """Publish the health report on /diagnostics; never raises."""
+        try:
+            self._check_object_stream()
+            statuses = self.diagnostics.report(self.steady(), self.node_state())
+            msg = DiagnosticArray()
+            msg.header.stamp = self.get_clock().now().to_msg()
+            hardware_id = self.get_fully_qualified_name()
+            msg.status = [
+                DiagnosticStatus(level=bytes([s.level]), name=s.name, message=s.message,
+                                 hardware_id=hardware_id,
+                                 values=[KeyValue(key=k, value=v) for k, v in s.values])
+                for s in statuses]
+            self.pub_diagnostics.publish(msg)
+        except Exception as exc:  # noqa: BLE001 - a timer must never raise
+            self.get_logger().error(f'diagnostics failed: {exc!r}', throttle_duration_sec=5.0)
 
     # -- parameters ------------------------------------------------------------------------------
     def on_set_parameters(self, params):
@@ -274,6 +427,9 @@ class RecognizerNode(Node):
 
     def after_set_parameters(self, params):
         """Apply accepted changes to the core (and the timer for a new stride)."""
+        for param in params:
+            if param.name == 'max_stamp_ahead_sec':
+                self._max_stamp_ahead = float(param.value)
         changes = {p.name: p.value for p in params if p.name in CORE_PARAMS}
         if not changes:
             return
@@ -282,8 +438,21 @@ class RecognizerNode(Node):
         if 'stride_sec' in changes:
             self.timer.cancel()
             self.destroy_timer(self.timer)
-            self.timer = self.create_timer(changes['stride_sec'], self.on_timer)
+            self.timer = self.create_timer(self.tick_period(changes['stride_sec']),
+                                           self.on_timer)
         self.get_logger().info(f'parameters changed: {changes}')
+
+    def tick_period(self, stride):
+        """[bags] Return the stride timer's period: finer under sim time (see on_timer)."""
+        return stride / SIM_SUBTICKS if self.get_parameter('use_sim_time').value else stride
+
+
+def _with_param_hint(text):
+    """Name the parameter behind a checkpoint expectation the model contradicts."""
+    for key, name in EXPECT_PARAMS.items():
+        if f': {key} is ' in text and text.endswith(' is required'):
+            return f'{text} by parameter {name}'
+    return text
 
 
 def main(args=None):
@@ -295,6 +464,14 @@ def main(args=None):
         print(f'recognizer: cannot start: {exc}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        rclpy.try_shutdown()  # Ctrl-C / SIGTERM while loading: stop quietly
+        return 0
+    except Exception:
+        if rclpy.ok():
+            raise  # a bug: keep the traceback
+        # SIGINT/SIGTERM during start-up shut the context down under the constructor.
+        return 0
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:

@@ -1,0 +1,269 @@
+"""
+The recognizer's health report, ready to become a diagnostic_msgs/DiagnosticArray.
+
+An operator watching ``/diagnostics`` (rqt_runtime_monitor, the diagnostic
+aggregator) must see at a glance whether the recognizer gets usable input,
+keeps up with its stride and still sees objects, without reading logs.  This
+module turns the node's counters and timings into four statuses, named
+``<node>: inputs``, ``<node>: windows``, ``<node>: inference`` and
+``<node>: objects``.  It imports nothing from ROS, so the levels and
+thresholds are unit-tested without a node; the node only copies the result
+into messages.
+
+Rates and ratios are computed over the period since the previous report
+(about one second), so a level reflects what is happening now, while the
+totals since start are reported alongside.  Levels (see :class:`Thresholds`):
+
+* ``inputs``: ERROR when at least ``reject_error_ratio`` of a topic's
+  messages in the period were rejected (a producer with a broken schema);
+  WARN when at least ``reject_warn_ratio`` were, or when no skeleton message
+  was accepted for ``input_timeout_sec`` (nothing to recognize).
+* ``windows``: ERROR when a window failed in the period; WARN when at least
+  ``busy_warn_ratio`` of the stride ticks were skipped because inference was
+  still busy, or when skeletons arrived but no window had ``min_frames``.
+* ``inference``: WARN when the p95 time per window exceeds the stride (the
+  node cannot keep up and skips ticks).
+* ``objects``: WARN while the object stream is silent (recognition runs on
+  skeletons only); OK when objects flow or the model does not use them.
+"""
+
+from dataclasses import dataclass, field
+import math
+import threading
+
+import numpy as np
+
+#: diagnostic_msgs/DiagnosticStatus levels.
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+LEVEL_NAMES = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR', STALE: 'STALE'}
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Where the levels switch; the defaults are the documented ones (README, Diagnostics)."""
+
+    #: Share of a topic's messages rejected in the period that gives WARN.
+    reject_warn_ratio: float = 0.01
+    #: Share of a topic's messages rejected in the period that gives ERROR.
+    reject_error_ratio: float = 0.5
+    #: No accepted skeleton message for this long gives WARN on ``inputs``.
+    input_timeout_sec: float = 2.0
+    #: Share of stride ticks skipped as ``busy`` in the period that gives WARN.
+    busy_warn_ratio: float = 0.5
+
+
+class RingBuffer:
+    """
+    The last ``size`` samples of a timing, for percentiles in bounded memory.
+
+    Written by the inference thread and read by the diagnostics timer, hence
+    the lock; both sides hold it for microseconds.
+    """
+
+    def __init__(self, size=200):
+        if size < 1:
+            raise ValueError(f'size must be >= 1, got {size!r}')
+        self._values = np.zeros(int(size), np.float64)
+        self._count = 0
+        self._lock = threading.Lock()
+
+    @property
+    def size(self):
+        """Return the capacity (samples kept)."""
+        return self._values.size
+
+    def __len__(self):
+        return min(self._count, self._values.size)
+
+    def add(self, value):
+        """Record one sample, overwriting the oldest once full."""
+        with self._lock:
+            self._values[self._count % self._values.size] = value
+            self._count += 1
+
+    def percentiles(self, qs=(50.0, 95.0)):
+        """Return the ``qs`` percentiles of the samples held, or None when there are none."""
+        with self._lock:
+            n = min(self._count, self._values.size)
+            if n == 0:
+                return None
+            held = self._values[:n].copy()
+        return [float(v) for v in np.percentile(held, qs)]
+
+
+@dataclass
+class NodeState:
+    """A copy of the node's counters at one instant (taken under the node's lock)."""
+
+    received: dict  # topic -> accepted messages
+    rejected: dict  # (topic, reason) -> rejected messages
+    skipped: dict  # reason -> stride ticks without a window
+    windows: int  # windows classified and published
+    resets: dict = field(default_factory=dict)  # 'topic/reason' -> buffer resets
+    skeleton_age: float = None  # seconds since the last accepted skeleton message
+    object_age: float = None  # seconds since the last accepted object message
+    objects_used: bool = True  # the model has object channels
+    objects_silent: bool = False  # the node is in a silent-object episode
+    silent_episodes: int = 0
+    object_timeout_sec: float = 1.0
+    object_mode: str = ''
+    stride_sec: float = 0.5
+    window_sec: float = 2.0
+    min_frames: int = 8
+
+
+@dataclass
+class Status:
+    """One DiagnosticStatus: level, component name, one-line message, key/value strings."""
+
+    level: int
+    name: str
+    message: str
+    values: list  # [(key, value str)]
+
+
+def _fmt(value):
+    if value is None:
+        return 'never'
+    if isinstance(value, float):
+        return f'{value:.3f}' if math.isfinite(value) else str(value)
+    return str(value)
+
+
+def _delta(now, before, key):
+    return now.get(key, 0) - before.get(key, 0)
+
+
+class Diagnostics:
+    """
+    Turns successive :class:`NodeState` copies into statuses.
+
+    It keeps the previous copy so each report speaks about the last period;
+    ``inference`` and ``latency`` are ring buffers the node fills per window
+    (milliseconds: encode + classify, and newest frame arrival to publish).
+    """
+
+    def __init__(self, prefix, now, thresholds=None, samples=200):
+        self.prefix = prefix
+        self.thresholds = thresholds or Thresholds()
+        self.inference = RingBuffer(samples)
+        self.latency = RingBuffer(samples)
+        self._before = None
+        self._before_time = float(now)
+
+    def record_window(self, inference_ms, latency_ms):
+        """Record the timings of one classified window (any thread)."""
+        self.inference.add(inference_ms)
+        self.latency.add(latency_ms)
+
+    def report(self, now, state):
+        """Return the four statuses for the period since the previous report."""
+        before = self._before or NodeState(received={}, rejected={}, skipped={}, windows=0)
+        dt = max(float(now) - self._before_time, 1e-9)
+        statuses = [self._inputs(state, before, dt), self._windows(state, before, dt),
+                    self._inference(state), self._objects(state, before, dt)]
+        self._before, self._before_time = state, float(now)
+        return statuses
+
+    def _name(self, component):
+        return f'{self.prefix}: {component}'
+
+    # -- components ------------------------------------------------------------------------------
+    def _inputs(self, state, before, dt):
+        t = self.thresholds
+        level, problems, values = OK, [], []
+        for topic in ('skeletons', 'objects'):
+            got = _delta(state.received, before.received, topic)
+            bad = sum(n - before.rejected.get(key, 0) for key, n in state.rejected.items()
+                      if key[0] == topic)
+            total_bad = sum(n for key, n in state.rejected.items() if key[0] == topic)
+            values += [(f'{topic}_received', _fmt(state.received.get(topic, 0))),
+                       (f'{topic}_hz', _fmt(got / dt)),
+                       (f'{topic}_rejected', _fmt(total_bad)),
+                       (f'{topic}_rejected_hz', _fmt(bad / dt))]
+            ratio = bad / (got + bad) if got + bad else 0.0
+            if ratio >= t.reject_error_ratio:
+                level = max(level, ERROR)
+                problems.append(f'{100 * ratio:.0f}% of {topic} messages rejected')
+            elif ratio >= t.reject_warn_ratio:
+                level = max(level, WARN)
+                problems.append(f'{100 * ratio:.0f}% of {topic} messages rejected')
+        values.append(('skeleton_age_s', _fmt(state.skeleton_age)))
+        for (topic, reason), n in sorted(state.rejected.items()):
+            values.append((f'rejected/{topic}/{reason}', _fmt(n)))
+        if state.skeleton_age is None or state.skeleton_age > t.input_timeout_sec:
+            level = max(level, WARN)
+            problems.append('no skeleton messages' if state.skeleton_age is None else
+                            f'no skeleton message for {state.skeleton_age:.1f} s')
+        message = '; '.join(problems) if problems else 'receiving'
+        return Status(level, self._name('inputs'), message, values)
+
+    def _windows(self, state, before, dt):
+        t = self.thresholds
+        ran = state.windows - before.windows
+        skipped = {reason: _delta(state.skipped, before.skipped, reason)
+                   for reason in state.skipped}
+        ticks = ran + sum(skipped.values())
+        values = [('windows_run', _fmt(state.windows)), ('windows_hz', _fmt(ran / dt)),
+                  ('stride_sec', _fmt(state.stride_sec)), ('window_sec', _fmt(state.window_sec)),
+                  ('min_frames', _fmt(state.min_frames))]
+        values += [(f'skipped/{reason}', _fmt(n)) for reason, n in sorted(state.skipped.items())]
+        values += [(f'resets/{key}', _fmt(n)) for key, n in sorted(state.resets.items())]
+        level, problems = OK, []
+        if skipped.get('error', 0):
+            level = ERROR
+            problems.append(f'{skipped["error"]} window(s) failed (see log)')
+        busy = skipped.get('busy', 0)
+        if ticks and busy / ticks >= t.busy_warn_ratio:
+            level = max(level, WARN)
+            problems.append(f'inference slower than the stride: {busy} of {ticks} ticks skipped')
+        fresh = _delta(state.received, before.received, 'skeletons')
+        if fresh and not ran and skipped.get('too_few_frames', 0):
+            level = max(level, WARN)
+            problems.append(f'skeletons arrive but windows have fewer than '
+                            f'{state.min_frames} frames')
+        if problems:
+            message = '; '.join(problems)
+        elif ran:
+            message = f'{ran / dt:.1f} windows/s'
+        else:
+            message = 'idle (no fresh skeletons)'
+        return Status(level, self._name('windows'), message, values)
+
+    def _inference(self, state):
+        times = self.inference.percentiles()
+        lat = self.latency.percentiles()
+        values = [('samples', _fmt(len(self.inference))),
+                  ('inference_ms_p50', _fmt(times and times[0])),
+                  ('inference_ms_p95', _fmt(times and times[1])),
+                  ('latency_ms_p50', _fmt(lat and lat[0])),
+                  ('latency_ms_p95', _fmt(lat and lat[1]))]
+        if times is None:
+            return Status(OK, self._name('inference'), 'no window classified yet', values)
+        budget = 1e3 * state.stride_sec
+        if times[1] > budget:
+            return Status(WARN, self._name('inference'),
+                          f'p95 {times[1]:.0f} ms per window exceeds the stride '
+                          f'({budget:.0f} ms): ticks are skipped', values)
+        return Status(OK, self._name('inference'),
+                      f'p50 {times[0]:.0f} ms, p95 {times[1]:.0f} ms per window', values)
+
+    def _objects(self, state, before, dt):
+        got = _delta(state.received, before.received, 'objects')
+        values = [('objects_hz', _fmt(got / dt)), ('object_age_s', _fmt(state.object_age)),
+                  ('silent_episodes', _fmt(state.silent_episodes)),
+                  ('object_timeout_sec', _fmt(state.object_timeout_sec)),
+                  ('object_mode', state.object_mode)]
+        if not state.objects_used:
+            return Status(OK, self._name('objects'), 'model uses skeletons only',
+                          [('status', 'unused')] + values)
+        silent = (state.objects_silent or state.object_age is None
+                  or state.object_age > state.object_timeout_sec)
+        if silent:
+            since = ('no object message yet' if state.object_age is None
+                     else f'no object message for {state.object_age:.1f} s')
+            return Status(WARN, self._name('objects'),
+                          f'object stream silent ({since}): recognizing from skeletons only',
+                          [('status', 'silent')] + values)
+        return Status(OK, self._name('objects'), f'receiving {got / dt:.1f} Hz',
+                      [('status', 'ok')] + values)
