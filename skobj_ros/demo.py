@@ -126,9 +126,10 @@ def main(argv=None):
 
     ns = '/skobj_demo'
     rec_log = tempfile.TemporaryFile(mode='w+')
-    rec = _start(['recognizer', '--ros-args', '-r', f'__ns:={ns}',
-                  '-p', f'model_path:={args.model}', '-p', f'stride_sec:={args.stride}',
-                  '-p', f'window_sec:={args.window}'], stderr=rec_log)
+    model = ['-p', f'model_path:={args.model}'] if args.model else []
+    rec = _start(['recognizer', '--ros-args', '-r', f'__ns:={ns}', *model,
+                  '-p', f'stride_sec:={args.stride}', '-p', f'window_sec:={args.window}'],
+                 stderr=rec_log)
     src = None
     rclpy.init()
     node = rclpy.create_node('demo_monitor', namespace=ns)

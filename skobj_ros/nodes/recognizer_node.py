@@ -22,6 +22,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -457,7 +458,12 @@ def _with_param_hint(text):
 
 def main(args=None):
     """Run the node until Ctrl-C / SIGTERM; exit 2 with one line if it cannot start."""
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except RCLError as exc:  # malformed --ros-args: rcl's own message, without a traceback
+        print(f'recognizer: cannot start: bad --ros-args: {str(exc).split(", at ")[0]}',
+              file=sys.stderr)
+        return 2
     try:
         node = RecognizerNode()
     except StartupError as exc:
