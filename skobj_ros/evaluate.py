@@ -1,0 +1,352 @@
+"""
+Evaluate a PC3D checkpoint on a PYSKL-layout annotation file, as the paper scores it.
+
+The paper reports two numbers for pre-trimmed clips: top-1, where every clip
+counts the same, and mAcc, the mean over action classes of each class's
+accuracy, which keeps a rare class from vanishing behind frequent ones.  A
+class with no clip in the evaluated split has no accuracy; it is left out of
+the mean (and listed as absent) rather than counted as 0 or 1, so a split
+that lacks a class is not penalized or flattered for it.
+
+The clips are encoded by the same test pipeline the online node builds from
+the checkpoint (:func:`skobj_ros.encoding.build_pipeline`, ``train=False``),
+so the figures describe what the node would output on the same windows.
+
+The metric functions are pure numpy; the data and model helpers here are
+shared with :mod:`skobj_ros.train`.
+"""
+
+import argparse
+import contextlib
+import hashlib
+import json
+import math
+from pathlib import Path
+import pickle
+import sys
+
+import numpy as np
+
+#: Per-frame object fields of the annotation layout (see skobj_ros.synth).
+OBJECT_FIELDS = ('object_xy', 'object_score', 'object_class')
+PRECISIONS = ('bf16', 'fp32')
+
+
+class DataError(ValueError):
+    """An annotation file cannot be used as asked; ``str(e)`` is one line for users."""
+
+
+# --------------------------------------------------------------------------- metrics
+
+def confusion_matrix(labels, preds, num_classes):
+    """
+    Count clips per (true class, predicted class), ``int64 [C, C]``.
+
+    Rows are the true class, so row sums are the clips per class; a label or
+    prediction outside ``[0, num_classes)`` is a caller bug and raises.
+    """
+    labels = np.asarray(labels, np.int64).ravel()
+    preds = np.asarray(preds, np.int64).ravel()
+    if labels.shape != preds.shape:
+        raise ValueError(f'{labels.size} labels but {preds.size} predictions')
+    for name, values in (('label', labels), ('prediction', preds)):
+        if values.size and (values.min() < 0 or values.max() >= num_classes):
+            raise ValueError(f'{name} outside [0, {num_classes})')
+    cm = np.zeros((num_classes, num_classes), np.int64)
+    np.add.at(cm, (labels, preds), 1)
+    return cm
+
+
+def per_class_accuracy(cm):
+    """Return each class's accuracy from a confusion matrix; NaN for classes without clips."""
+    cm = np.asarray(cm)
+    support = cm.sum(axis=1)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        return np.where(support > 0, np.diag(cm) / np.maximum(support, 1), np.nan)
+
+
+def mean_class_accuracy(labels, preds, num_classes):
+    """
+    Return mAcc: the mean of per-class accuracies over the classes present in ``labels``.
+
+    Absent classes are excluded (not counted as 0); NaN when there are no clips.
+    """
+    acc = per_class_accuracy(confusion_matrix(labels, preds, num_classes))
+    present = ~np.isnan(acc)
+    return float(acc[present].mean()) if present.any() else float('nan')
+
+
+def top1_accuracy(labels, preds):
+    """Return the fraction of clips whose top prediction is right (every clip weighs the same)."""
+    labels = np.asarray(labels).ravel()
+    preds = np.asarray(preds).ravel()
+    if labels.shape != preds.shape:
+        raise ValueError(f'{labels.size} labels but {preds.size} predictions')
+    return float((labels == preds).mean()) if labels.size else float('nan')
+
+
+def _finite_or_none(value):
+    return None if value is None or not math.isfinite(value) else float(value)
+
+
+def summarize(labels, preds, class_names):
+    """
+    Return the JSON-ready evaluation summary of one split.
+
+    Keys: ``mAcc``, ``top1`` (fractions in [0, 1], None without clips),
+    ``num_clips``, ``num_classes``, ``classes_present``, ``absent_classes``
+    (names excluded from mAcc), ``per_class`` (``name``, ``clips``,
+    ``correct``, ``accuracy`` -- None when absent) and ``confusion`` (rows =
+    true class).
+    """
+    class_names = list(class_names)
+    cm = confusion_matrix(labels, preds, len(class_names))
+    acc = per_class_accuracy(cm)
+    present = ~np.isnan(acc)
+    return {
+        'mAcc': _finite_or_none(mean_class_accuracy(labels, preds, len(class_names))),
+        'top1': _finite_or_none(top1_accuracy(labels, preds)),
+        'num_clips': int(cm.sum()),
+        'num_classes': len(class_names),
+        'classes_present': int(present.sum()),
+        'absent_classes': [n for n, p in zip(class_names, present) if not p],
+        'per_class': [{'name': n, 'clips': int(cm[i].sum()), 'correct': int(cm[i, i]),
+                       'accuracy': _finite_or_none(acc[i])}
+                      for i, n in enumerate(class_names)],
+        'confusion': cm.tolist(),
+    }
+
+
+def format_summary(summary, title=''):
+    """Return the human-readable per-class table and the two headline figures."""
+    width = max([len(c['name']) for c in summary['per_class']] + [5])
+    lines = [title] if title else []
+    lines.append(f'{"class":<{width}}  clips  correct  accuracy')
+    for c in summary['per_class']:
+        acc = '  absent' if c['accuracy'] is None else f'{100 * c["accuracy"]:7.1f}%'
+        lines.append(f'{c["name"]:<{width}}  {c["clips"]:5d}  {c["correct"]:7d}  {acc}')
+
+    def pct(v):
+        return 'n/a' if v is None else f'{100 * v:.1f}%'
+    lines.append(f'mAcc {pct(summary["mAcc"])} (mean over the {summary["classes_present"]} '
+                 f'classes present)  top1 {pct(summary["top1"])} over '
+                 f'{summary["num_clips"]} clips')
+    if summary['absent_classes']:
+        lines.append(f'absent from this split, excluded from mAcc: '
+                     f'{", ".join(summary["absent_classes"])}')
+    return '\n'.join(lines)
+
+
+def save_confusion_png(path, summary, title='confusion matrix'):
+    """Draw the row-normalized confusion matrix (counts in the cells) to a PNG."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    cm = np.asarray(summary['confusion'], np.float64)
+    names = [c['name'] for c in summary['per_class']]
+    norm = cm / np.maximum(cm.sum(axis=1, keepdims=True), 1)
+    size = 3 + 0.45 * len(names)
+    fig, ax = plt.subplots(figsize=(size + 1.5, size))
+    image = ax.imshow(norm, cmap='Blues', vmin=0, vmax=1)
+    ax.set_xticks(range(len(names)), names, rotation=60, ha='right', fontsize=8)
+    ax.set_yticks(range(len(names)), names, fontsize=8)
+    ax.set_xlabel('predicted')
+    ax.set_ylabel('true')
+    for i, j in zip(*np.nonzero(cm)):
+        ax.text(j, i, str(int(cm[i, j])), ha='center', va='center', fontsize=6,
+                color='white' if norm[i, j] > 0.5 else 'black')
+    fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04, label='fraction of true class')
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------------- data
+
+def file_sha256(path):
+    """Return the hex sha256 of a file, read in chunks (provenance of data sets)."""
+    digest = hashlib.sha256()
+    with open(path, 'rb') as f:
+        for block in iter(lambda: f.read(1 << 20), b''):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def load_dataset(path):
+    """
+    Read a PYSKL annotation pickle (``split`` + ``annotations``), synthetic or converted.
+
+    Pickles can run code when loaded: read only files you made or trust.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f'data file not found: {path}')
+    with open(path, 'rb') as f:
+        data = pickle.load(f)
+    if not isinstance(data, dict) or 'annotations' not in data or 'split' not in data:
+        raise DataError(f'{path} is not a PYSKL annotation file (needs "split" and '
+                        '"annotations")')
+    return data
+
+
+def class_names_of(data):
+    """Return the action names of a data set: its ``classes``, else ``class_<i>`` by label."""
+    if data.get('classes'):
+        return tuple(str(c) for c in data['classes'])
+    top = max(int(a['label']) for a in data['annotations'])
+    return tuple(f'class_{i}' for i in range(top + 1))
+
+
+def split_clips(data, split):
+    """Return the annotations named by ``data['split'][split]``, in that order."""
+    if split not in data['split']:
+        raise DataError(f'split {split!r} not in the data (has {sorted(data["split"])})')
+    by_dir = {a['frame_dir']: a for a in data['annotations']}
+    missing = [d for d in data['split'][split] if d not in by_dir]
+    if missing:
+        raise DataError(f'split {split!r} names {len(missing)} clips without annotation, '
+                        f'e.g. {missing[0]!r}')
+    return [by_dir[d] for d in data['split'][split]]
+
+
+def check_modality(clips, modality):
+    """Refuse a modality the clips cannot feed (objects asked for, none annotated)."""
+    if modality == 'skeleton' or not clips:
+        return
+    lacking = sum(1 for c in clips if not all(k in c for k in OBJECT_FIELDS))
+    if lacking:
+        raise DataError(
+            f'modality {modality!r} needs the per-frame object fields {OBJECT_FIELDS}, but '
+            f'{lacking} of {len(clips)} clips lack them; use --modality skeleton or add '
+            'object detections to the annotations')
+
+
+# --------------------------------------------------------------------------- model
+
+def resolve_device(name='auto'):
+    """Return a torch device: CUDA when asked for or available under 'auto', else CPU."""
+    import torch
+    if name == 'auto':
+        name = 'cuda' if torch.cuda.is_available() else 'cpu'
+    return torch.device(name)
+
+
+def autocast(device, precision):
+    """Return the autocast context of ``precision`` ('bf16' or 'fp32') on ``device``."""
+    import torch
+    if precision not in PRECISIONS:
+        raise ValueError(f'precision must be one of {PRECISIONS}, got {precision!r}')
+    if precision == 'fp32':
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
+
+
+def to_input(batch, device):
+    """Move a ``[N, C, T, H, W]`` numpy batch to ``device`` in channels_last_3d."""
+    import torch
+    x = torch.from_numpy(np.ascontiguousarray(batch)).to(device)
+    return x.contiguous(memory_format=torch.channels_last_3d)
+
+
+def predict(model, clips, pipeline, device, precision='bf16', batch_size=16):
+    """Return class probabilities ``float32 [N, classes]`` of ``clips`` through ``pipeline``."""
+    import torch
+    model.eval()
+    out = []
+    with torch.no_grad():
+        for start in range(0, len(clips), batch_size):
+            batch = np.stack([pipeline(dict(c))['imgs'] for c in clips[start:start + batch_size]])
+            with autocast(device, precision):
+                logits = model(to_input(batch, device))
+            out.append(torch.softmax(logits.float(), dim=1).cpu().numpy())
+    if not out:
+        return np.zeros((0, getattr(model, 'num_classes', 0)), np.float32)
+    return np.concatenate(out).astype(np.float32)
+
+
+def node_pipeline(meta, object_mode=None):
+    """Return the node's deterministic encoder for a checkpoint's metadata."""
+    from skobj_ros.encoding import build_pipeline
+    return build_pipeline(
+        clip_len=meta.clip_len, heatmap_size=tuple(meta.heatmap_size), modality=meta.modality,
+        object_mode=object_mode or meta.object_mode,
+        object_score_threshold=meta.object_score_threshold, sigma=meta.sigma, train=False,
+        num_joints=len(meta.joint_names), num_object_classes=len(meta.object_classes))
+
+
+def evaluate_model(model, meta, clips, device=None, precision='bf16', batch_size=16,
+                   object_mode=None):
+    """Return :func:`summarize` of a model on annotated clips (labels from ``clip['label']``)."""
+    device = device or resolve_device()
+    check_modality(clips, meta.modality)
+    probs = predict(model, clips, node_pipeline(meta, object_mode), device, precision,
+                    batch_size)
+    labels = np.array([int(c['label']) for c in clips], np.int64)
+    preds = probs.argmax(axis=1) if len(clips) else np.zeros(0, np.int64)
+    return summarize(labels, preds, meta.class_names)
+
+
+def main(argv=None):
+    """Run ``python -m skobj_ros evaluate``: score a checkpoint on one split."""
+    parser = argparse.ArgumentParser(
+        prog='python -m skobj_ros evaluate',
+        description='Score a PC3D checkpoint on a PYSKL annotation file: mAcc (mean of '
+                    'per-class accuracies over the classes present in the split; absent '
+                    'classes are excluded) and top-1 (every clip counts the same), a '
+                    'per-class table and optionally a confusion-matrix PNG.')
+    parser.add_argument('--model', help='checkpoint (.safetensors); default: the bundled model')
+    parser.add_argument('--data', required=True, help='annotation pickle (trusted files only)')
+    parser.add_argument('--split', default='test', help='split to score (default: test)')
+    parser.add_argument('--json', action='store_true', help='print one JSON object instead')
+    parser.add_argument('--confusion', metavar='PNG', help='write the confusion matrix here')
+    parser.add_argument('--object-mode', choices=('all', 'most_relevant'),
+                        help="override the checkpoint's object mode")
+    parser.add_argument('--precision', choices=PRECISIONS, default='bf16')
+    parser.add_argument('--batch-size', type=int, default=16)
+    parser.add_argument('--threads', type=int, default=2, help='torch CPU threads')
+    parser.add_argument('--device', default='auto', help="'auto', 'cpu' or 'cuda'")
+    args = parser.parse_args(argv)
+
+    import torch
+    from skobj_ros.checkpoint import CheckpointError, load_checkpoint
+    from skobj_ros.paths import default_model_path
+    torch.set_num_threads(max(1, args.threads))
+    model_path = args.model or default_model_path()
+    if model_path is None:
+        print('evaluate: no --model given and no bundled model found', file=sys.stderr)
+        return 2
+    try:
+        model, meta, cid = load_checkpoint(model_path)
+        data = load_dataset(args.data)
+        clips = split_clips(data, args.split)
+        if data.get('classes') and tuple(data['classes']) != tuple(meta.class_names):
+            raise DataError('the classes of the data set differ from the class names of the '
+                            'checkpoint')
+        device = resolve_device(args.device)
+        model.to(device).to(memory_format=torch.channels_last_3d)
+        summary = evaluate_model(model, meta, clips, device, args.precision, args.batch_size,
+                                 args.object_mode)
+    except (CheckpointError, DataError) as exc:
+        print(f'evaluate: {exc}', file=sys.stderr)
+        return 2
+    summary.update({'model': cid, 'model_path': str(model_path), 'data': str(args.data),
+                    'split': args.split, 'modality': meta.modality,
+                    'object_mode': args.object_mode or meta.object_mode})
+    if args.confusion:
+        save_confusion_png(args.confusion, summary,
+                           f'{cid} on {Path(args.data).name}:{args.split}')
+        summary['confusion_png'] = str(args.confusion)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(format_summary(summary, f'{cid} on {args.data} [{args.split}], '
+                                      f'{meta.modality} / {summary["object_mode"]}'))
+        if args.confusion:
+            print(f'confusion matrix: {args.confusion}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

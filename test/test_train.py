@@ -1,0 +1,154 @@
+"""A tiny training run: loss goes down, checkpoints load, resume continues the schedule exactly."""
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+from skobj_ros import synth
+from skobj_ros.checkpoint import load_checkpoint
+from skobj_ros.evaluate import DataError, file_sha256
+from skobj_ros.train import (config_from_args, PRESETS, read_state, temporal_crop, train,
+                             TrainConfig, TrainError)
+import torch
+
+#: Three classes of different motion and object, so a few steps can learn something.
+LABELS = ('pick up leg', 'flip table', 'spin leg')
+
+
+def tiny_config(**changes):
+    values = {'clip_len': 8, 'size': 24, 'base_channels': 4, 'epochs': 4, 'batch_size': 4,
+              'lr': 5e-3, 'precision': 'fp32', 'seed': 0}
+    values.update(changes)
+    return TrainConfig(**values)
+
+
+@pytest.fixture(scope='module')
+def tiny_data(tmp_path_factory):
+    torch.set_num_threads(1)
+    path = tmp_path_factory.mktemp('train') / 'tiny.pkl'
+    synth.save_annotations(path, synth.generate_dataset(16, 6, seed=7, labels=LABELS))
+    return path
+
+
+@pytest.fixture(scope='module')
+def tiny_run(tiny_data, tmp_path_factory):
+    out = tmp_path_factory.mktemp('run')
+    result = train(tiny_data, out, tiny_config(), argv=['--data', str(tiny_data)],
+                   progress=False, threads=1, device='cpu')
+    return out, result
+
+
+def test_tiny_run_lowers_the_loss(tiny_run):
+    _, result = tiny_run
+    losses = [row['loss'] for row in result['history']]
+    assert len(losses) == 4
+    assert losses[-1] < losses[0] - 0.05, losses
+
+
+def test_tiny_run_writes_loadable_checkpoints_with_provenance(tiny_run, tiny_data):
+    out, result = tiny_run
+    for name in ('best', 'last'):
+        model, meta, _ = load_checkpoint(out / f'{name}.safetensors')
+        assert meta.class_names == synth.ACTIONS
+        assert (meta.modality, meta.object_mode) == ('both', 'all')
+        assert (meta.clip_len, meta.heatmap_size, meta.base_channels) == (8, (24, 24), 4)
+        prov = meta.provenance
+        assert prov['seed'] == 0 and prov['epochs_planned'] == 4
+        assert prov['dataset']['sha256'] == file_sha256(tiny_data)
+        assert prov['dataset']['train_clips'] == 16
+        assert prov['command'] == f'python -m skobj_ros train --data {tiny_data}'
+        assert prov['torch'] == torch.__version__
+        assert prov['config']['lr'] == 5e-3 and prov['wall_time_s'] > 0
+        assert set(prov['metrics']) == {'epoch', 'mAcc', 'top1', 'loss'}
+        with torch.no_grad():
+            assert model(torch.zeros(1, 24, 8, 24, 24)).shape == (1, len(synth.ACTIONS))
+    _, last, _ = load_checkpoint(out / 'last.safetensors')
+    assert last.provenance['epochs'] == 4 and last.provenance['steps'] == 16
+    best = max(result['history'], key=lambda r: r['mAcc'])
+    _, best_meta, _ = load_checkpoint(out / 'best.safetensors')
+    assert best_meta.provenance['metrics']['mAcc'] == best['mAcc']
+
+
+def test_log_is_json_lines_one_per_epoch(tiny_run):
+    out, _ = tiny_run
+    rows = [json.loads(line) for line in (out / 'log.jsonl').read_text().splitlines()]
+    assert [r['epoch'] for r in rows] == [1, 2, 3, 4]
+    assert [r['step'] for r in rows] == [4, 8, 12, 16]
+    for r in rows:
+        assert {'loss', 'lr', 'mAcc', 'top1', 'time'} <= set(r)
+        assert 0 <= r['mAcc'] <= 1 and 0 <= r['top1'] <= 1
+
+
+def test_resume_continues_the_schedule_exactly(tiny_data, tiny_run, tmp_path):
+    straight_dir, straight = tiny_run
+    first = train(tiny_data, tmp_path, tiny_config(), stop_after=2, progress=False, threads=1,
+                  device='cpu')
+    assert first['epochs_done'] == 2
+    state, _ = read_state(tmp_path / 'last.safetensors')
+    assert state['step'] == 8 and state['scheduler']['last_epoch'] == 8
+    assert state['scheduler']['total_steps'] == 16
+    resumed = train(tiny_data, tmp_path, resume=tmp_path / 'last.safetensors',
+                    progress=False, threads=1, device='cpu')
+    assert [r['step'] for r in resumed['history']] == [4, 8, 12, 16]
+    assert resumed['history'][-1]['lr'] == straight['history'][-1]['lr']
+    assert [r['loss'] for r in resumed['history']] == \
+        pytest.approx([r['loss'] for r in straight['history']], rel=1e-5)
+    a, _, _ = load_checkpoint(straight_dir / 'last.safetensors')
+    b, meta, _ = load_checkpoint(tmp_path / 'last.safetensors')
+    for (name, x), y in zip(a.state_dict().items(), b.state_dict().values()):
+        torch.testing.assert_close(x, y, rtol=1e-4, atol=1e-6, msg=name)
+    assert len((tmp_path / 'log.jsonl').read_text().splitlines()) == 4
+    assert meta.provenance['resumed']
+
+
+def test_resume_refuses_another_data_set(tiny_run, tmp_path):
+    out, _ = tiny_run
+    other = tmp_path / 'other.pkl'
+    synth.save_annotations(other, synth.generate_dataset(16, 6, seed=8, labels=LABELS))
+    with pytest.raises(TrainError, match='not the data set'):
+        train(other, out, resume=out / 'last.safetensors', progress=False, threads=1)
+
+
+def test_an_existing_run_is_not_overwritten_silently(tiny_run, tiny_data):
+    out, _ = tiny_run
+    with pytest.raises(TrainError, match='--resume'):
+        train(tiny_data, out, tiny_config(), progress=False, threads=1)
+
+
+def test_object_modalities_need_object_fields(tmp_path):
+    data = synth.generate_dataset(4, 2, seed=1)
+    for clip in data['annotations']:
+        for key in ('object_xy', 'object_score', 'object_class'):
+            del clip[key]
+    path = tmp_path / 'skeleton_only.pkl'
+    synth.save_annotations(path, data)
+    with pytest.raises(DataError, match='object fields'):
+        train(path, tmp_path / 'run', tiny_config(modality='both'), progress=False)
+
+
+def test_temporal_crop_slices_every_per_frame_array():
+    clip = synth.generate_clip(0, np.random.default_rng(0))
+    total = clip['total_frames']
+    rng = np.random.default_rng(3)
+    out = temporal_crop(clip, 10, rng)
+    start = int(np.random.default_rng(3).integers(0, total - 10 + 1))
+    assert out['total_frames'] == 10
+    assert out['keypoint'].shape[1] == out['keypoint_score'].shape[1] == 10
+    assert out['object_xy'].shape[0] == out['object_class'].shape[0] == 10
+    np.testing.assert_array_equal(out['keypoint'], clip['keypoint'][:, start:start + 10])
+    np.testing.assert_array_equal(out['object_score'], clip['object_score'][start:start + 10])
+    assert temporal_crop(clip, total + 5, rng) is clip
+
+
+def test_presets_and_explicit_flags():
+    args = argparse.Namespace(preset='full', epochs=3, size=None, lr=None, optimizer='sgd')
+    config = config_from_args(args)
+    assert (config.clip_len, config.size, config.base_channels) == (48, 56, 32)
+    assert config.epochs == 3 and config.optimizer == 'sgd' and config.lr == 0.05
+    args = argparse.Namespace(preset='cpu', size=40)
+    assert config_from_args(args).size == 40
+    assert config_from_args(argparse.Namespace(preset='cpu')).clip_len == \
+        PRESETS['cpu']['clip_len']
+    with pytest.raises(TrainError, match='modality'):
+        TrainConfig(modality='audio')
