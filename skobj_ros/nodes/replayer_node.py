@@ -25,6 +25,7 @@ import time
 
 from builtin_interfaces.msg import Time
 import rclpy
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -177,6 +178,17 @@ class ReplayerNode(Node):
         self.clock_publisher.publish(
             Clock(clock=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)))
 
+    def wait_delivered(self, timeout_sec=2.0):
+        """
+        Wait until reliable subscribers acknowledged everything published.
+
+        Destroying a publisher right after its last message can drop what a
+        reliable reader has not acknowledged yet: the end of a replay would
+        be lost to the recognizer.
+        """
+        deadline = Duration(seconds=timeout_sec)
+        return all(pub.wait_for_all_acked(deadline) for pub in self.publishers_by_topic.values())
+
     def matched(self):
         """Return whether every publisher has at least one subscriber."""
         pubs = list(self.publishers_by_topic.values())
@@ -257,6 +269,7 @@ def main(argv=None):
             passes = play(bag, node.publish, topics, rate=args.rate, loop=args.loop,
                           clock=node.publish_clock if args.clock else None,
                           clock_hz=args.clock_hz, stop=stop)
+            node.wait_delivered()
             print(f'replayed {bag.path} ({passes} pass{"es" if passes != 1 else ""})',
                   file=sys.stderr)
         except BagError as exc:
