@@ -8,30 +8,32 @@ names (:data:`BACKENDS`):
     The PC3D module as written, fp32, contiguous tensors. The numerical
     reference every other backend is tested against.
 ``fp32``
-    The same function at (nearly) the CPU's fp32 limit. BatchNorm is folded
-    into the convolutions (in float64), the weights are reordered once into
-    oneDNN's blocked layout for the window's fixed shape, and every block runs
-    as oneDNN convolutions with fused bias + ReLU, the residual add fused into
-    the last convolution of the branch, on channels-last-3d activations. The
-    result equals eager to ~1e-7 (only the summation order differs).
+    The same function near the CPU's fp32 limit. BatchNorm is folded into
+    the convolutions (in float64), the weights are reordered once into
+    oneDNN's blocked layout for the window's fixed shape, and every block
+    runs as oneDNN convolutions with fused bias + ReLU and the residual add
+    + ReLU fused into the branch's last convolution, on channels-last-3d
+    activations; the stem's max pool runs as separable integer maxima (see
+    :func:`_max_pool`). Equal to eager to ~1e-7 (summation order only).
 ``bf16``
     The same plan with bfloat16 weights and activations (fp32 accumulation
-    inside oneDNN, pooling and classifier in fp32), for CPUs that do bf16 in
-    hardware (AMX or AVX512-BF16): about 10x eager there. Elsewhere oneDNN
-    would only emulate it, slower than fp32, so it is refused.
+    inside oneDNN; mean pool and classifier in fp32), for CPUs that do bf16
+    in hardware (AMX or AVX512-BF16): about 10x eager there. Elsewhere
+    oneDNN would only emulate it, slower than fp32, so it is refused.
 ``auto``
-    ``bf16`` where the CPU has it, else ``fp32``; each falls back down the
-    chain (bf16 -> fp32 -> eager) if it cannot be built or fails its first
-    window, so a node always starts.
+    ``bf16`` where the CPU has it, else ``fp32``. A candidate that cannot
+    be built, or fails its first window, passes to the next (bf16 ->
+    fp32 -> the channels-last fallback -> eager), so a node always starts;
+    ``notes`` says what was passed over.
 
-Why not ``torch.compile``: with inductor, freezing and channels-last it
-reaches the same speed (its graph is the same oneDNN calls plus a generated
-pooling kernel; measured by ``python -m skobj_ros bench``), but it needs a C++
-compiler, 10-40 s per start (its FX graph cache is bypassed for frozen
-graphs holding oneDNN weights), and guards on thread-local modes. The plan
-here builds in well under a second with no compiler and no cache, and is
-called from any thread. ``engine='compile'`` keeps it available for the
-benchmark and for models this plan does not recognize.
+Why not ``torch.compile`` (``engine='compile'``, kept for the benchmark):
+with inductor, freezing and channels-last it runs at the same speed (its
+frozen graph is the same oneDNN calls), but it needs a C++ compiler and
+10-30 s per start even with its persistent cache (the FX graph cache is
+bypassed for frozen graphs holding oneDNN weights), and its guards depend
+on thread-local modes. The plan builds in well under a second with no
+compiler and no cache. ``channels_last`` (folded BN, eager PyTorch) is the
+fallback that needs only stock ops.
 
 A backend prepares itself for the window shape it is first called with
 (``input_shape`` prepares at construction); :meth:`Backend.warmup` runs
@@ -223,7 +225,8 @@ def _is_convbn(module, relu):
     return (isinstance(conv, nn.Conv3d) and isinstance(bn, nn.BatchNorm3d)
             and conv.groups == 1 and conv.padding_mode == 'zeros'
             and isinstance(conv.padding, tuple) and bn.track_running_stats
-            and (getattr(module, 'relu', None) is not None) == relu)
+            and (isinstance(getattr(module, 'relu', None), nn.ReLU) if relu
+                 else getattr(module, 'relu', None) is None))
 
 
 def plan_of(model):
@@ -271,10 +274,6 @@ def plan_of(model):
 
 def _triple(value):
     return tuple(value) if isinstance(value, (tuple, list)) else (value,) * 3
-
-
-def _round_up(value, multiple):
-    return -(-int(value) // multiple) * multiple
 
 
 def _out_size(size, spec, out_channels):
@@ -358,13 +357,7 @@ class OneDNNBackend(Backend):
         self.name = 'bf16' if dtype == torch.bfloat16 else 'fp32'
         self.tolerance = 2e-2 if dtype == torch.bfloat16 else 1e-4
         self.plan = plan_of(model)
-        # AMX multiplies bf16 in K-blocks of 32 input channels: the stem's 24 are padded
-        # with zero channels (zero weights: the same sums) instead of by oneDNN per call.
-        self.stem_channels = _round_up(self.plan['stem']['weight'].shape[1], 32) \
-            if dtype == torch.bfloat16 and os.environ.get('SKOBJ_PAD', '1') == '1' \
-            else self.plan['stem']['weight'].shape[1]
         self._packed = {}
-        self._inputs = {}
         super().__init__(model, input_shape)
 
     def _pack(self, spec, size):
@@ -375,14 +368,8 @@ class OneDNNBackend(Backend):
         return (packed, bias) + args, _out_size(size, spec, weight.shape[0])
 
     def _prepare(self, shape):
-        size = [1, self.stem_channels] + list(shape[1:])
-        spec = dict(self.plan['stem'])
-        extra = self.stem_channels - spec['weight'].shape[1]
-        spec['weight'] = F.pad(spec['weight'], (0, 0, 0, 0, 0, 0, 0, extra))
-        stem, size = self._pack(spec, size)
-        # Channels-last input buffer; its padding channels stay zero, calls fill the rest.
-        self._inputs[shape] = torch.zeros([1] + list(shape[1:]) + [self.stem_channels],
-                                          dtype=self.dtype)
+        size = [1] + list(shape)
+        stem, size = self._pack(self.plan['stem'], size)
         pool = self.plan['pool']
         size = _out_size(size, {'weight': torch.empty(1, 1, *pool['kernel_size']),
                                 'padding': list(pool['padding']),
@@ -401,13 +388,11 @@ class OneDNNBackend(Backend):
     def _logits(self, x):
         conv = torch.ops.mkldnn._convolution_pointwise
         conv_add_relu = torch.ops.mkldnn._convolution_pointwise_.binary
-        shape = tuple(x.shape[1:])
-        stem, blocks = self._packed[shape]
+        stem, blocks = self._packed[tuple(x.shape[1:])]
         pool = self.plan['pool']
         # dtype first (a plain vectorized pass), then the transposing copy on the smaller type.
-        buf = self._inputs[shape]
-        buf[..., :shape[0]].copy_(x.to(self.dtype).permute(0, 2, 3, 4, 1))
-        x = conv(buf.permute(0, 4, 1, 2, 3), *stem, 'relu', [], '')
+        x = x.to(self.dtype).contiguous(memory_format=_CL)
+        x = conv(x, *stem, 'relu', [], '')
         x = _max_pool(x, pool)
         for c1, c2, c3, ds in blocks:
             identity = x if ds is None else conv(x, *ds, 'none', [], '')

@@ -1,0 +1,338 @@
+"""
+``python -m skobj_ros bench``: how fast the recognizer runs here, against baselines of this run.
+
+Every speed-up is a ratio to a baseline measured in the same run (eager
+inference, the per-point heatmap loop), because the machine's cores are
+shared and absolute times move with the load; the load average before and
+after is part of the report. Sections: machine (matmul peak, network
+GFLOP), inference backends (and their start-up), torch.compile start-up
+cold and warm (in fresh processes), encoder, the online node over DDS,
+infer-bag throughput. One table on stdout; ``--json`` adds a last line with
+one JSON object. Progress goes to stderr. Never part of the test suite.
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+#: The issue's goals: (key, description).
+GOALS = (
+    ('fp32', 'fp32 >= 3x eager, |probs - eager| and |logits - eager| <= 1e-4'),
+    ('bf16', 'bf16 >= 10x eager, top-1 agreement with fp32 >= 99%'),
+    ('encoder', 'encoder >= 10x per-point reference, equal to 1e-6'),
+    ('online', '0 dropped/rejected, >= 4.5 Hz, p95 latency <= window compute + 50 ms'),
+)
+
+
+def _log(text):
+    print(text, file=sys.stderr, flush=True)
+
+
+def _model(path, tmp):
+    """
+    Return the checkpoint to benchmark: ``path``, else the paper's network with random weights.
+
+    The paper-size network (SlowOnly-R50, 24 channels, 48 x 56 x 56) is the
+    one the issue's figures describe; the bundled model, if any, gets its
+    own inference rows.
+    """
+    from skobj_ros.checkpoint import make_random_checkpoint
+    if path:
+        return str(path), 'given'
+    out = os.path.join(tmp, 'random_paper_size.safetensors')
+    make_random_checkpoint(out, seed=0)
+    return out, 'paper-size PC3D, random weights'
+
+
+def _ros_environment(tmp):
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.pop('ROS_LOCALHOST_ONLY', None)
+    os.environ['ROS_DOMAIN_ID'] = str(120 + os.getpid() % 100)
+    os.environ['ROS_LOG_DIR'] = os.path.join(tmp, 'ros_log')
+
+
+def _section(report, name, fn):
+    t0 = time.perf_counter()
+    _log(f'[bench] {name} ...')
+    try:
+        report.update(fn())
+    except Exception as exc:  # noqa: BLE001 - one broken section must not hide the others
+        report[f'{name}_error'] = f'{type(exc).__name__}: {exc}'.splitlines()[0]
+        _log(f'[bench] {name} failed: {report[f"{name}_error"]}')
+    report[f'{name}_section_s'] = round(time.perf_counter() - t0, 1)
+
+
+def _compile_probes(model_path, tmp, threads):
+    out = {}
+    cache = os.path.join(tmp, 'inductor_cache')
+    for phase in ('cold', 'warm'):
+        proc = subprocess.run(
+            [sys.executable, '-m', 'skobj_ros.bench.compile_probe', model_path, '--cache', cache,
+             '--threads', str(threads)], capture_output=True, text=True, timeout=600)
+        lines = [line for line in proc.stdout.splitlines() if line.startswith('{')]
+        if not lines:
+            raise RuntimeError(f'compile probe failed: {proc.stderr.strip()[-300:]}')
+        for key, value in json.loads(lines[-1]).items():
+            if key.endswith('_startup_s'):
+                out[key.replace('_startup_s', f'_startup_{phase}_s')] = value
+            elif phase == 'warm':
+                out[key] = value
+        _log(f'  compile {phase}: ' + ', '.join(
+            f'{k} {v:.1f}' for k, v in out.items() if phase in k and isinstance(v, float)))
+    return out
+
+
+def derive(r):
+    """Add ratios, GFLOP/s and the goal verdicts to the report ``r`` (in place); return it."""
+    def ratio(a, b):
+        return r[a] / r[b] if a in r and b in r and r[b] else None
+    r['fp32_speedup'] = ratio('eager_ms', 'fp32_ms')
+    r['bf16_speedup'] = ratio('eager_ms', 'bf16_ms')
+    r['encoder_speedup'] = ratio('encoder_reference_ms', 'encoder_ms')
+    r['bundled_fp32_speedup'] = ratio('bundled_eager_ms', 'bundled_fp32_ms')
+    r['bundled_bf16_speedup'] = ratio('bundled_eager_ms', 'bundled_bf16_ms')
+    for key in ('eager', 'fp32', 'bf16', 'channels_last_fp32', 'channels_last_bf16',
+                'compile_fp32', 'compile_bf16'):
+        if f'{key}_ms' in r and 'network_gflop' in r:
+            r[f'{key}_gflops'] = r['network_gflop'] / (r[f'{key}_ms'] / 1e3)
+            r[f'{key}_speedup'] = ratio('eager_ms', f'{key}_ms')
+    goals = {}
+    if r.get('fp32_speedup') is not None:
+        goals['fp32'] = (r['fp32_speedup'] >= 3.0 and r['fp32_max_abs_diff_probs'] <= 1e-4
+                         and r['fp32_max_abs_diff_logits'] <= 1e-4)
+    if r.get('bf16_speedup') is not None and 'bf16_top1_agreement' in r:
+        goals['bf16'] = r['bf16_speedup'] >= 10.0 and r['bf16_top1_agreement'] >= 0.99
+    if r.get('encoder_speedup') is not None:
+        goals['encoder'] = r['encoder_speedup'] >= 10.0 and r['encoder_max_abs_diff'] <= 1e-6
+    if 'inference_hz' in r:
+        goals['online'] = (r['dropped'] == 0 and r['rejected'] == 0 and r['inference_hz'] >= 4.5
+                           and r['latency_p95_ms'] <= r['online_window_ms'] + 50.0)
+    r['goals'] = goals
+    return r
+
+
+def _fmt(value, digits=1):
+    if value is None:
+        return '-'
+    if isinstance(value, float):
+        return f'{value:.{digits}f}'
+    return str(value)
+
+
+def table(r):
+    """Return the report as one plain-text table."""
+    rows = [('what', 'value', 'vs baseline', 'note')]
+
+    def add(what, key, unit='', digits=1, base=None, note=''):
+        if key not in r:
+            return
+        rel = f'{r[base]:.2f}x' if base and r.get(base) is not None else ''
+        rows.append((what, f'{_fmt(r[key], digits)} {unit}'.strip(), rel, note))
+    add('machine', 'cpu', note=f'{r.get("cores")} cores, torch {r.get("torch")}, '
+        f'{r.get("torch_threads")} threads, {r.get("capability")}, '
+        f'native bf16 {r.get("native_bf16")}')
+    add('load average (1 min) before / after', 'load_before', '', 2,
+        note=f'after: {_fmt(r.get("load_after"), 2)}')
+    add('model', 'model_source', note=r.get('window_shape', ''))
+    add('network', 'network_gflop', 'GFLOP / window', 2)
+    add('peak fp32 matmul', 'peak_fp32_gflops', 'GFLOP/s', 0,
+        note=f'floor {_fmt(r.get("fp32_floor_ms"))} ms / window')
+    add('peak bf16 matmul', 'peak_bf16_gflops', 'GFLOP/s', 0)
+    add('eager (reference)', 'eager_ms', 'ms', 1,
+        note=f'{_fmt(r.get("eager_gflops"), 0)} GFLOP/s')
+    add('fp32 (oneDNN plan)', 'fp32_ms', 'ms', 1, 'fp32_speedup',
+        f'{_fmt(r.get("fp32_gflops"), 0)} GFLOP/s; vs eager max |d logits| '
+        f'{r.get("fp32_max_abs_diff_logits", 0):.1e}, |d probs| '
+        f'{r.get("fp32_max_abs_diff_probs", 0):.1e}')
+    add('bf16 (oneDNN plan)', 'bf16_ms', 'ms', 1, 'bf16_speedup',
+        f'{_fmt(r.get("bf16_gflops"), 0)} GFLOP/s; top-1 = fp32 on '
+        f'{_fmt(100 * r["bf16_top1_agreement"] if "bf16_top1_agreement" in r else None)}% of '
+        f'{r.get("agreement_windows")} windows')
+    add('fp32 channels-last eager (fallback)', 'channels_last_fp32_ms', 'ms', 1,
+        'channels_last_fp32_speedup')
+    add('bf16 channels-last eager (fallback)', 'channels_last_bf16_ms', 'ms', 1,
+        'channels_last_bf16_speedup')
+    add('fp32 torch.compile (not used)', 'compile_fp32_ms', 'ms', 1, 'compile_fp32_speedup',
+        f'start-up cold {_fmt(r.get("compile_fp32_startup_cold_s"))} s, warm '
+        f'{_fmt(r.get("compile_fp32_startup_warm_s"))} s')
+    add('bf16 torch.compile (not used)', 'compile_bf16_ms', 'ms', 1, 'compile_bf16_speedup',
+        f'start-up cold {_fmt(r.get("compile_bf16_startup_cold_s"))} s, warm '
+        f'{_fmt(r.get("compile_bf16_startup_warm_s"))} s')
+    for key in ('eager', 'fp32', 'bf16', 'auto'):
+        add(f'start-up {key}', f'startup_{key}_s', 's', 2,
+            note=f'-> {r.get("auto_backend")}/{r.get("auto_engine")}' if key == 'auto' else '')
+    add('bundled model: eager', 'bundled_eager_ms', 'ms', 1,
+        note=f'{r.get("bundled_model")} ({r.get("bundled_window_shape")})')
+    add('bundled model: fp32', 'bundled_fp32_ms', 'ms', 1, 'bundled_fp32_speedup',
+        f'max |d probs| {r.get("bundled_fp32_max_abs_diff_probs", 0):.1e}')
+    add('bundled model: bf16', 'bundled_bf16_ms', 'ms', 1, 'bundled_bf16_speedup',
+        f'top-1 = fp32 on {_fmt(100 * r.get("bundled_bf16_top1_agreement", float("nan")))}% '
+        f'of {r.get("bundled_agreement_windows")} windows')
+    add('encoder, per-point reference', 'encoder_reference_ms', 'ms', 1,
+        note=f'{r.get("encoder_persons")} persons, {r.get("encoder_objects")} objects, '
+        f'{r.get("encoder_points")} points')
+    add('encoder (vectorized heatmaps)', 'encoder_ms', 'ms', 2, 'encoder_speedup',
+        f'max |diff| {r.get("encoder_max_abs_diff", 0):.1e}; whole pipeline '
+        f'{_fmt(r.get("encoder_pipeline_ms"), 2)} ms')
+    add('encoder, typical synth window', 'encoder_typical_ms', 'ms', 2,
+        'encoder_typical_speedup', f'reference {_fmt(r.get("encoder_typical_reference_ms"))} ms')
+    add('online: node start-up', 'node_startup_s', 's', 2, note=r.get('online_backend', ''))
+    add('online: dropped / rejected', 'dropped', '', 0,
+        note=f'rejected {r.get("rejected")}; sent {r.get("sent_skeletons")} + '
+        f'{r.get("sent_objects")} msgs; skipped {r.get("skipped")}')
+    add('online: inference rate', 'inference_hz', 'Hz', 2,
+        note=f'target {_fmt(r.get("target_hz"))} Hz, {r.get("windows")} windows')
+    add('online: latency p50 / p95', 'latency_p95_ms', 'ms (p95)', 1,
+        note=f'p50 {_fmt(r.get("latency_p50_ms"))} ms; window compute '
+        f'{_fmt(r.get("online_window_ms"))} ms (encode {_fmt(r.get("online_encode_ms"))})')
+    for key in ('auto', 'bf16', 'fp32', 'eager'):
+        add(f'infer-bag --backend {key}', f'bag_{key}_windows_per_s', 'windows/s', 1,
+            note=(f'labels = eager on {100 * r[f"bag_{key}_label_agreement"]:.1f}%'
+                  if f'bag_{key}_label_agreement' in r else ''))
+    for key, text in GOALS:
+        if key in r.get('goals', {}):
+            rows.append((f'GOAL {key}', 'met' if r['goals'][key] else 'MISSED', '', text))
+    for key, value in r.items():
+        if key.endswith('_error'):
+            rows.append((f'ERROR {key[:-6]}', '', '', value))
+    widths = [max(len(row[i]) for row in rows) for i in range(3)]
+    lines = []
+    for i, row in enumerate(rows):
+        lines.append('  '.join(c.ljust(w) for c, w in zip(row[:3], widths)) + '  ' + row[3])
+        if i == 0:
+            lines.append('-' * (sum(widths) + 10))
+    return '\n'.join(lines)
+
+
+def build_parser():
+    """Return the argparse parser of ``python -m skobj_ros bench``."""
+    parser = argparse.ArgumentParser(
+        prog='python -m skobj_ros bench',
+        description='Benchmark inference backends, the encoder, the online node and infer-bag '
+                    'against baselines measured in the same run.')
+    parser.add_argument('--json', action='store_true', help='end with one JSON line')
+    parser.add_argument('--quick', action='store_true',
+                        help='fewer windows, 15 s online, no torch.compile, bag with auto only')
+    parser.add_argument('--model', help='checkpoint (default: bundled model, else random)')
+    parser.add_argument('--threads', type=int, default=0, help='torch threads (0 = default)')
+    parser.add_argument('--windows', type=int, help='windows for bf16/fp32 agreement')
+    parser.add_argument('--online-seconds', type=float, help='online stream length')
+    parser.add_argument('--skip', default='',
+                        help='comma list of sections to skip: '
+                             'bundled,compile,encoder,online,bag')
+    return parser
+
+
+def main(argv=None):
+    """Run the benchmark; print the table (and the JSON line); return 0."""
+    args = build_parser().parse_args(argv)
+    skip = {s.strip() for s in args.skip.split(',') if s.strip()}
+    if args.quick:
+        skip.add('compile')
+    windows = args.windows or (40 if args.quick else 150)
+    online_seconds = args.online_seconds or (15.0 if args.quick else 60.0)
+    t_start = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix='skobj_bench_') as tmp:
+        _ros_environment(tmp)
+        import torch
+        from skobj_ros.bench import machine
+        from skobj_ros.checkpoint import load_checkpoint
+        from skobj_ros.inference import set_threads
+        set_threads(args.threads)
+        report = {'load_before': machine.load_average(), 'quick': bool(args.quick)}
+        report.update(machine.describe())
+        model_path, source = _model(args.model, tmp)
+        model, meta, checkpoint_id = load_checkpoint(model_path)
+        shape = (meta.in_channels, meta.clip_len, *meta.heatmap_size)
+        report.update(model_source=source, model_id=checkpoint_id,
+                      window_shape='x'.join(str(s) for s in shape))
+
+        def machine_section():
+            peak = machine.peak_gflops(torch.float32)
+            out = {'peak_fp32_gflops': peak, 'network_gflop': machine.network_gflop(model, shape)}
+            out['fp32_floor_ms'] = 1e3 * out['network_gflop'] / peak
+            if report['native_bf16']:
+                out['peak_bf16_gflops'] = machine.peak_gflops(torch.bfloat16)
+            return out
+        _section(report, 'machine', machine_section)
+
+        def inference_section():
+            from skobj_ros.bench.models import bench_backends, encoded_windows
+            wins, where = encoded_windows(meta, windows)
+            _log(f'  {len(wins)} windows from {where}')
+            out = bench_backends(model, meta, wins, eager_runs=3 if args.quick else 5,
+                                 engine_runs=3 if args.quick else 5, log=_log)
+            out['windows_source'] = where
+            return out
+        _section(report, 'inference', inference_section)
+        bundled = None if args.model else _bundled()
+        if bundled and 'bundled' not in skip:
+            _section(report, 'bundled', lambda: _bundled_section(bundled, windows, args.quick))
+        if 'compile' not in skip:
+            _section(report, 'compile', lambda: _compile_probes(model_path, tmp, args.threads))
+        if 'encoder' not in skip:
+            _section(report, 'encoder', lambda: _encoder(meta))
+        if 'online' not in skip:
+            from skobj_ros.bench.online import run_online
+            _section(report, 'online', lambda: run_online(
+                model_path, seconds=online_seconds, num_threads=args.threads, log=_log))
+        if 'bag' not in skip:
+            from skobj_ros.bench.bag import bench_bag
+            kinds = ['auto'] if args.quick else ['auto', 'fp32', 'eager']
+            _section(report, 'bag', lambda: bench_bag(
+                model_path, kinds, seconds=10.0 if args.quick else 20.0,
+                num_threads=args.threads, log=_log))
+        report['load_after'] = machine.load_average()
+        report['total_s'] = round(time.perf_counter() - t_start, 1)
+        derive(report)
+    print(table(report))
+    print(f'(total {report["total_s"]} s; command: python -m skobj_ros bench '
+          f'{" ".join(argv if argv is not None else sys.argv[1:])})')
+    if args.json:
+        print(json.dumps(report, sort_keys=True, default=str))
+    return 0
+
+
+def _encoder(meta):
+    from skobj_ros.bench.encoder import bench_encoder
+    from skobj_ros.bench.scene import Scene
+    heavy = bench_encoder(meta, Scene(seed=0).clip())
+    out = {f'encoder_{k}': v for k, v in heavy.items() if k not in ('encoder_ms', 'speedup')}
+    out['encoder_ms'] = heavy['encoder_ms']
+    try:
+        from skobj_ros import synth
+        clip = synth.generate_dataset(0, 1, seed=1)['annotations'][0]
+        typical = bench_encoder(meta, clip)
+        out['encoder_typical_ms'] = typical['encoder_ms']
+        out['encoder_typical_reference_ms'] = typical['reference_ms']
+        out['encoder_typical_speedup'] = typical['speedup']
+    except ImportError:
+        pass
+    return out
+
+
+def _bundled():
+    from skobj_ros.paths import default_model_path
+    path = default_model_path()
+    return str(path) if path else None
+
+
+def _bundled_section(path, windows, quick):
+    """Time and compare the backends on the bundled (trained) model: what the node runs."""
+    from skobj_ros.bench.models import bench_backends, encoded_windows
+    from skobj_ros.checkpoint import load_checkpoint
+    model, meta, checkpoint_id = load_checkpoint(path)
+    wins, _ = encoded_windows(meta, min(windows, 20 if quick else 60), seed=1)
+    out = bench_backends(model, meta, wins, eager_runs=3 if quick else 10, fallbacks=False,
+                         log=_log)
+    keep = ('eager_ms', 'fp32_ms', 'bf16_ms', 'bf16_top1_agreement', 'fp32_max_abs_diff_probs',
+            'agreement_windows', 'startup_auto_s')
+    result = {f'bundled_{k}': out[k] for k in keep if k in out}
+    result['bundled_model'] = checkpoint_id
+    result['bundled_window_shape'] = 'x'.join(
+        str(s) for s in (meta.in_channels, meta.clip_len, *meta.heatmap_size))
+    return result

@@ -1,0 +1,94 @@
+"""
+Encoder benchmark: the package's vectorized heatmaps against a per-point loop.
+
+The reference draws one Gaussian per point with PYSKL's ``generate_a_heatmap``
+rule (window ``[int(mu - 3 sigma), int(mu + 3 sigma)]``, merge by maximum),
+joints and object centers alike, the way PYSKL's pipeline spends its time.
+It is this module's own loop, kept in step with the per-point reference of
+``test/test_encoding.py``; both must agree with the encoder to 1e-6.
+"""
+
+import time
+
+import numpy as np
+
+from skobj_ros.encoding import build_pipeline, Compose, GenerateHeatmaps, HEATMAP_EPS
+
+
+def _draw(out, mu_x, mu_y, value, sigma, eps):
+    if not value >= eps:
+        return
+    height, width = out.shape
+    st_x, ed_x = max(int(mu_x - 3 * sigma), 0), min(int(mu_x + 3 * sigma) + 1, width)
+    st_y, ed_y = max(int(mu_y - 3 * sigma), 0), min(int(mu_y + 3 * sigma) + 1, height)
+    if st_x >= ed_x or st_y >= ed_y:
+        return
+    x = np.arange(st_x, ed_x, dtype=np.float64)
+    y = np.arange(st_y, ed_y, dtype=np.float64)[:, None]
+    patch = np.exp(-((x - mu_x) ** 2 + (y - mu_y) ** 2) / (2 * sigma ** 2)) * value
+    out[st_y:ed_y, st_x:ed_x] = np.maximum(out[st_y:ed_y, st_x:ed_x], patch)
+
+
+def reference_heatmaps(clip, shape, num_joints, num_classes, sigma=0.6, eps=HEATMAP_EPS):
+    """Return ``[C, T, H, W]`` (joints, then one channel per object class), point by point."""
+    kp, score = clip['keypoint'], clip['keypoint_score']
+    xy, obj_score, obj_class = clip['object_xy'], clip['object_score'], clip['object_class']
+    frames = int(clip['total_frames'])
+    out = np.zeros((num_joints + num_classes, frames) + tuple(shape), np.float32)
+    for t in range(frames):
+        for v in range(num_joints):
+            for m in range(kp.shape[0]):
+                _draw(out[v, t], float(kp[m, t, v, 0]), float(kp[m, t, v, 1]),
+                      float(score[m, t, v]), sigma, eps)
+        for k in range(xy.shape[1]):
+            if obj_class[t, k] >= 0:
+                _draw(out[num_joints + int(obj_class[t, k]), t], float(xy[t, k, 0]),
+                      float(xy[t, k, 1]), float(obj_score[t, k]), sigma, eps)
+    return out
+
+
+def _median_ms(fn, repeats):
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
+def bench_encoder(meta, clip, repeats=20, reference_repeats=3):
+    """
+    Time the encoder on ``clip`` against the reference; return a dict of figures.
+
+    ``encoder_ms`` is the heatmap step alone (what the reference replaces),
+    ``pipeline_ms`` the whole test pipeline a window goes through (sampling,
+    object selection, crop, resize, heatmaps).
+    """
+    if meta.modality != 'both':
+        raise ValueError('the encoder benchmark needs a model with both modalities')
+    pipeline = build_pipeline(
+        clip_len=meta.clip_len, heatmap_size=tuple(meta.heatmap_size), modality=meta.modality,
+        object_mode=meta.object_mode, object_score_threshold=meta.object_score_threshold,
+        sigma=meta.sigma, num_joints=len(meta.joint_names),
+        num_object_classes=len(meta.object_classes))
+    heatmaps = pipeline.transforms[-1]
+    if not isinstance(heatmaps, GenerateHeatmaps):
+        raise ValueError('the pipeline does not end in GenerateHeatmaps')
+    prepared = Compose(pipeline.transforms[:-1])(dict(clip))
+    fast = heatmaps(prepared)['imgs']
+    want = reference_heatmaps(prepared, meta.heatmap_size, len(meta.joint_names),
+                              len(meta.object_classes), sigma=meta.sigma)
+    points = int((prepared['keypoint_score'] >= HEATMAP_EPS).sum()
+                 + ((prepared['object_score'] >= HEATMAP_EPS)
+                    & (prepared['object_class'] >= 0)).sum())
+    reference_ms = _median_ms(
+        lambda: reference_heatmaps(prepared, meta.heatmap_size, len(meta.joint_names),
+                                   len(meta.object_classes), sigma=meta.sigma),
+        reference_repeats)
+    encoder_ms = _median_ms(lambda: heatmaps(prepared), repeats)
+    pipeline_ms = _median_ms(lambda: pipeline(dict(clip)), repeats)
+    return {'reference_ms': reference_ms, 'encoder_ms': encoder_ms, 'pipeline_ms': pipeline_ms,
+            'speedup': reference_ms / encoder_ms,
+            'max_abs_diff': float(np.abs(fast - want).max()), 'points': points,
+            'persons': int(clip['keypoint'].shape[0]),
+            'objects': int(np.asarray(clip['object_xy']).shape[1])}

@@ -1,0 +1,125 @@
+"""
+Online benchmark: the real recognizer node fed at 30 Hz by a publisher process.
+
+The node runs in this process on a SingleThreadedExecutor (as ``main`` runs
+it), with its own inference thread; the publisher is a child process
+(:mod:`skobj_ros.bench.publisher`) so the two never share a GIL. A client
+node on the same executor collects ``action_result``. Dropped = sent minus
+received by the node; rejected = the node's rejection counters. The
+caller must have set the ROS environment (localhost only, a private
+domain, a log dir) before calling :func:`run_online`.
+"""
+
+import json
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+
+
+class _Collector:
+    def __init__(self, node):
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import String
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        self.results = []
+        self.arrivals = []
+        self.lock = threading.Lock()
+        self.sub = node.create_subscription(String, 'action_result', self._on, qos)
+
+    def _on(self, msg):
+        with self.lock:
+            self.results.append(json.loads(msg.data))
+            self.arrivals.append(time.monotonic())
+
+
+def _spin(executor, stop):
+    while not stop.is_set():
+        executor.spin_once(timeout_sec=0.05)
+
+
+def run_online(model_path, seconds=60.0, backend='auto', stride=0.2, rate=30.0, persons=2,
+               per_class=10, num_threads=0, log=print):
+    """Run the node for ``seconds`` of published stream; return the online figures."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from skobj_ros.nodes.recognizer_node import RecognizerNode
+
+    context = Context()
+    rclpy.init(context=context)
+    namespace = 'skobj_bench'
+    params = {'model_path': str(model_path), 'backend': backend, 'stride_sec': float(stride),
+              'num_threads': int(num_threads)}
+    try:
+        t0 = time.perf_counter()
+        node = RecognizerNode(context=context, namespace=namespace,
+                              parameter_overrides=[Parameter(k, value=v)
+                                                   for k, v in params.items()])
+        startup = time.perf_counter() - t0
+        client = rclpy.create_node('bench_client', namespace=namespace, context=context)
+        collector = _Collector(client)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        executor.add_node(client)
+        stop = threading.Event()
+        spinner = threading.Thread(target=_spin, args=(executor, stop), daemon=True)
+        spinner.start()
+        log(f'  node up in {startup:.2f} s (backend {node.core.backend.name}); publishing '
+            f'{seconds:.0f} s at {rate:g} Hz ...')
+        try:
+            publisher = subprocess.run(
+                [sys.executable, '-m', 'skobj_ros.bench.publisher', '--seconds', str(seconds),
+                 '--rate', str(rate), '--persons', str(persons), '--per-class', str(per_class),
+                 '--namespace', namespace],
+                capture_output=True, text=True, timeout=seconds + 120)
+            lines = publisher.stdout.strip().splitlines()
+            sent = json.loads(lines[-1]) if lines else {'error': publisher.stderr[-500:]}
+            time.sleep(2 * stride + 1.0)  # the windows cut from the last frames
+        finally:
+            stop.set()
+            spinner.join(timeout=10)
+            executor.shutdown(timeout_sec=2.0)
+        with node.lock:
+            received = dict(node.received)
+            rejected = sum(node.rejected.values())
+            skipped = dict(node.skipped)
+        backend_name = node.core.backend.name
+        client.destroy_node()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    if 'error' in sent:
+        raise RuntimeError(f'publisher failed: {sent["error"]}')
+    return _figures(collector, sent, received, rejected, skipped, startup, backend_name,
+                    stride)
+
+
+def _figures(collector, sent, received, rejected, skipped, startup, backend_name, stride):
+    results, arrivals = collector.results, collector.arrivals
+    latency = np.array([r['latency_ms'] for r in results], np.float64)
+    compute = np.array([r['inference_ms'] + r['encode_ms'] for r in results], np.float64)
+    span = arrivals[-1] - arrivals[0] if len(arrivals) > 1 else float('nan')
+    dropped = (sent['skeletons'] - received.get('skeletons', 0)
+               + sent['objects'] - received.get('objects', 0))
+    pct = (lambda a, q: float(np.percentile(a, q)) if a.size else float('nan'))
+    return {
+        'online_backend': backend_name,
+        'sent_skeletons': sent['skeletons'], 'sent_objects': sent['objects'],
+        'received_skeletons': received.get('skeletons', 0),
+        'received_objects': received.get('objects', 0),
+        'dropped': int(dropped), 'rejected': int(rejected),
+        'skipped': skipped, 'windows': len(results),
+        'inference_hz': (len(results) - 1) / span if len(results) > 1 else 0.0,
+        'target_hz': 1.0 / stride,
+        'latency_p50_ms': pct(latency, 50), 'latency_p95_ms': pct(latency, 95),
+        'latency_max_ms': pct(latency, 100),
+        'online_window_ms': pct(compute, 50),
+        'online_inference_ms': pct(np.array([r['inference_ms'] for r in results]), 50),
+        'online_encode_ms': pct(np.array([r['encode_ms'] for r in results]), 50),
+        'node_startup_s': startup, 'publisher_max_late_ms': sent.get('max_late_ms'),
+    }
