@@ -335,6 +335,22 @@ def _max_along(x, dim, k):
 
 # --------------------------------------------------------------------------- oneDNN engine
 
+#: Bytes of the largest activation of one chunk of frames (see OneDNNBackend): about
+#: what the two cores' L2 caches hold; measured best here (16 frames bf16, 8 fp32).
+CHUNK_BYTES = 3.5e6
+
+
+def _frame_wise(spec):
+    """Return whether a conv (or pool) spec mixes nothing across frames."""
+    kernel_t = spec['weight'].shape[2] if 'weight' in spec else spec['kernel_size'][0]
+    return kernel_t == 1 and spec['stride'][0] == 1 and spec['padding'][0] == 0
+
+
+def _pool_spec(pool):
+    return {'weight': torch.empty(1, 1, *pool['kernel_size']), 'padding': list(pool['padding']),
+            'stride': list(pool['stride']), 'dilation': [1, 1, 1]}
+
+
 class OneDNNBackend(Backend):
     """
     The plan as oneDNN fused convolutions with pre-packed weights (see module doc).
@@ -342,11 +358,19 @@ class OneDNNBackend(Backend):
     ``torch.ops.mkldnn._convolution_pointwise`` is the op inductor emits for
     frozen convolutions; calling it directly gives inductor's speed without
     compiling anything.
+
+    The stem, its pool and the first stage look at one frame at a time
+    (kernels 1 x k x k) and hold the largest activations (56 x 56 and
+    28 x 28 maps), which stream through memory when all frames go at once.
+    They run in chunks of frames small enough for the L2 caches
+    (:data:`CHUNK_BYTES`; ``chunk_frames`` overrides), which saves 15-20 %
+    of a window; results are the same up to summation order, because every
+    frame sees the same arithmetic.
     """
 
     engine = 'onednn'
 
-    def __init__(self, model, dtype=torch.float32, input_shape=None):
+    def __init__(self, model, dtype=torch.float32, input_shape=None, chunk_frames=None):
         if not torch.backends.mkldnn.is_available():
             raise BackendUnavailable('this torch build has no oneDNN')
         ops = torch.ops.mkldnn
@@ -357,6 +381,14 @@ class OneDNNBackend(Backend):
         self.name = 'bf16' if dtype == torch.bfloat16 else 'fp32'
         self.tolerance = 2e-2 if dtype == torch.bfloat16 else 1e-4
         self.plan = plan_of(model)
+        self.chunk_frames = chunk_frames
+        # Leading blocks that mix nothing across frames (the stem and pool must not either).
+        self.front = 0
+        if _frame_wise(self.plan['stem']) and _frame_wise(self.plan['pool']):
+            for blk in self.plan['blocks']:
+                if not all(_frame_wise(c) for c in blk.values() if c is not None):
+                    break
+                self.front += 1
         self._packed = {}
         super().__init__(model, input_shape)
 
@@ -367,40 +399,81 @@ class OneDNNBackend(Backend):
         bias = spec['bias'].to(self.dtype)
         return (packed, bias) + args, _out_size(size, spec, weight.shape[0])
 
-    def _prepare(self, shape):
-        size = [1] + list(shape)
-        stem, size = self._pack(self.plan['stem'], size)
-        pool = self.plan['pool']
-        size = _out_size(size, {'weight': torch.empty(1, 1, *pool['kernel_size']),
-                                'padding': list(pool['padding']),
-                                'stride': list(pool['stride']), 'dilation': [1, 1, 1]},
-                         size[1])
-        blocks = []
-        for blk in self.plan['blocks']:
+    def _pack_blocks(self, blocks, size):
+        packed = []
+        for blk in blocks:
             c1, mid = self._pack(blk['conv1'], size)
             c2, mid = self._pack(blk['conv2'], mid)
             c3, out = self._pack(blk['conv3'], mid)
             ds = self._pack(blk['downsample'], size)[0] if blk['downsample'] else None
-            blocks.append((c1, c2, c3, ds))
+            packed.append((c1, c2, c3, ds))
             size = out
-        self._packed[shape] = (stem, blocks)
+        return packed, size
 
-    def _logits(self, x):
+    def _front_sizes(self, size):
+        """Return the output sizes of the stem, pool and every front conv for input ``size``."""
+        stem = self.plan['stem']
+        sizes = [_out_size(size, stem, stem['weight'].shape[0])]
+        sizes.append(_out_size(sizes[-1], _pool_spec(self.plan['pool']), sizes[-1][1]))
+        for blk in self.plan['blocks'][:self.front]:
+            for name in ('conv1', 'conv2', 'conv3'):
+                sizes.append(_out_size(sizes[-1], blk[name], blk[name]['weight'].shape[0]))
+        return sizes
+
+    def _chunks(self, shape):
+        """Return the frame ranges the front runs on for windows of ``shape``."""
+        frames = shape[1]
+        limit = self.chunk_frames
+        if limit is None:
+            per_frame = max(np.prod(s[1:]) for s in self._front_sizes([1] + list(shape)))
+            per_frame *= torch.empty(0, dtype=self.dtype).element_size() / frames
+            limit = CHUNK_BYTES // per_frame
+        count = -(-frames // max(1, int(limit)))
+        bounds = [round(i * frames / count) for i in range(count + 1)]
+        return list(zip(bounds[:-1], bounds[1:]))
+
+    def _prepare(self, shape):
+        chunks = self._chunks(shape)
+        fronts = {}
+        for frames in {end - start for start, end in chunks}:
+            size = [1, shape[0], frames] + list(shape[2:])
+            stem, size = self._pack(self.plan['stem'], size)
+            size = _out_size(size, _pool_spec(self.plan['pool']), size[1])
+            fronts[frames] = (stem, self._pack_blocks(self.plan['blocks'][:self.front], size)[0])
+        # The back (from the first block that mixes frames) sees the whole window.
+        size = self._front_sizes([1] + list(shape))[-1]
+        back = self._pack_blocks(self.plan['blocks'][self.front:], size)[0]
+        self._packed[shape] = (chunks, fronts, back)
+
+    @staticmethod
+    def _blocks(x, blocks):
         conv = torch.ops.mkldnn._convolution_pointwise
         conv_add_relu = torch.ops.mkldnn._convolution_pointwise_.binary
-        stem, blocks = self._packed[tuple(x.shape[1:])]
-        pool = self.plan['pool']
-        # dtype first (a plain vectorized pass), then the transposing copy on the smaller type.
-        x = x.to(self.dtype).contiguous(memory_format=_CL)
-        x = conv(x, *stem, 'relu', [], '')
-        x = _max_pool(x, pool)
         for c1, c2, c3, ds in blocks:
             identity = x if ds is None else conv(x, *ds, 'none', [], '')
             y = conv(x, *c1, 'relu', [], '')
             y = conv(y, *c2, 'relu', [], '')
-            # identity = relu(identity + conv3(y)), in place: ``identity`` is this block's
-            # own tensor (the stem output or a projection), never the caller's input.
+            # identity = relu(identity + conv3(y)), in place: ``identity`` is this backend's
+            # own tensor (a stem output, a projection or a block output), never the caller's.
             x = conv_add_relu(identity, y, *c3, 'add', 1.0, 'relu', [], '')
+        return x
+
+    def _front(self, x, packed):
+        stem, blocks = packed
+        x = torch.ops.mkldnn._convolution_pointwise(x, *stem, 'relu', [], '')
+        return self._blocks(_max_pool(x, self.plan['pool']), blocks)
+
+    def _logits(self, x):
+        chunks, fronts, back = self._packed[tuple(x.shape[1:])]
+        # dtype first (a plain vectorized pass), then the transposing copy on the smaller type.
+        x = x.to(self.dtype).contiguous(memory_format=_CL)
+        if len(chunks) == 1:
+            x = self._front(x, fronts[x.shape[2]])
+        else:
+            # A frame range of a channels-last tensor is one dense block of memory.
+            x = torch.cat([self._front(x[:, :, a:b], fronts[b - a]) for a, b in chunks], dim=2)
+            x = x.contiguous(memory_format=_CL)
+        x = self._blocks(x, back)
         features = x.float().mean(dim=(2, 3, 4))
         return F.linear(features, self.plan['fc_weight'], self.plan['fc_bias'])
 

@@ -145,11 +145,13 @@ def table(r):
     add('eager (reference)', 'eager_ms', 'ms', 1,
         note=f'{_fmt(r.get("eager_gflops"), 0)} GFLOP/s')
     add('fp32 (oneDNN plan)', 'fp32_ms', 'ms', 1, 'fp32_speedup',
-        f'{_fmt(r.get("fp32_gflops"), 0)} GFLOP/s; vs eager max |d logits| '
+        f'{_fmt(r.get("fp32_gflops"), 0)} GFLOP/s; paired '
+        f'{_fmt(r.get("fp32_speedup_paired"), 2)}x; vs eager max |d logits| '
         f'{r.get("fp32_max_abs_diff_logits", 0):.1e}, |d probs| '
         f'{r.get("fp32_max_abs_diff_probs", 0):.1e}')
     add('bf16 (oneDNN plan)', 'bf16_ms', 'ms', 1, 'bf16_speedup',
-        f'{_fmt(r.get("bf16_gflops"), 0)} GFLOP/s; top-1 = fp32 on '
+        f'{_fmt(r.get("bf16_gflops"), 0)} GFLOP/s; paired '
+        f'{_fmt(r.get("bf16_speedup_paired"), 2)}x; top-1 = fp32 on '
         f'{_fmt(100 * r["bf16_top1_agreement"] if "bf16_top1_agreement" in r else None)}% of '
         f'{r.get("agreement_windows")} windows')
     add('fp32 channels-last eager (fallback)', 'channels_last_fp32_ms', 'ms', 1,
@@ -286,6 +288,10 @@ def main(argv=None):
             _section(report, 'bag', lambda: bench_bag(
                 model_path, kinds, seconds=10.0 if args.quick else 20.0,
                 num_threads=args.threads, log=_log))
+        if 'peak_fp32_gflops' in report:  # again at the end: the best of two is closer to idle
+            report['peak_fp32_gflops'] = max(report['peak_fp32_gflops'],
+                                             machine.peak_gflops(torch.float32))
+            report['fp32_floor_ms'] = 1e3 * report['network_gflop'] / report['peak_fp32_gflops']
         report['load_after'] = machine.load_average()
         report['total_s'] = round(time.perf_counter() - t_start, 1)
         derive(report)

@@ -90,6 +90,10 @@ def bench_backends(model, meta, windows, eager_runs=5, engine_runs=5, fallbacks=
                 times[key].append(ms)
     for key, values in times.items():
         out[f'{key}_ms'] = float(np.median(values))
+        if key != 'eager':
+            # Same window, timed back to back: a drift of the load cancels out.
+            pairs = [e / v for e, v in zip(times['eager'], values)]
+            out[f'{key}_speedup_paired'] = float(np.median(pairs))
     eager = np.stack(logits['eager'])
     for key in built:
         if key == 'eager':
