@@ -4,7 +4,7 @@
 /**:
   ros__parameters:
     model_path: ""              # empty = bundled default model (models/pc3d_synth.safetensors)
-    backend: auto               # auto | eager
+    backend: auto               # auto | eager | fp32 | bf16
     num_threads: 0              # torch threads, 0 = one per core
     warmup: true
     qos: sensor_data            # sensor_data (best effort) | reliable

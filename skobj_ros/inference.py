@@ -14,7 +14,9 @@ names (:data:`BACKENDS`):
     runs as oneDNN convolutions with fused bias + ReLU and the residual add
     + ReLU fused into the branch's last convolution, on channels-last-3d
     activations; the stem's max pool runs as separable integer maxima (see
-    :func:`_max_pool`). Equal to eager to ~1e-7 (summation order only).
+    :func:`_max_pool`), and the frame-wise front of the network (stem, pool,
+    first stage) runs in chunks of frames that fit the L2 caches (see
+    :class:`OneDNNBackend`). Equal to eager to ~1e-7 (summation order only).
 ``bf16``
     The same plan with bfloat16 weights and activations (fp32 accumulation
     inside oneDNN; mean pool and classifier in fp32), for CPUs that do bf16

@@ -202,3 +202,19 @@ def test_fast_max_pool_equals_aten_on_relu_outputs(dtype, kernel, padding):
     got = inference._max_pool(x, pool)
     want = torch.nn.functional.max_pool3d(x, kernel, 1, padding)
     assert got.dtype == dtype and torch.equal(got, want)
+
+
+@pytest.mark.parametrize('dtype', [torch.float32, torch.bfloat16])
+def test_frame_chunks_give_the_whole_window_result(model, windows, reference, dtype):
+    if dtype == torch.bfloat16 and not NATIVE_BF16:
+        pytest.skip('CPU has no native bf16')
+    whole = inference.OneDNNBackend(model, dtype, SHAPE, chunk_frames=CLIP_LEN)
+    chunked = inference.OneDNNBackend(model, dtype, SHAPE, chunk_frames=3)
+    assert chunked.front == 4 and chunked._chunks(SHAPE) == [(0, 3), (3, 5), (5, 8)]
+    # Every frame gets the same arithmetic; only oneDNN's choice of kernel per shape (and,
+    # in bf16, the rounding that follows it) may differ.
+    atol = 5e-2 if dtype == torch.bfloat16 else 1e-5
+    for window, want in zip(windows[:4], reference):
+        got = chunked.logits(window)
+        np.testing.assert_allclose(got, whole.logits(window), rtol=0, atol=atol)
+        np.testing.assert_allclose(got, want, rtol=0, atol=max(atol, 1e-4))
