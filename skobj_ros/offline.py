@@ -30,7 +30,7 @@ over ground-truth classes of the per-class fraction.
 
 import argparse
 from collections import Counter
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 import json
 import math
 from pathlib import Path
@@ -123,23 +123,9 @@ def resolve_params(overrides=None):
 
 def build_recognizer(params):
     """Return the Recognizer the node would build from ``params`` (see resolve_params)."""
-    from skobj_ros.checkpoint import load_checkpoint
-    from skobj_ros.inference import make_backend, set_threads
-    from skobj_ros.paths import default_model_path
-    from skobj_ros.recognizer import Recognizer, RecognizerConfig
-    core = [f.name for f in fields(RecognizerConfig)]
-    config = RecognizerConfig(**{k: params[k] for k in core})
-    config.validate()
-    model_path = params['model_path'] or default_model_path()
-    if not model_path:
-        raise ValueError('no model: give --model M (or -p model_path:=M); this install has '
-                         'no bundled default model')
-    expect = {'class_names': tuple(params.get('expected_classes') or ()) or None,
-              'object_classes': tuple(params.get('expected_object_classes') or ()) or None}
-    model, meta, checkpoint_id = load_checkpoint(str(model_path), expect=expect)
-    set_threads(params['num_threads'])
-    backend = make_backend(params['backend'], model)
-    return Recognizer(backend, meta, checkpoint_id, config)
+    from skobj_ros.recognizer import build_recognizer as build
+    return build(params, no_model='no model: give --model M (or -p model_path:=M); this '
+                                  'install has no bundled default model')
 
 
 # -- inference ------------------------------------------------------------------------------------

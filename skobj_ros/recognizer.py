@@ -227,3 +227,30 @@ class Recognizer:
             'latency_ms': None,
             'model': self.checkpoint_id,
         }
+
+
+NO_MODEL = 'no model: model_path is empty and this install has no bundled default model'
+
+
+def build_recognizer(params, no_model=NO_MODEL):
+    """
+    Return the Recognizer described by the node's parameter values ``params``.
+
+    The node, ``infer-bag`` and the benchmark all build through here, so the
+    same parameters always mean the same model, checks and backend. Raises
+    ValueError (or CheckpointError, a ValueError) with a one-line reason.
+    """
+    from dataclasses import fields
+    from skobj_ros.checkpoint import load_checkpoint
+    from skobj_ros.inference import make_backend, set_threads
+    from skobj_ros.paths import default_model_path
+    config = RecognizerConfig(**{f.name: params[f.name] for f in fields(RecognizerConfig)})
+    config.validate()
+    model_path = params['model_path'] or default_model_path()
+    if not model_path:
+        raise ValueError(no_model)
+    expect = {'class_names': tuple(params.get('expected_classes') or ()) or None,
+              'object_classes': tuple(params.get('expected_object_classes') or ()) or None}
+    model, meta, checkpoint_id = load_checkpoint(str(model_path), expect=expect)
+    set_threads(params['num_threads'])
+    return Recognizer(make_backend(params['backend'], model), meta, checkpoint_id, config)

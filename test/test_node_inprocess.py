@@ -10,7 +10,7 @@ from rclpy.parameter import Parameter
 from rosharness import (objects_msg, RELIABLE, ResultCollector, skeleton_msg, SpinThread,
                         wait_until)
 from sensor_msgs.msg import PointCloud2
-from skobj_ros.nodes import recognizer_node
+from skobj_ros import paths
 from skobj_ros.nodes.recognizer_node import RecognizerNode, StartupError
 
 pytestmark = pytest.mark.ros
@@ -160,6 +160,6 @@ def test_runtime_parameters_are_validated(cell):
 
 
 def test_no_model_refuses_to_start_with_help(ros_context, monkeypatch):
-    monkeypatch.setattr(recognizer_node, 'default_model_path', lambda: None)
+    monkeypatch.setattr(paths, 'default_model_path', lambda: None)
     with pytest.raises(StartupError, match='make-checkpoint'):
         RecognizerNode(context=ros_context, namespace='nomodel')

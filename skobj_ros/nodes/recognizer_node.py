@@ -30,13 +30,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
-from skobj_ros.checkpoint import CheckpointError, load_checkpoint
 from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
 from skobj_ros.diagnostics import Diagnostics, NodeState
-from skobj_ros.inference import make_backend, set_threads
 from skobj_ros.nodes.params import check_value, declared_default, descriptor, PARAMS, read_value
-from skobj_ros.paths import default_model_path
-from skobj_ros.recognizer import Recognizer, RecognizerConfig
+from skobj_ros.recognizer import build_recognizer, RecognizerConfig
 from std_msgs.msg import String
 
 #: Parameters that map one-to-one onto RecognizerConfig fields.
@@ -132,20 +129,13 @@ class RecognizerNode(Node):
             raise StartupError(f'bad parameter: {exc}') from None
         p = {param.name: read_value(self, param) for param in PARAMS}
 
-        config = RecognizerConfig(**{k: p[k] for k in CORE_PARAMS})
         try:
-            model_path = p['model_path'] or default_model_path()
-            if not model_path:
-                raise StartupError(NO_MODEL_HELP)
-            config.validate()
-            expect = {key: tuple(p[name]) or None for key, name in EXPECT_PARAMS.items()}
-            model, meta, checkpoint_id = load_checkpoint(str(model_path), expect=expect)
-            set_threads(p['num_threads'])
-            backend = make_backend(p['backend'], model)
-        except (StartupError, CheckpointError, ValueError) as exc:
+            self.core = build_recognizer(p, no_model=NO_MODEL_HELP)
+        except ValueError as exc:  # CheckpointError is a ValueError
             self.destroy_node()
             raise StartupError(_with_param_hint(str(exc))) from None
-        self.core = Recognizer(backend, meta, checkpoint_id, config)
+        config, meta = self.core.config, self.core.meta
+        backend, checkpoint_id = self.core.backend, self.core.checkpoint_id
         self.lock = threading.Lock()
         self.rejected = Counter()
         self.skipped = Counter()
