@@ -10,6 +10,10 @@
   <maintainer email="skobj-ros@example.com">skobj_ros developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- The optional sparse stem kernel (skobj_ros/_stem.c) is built with the Python headers;
+       without a C compiler the build skips it and inference uses the dense stem. -->
+  <build_depend>python3-dev</build_depend>
+
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -2,9 +2,17 @@
 
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 package_name = 'skobj_ros'
+
+# The sparse stem kernel (see skobj_ros/sparse_stem.py). Optional: without a C
+# compiler the build goes on and inference uses the dense stem instead.
+stem_kernel = Extension(
+    package_name + '._stem', sources=[package_name + '/_stem.c'],
+    # -fno-wrapv undoes Python's -fwrapv, which stops GCC vectorizing the index arithmetic.
+    extra_compile_args=['-O3', '-fno-wrapv', '-fopenmp'], extra_link_args=['-fopenmp'],
+    optional=True)
 
 setup(
     name=package_name,
@@ -17,8 +25,9 @@ setup(
         ('share/' + package_name + '/models', glob('models/*')),
         ('share/' + package_name + '/data', glob('data/*.mcap')),
     ],
+    ext_modules=[stem_kernel],
     install_requires=['setuptools'],
-    zip_safe=True,
+    zip_safe=False,
     maintainer='skobj_ros developers',
     maintainer_email='skobj-ros@example.com',
     description='Skeleton + object action recognition (PoseConv3D) for ROS 2.',

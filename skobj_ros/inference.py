@@ -51,6 +51,7 @@ import threading
 import time
 
 import numpy as np
+from skobj_ros.sparse_stem import SparseStem
 import torch
 from torch import nn
 import torch.nn.functional as F
@@ -372,7 +373,8 @@ class OneDNNBackend(Backend):
 
     engine = 'onednn'
 
-    def __init__(self, model, dtype=torch.float32, input_shape=None, chunk_frames=None):
+    def __init__(self, model, dtype=torch.float32, input_shape=None, chunk_frames=None,
+                 sparse_stem=True):
         if not torch.backends.mkldnn.is_available():
             raise BackendUnavailable('this torch build has no oneDNN')
         ops = torch.ops.mkldnn
@@ -384,6 +386,16 @@ class OneDNNBackend(Backend):
         self.tolerance = 2e-2 if dtype == torch.bfloat16 else 1e-4
         self.plan = plan_of(model)
         self.chunk_frames = chunk_frames
+        #: The sparse stem kernel (None: dense stem only); ``stem_note`` says why not.
+        self.sparse, self.stem_note = None, 'disabled' if not sparse_stem else None
+        if sparse_stem:
+            try:
+                self.sparse = SparseStem(self.plan['stem'], self.plan['pool'], dtype)
+            except ValueError as exc:
+                self.stem_note = str(exc)
+        #: Chunks of frames whose stem ran sparse / dense (a dense input goes dense).
+        self.stem_counts = {'sparse': 0, 'dense': 0}
+        self._stem_out = {}
         # Leading blocks that mix nothing across frames (the stem and pool must not either).
         self.front = 0
         if _frame_wise(self.plan['stem']) and _frame_wise(self.plan['pool']):
@@ -393,6 +405,11 @@ class OneDNNBackend(Backend):
                 self.front += 1
         self._packed = {}
         super().__init__(model, input_shape)
+
+    def describe(self):
+        """Return a one-line summary for logs: name, engine, stem, start-up time."""
+        stem = 'sparse stem' if self.sparse is not None else f'dense stem ({self.stem_note})'
+        return f'{self.name} ({self.engine}, {stem}, start-up {self.startup_s:.2f} s)'
 
     def _pack(self, spec, size):
         weight = spec['weight'].to(self.dtype).contiguous(memory_format=_CL)
@@ -446,6 +463,9 @@ class OneDNNBackend(Backend):
         size = self._front_sizes([1] + list(shape))[-1]
         back = self._pack_blocks(self.plan['blocks'][self.front:], size)[0]
         self._packed[shape] = (chunks, fronts, back)
+        if self.sparse is not None:
+            # One buffer per chunk: a chunk's front output may alias its buffer until the cat.
+            self._stem_out[shape] = [self.sparse.new_out(b - a, *shape[2:]) for a, b in chunks]
 
     @staticmethod
     def _blocks(x, blocks):
@@ -465,17 +485,29 @@ class OneDNNBackend(Backend):
         x = torch.ops.mkldnn._convolution_pointwise(x, *stem, 'relu', [], '')
         return self._blocks(_max_pool(x, self.plan['pool']), blocks)
 
+    def _front_chunks(self, x, chunks, fronts):
+        """Run the stem, pool and frame-wise blocks on every chunk; sparse where it pays."""
+        buffers = self._stem_out.get(tuple(x.shape[1:]))
+        dense = None
+        outs = []
+        for i, (a, b) in enumerate(chunks):
+            if buffers is not None and self.sparse.worth_it(x, a, b):
+                self.stem_counts['sparse'] += 1
+                outs.append(self._blocks(self.sparse(x, a, b, out=buffers[i]), fronts[b - a][1]))
+                continue
+            self.stem_counts['dense'] += 1
+            if dense is None:
+                # dtype first (a plain vectorized pass), then the transposing copy on the
+                # smaller type; a frame range of a channels-last tensor is one dense block.
+                dense = x.to(self.dtype).contiguous(memory_format=_CL)
+            outs.append(self._front(dense[:, :, a:b], fronts[b - a]))
+        if len(outs) == 1:
+            return outs[0]
+        return torch.cat(outs, dim=2).contiguous(memory_format=_CL)
+
     def _logits(self, x):
         chunks, fronts, back = self._packed[tuple(x.shape[1:])]
-        # dtype first (a plain vectorized pass), then the transposing copy on the smaller type.
-        x = x.to(self.dtype).contiguous(memory_format=_CL)
-        if len(chunks) == 1:
-            x = self._front(x, fronts[x.shape[2]])
-        else:
-            # A frame range of a channels-last tensor is one dense block of memory.
-            x = torch.cat([self._front(x[:, :, a:b], fronts[b - a]) for a, b in chunks], dim=2)
-            x = x.contiguous(memory_format=_CL)
-        x = self._blocks(x, back)
+        x = self._blocks(self._front_chunks(x, chunks, fronts), back)
         features = x.float().mean(dim=(2, 3, 4))
         return F.linear(features, self.plan['fc_weight'], self.plan['fc_bias'])
 

@@ -95,8 +95,8 @@ def derive(r):
     r['encoder_speedup'] = ratio('encoder_reference_ms', 'encoder_ms')
     r['bundled_fp32_speedup'] = ratio('bundled_eager_ms', 'bundled_fp32_ms')
     r['bundled_bf16_speedup'] = ratio('bundled_eager_ms', 'bundled_bf16_ms')
-    for key in ('eager', 'fp32', 'bf16', 'channels_last_fp32', 'channels_last_bf16',
-                'compile_fp32', 'compile_bf16'):
+    for key in ('eager', 'fp32', 'bf16', 'dense_stem_fp32', 'dense_stem_bf16',
+                'channels_last_fp32', 'channels_last_bf16', 'compile_fp32', 'compile_bf16'):
         if f'{key}_ms' in r and 'network_gflop' in r:
             r[f'{key}_gflops'] = r['network_gflop'] / (r[f'{key}_ms'] / 1e3)
             r[f'{key}_speedup'] = ratio('eager_ms', f'{key}_ms')
@@ -144,16 +144,22 @@ def table(r):
     add('peak bf16 matmul', 'peak_bf16_gflops', 'GFLOP/s', 0)
     add('eager (reference)', 'eager_ms', 'ms', 1,
         note=f'{_fmt(r.get("eager_gflops"), 0)} GFLOP/s')
+    add('windows: nonzero values', 'window_density', '', 4,
+        note=f'{r.get("windows_source", "")}; fp32 runs {r.get("fp32_describe", "")}')
     add('fp32 (oneDNN plan)', 'fp32_ms', 'ms', 1, 'fp32_speedup',
-        f'{_fmt(r.get("fp32_gflops"), 0)} GFLOP/s; paired '
+        f'{_fmt(r.get("fp32_gflops"), 0)} dense-equivalent GFLOP/s; paired '
         f'{_fmt(r.get("fp32_speedup_paired"), 2)}x; vs eager max |d logits| '
         f'{r.get("fp32_max_abs_diff_logits", 0):.1e}, |d probs| '
         f'{r.get("fp32_max_abs_diff_probs", 0):.1e}')
     add('bf16 (oneDNN plan)', 'bf16_ms', 'ms', 1, 'bf16_speedup',
-        f'{_fmt(r.get("bf16_gflops"), 0)} GFLOP/s; paired '
+        f'{_fmt(r.get("bf16_gflops"), 0)} dense-equivalent GFLOP/s; paired '
         f'{_fmt(r.get("bf16_speedup_paired"), 2)}x; top-1 = fp32 on '
         f'{_fmt(100 * r["bf16_top1_agreement"] if "bf16_top1_agreement" in r else None)}% of '
         f'{r.get("agreement_windows")} windows')
+    add('fp32, dense stem', 'dense_stem_fp32_ms', 'ms', 1, 'dense_stem_fp32_speedup',
+        'dense inputs, or no sparse kernel built')
+    add('bf16, dense stem', 'dense_stem_bf16_ms', 'ms', 1, 'dense_stem_bf16_speedup',
+        'dense inputs, or no sparse kernel built')
     add('fp32 channels-last eager (fallback)', 'channels_last_fp32_ms', 'ms', 1,
         'channels_last_fp32_speedup')
     add('bf16 channels-last eager (fallback)', 'channels_last_bf16_ms', 'ms', 1,
@@ -279,8 +285,8 @@ def main(argv=None):
         if 'encoder' not in skip:
             _section(report, 'encoder', lambda: _encoder(meta))
         if 'online' not in skip:
-            from skobj_ros.bench.online import run_online
-            _section(report, 'online', lambda: run_online(
+            from skobj_ros.bench.online import run_fresh
+            _section(report, 'online', lambda: run_fresh(
                 model_path, seconds=online_seconds, num_threads=args.threads, log=_log))
         if 'bag' not in skip:
             from skobj_ros.bench.bag import bench_bag

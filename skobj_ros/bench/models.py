@@ -12,7 +12,8 @@ import time
 import numpy as np
 
 from skobj_ros.encoding import build_pipeline
-from skobj_ros.inference import cpu_features, make_backend
+from skobj_ros.inference import cpu_features, make_backend, OneDNNBackend
+import torch
 
 
 def encoded_windows(meta, count, seed=0):
@@ -49,28 +50,35 @@ def _timed(backend, window):
 def bench_backends(model, meta, windows, eager_runs=5, engine_runs=5, fallbacks=True,
                    log=print):
     """
-    Build and time eager, fp32 and bf16 (+ their channels-last fallbacks); return figures.
+    Build and time eager, fp32 and bf16 (+ dense-stem and channels-last variants); return figures.
 
     Start-up is the backend's construction with its first window (weight
     packing, warm-up). Keys end in ``_ms`` (median per window), ``_s``
-    (start-up) or name the comparison. ``fallbacks`` adds the channels-last
-    engines (timed on ``engine_runs`` windows).
+    (start-up) or name the comparison. ``fallbacks`` adds the same plans
+    with the dense stem (what a dense input, or a build without the sparse
+    kernel, costs) and the channels-last engines, timed on ``engine_runs``
+    windows.
     """
     shape = (meta.in_channels, meta.clip_len, *meta.heatmap_size)
     native = cpu_features()['native_bf16']
     out = {}
     built = {}
-    plan = [('eager', 'eager', None), ('fp32', 'fp32', 'onednn')]
-    if native:
-        plan.append(('bf16', 'bf16', 'onednn'))
+    kinds = ['fp32'] + (['bf16'] if native else [])
+    plan = [('eager', lambda: make_backend('eager', model, shape))]
+    plan += [(kind, lambda kind=kind: make_backend(kind, model, shape, engine='onednn'))
+             for kind in kinds]
     if fallbacks:
-        plan.append(('channels_last_fp32', 'fp32', 'channels_last'))
-        if native:
-            plan.append(('channels_last_bf16', 'bf16', 'channels_last'))
-    for key, kind, engine in plan:
+        dtypes = {'fp32': torch.float32, 'bf16': torch.bfloat16}
+        plan += [(f'dense_stem_{kind}', lambda kind=kind: OneDNNBackend(
+            model, dtypes[kind], shape, sparse_stem=False)) for kind in kinds]
+        plan += [(f'channels_last_{kind}', lambda kind=kind: make_backend(
+            kind, model, shape, engine='channels_last')) for kind in kinds]
+    for key, build in plan:
         t0 = time.perf_counter()
-        built[key] = make_backend(kind, model, shape, engine=engine)
+        built[key] = build()
         out[f'startup_{key}_s'] = time.perf_counter() - t0
+    out['fp32_describe'] = built['fp32'].describe()
+    out['window_density'] = float(np.mean([np.count_nonzero(w) / w.size for w in windows]))
     t0 = time.perf_counter()
     auto = make_backend('auto', model, shape)
     out['startup_auto_s'] = time.perf_counter() - t0
@@ -83,7 +91,7 @@ def bench_backends(model, meta, windows, eager_runs=5, engine_runs=5, fallbacks=
     for i, window in enumerate(windows):
         for key, backend in built.items():
             limit = eager_runs if key == 'eager' else (
-                engine_runs if key.startswith('channels_last') else len(windows))
+                engine_runs if key.startswith(('channels_last', 'dense_stem')) else len(windows))
             if i < limit:
                 value, ms = _timed(backend, window)
                 logits[key].append(value)
@@ -107,6 +115,8 @@ def bench_backends(model, meta, windows, eager_runs=5, engine_runs=5, fallbacks=
         bf16 = np.stack(logits['bf16']).argmax(axis=1)
         out['bf16_top1_agreement'] = float(np.mean(fp32 == bf16))
         out['bf16_top1_disagreements'] = int(np.sum(fp32 != bf16))
+    for key in kinds:
+        out[f'{key}_stem_chunks'] = dict(built[key].stem_counts)
     out['agreement_windows'] = len(windows)
     out['eager_windows'] = len(eager)
     return out

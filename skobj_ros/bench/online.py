@@ -1,16 +1,24 @@
 """
 Online benchmark: the real recognizer node fed at 30 Hz by a publisher process.
 
-The node runs in this process on a SingleThreadedExecutor (as ``main`` runs
-it), with its own inference thread; the publisher is a child process
+The node runs on a SingleThreadedExecutor (as ``main`` runs it), with its
+own inference thread; the publisher is a child process
 (:mod:`skobj_ros.bench.publisher`) so the two never share a GIL. A client
 node on the same executor collects ``action_result``. Dropped = sent minus
 received by the node; rejected = the node's rejection counters. The
 caller must have set the ROS environment (localhost only, a private
-domain, a log dir) before calling :func:`run_online`.
+domain, a log dir) before calling :func:`run_online` or :func:`run_fresh`.
+
+The benchmark runs the node with :func:`run_fresh`, in a process of its
+own, as ``ros2 run`` starts it: a main thread that has run torch ops has
+its own OpenMP team, which makes the inference thread's team sleep
+between ops (see ``InferenceWorker``) and would make the node look slower
+than it is.
 """
 
+import argparse
 import json
+import os
 import subprocess
 import sys
 import threading
@@ -123,3 +131,33 @@ def _figures(collector, sent, received, rejected, skipped, startup, backend_name
         'online_encode_ms': pct(np.array([r['encode_ms'] for r in results]), 50),
         'node_startup_s': startup, 'publisher_max_late_ms': sent.get('max_late_ms'),
     }
+
+
+def run_fresh(model_path, seconds=60.0, num_threads=0, log=print):
+    """Run :func:`run_online` in a fresh Python process; return its figures."""
+    proc = subprocess.run(
+        [sys.executable, '-m', 'skobj_ros.bench.online', str(model_path), '--seconds',
+         str(seconds), '--threads', str(num_threads)],
+        stdout=subprocess.PIPE, stderr=None, text=True, timeout=seconds + 300,
+        env=dict(os.environ))
+    lines = [line for line in proc.stdout.splitlines() if line.startswith('{')]
+    if proc.returncode or not lines:
+        raise RuntimeError(f'online run failed (exit {proc.returncode})')
+    return json.loads(lines[-1])
+
+
+def main(argv=None):
+    """Run the online benchmark in this process; print its figures as one JSON line."""
+    parser = argparse.ArgumentParser(prog='python -m skobj_ros.bench.online')
+    parser.add_argument('model')
+    parser.add_argument('--seconds', type=float, default=60.0)
+    parser.add_argument('--threads', type=int, default=0)
+    args = parser.parse_args(argv)
+    figures = run_online(args.model, seconds=args.seconds, num_threads=args.threads,
+                         log=lambda text: print(text, file=sys.stderr, flush=True))
+    print(json.dumps(figures))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -63,13 +63,38 @@ class StartupError(RuntimeError):
     """The node cannot start; the message is one line for the user."""
 
 
+class _Call:
+    """A function for the inference thread to run, and what came of it."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        self.done = threading.Event()
+        self.value = self.error = None
+
+    def __call__(self):
+        try:
+            self.value = self.fn()
+        except BaseException as exc:  # noqa: B036 - handed back to the caller, who re-raises
+            self.error = exc
+        finally:
+            self.done.set()
+
+
 class InferenceWorker:
     """
-    One thread that runs windows handed over by the timer, at most one queued.
+    One thread that does all of the node's torch work: building, warm-up, windows.
 
     The timer asks :meth:`idle` before cutting a window, so a window is never
     cut only to be dropped; when inference is slower than the stride the
     ticks in between are counted as ``busy`` skips.
+
+    The model is loaded and warmed up here too (:meth:`call`), not on the
+    executor's thread: every thread that runs a torch op in parallel gets a
+    team of OpenMP threads of its own, and once libgomp manages more threads
+    than there are cores it stops spinning between parallel regions and
+    sleeps instead. Measured on 2 cores: a bf16 window took 60 ms instead
+    of 47 ms, with the second core idle 45 % of the time, as soon as the
+    main thread had run one parallel op before the inference thread.
     """
 
     def __init__(self, run):
@@ -89,13 +114,23 @@ class InferenceWorker:
         self._idle.clear()
         self._queue.put(snap)
 
+    def call(self, fn):
+        """Run ``fn()`` on the inference thread; return its value or raise its exception."""
+        job = _Call(fn)
+        self._idle.clear()
+        self._queue.put(job)
+        job.done.wait()
+        if job.error is not None:
+            raise job.error
+        return job.value
+
     def _loop(self):
         while True:
-            snap = self._queue.get()
-            if snap is None:
+            item = self._queue.get()
+            if item is None:
                 return
             try:
-                self._run(snap)
+                item() if isinstance(item, _Call) else self._run(item)
             finally:
                 self._idle.set()
 
@@ -129,11 +164,15 @@ class RecognizerNode(Node):
             raise StartupError(f'bad parameter: {exc}') from None
         p = {param.name: read_value(self, param) for param in PARAMS}
 
+        self.worker = InferenceWorker(self.run_window)
         try:
-            self.core = build_recognizer(p, no_model=NO_MODEL_HELP)
+            self.core = self.worker.call(lambda: build_recognizer(p, no_model=NO_MODEL_HELP))
         except ValueError as exc:  # CheckpointError is a ValueError
             self.destroy_node()
             raise StartupError(_with_param_hint(str(exc))) from None
+        except BaseException:
+            self.destroy_node()
+            raise
         config, meta = self.core.config, self.core.meta
         backend, checkpoint_id = self.core.backend, self.core.checkpoint_id
         self.lock = threading.Lock()
@@ -173,12 +212,11 @@ class RecognizerNode(Node):
         if p['warmup']:
             t0 = time.perf_counter()
             try:
-                self.core.warmup()
+                self.worker.call(self.core.warmup)
             except Exception as exc:  # noqa: BLE001 - one line for the user, not a traceback
                 self.destroy_node()
                 raise StartupError(f'warm-up inference failed: {exc!r}') from None
             self.get_logger().info(f'warm-up inference {1e3 * (time.perf_counter() - t0):.0f} ms')
-        self.worker = InferenceWorker(self.run_window)
         # [bags] sim time: see tick_period() and on_timer.
         self._sim_tick = None
         self.timer = self.create_timer(self.tick_period(config.stride_sec), self.on_timer)
@@ -189,7 +227,7 @@ class RecognizerNode(Node):
         self.get_logger().info(
             f'model {checkpoint_id} ({meta.modality}, {len(meta.class_names)} classes, '
             f'clip {meta.clip_len}x{meta.heatmap_size[0]}x{meta.heatmap_size[1]}, '
-            f'objects {self.core.object_mode}), backend {backend.name}, '
+            f'objects {self.core.object_mode}), backend {backend.describe()}, '
             f'window {config.window_sec} s every {config.stride_sec} s')
 
     # -- input callbacks -----------------------------------------------------------------------
