@@ -137,22 +137,37 @@ static void frame(const job_t *j, int t, float *acc, float *line, float *res, co
         frame_impl(j, t, acc, line, res, brow, j->O);
 }
 
+/* Per-thread scratch, kept between calls: the OpenMP pool's threads live as long as the
+ * process, and a fresh ~0.5 MB block per chunk of frames would be fresh pages to fault in. */
+static __thread float *scratch_buf = NULL;
+static __thread size_t scratch_len = 0;
+
+static float *scratch(size_t floats)
+{
+    if (floats > scratch_len) {
+        float *grown = realloc(scratch_buf, floats * sizeof(float));
+        if (grown == NULL)
+            return NULL;
+        scratch_buf = grown;
+        scratch_len = floats;
+    }
+    return scratch_buf;
+}
+
 static void run_job(job_t *j)
 {
     const size_t WO = (size_t)j->W * j->O;
-    float *acc = malloc((size_t)(j->H + j->KH - 1) * (j->W + j->KW - 1) * j->O * sizeof(float));
-    float *scratch = malloc(3 * WO * sizeof(float));
-    if (acc == NULL || scratch == NULL) {
+    const size_t acc_len = (size_t)(j->H + j->KH - 1) * (j->W + j->KW - 1) * j->O;
+    float *acc = scratch(acc_len + 3 * WO);
+    if (acc == NULL) {
         j->failed = 1;
-    } else {
-        float *brow = scratch + 2 * WO;
-        for (size_t n = 0; n < WO; n++)
-            brow[n] = j->bias[n % (size_t)j->O];
-        for (int t = j->t0; t < j->t1; t++)
-            frame(j, t, acc, scratch, scratch + WO, brow);
+        return;
     }
-    free(acc);
-    free(scratch);
+    float *line = acc + acc_len, *res = line + WO, *brow = res + WO;
+    for (size_t n = 0; n < WO; n++)
+        brow[n] = j->bias[n % (size_t)j->O];
+    for (int t = j->t0; t < j->t1; t++)
+        frame(j, t, acc, line, res, brow);
 }
 
 MULTIVERSION

@@ -265,6 +265,31 @@ def test_silent_object_stream_warns_once_per_episode_and_recovers(make_node):
     assert node.object_silent_episodes == 2
 
 
+def test_a_window_goes_out_when_its_last_frame_is_in_not_at_the_next_tick(make_node):
+    node = make_node()
+    until_tick = {'s': 0.5}
+    node.timer.time_until_next_call = lambda: int(until_tick['s'] * 1e9)
+    stamp = 100.0
+    for i in range(10):  # the next tick is further away than the next frame: nothing yet
+        feed(node, stamp + i / 30, 300.0, 310.0)
+    assert node.windows == 0 and not node._early
+    until_tick['s'] = 0.01  # now the tick comes before the next frame would
+    node.clock.t += 1 / 30
+    node.on_skeletons(skeletons(stamp + 10 / 30, 300.0))
+    assert not node._early  # its objects are not in yet: the window waits for them
+    node.on_objects(objects(stamp + 10 / 30, 310.0))
+    assert wait_until(node.worker.idle) and node.windows == 1
+    r = results(node)[-1]
+    assert r['stamp'] == pytest.approx(stamp + 10 / 30) and r['object_frames'] == r['frames']
+    node.on_timer()  # the tick whose window that was: passes, counts nothing
+    assert node.windows == 1 and not node.skipped and not node._early
+    until_tick['s'] = -0.05  # an overdue tick is about to run: it cuts, as without early cuts
+    feed(node, stamp + 11 / 30, 300.0, 310.0)
+    assert not node._early
+    tick(node)
+    assert node.windows == 2
+
+
 # --- runtime parameters ---------------------------------------------------------------------
 
 def test_rejected_runtime_parameters_keep_the_old_value_and_say_why(make_node):

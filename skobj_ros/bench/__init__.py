@@ -272,7 +272,7 @@ def main(argv=None):
             from skobj_ros.bench.models import bench_backends, encoded_windows
             wins, where = encoded_windows(meta, windows)
             _log(f'  {len(wins)} windows from {where}')
-            out = bench_backends(model, meta, wins, eager_runs=3 if args.quick else 5,
+            out = bench_backends(model, meta, wins, eager_runs=3 if args.quick else 10,
                                  engine_runs=3 if args.quick else 5, log=_log)
             out['windows_source'] = where
             return out

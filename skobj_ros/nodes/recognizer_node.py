@@ -219,6 +219,9 @@ class RecognizerNode(Node):
             self.get_logger().info(f'warm-up inference {1e3 * (time.perf_counter() - t0):.0f} ms')
         # [bags] sim time: see tick_period() and on_timer.
         self._sim_tick = None
+        # Live: the tick's window may be cut on the arrival of its last frame (see _cut_early).
+        self._early = False
+        self._frame_period = None
         self.timer = self.create_timer(self.tick_period(config.stride_sec), self.on_timer)
         # Steady clock: the report keeps coming while sim time is paused or jumps.
         self.diagnostics_timer = self.create_timer(
@@ -242,7 +245,7 @@ class RecognizerNode(Node):
             with self.lock:
                 reset = self.core.add_skeletons(frame)
                 self.received['skeletons'] += 1
-                self._last_skeletons_received = frame.received
+                last, self._last_skeletons_received = self._last_skeletons_received, frame.received
         except CloudError as exc:
             self._reject('skeletons', exc)
             return
@@ -251,6 +254,10 @@ class RecognizerNode(Node):
             return
         if reset:
             self._note_reset('skeletons', reset)
+        if last is not None and 0.0 < frame.received - last < 1.0:
+            period = self._frame_period or frame.received - last
+            self._frame_period = 0.9 * period + 0.1 * (frame.received - last)
+        self._cut_early()
 
     def on_objects(self, msg):
         """Parse and buffer one object message; bad messages are counted and dropped whole."""
@@ -275,6 +282,7 @@ class RecognizerNode(Node):
         if self._objects_silent:
             self._objects_silent = False
             self.get_logger().info('object stream is back: object channels restored')
+        self._cut_early()
 
     def _check_stamp(self, kind, stamp):
         """
@@ -339,6 +347,9 @@ class RecognizerNode(Node):
                     return
                 self._sim_tick = now
             # [/bags]
+            elif self._early:
+                self._early = False  # this tick's window went out already (see _cut_early)
+                return
             if not self.worker.idle():
                 self._skip('busy')
                 return
@@ -351,6 +362,44 @@ class RecognizerNode(Node):
         except Exception as exc:  # noqa: BLE001 - keep recognizing after a bad window
             self._skip('error')
             self.get_logger().error(f'window failed: {exc!r}', throttle_duration_sec=5.0)
+
+    def _cut_early(self):
+        """
+        Cut the next tick's window now if the frames it would hold are all in (live only).
+
+        A tick comes at a random phase to the frames: on average half a frame
+        period (up to a whole one) after the newest frame arrived, which is
+        added to every result's latency. When the next tick is due before the
+        next frame (within 0.9 estimated frame periods of skeleton arrivals)
+        and the newest frame has its objects (or none are expected), the tick
+        would cut exactly this window, so it is cut now and the tick passes.
+        Under sim time windows stay on the tick grid (see on_timer).
+        """
+        try:
+            if (self._early or not self._frame_period or not self.worker.idle()
+                    or self.get_parameter('use_sim_time').value):
+                return
+            wait = self.timer.time_until_next_call()
+            # An overdue timer (wait <= 0) is about to run: let the tick cut.
+            if wait is None or not 0 < wait * 1e-9 < 0.9 * self._frame_period:
+                return
+            with self.lock:
+                newest = self.core.window.newest_stamp
+                objects = self.core.sync.newest_stamp
+                # The objects of the newest frame, not of the one before (the slop may be wider
+                # than a frame period).
+                near = min(self.core.config.sync_slop, 0.5 * self._frame_period)
+                complete = (self.core.meta.modality == 'skeleton' or self._objects_silent
+                            or (newest is not None and objects is not None
+                                and objects >= newest - near))
+                if not complete:
+                    return
+                snap, _ = self.core.snapshot()
+            if snap is not None:  # else the tick cuts (or skips, and says why) as usual
+                self._early = True
+                self.worker.submit(snap)
+        except Exception as exc:  # noqa: BLE001 - the tick will try again
+            self.get_logger().error(f'early window failed: {exc!r}', throttle_duration_sec=5.0)
 
     def run_window(self, snap):
         """Encode, classify and publish one window (inference thread); never raises."""
