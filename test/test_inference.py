@@ -218,3 +218,44 @@ def test_frame_chunks_give_the_whole_window_result(model, windows, reference, dt
         got = chunked.logits(window)
         np.testing.assert_allclose(got, whole.logits(window), rtol=0, atol=atol)
         np.testing.assert_allclose(got, want, rtol=0, atol=max(atol, 1e-4))
+
+
+RETAIN_PROBE = """
+import resource, sys, threading
+import numpy as np
+import torch
+from skobj_ros.inference import make_backend, retain_freed_memory
+from skobj_ros.model import PC3D
+applied = retain_freed_memory() if sys.argv[1] == '1' else None
+faults = []
+def windows():  # on a thread of its own, like the node's inference thread
+    torch.set_num_threads(1)
+    shape = (24, 16, 56, 56)  # full-size frames: activations of several MB each
+    backend = make_backend('fp32', PC3D(in_channels=24, num_classes=5), shape)
+    window = np.zeros(shape, np.float32)
+    window[:, :, 20:24, 20:24] = 1.0
+    backend(window)
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(4):
+        backend(window)
+    faults.append((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) // 4)
+thread = threading.Thread(target=windows)
+thread.start()
+thread.join()
+print(applied, faults[0])
+"""
+
+
+@pytest.mark.skipif(not (os.uname().sysname == 'Linux' and os.confstr('CS_GNU_LIBC_VERSION')),
+                    reason='glibc only')
+def test_retained_memory_is_reused_without_page_faults():
+    import subprocess
+    import sys
+    runs = {}
+    for flag in ('0', '1'):
+        out = subprocess.run([sys.executable, '-c', RETAIN_PROBE, flag], capture_output=True,
+                             text=True, timeout=300, check=True).stdout.split()
+        runs[flag] = (out[0], int(out[1]))
+    assert runs['1'][0] == 'True'
+    # A window allocates and frees tens of MB; reused blocks fault (almost) none of it in.
+    assert runs['1'][1] < 200, runs

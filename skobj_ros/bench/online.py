@@ -153,6 +153,8 @@ def main(argv=None):
     parser.add_argument('--seconds', type=float, default=60.0)
     parser.add_argument('--threads', type=int, default=0)
     args = parser.parse_args(argv)
+    from skobj_ros.inference import retain_freed_memory
+    retain_freed_memory()  # as the recognizer's main does
     figures = run_online(args.model, seconds=args.seconds, num_threads=args.threads,
                          log=lambda text: print(text, file=sys.stderr, flush=True))
     print(json.dumps(figures))

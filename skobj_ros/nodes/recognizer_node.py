@@ -32,6 +32,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
 from skobj_ros.diagnostics import Diagnostics, NodeState
+from skobj_ros.inference import retain_freed_memory
 from skobj_ros.nodes.params import check_value, declared_default, descriptor, PARAMS, read_value
 from skobj_ros.recognizer import build_recognizer, RecognizerConfig
 from std_msgs.msg import String
@@ -535,6 +536,7 @@ def _with_param_hint(text):
 
 def main(args=None):
     """Run the node until Ctrl-C / SIGTERM; exit 2 with one line if it cannot start."""
+    retain_freed_memory()  # this process is the node's own (see the function)
     try:
         rclpy.init(args=args)
     except RCLError as exc:  # malformed --ros-args: rcl's own message, without a traceback
