@@ -188,7 +188,8 @@ def table(r):
         f'{_fmt(r.get("encoder_pipeline_ms"), 2)} ms')
     add('encoder, typical synth window', 'encoder_typical_ms', 'ms', 2,
         'encoder_typical_speedup', f'reference {_fmt(r.get("encoder_typical_reference_ms"))} ms')
-    add('online: node start-up', 'node_startup_s', 's', 2, note=r.get('online_backend', ''))
+    add('online: node start-up', 'node_startup_s', 's', 2,
+        note=f'{r.get("online_backend", "")}; peak RSS {_fmt(r.get("node_max_rss_mb"), 0)} MB')
     add('online: dropped / rejected', 'dropped', '', 0,
         note=f'rejected {r.get("rejected")}; sent {r.get("sent_skeletons")} + '
         f'{r.get("sent_objects")} msgs; skipped {r.get("skipped")}')

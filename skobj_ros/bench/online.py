@@ -19,6 +19,7 @@ than it is.
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import threading
@@ -130,6 +131,8 @@ def _figures(collector, sent, received, rejected, skipped, startup, backend_name
         'online_inference_ms': pct(np.array([r['inference_ms'] for r in results]), 50),
         'online_encode_ms': pct(np.array([r['encode_ms'] for r in results]), 50),
         'node_startup_s': startup, 'publisher_max_late_ms': sent.get('max_late_ms'),
+        # Peak resident memory of this process (the node's, when run by run_fresh).
+        'node_max_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
 
 
