@@ -11,6 +11,7 @@
     qos_depth: 100
     window_sec: 2.0
     stride_sec: 0.5
+    early_cut: true             # live: a window goes out when its last frame is in
     min_frames: 8
     sync_slop: 0.05
     object_mode: ""             # "" = the model's | all | most_relevant

@@ -397,10 +397,13 @@ class OneDNNBackend(Backend):
     The stem, its pool and the first stage look at one frame at a time
     (kernels 1 x k x k) and hold the largest activations (56 x 56 and
     28 x 28 maps), which stream through memory when all frames go at once.
-    They run in chunks of frames small enough for the L2 caches
-    (:data:`CHUNK_BYTES`; ``chunk_frames`` overrides), which saves 15-20 %
-    of a window; results are the same up to summation order, because every
-    frame sees the same arithmetic.
+    With the dense stem they run in chunks of frames small enough for the
+    L2 caches (:data:`CHUNK_BYTES`; ``chunk_frames`` overrides), which
+    saves 15-20 % of a window; results are the same up to summation order,
+    because every frame sees the same arithmetic. A window the sparse stem
+    takes (see :mod:`skobj_ros.sparse_stem`) runs whole instead: its stem
+    output is written once, in order, and chunks then cost more than they
+    save (measured bf16 28.3 vs 31.2 ms, fp32 109.5 vs 119.9 ms per window).
     """
 
     engine = 'onednn'
@@ -425,7 +428,7 @@ class OneDNNBackend(Backend):
                 self.sparse = SparseStem(self.plan['stem'], self.plan['pool'], dtype)
             except ValueError as exc:
                 self.stem_note = str(exc)
-        #: Chunks of frames whose stem ran sparse / dense (a dense input goes dense).
+        #: Windows whose stem ran sparse / dense (a dense input goes dense).
         self.stem_counts = {'sparse': 0, 'dense': 0}
         self._stem_out = {}
         # Leading blocks that mix nothing across frames (the stem and pool must not either).
@@ -486,7 +489,9 @@ class OneDNNBackend(Backend):
     def _prepare(self, shape):
         chunks = self._chunks(shape)
         fronts = {}
-        for frames in {end - start for start, end in chunks}:
+        # The dense stem's chunk sizes, and the whole window for the sparse stem.
+        sizes = {end - start for start, end in chunks} | ({shape[1]} if self.sparse else set())
+        for frames in sizes:
             size = [1, shape[0], frames] + list(shape[2:])
             stem, size = self._pack(self.plan['stem'], size)
             size = _out_size(size, _pool_spec(self.plan['pool']), size[1])
@@ -496,8 +501,7 @@ class OneDNNBackend(Backend):
         back = self._pack_blocks(self.plan['blocks'][self.front:], size)[0]
         self._packed[shape] = (chunks, fronts, back)
         if self.sparse is not None:
-            # One buffer per chunk: a chunk's front output may alias its buffer until the cat.
-            self._stem_out[shape] = [self.sparse.new_out(b - a, *shape[2:]) for a, b in chunks]
+            self._stem_out[shape] = self.sparse.new_out(*shape[1:])
 
     @staticmethod
     def _blocks(x, blocks):
@@ -518,21 +522,17 @@ class OneDNNBackend(Backend):
         return self._blocks(_max_pool(x, self.plan['pool']), blocks)
 
     def _front_chunks(self, x, chunks, fronts):
-        """Run the stem, pool and frame-wise blocks on every chunk; sparse where it pays."""
-        buffers = self._stem_out.get(tuple(x.shape[1:]))
-        dense = None
-        outs = []
-        for i, (a, b) in enumerate(chunks):
-            if buffers is not None and self.sparse.worth_it(x, a, b):
-                self.stem_counts['sparse'] += 1
-                outs.append(self._blocks(self.sparse(x, a, b, out=buffers[i]), fronts[b - a][1]))
-                continue
-            self.stem_counts['dense'] += 1
-            if dense is None:
-                # dtype first (a plain vectorized pass), then the transposing copy on the
-                # smaller type; a frame range of a channels-last tensor is one dense block.
-                dense = x.to(self.dtype).contiguous(memory_format=_CL)
-            outs.append(self._front(dense[:, :, a:b], fronts[b - a]))
+        """Run the stem, pool and frame-wise blocks: whole with the sparse stem, else chunked."""
+        frames = x.shape[2]
+        if self.sparse is not None and self.sparse.worth_it(x, 0, frames):
+            self.stem_counts['sparse'] += 1
+            stem = self.sparse(x, 0, frames, out=self._stem_out[tuple(x.shape[1:])])
+            return self._blocks(stem, fronts[frames][1])
+        self.stem_counts['dense'] += 1
+        # dtype first (a plain vectorized pass), then the transposing copy on the smaller
+        # type; a frame range of a channels-last tensor is one dense block of memory.
+        x = x.to(self.dtype).contiguous(memory_format=_CL)
+        outs = [self._front(x[:, :, a:b], fronts[b - a]) for a, b in chunks]
         if len(outs) == 1:
             return outs[0]
         return torch.cat(outs, dim=2).contiguous(memory_format=_CL)

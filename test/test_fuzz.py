@@ -492,7 +492,8 @@ class Checker:
 def fuzz_node(ros_context, small_checkpoint):
     node = RecognizerNode(context=ros_context, namespace='fuzz', parameter_overrides=[
         Parameter('model_path', value=str(small_checkpoint)), Parameter('warmup', value=False),
-        Parameter('min_frames', value=1), Parameter('window_sec', value=1.0)])
+        Parameter('min_frames', value=1), Parameter('window_sec', value=1.0),
+        Parameter('early_cut', value=False)])  # windows only when the checker asks for one
     yield node
     node.destroy_node()
 

@@ -208,8 +208,9 @@ def test_fast_max_pool_equals_aten_on_relu_outputs(dtype, kernel, padding):
 def test_frame_chunks_give_the_whole_window_result(model, windows, reference, dtype):
     if dtype == torch.bfloat16 and not NATIVE_BF16:
         pytest.skip('CPU has no native bf16')
-    whole = inference.OneDNNBackend(model, dtype, SHAPE, chunk_frames=CLIP_LEN)
-    chunked = inference.OneDNNBackend(model, dtype, SHAPE, chunk_frames=3)
+    # The dense stem's path (windows the sparse stem takes run whole).
+    whole = inference.OneDNNBackend(model, dtype, SHAPE, chunk_frames=CLIP_LEN, sparse_stem=False)
+    chunked = inference.OneDNNBackend(model, dtype, SHAPE, chunk_frames=3, sparse_stem=False)
     assert chunked.front == 4 and chunked._chunks(SHAPE) == [(0, 3), (3, 5), (5, 8)]
     # Every frame gets the same arithmetic; only oneDNN's choice of kernel per shape (and,
     # in bf16, the rounding that follows it) may differ.
@@ -234,15 +235,16 @@ def windows():  # on a thread of its own, like the node's inference thread
     backend = make_backend('fp32', PC3D(in_channels=24, num_classes=5), shape)
     window = np.zeros(shape, np.float32)
     window[:, :, 20:24, 20:24] = 1.0
-    backend(window)
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    for _ in range(4):
+    for _ in range(3):  # the heap grows to its steady size
         backend(window)
-    faults.append((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) // 4)
+    for _ in range(7):
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        backend(window)
+        faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 thread = threading.Thread(target=windows)
 thread.start()
 thread.join()
-print(applied, faults[0])
+print(applied, sorted(faults)[3])  # the median window (a late heap growth is one window)
 """
 
 
@@ -258,4 +260,4 @@ def test_retained_memory_is_reused_without_page_faults():
         runs[flag] = (out[0], int(out[1]))
     assert runs['1'][0] == 'True'
     # A window allocates and frees tens of MB; reused blocks fault (almost) none of it in.
-    assert runs['1'][1] < 200, runs
+    assert runs['1'][1] < 100, runs

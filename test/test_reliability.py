@@ -87,8 +87,12 @@ def make_node(ros_context, small_checkpoint, request):
     made = []
 
     def make(**params):
+        # These tests drive the callbacks by hand on a fake clock, while the (unspun) stride
+        # timer keeps real time: early cuts would come at random, so they are off but where
+        # a test turns them on.
         params = {'model_path': str(small_checkpoint), 'stride_sec': 0.2, 'window_sec': 1.0,
-                  'min_frames': 5, 'warmup': False, 'object_timeout_sec': 0.5, **params}
+                  'min_frames': 5, 'warmup': False, 'object_timeout_sec': 0.5,
+                  'early_cut': False, **params}
         node = RecognizerNode(
             context=ros_context, namespace=f'rel_{request.node.name[5:30]}_{len(made)}',
             parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
@@ -266,7 +270,7 @@ def test_silent_object_stream_warns_once_per_episode_and_recovers(make_node):
 
 
 def test_a_window_goes_out_when_its_last_frame_is_in_not_at_the_next_tick(make_node):
-    node = make_node()
+    node = make_node(early_cut=True)
     until_tick = {'s': 0.5}
     node.timer.time_until_next_call = lambda: int(until_tick['s'] * 1e9)
     stamp = 100.0
@@ -288,6 +292,12 @@ def test_a_window_goes_out_when_its_last_frame_is_in_not_at_the_next_tick(make_n
     assert not node._early
     tick(node)
     assert node.windows == 2
+    node.set_parameters([Parameter('early_cut', value=False)])  # off: the tick cuts
+    until_tick['s'] = 0.01
+    feed(node, stamp + 12 / 30, 300.0, 310.0)
+    assert not node._early and node.windows == 2
+    tick(node)
+    assert node.windows == 3
 
 
 # --- runtime parameters ---------------------------------------------------------------------

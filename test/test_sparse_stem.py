@@ -181,7 +181,7 @@ def test_backend_runs_sparse_windows_sparse_and_dense_windows_dense(model, dtype
     for window, path in ((sparse, 'sparse'), (dense, 'dense')):
         before = dict(backend.stem_counts)
         got = backend(window)
-        assert backend.stem_counts[path] == before[path] + 3  # every chunk of 3, 3, 2 frames
+        assert backend.stem_counts[path] == before[path] + 1
         np.testing.assert_allclose(got, eager(window), rtol=0, atol=atol)
         np.testing.assert_allclose(got, dense_only(window), rtol=0, atol=atol)
     assert dense_only.stem_counts['sparse'] == 0

@@ -19,7 +19,6 @@ than it is.
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import threading
@@ -131,9 +130,24 @@ def _figures(collector, sent, received, rejected, skipped, startup, backend_name
         'online_inference_ms': pct(np.array([r['inference_ms'] for r in results]), 50),
         'online_encode_ms': pct(np.array([r['encode_ms'] for r in results]), 50),
         'node_startup_s': startup, 'publisher_max_late_ms': sent.get('max_late_ms'),
-        # Peak resident memory of this process (the node's, when run by run_fresh).
-        'node_max_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        'node_max_rss_mb': _peak_rss_mb(),
     }
+
+
+def _peak_rss_mb():
+    """
+    Return this process's peak resident memory (the node's, when run by run_fresh), MB.
+
+    VmHWM belongs to the process's own address space; getrusage's maxrss
+    would also count the parent's size at the fork before the exec.
+    """
+    try:
+        for line in open('/proc/self/status'):
+            if line.startswith('VmHWM:'):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return None
 
 
 def run_fresh(model_path, seconds=60.0, num_threads=0, log=print):
@@ -155,9 +169,12 @@ def main(argv=None):
     parser.add_argument('model')
     parser.add_argument('--seconds', type=float, default=60.0)
     parser.add_argument('--threads', type=int, default=0)
+    parser.add_argument('--no-retain', action='store_true',
+                        help='leave malloc as it is (the recognizer main retains freed memory)')
     args = parser.parse_args(argv)
-    from skobj_ros.inference import retain_freed_memory
-    retain_freed_memory()  # as the recognizer's main does
+    if not args.no_retain:
+        from skobj_ros.inference import retain_freed_memory
+        retain_freed_memory()  # as the recognizer's main does
     figures = run_online(args.model, seconds=args.seconds, num_threads=args.threads,
                          log=lambda text: print(text, file=sys.stderr, flush=True))
     print(json.dumps(figures))

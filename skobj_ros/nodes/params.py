@@ -45,6 +45,9 @@ PARAMS = (
           bounds=(0.05, 60.0)),
     Param('stride_sec', 0.5, 'inference period on the ROS clock (use_sim_time works)',
           bounds=(0.01, 60.0)),
+    Param('early_cut', True,
+          'live: cut a window as soon as its last frame (with its objects) is in, instead of at '
+          'the next stride tick, when that tick comes first (lower latency; off under sim time)'),
     Param('min_frames', 8, 'windows with fewer skeleton frames are skipped', bounds=(1, 10000)),
     Param('sync_slop', 0.05, 'max |stamp difference| pairing a skeleton frame with objects, s',
           bounds=(0.0, 10.0)),

@@ -222,6 +222,7 @@ class RecognizerNode(Node):
         self._sim_tick = None
         # Live: the tick's window may be cut on the arrival of its last frame (see _cut_early).
         self._early = False
+        self._early_enabled = p['early_cut']
         self._frame_period = None
         self.timer = self.create_timer(self.tick_period(config.stride_sec), self.on_timer)
         # Steady clock: the report keeps coming while sim time is paused or jumps.
@@ -377,8 +378,8 @@ class RecognizerNode(Node):
         Under sim time windows stay on the tick grid (see on_timer).
         """
         try:
-            if (self._early or not self._frame_period or not self.worker.idle()
-                    or self.get_parameter('use_sim_time').value):
+            if (not self._early_enabled or self._early or not self._frame_period
+                    or not self.worker.idle() or self.get_parameter('use_sim_time').value):
                 return
             wait = self.timer.time_until_next_call()
             # An overdue timer (wait <= 0) is about to run: let the tick cut.
@@ -509,6 +510,8 @@ class RecognizerNode(Node):
         for param in params:
             if param.name == 'max_stamp_ahead_sec':
                 self._max_stamp_ahead = float(param.value)
+            elif param.name == 'early_cut':
+                self._early_enabled = bool(param.value)
         changes = {p.name: p.value for p in params if p.name in CORE_PARAMS}
         if not changes:
             return
@@ -543,13 +546,18 @@ def main(args=None):
         print(f'recognizer: cannot start: bad --ros-args: {str(exc).split(", at ")[0]}',
               file=sys.stderr)
         return 2
+    # Made before the node, whose last start-up line tells users (and tests) it is up: a
+    # signal right after that line must not land inside the executor's constructor.
+    executor = SingleThreadedExecutor()
     try:
         node = RecognizerNode()
     except StartupError as exc:
         print(f'recognizer: cannot start: {exc}', file=sys.stderr)
+        executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown()
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
+        executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown()  # Ctrl-C / SIGTERM while loading: stop quietly
         return 0
     except Exception:
@@ -557,9 +565,8 @@ def main(args=None):
             raise  # a bug: keep the traceback
         # SIGINT/SIGTERM during start-up shut the context down under the constructor.
         return 0
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
     try:
+        executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
