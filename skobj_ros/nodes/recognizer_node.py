@@ -371,11 +371,13 @@ class RecognizerNode(Node):
 
         A tick comes at a random phase to the frames: on average half a frame
         period (up to a whole one) after the newest frame arrived, which is
-        added to every result's latency. When the next tick is due before the
-        next frame (within 0.9 estimated frame periods of skeleton arrivals)
-        and the newest frame has its objects (or none are expected), the tick
-        would cut exactly this window, so it is cut now and the tick passes.
-        Under sim time windows stay on the tick grid (see on_timer).
+        added to every result's latency. When the next tick is due within
+        about one frame period (1.1 estimated periods of skeleton arrivals:
+        frames that come just after the ticks must count too, jitter and
+        all) and the newest frame has its objects (or none are expected), the
+        tick would cut this window, or one frame more, so it is cut now and
+        the tick passes; a frame that still beats the tick goes to the next
+        window. Under sim time windows stay on the tick grid (see on_timer).
         """
         try:
             if (not self._early_enabled or self._early or not self._frame_period
@@ -383,7 +385,7 @@ class RecognizerNode(Node):
                 return
             wait = self.timer.time_until_next_call()
             # An overdue timer (wait <= 0) is about to run: let the tick cut.
-            if wait is None or not 0 < wait * 1e-9 < 0.9 * self._frame_period:
+            if wait is None or not 0 < wait * 1e-9 < 1.1 * self._frame_period:
                 return
             with self.lock:
                 newest = self.core.window.newest_stamp
