@@ -47,22 +47,31 @@ def reference_heatmaps(clip, shape, num_joints, num_classes, sigma=0.6, eps=HEAT
     return out
 
 
-def _median_ms(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
+def _interleaved_ms(fns, repeats, rounds):
+    """
+    Return the median ms of each of ``fns``, run in ``rounds`` rounds of ``repeats[i]`` calls.
+
+    Interleaving the calls makes a burst of load from other jobs hit all of
+    them alike, as the inference benchmark does for backends.
+    """
+    times = [[] for _ in fns]
+    for _ in range(rounds):
+        for fn, count, out in zip(fns, repeats, times):
+            for _ in range(count):
+                t0 = time.perf_counter()
+                fn()
+                out.append(time.perf_counter() - t0)
+    return [1e3 * float(np.median(t)) for t in times]
 
 
-def bench_encoder(meta, clip, repeats=20, reference_repeats=3):
+def bench_encoder(meta, clip, repeats=4, rounds=5):
     """
     Time the encoder on ``clip`` against the reference; return a dict of figures.
 
     ``encoder_ms`` is the heatmap step alone (what the reference replaces),
     ``pipeline_ms`` the whole test pipeline a window goes through (sampling,
-    object selection, crop, resize, heatmaps).
+    object selection, crop, resize, heatmaps). Each of ``rounds`` rounds
+    runs the reference once and the other two ``repeats`` times.
     """
     if meta.modality != 'both':
         raise ValueError('the encoder benchmark needs a model with both modalities')
@@ -81,12 +90,10 @@ def bench_encoder(meta, clip, repeats=20, reference_repeats=3):
     points = int((prepared['keypoint_score'] >= HEATMAP_EPS).sum()
                  + ((prepared['object_score'] >= HEATMAP_EPS)
                     & (prepared['object_class'] >= 0)).sum())
-    reference_ms = _median_ms(
-        lambda: reference_heatmaps(prepared, meta.heatmap_size, len(meta.joint_names),
-                                   len(meta.object_classes), sigma=meta.sigma),
-        reference_repeats)
-    encoder_ms = _median_ms(lambda: heatmaps(prepared), repeats)
-    pipeline_ms = _median_ms(lambda: pipeline(dict(clip)), repeats)
+    reference_ms, encoder_ms, pipeline_ms = _interleaved_ms(
+        [lambda: reference_heatmaps(prepared, meta.heatmap_size, len(meta.joint_names),
+                                    len(meta.object_classes), sigma=meta.sigma),
+         lambda: heatmaps(prepared), lambda: pipeline(dict(clip))], [1, repeats, repeats], rounds)
     return {'reference_ms': reference_ms, 'encoder_ms': encoder_ms, 'pipeline_ms': pipeline_ms,
             'speedup': reference_ms / encoder_ms,
             'max_abs_diff': float(np.abs(fast - want).max()), 'points': points,
