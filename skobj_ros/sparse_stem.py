@@ -27,9 +27,10 @@ except ImportError as exc:  # built without a compiler, or an old build
     _stem = None
     UNAVAILABLE = f'the sparse stem kernel skobj_ros._stem is not built ({exc})'
 
-#: Fraction of nonzero input values above which the dense stem is faster. The sparse
-#: kernel costs ~4.6 ms per 48 x 56 x 56 window plus ~0.07 ms per 1,000 nonzeros (2
-#: threads); the dense stem + pool + layout copy ~41 ms in fp32 and ~9 ms in bf16 here.
+#: Fraction of nonzero input values above which the dense stem is faster. Measured per
+#: 48 x 56 x 56 window (2 threads, uniformly scattered nonzeros, the worst case): the
+#: kernel takes 6 ms at 0.5 %, 20 ms at 8 %, 31 ms at 12 %; the dense stem + pool +
+#: layout copy 45-66 ms in fp32 and 13-14 ms in bf16 (where the kernel takes 14 ms at 4 %).
 MAX_DENSITY = {torch.float32: 0.12, torch.bfloat16: 0.03}
 
 _OUT_DTYPES = (torch.float32, torch.bfloat16)
@@ -107,7 +108,8 @@ class SparseStem:
         """Return whether frames ``[t0, t1)`` of ``x`` are sparse enough for the kernel."""
         x = self._checked(x)
         size = x.shape[0] * (t1 - t0) * x.shape[2] * x.shape[3]
-        return self.count_nonzero(x, t0, t1) <= self.max_density * size
+        count = _stem.count_nonzero(x.data_ptr(), *x.shape, int(t0), int(t1))
+        return count <= self.max_density * size
 
     def new_out(self, frames, height, width):
         """Return an output buffer for :meth:`__call__` (``[frames, H, W, O]``)."""

@@ -17,7 +17,8 @@ needs_kernel = pytest.mark.skipif(sparse_stem.UNAVAILABLE is not None,
 def test_kernel_is_built_where_required():
     # .ci/run builds from scratch with a compiler, so there the kernel must exist.
     if os.environ.get('SKOBJ_ROS_REQUIRE_SPARSE_STEM') != '1':
-        pytest.skip('SKOBJ_ROS_REQUIRE_SPARSE_STEM is not set')
+        pytest.skip('the kernel is optional on this install (no C compiler is fine); .ci/run '
+                    'sets SKOBJ_ROS_REQUIRE_SPARSE_STEM=1 to require it')
     assert sparse_stem.UNAVAILABLE is None
 
 

@@ -288,7 +288,7 @@ def main(argv=None):
         if 'online' not in skip:
             from skobj_ros.bench.online import run_fresh
             _section(report, 'online', lambda: run_fresh(
-                model_path, seconds=online_seconds, num_threads=args.threads, log=_log))
+                model_path, seconds=online_seconds, num_threads=args.threads))
         if 'bag' not in skip:
             from skobj_ros.bench.bag import bench_bag
             kinds = ['auto'] if args.quick else ['auto', 'fp32', 'eager']

@@ -116,7 +116,7 @@ def bench_backends(model, meta, windows, eager_runs=5, engine_runs=5, fallbacks=
         out['bf16_top1_agreement'] = float(np.mean(fp32 == bf16))
         out['bf16_top1_disagreements'] = int(np.sum(fp32 != bf16))
     for key in kinds:
-        out[f'{key}_stem_chunks'] = dict(built[key].stem_counts)
+        out[f'{key}_stem_windows'] = dict(built[key].stem_counts)
     out['agreement_windows'] = len(windows)
     out['eager_windows'] = len(eager)
     return out

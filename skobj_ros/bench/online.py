@@ -150,8 +150,8 @@ def _peak_rss_mb():
     return None
 
 
-def run_fresh(model_path, seconds=60.0, num_threads=0, log=print):
-    """Run :func:`run_online` in a fresh Python process; return its figures."""
+def run_fresh(model_path, seconds=60.0, num_threads=0):
+    """Run :func:`run_online` in a fresh Python process (its log goes to our stderr)."""
     proc = subprocess.run(
         [sys.executable, '-m', 'skobj_ros.bench.online', str(model_path), '--seconds',
          str(seconds), '--threads', str(num_threads)],
