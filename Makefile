@@ -13,7 +13,7 @@ ROS_ENV := ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
 
 install: $(STAMP)
 
-$(STAMP): requirements.txt requirements-dev.txt setup.py package.xml skobj_ros/_stem.c
+$(STAMP): requirements.txt requirements-dev.txt setup.py package.xml skobj_ros/backends/_stem.c
 	test -x $(PY) || $(PYTHON3) -m venv $(VENV)
 	$(PY) -m pip install -q -r requirements-dev.txt
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
@@ -30,4 +30,4 @@ demo: install
 	$(ROS_ENV) $(PY) -m skobj_ros demo
 
 clean:
-	rm -rf $(VENV) build install log *.egg-info skobj_ros/*.so
+	rm -rf $(VENV) build install log *.egg-info skobj_ros/*.so skobj_ros/*/*.so

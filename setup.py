@@ -6,10 +6,10 @@ from setuptools import Extension, find_packages, setup
 
 package_name = 'skobj_ros'
 
-# The sparse stem kernel (see skobj_ros/sparse_stem.py). Optional: without a C
+# The sparse stem kernel (see skobj_ros/backends/sparse_stem.py). Optional: without a C
 # compiler the build goes on and inference uses the dense stem instead.
 stem_kernel = Extension(
-    package_name + '._stem', sources=[package_name + '/_stem.c'],
+    package_name + '.backends._stem', sources=[package_name + '/backends/_stem.c'],
     # -fno-wrapv undoes Python's -fwrapv, which stops GCC vectorizing the index arithmetic.
     extra_compile_args=['-O3', '-fno-wrapv', '-fopenmp'], extra_link_args=['-fopenmp'],
     optional=True)

@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from skobj_ros.frames import Objects, Skeletons
+from skobj_ros.core.frames import Objects, Skeletons
 
 #: Stable short codes in :attr:`CloudError.reason`, for counting rejections.
 REASONS = (

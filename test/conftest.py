@@ -36,7 +36,7 @@ def ros_context():
 @pytest.fixture(scope='session')
 def small_checkpoint(tmp_path_factory):
     """Return a small random-weight checkpoint (fast to run) made by the package's own code."""
-    from skobj_ros.checkpoint import make_random_checkpoint
+    from skobj_ros.networks.checkpoint import make_random_checkpoint
     path = tmp_path_factory.mktemp('ckpt') / 'random_small.safetensors'
     make_random_checkpoint(str(path), seed=0, class_names=[f'action {i}' for i in range(5)],
                            clip_len=16, heatmap_size=(32, 32), base_channels=8)

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import PointCloud2
-from skobj_ros import offline
-from skobj_ros.bags import (BagError, BagWriter, jazzy_typestore, open_bag, playback_qos,
-                            POINTCLOUD2, QosSpec, STRING)
+from skobj_ros.bags import infer as offline
+from skobj_ros.bags.bagio import (BagError, BagWriter, jazzy_typestore, open_bag, playback_qos,
+                                  POINTCLOUD2, QosSpec, STRING)
 from skobj_ros.clouds import objects_to_cloud, skeletons_from_cloud, skeletons_to_cloud
 from skobj_ros.nodes import replayer_node
 from std_msgs.msg import String
@@ -212,7 +212,7 @@ def test_several_candidates_or_a_named_topic_of_the_wrong_type_are_refused(tmp_p
 @pytest.fixture(scope='module')
 def labelled_checkpoint(tmp_path_factory):
     """Return a small random checkpoint whose classes are the ground-truth labels."""
-    from skobj_ros.checkpoint import make_random_checkpoint
+    from skobj_ros.networks.checkpoint import make_random_checkpoint
     path = tmp_path_factory.mktemp('ckpt') / 'labels.safetensors'
     make_random_checkpoint(str(path), seed=1, class_names=LABELS, clip_len=16,
                            heatmap_size=(32, 32), base_channels=8)
@@ -272,7 +272,7 @@ def test_infer_bag_command_writes_one_json_line_per_window(
 
 
 def test_make_demo_bag_has_skeletons_objects_and_ground_truth_on_one_clock(tmp_path):
-    from skobj_ros.synth import ACTIONS
+    from skobj_ros.datasets.synth import ACTIONS
     frames, used = offline.make_demo_bag(tmp_path / 'demo.mcap', seconds=3.0, seed=3)
     assert frames == 75 and set(used) <= set(ACTIONS)
     with open_bag(tmp_path / 'demo.mcap') as bag:

@@ -5,11 +5,11 @@ import pickle
 
 import pytest
 import safetensors.torch
-from skobj_ros.checkpoint import (build_model, CheckpointError, load_checkpoint,
-                                  make_random_checkpoint, METADATA_KEY, ModelMeta,
-                                  read_checkpoint_meta, save_checkpoint)
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
-from skobj_ros.model import PC3D
+from skobj_ros.networks.checkpoint import (build_model, CheckpointError, load_checkpoint,
+                                           make_random_checkpoint, METADATA_KEY, ModelMeta,
+                                           read_checkpoint_meta, save_checkpoint)
+from skobj_ros.networks.pc3d import PC3D
 import torch
 
 torch.set_num_threads(1)

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from skobj_ros import synth
-from skobj_ros.checkpoint import load_checkpoint
-from skobj_ros.evaluate import evaluate_model
+from skobj_ros.datasets import synth
+from skobj_ros.networks.checkpoint import load_checkpoint
 from skobj_ros.paths import default_model_path
+from skobj_ros.training.evaluate import evaluate_model
 import torch
 
 MODEL = default_model_path()

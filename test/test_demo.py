@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 import pytest
-from skobj_ros.demo import window_truth
+from skobj_ros.tools.demo import window_truth
 
 pytestmark = pytest.mark.ros
 ROOT = Path(__file__).resolve().parent.parent

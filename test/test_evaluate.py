@@ -4,13 +4,13 @@ import json
 
 import numpy as np
 import pytest
-from skobj_ros import synth
-from skobj_ros.ablation import format_table, ROWS, run_ablation
-from skobj_ros.checkpoint import make_random_checkpoint
-from skobj_ros.evaluate import (check_modality, confusion_matrix, DataError, format_summary,
-                                main, mean_class_accuracy, per_class_accuracy, summarize,
-                                top1_accuracy)
-from skobj_ros.train import TrainConfig
+from skobj_ros.datasets import synth
+from skobj_ros.networks.checkpoint import make_random_checkpoint
+from skobj_ros.training.ablation import format_table, ROWS, run_ablation
+from skobj_ros.training.evaluate import (check_modality, confusion_matrix, DataError,
+                                         format_summary, main, mean_class_accuracy,
+                                         per_class_accuracy, summarize, top1_accuracy)
+from skobj_ros.training.train import TrainConfig
 
 
 def test_confusion_matrix_rows_are_true_classes():

@@ -5,10 +5,10 @@ import threading
 
 import numpy as np
 import pytest
-from skobj_ros import inference
-from skobj_ros.checkpoint import load_checkpoint, make_random_checkpoint
+from skobj_ros.backends import onednn as inference
+from skobj_ros.backends.onednn import BACKENDS, BackendUnavailable, make_backend
 from skobj_ros.encoding import build_pipeline
-from skobj_ros.inference import BACKENDS, BackendUnavailable, make_backend
+from skobj_ros.networks.checkpoint import load_checkpoint, make_random_checkpoint
 import torch
 
 NATIVE_BF16 = inference.cpu_features()['native_bf16']
@@ -225,8 +225,8 @@ RETAIN_PROBE = """
 import resource, sys, threading
 import numpy as np
 import torch
-from skobj_ros.inference import make_backend, retain_freed_memory
-from skobj_ros.model import PC3D
+from skobj_ros.backends.onednn import make_backend, retain_freed_memory
+from skobj_ros.networks.pc3d import PC3D
 applied = retain_freed_memory() if sys.argv[1] == '1' else None
 faults = []
 def windows():  # on a thread of its own, like the node's inference thread

@@ -1,7 +1,7 @@
 """PC3D must be PYSKL's keypoint SlowOnly-R50 and run in the layouts later work relies on."""
 
 import pytest
-from skobj_ros.model import count_parameters, PC3D
+from skobj_ros.networks.pc3d import count_parameters, PC3D
 import torch
 
 torch.set_num_threads(1)

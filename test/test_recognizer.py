@@ -4,10 +4,10 @@ import math
 
 import numpy as np
 import pytest
-from skobj_ros.checkpoint import load_checkpoint
-from skobj_ros.frames import Objects, Skeletons
-from skobj_ros.inference import make_backend
-from skobj_ros.recognizer import Recognizer, RecognizerConfig
+from skobj_ros.backends.onednn import make_backend
+from skobj_ros.core.frames import Objects, Skeletons
+from skobj_ros.core.recognizer import Recognizer, RecognizerConfig
+from skobj_ros.networks.checkpoint import load_checkpoint
 
 
 @pytest.fixture

@@ -16,8 +16,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosharness import (objects_msg, RELIABLE, ResultCollector, skeleton_msg, SpinThread,
                         wait_until)
 from sensor_msgs.msg import PointCloud2
-from skobj_ros import offline
-from skobj_ros.bags import open_bag
+from skobj_ros.bags import infer as offline
+from skobj_ros.bags.bagio import open_bag
 from skobj_ros.clouds import skeletons_from_cloud
 from skobj_ros.nodes.recognizer_node import RecognizerNode
 from skobj_ros.nodes.replayer_node import ReplayerNode

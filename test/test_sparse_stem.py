@@ -4,9 +4,9 @@ import os
 
 import numpy as np
 import pytest
-from skobj_ros import inference, sparse_stem
-from skobj_ros.checkpoint import load_checkpoint, make_random_checkpoint
-from skobj_ros.sparse_stem import SparseStem, unfit
+from skobj_ros.backends import onednn as inference, sparse_stem
+from skobj_ros.backends.sparse_stem import SparseStem, unfit
+from skobj_ros.networks.checkpoint import load_checkpoint, make_random_checkpoint
 import torch
 import torch.nn.functional as F
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from skobj_ros.frames import Objects, Skeletons
-from skobj_ros.sync import Synchronizer
+from skobj_ros.core.frames import Objects, Skeletons
+from skobj_ros.core.sync import Synchronizer
 
 
 def objs(stamp, received=0.0, tag=0):

@@ -5,7 +5,7 @@ import time
 import numpy as np
 import pytest
 
-from skobj_ros import synth
+from skobj_ros.datasets import synth
 from skobj_ros.layout import IKEA_OBJECT_CLASSES, LEFT_WRIST, NUM_JOINTS, RIGHT_WRIST
 
 # IKEA ASM's 33 atomic actions (Ben-Shabat et al., WACV 2021).

@@ -5,11 +5,11 @@ import json
 
 import numpy as np
 import pytest
-from skobj_ros import synth
-from skobj_ros.checkpoint import load_checkpoint
-from skobj_ros.evaluate import DataError, file_sha256
-from skobj_ros.train import (config_from_args, PRESETS, read_state, temporal_crop, train,
-                             TrainConfig, TrainError)
+from skobj_ros.datasets import synth
+from skobj_ros.networks.checkpoint import load_checkpoint
+from skobj_ros.training.evaluate import DataError, file_sha256
+from skobj_ros.training.train import (config_from_args, PRESETS, read_state, temporal_crop, train,
+                                      TrainConfig, TrainError)
 import torch
 
 #: Three classes of different motion and object, so a few steps can learn something.

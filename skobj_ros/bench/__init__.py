@@ -40,7 +40,7 @@ def _model(path, tmp):
     one the issue's figures describe; the bundled model, if any, gets its
     own inference rows.
     """
-    from skobj_ros.checkpoint import make_random_checkpoint
+    from skobj_ros.networks.checkpoint import make_random_checkpoint
     if path:
         return str(path), 'given'
     out = os.path.join(tmp, 'random_paper_size.safetensors')
@@ -248,9 +248,9 @@ def main(argv=None):
     with tempfile.TemporaryDirectory(prefix='skobj_bench_') as tmp:
         _ros_environment(tmp)
         import torch
+        from skobj_ros.backends.onednn import set_threads
         from skobj_ros.bench import machine
-        from skobj_ros.checkpoint import load_checkpoint
-        from skobj_ros.inference import set_threads
+        from skobj_ros.networks.checkpoint import load_checkpoint
         set_threads(args.threads)
         report = {'load_before': machine.load_average(), 'quick': bool(args.quick)}
         report.update(machine.describe())
@@ -317,7 +317,7 @@ def _encoder(meta):
     out = {f'encoder_{k}': v for k, v in heavy.items() if k not in ('encoder_ms', 'speedup')}
     out['encoder_ms'] = heavy['encoder_ms']
     try:
-        from skobj_ros import synth
+        from skobj_ros.datasets import synth
         clip = synth.generate_dataset(0, 1, seed=1)['annotations'][0]
         typical = bench_encoder(meta, clip)
         out['encoder_typical_ms'] = typical['encoder_ms']
@@ -337,7 +337,7 @@ def _bundled():
 def _bundled_section(path, windows, quick):
     """Time and compare the backends on the bundled (trained) model: what the node runs."""
     from skobj_ros.bench.models import bench_backends, encoded_windows
-    from skobj_ros.checkpoint import load_checkpoint
+    from skobj_ros.networks.checkpoint import load_checkpoint
     model, meta, checkpoint_id = load_checkpoint(path)
     wins, _ = encoded_windows(meta, min(windows, 20 if quick else 60), seed=1)
     out = bench_backends(model, meta, wins, eager_runs=3 if quick else 10, fallbacks=False,

@@ -24,8 +24,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     os.environ['TORCHINDUCTOR_CACHE_DIR'] = args.cache
     import numpy as np
-    from skobj_ros.checkpoint import load_checkpoint
-    from skobj_ros.inference import cpu_features, make_backend, set_threads
+    from skobj_ros.backends.onednn import cpu_features, make_backend, set_threads
+    from skobj_ros.networks.checkpoint import load_checkpoint
     set_threads(args.threads)
     model, meta, _ = load_checkpoint(args.model)
     shape = (meta.in_channels, meta.clip_len, *meta.heatmap_size)

@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
+from skobj_ros.backends.onednn import cpu_features, make_backend, OneDNNBackend
 from skobj_ros.encoding import build_pipeline
-from skobj_ros.inference import cpu_features, make_backend, OneDNNBackend
 import torch
 
 
@@ -20,7 +20,7 @@ def encoded_windows(meta, count, seed=0):
     """
     Return ``count`` encoded windows ``[C, T, H, W]`` and where they came from.
 
-    Clips of the synthetic test split (``skobj_ros.synth``) when it is
+    Clips of the synthetic test split (``skobj_ros.datasets.synth``) when it is
     available, else windows of the benchmark scene at random times.
     """
     pipeline = build_pipeline(
@@ -29,9 +29,9 @@ def encoded_windows(meta, count, seed=0):
         sigma=meta.sigma, num_joints=len(meta.joint_names),
         num_object_classes=len(meta.object_classes))
     try:
-        from skobj_ros import synth
+        from skobj_ros.datasets import synth
         clips = synth.generate_dataset(0, count, seed=seed)['annotations']
-        source = f'skobj_ros.synth test split (seed {seed})'
+        source = f'skobj_ros.datasets.synth test split (seed {seed})'
     except (ImportError, AttributeError):
         from skobj_ros.bench.scene import Scene
         rng = np.random.default_rng(seed)

@@ -1,7 +1,7 @@
 """
 The ``recognizer`` node: skeleton + object clouds in, action labels out.
 
-It only wires topics, parameters and timers to :class:`skobj_ros.recognizer.Recognizer`.
+It only wires topics, parameters and timers to :class:`skobj_ros.core.recognizer.Recognizer`.
 Subscriptions and the stride timer run on the executor; the timer only copies
 the window out and hands it to one inference thread, which encodes,
 classifies and publishes. A slow window therefore never blocks the
@@ -30,11 +30,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
+from skobj_ros.backends.onednn import retain_freed_memory
 from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
-from skobj_ros.diagnostics import Diagnostics, NodeState
-from skobj_ros.inference import retain_freed_memory
+from skobj_ros.core.diagnostics import Diagnostics, NodeState
+from skobj_ros.core.recognizer import build_recognizer, RecognizerConfig
 from skobj_ros.nodes.params import check_value, declared_default, descriptor, PARAMS, read_value
-from skobj_ros.recognizer import build_recognizer, RecognizerConfig
 from std_msgs.msg import String
 
 #: Parameters that map one-to-one onto RecognizerConfig fields.

@@ -24,7 +24,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from skobj_ros.bags import BagError, BagWriter, jazzy_typestore, normalize_type, QosSpec
+from skobj_ros.bags.bagio import BagError, BagWriter, jazzy_typestore, normalize_type, QosSpec
 from skobj_ros.nodes.replayer_node import message_class
 
 #: Seconds between looks at the ROS graph for topics not subscribed yet.

@@ -4,7 +4,7 @@
 Timing lives in :func:`play` (no ROS in it); the node only owns publishers.
 Messages go out at their original relative log times scaled by ``--rate``,
 as the recorded bytes (header stamps untouched) with the QoS the bag's
-publishers offered (:func:`skobj_ros.bags.playback_qos`).
+publishers offered (:func:`skobj_ros.bags.bagio.playback_qos`).
 
 With ``--clock`` the replayer publishes ``rosgraph_msgs/Clock`` at
 ``--clock-hz`` carrying bag log time minus a lag (``CLOCK_LAG_SEC``, 20 ms of
@@ -30,8 +30,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
-from skobj_ros.bags import BagError, open_bag, playback_qos
-from skobj_ros.offline import CLOCK_LAG_SEC
+from skobj_ros.bags.bagio import BagError, open_bag, playback_qos
+from skobj_ros.bags.infer import CLOCK_LAG_SEC
 
 
 def message_class(typename):
@@ -86,7 +86,7 @@ def play(bag, publish, topics=None, rate=1.0, loop=False, clock=None, clock_hz=1
     """
     Publish a bag's messages at their relative log times; return the number of passes made.
 
-    ``publish(message)`` sends one :class:`~skobj_ros.bags.Message`;
+    ``publish(message)`` sends one :class:`~skobj_ros.bags.bagio.Message`;
     ``clock(ns)`` (optional) sends a clock value.  Before a clock value ``c``
     goes out, every message logged up to ``c + lag`` has been published, and
     the clock runs on until it reaches the last message's log time.

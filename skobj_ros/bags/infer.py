@@ -1,7 +1,7 @@
 """
 Offline inference on a recorded bag: the node's core, fed straight from the file.
 
-``infer-bag`` builds the :class:`~skobj_ros.recognizer.Recognizer` from the
+``infer-bag`` builds the :class:`~skobj_ros.core.recognizer.Recognizer` from the
 same parameters the node declares and feeds it the bag's messages in
 log-time order, as fast as the CPU allows.  It cuts windows the way the node
 does under ``use_sim_time`` while ``replay --clock`` plays the same bag:
@@ -39,7 +39,7 @@ import time
 
 import numpy as np
 
-from skobj_ros.bags import BagError, open_bag
+from skobj_ros.bags.bagio import BagError, open_bag
 
 #: Bag seconds by which ``replay --clock`` publishes messages ahead of its clock.
 CLOCK_LAG_SEC = 0.02
@@ -123,7 +123,7 @@ def resolve_params(overrides=None):
 
 def build_recognizer(params):
     """Return the Recognizer the node would build from ``params`` (see resolve_params)."""
-    from skobj_ros.recognizer import build_recognizer as build
+    from skobj_ros.core.recognizer import build_recognizer as build
     return build(params, no_model='no model: give --model M (or -p model_path:=M); this '
                                   'install has no bundled default model')
 
@@ -255,7 +255,7 @@ def build_parser():
 def main(argv=None):
     """Run ``python -m skobj_ros infer-bag``; exit 2 with one line on a bad bag or setting."""
     args = build_parser().parse_args(argv)
-    from skobj_ros.inference import retain_freed_memory
+    from skobj_ros.backends.onednn import retain_freed_memory
     retain_freed_memory()  # the command owns its process (see the function)
     try:
         overrides = read_params_file(args.params_file) if args.params_file else {}
@@ -267,7 +267,7 @@ def main(argv=None):
         params = resolve_params(overrides)
         with open_bag(args.bag) as bag:
             roles = bag.pick_roles(args.skeletons, args.objects, args.ground_truth)
-            from skobj_ros.checkpoint import CheckpointError
+            from skobj_ros.networks.checkpoint import CheckpointError
             try:
                 recognizer = build_recognizer(params)
             except CheckpointError as exc:
@@ -330,9 +330,9 @@ def make_demo_bag(out, seconds=60.0, seed=0):
     """
     from builtin_interfaces.msg import Time
     from rclpy.serialization import serialize_message
-    from skobj_ros.bags import BagWriter, POINTCLOUD2, STRING
+    from skobj_ros.bags.bagio import BagWriter, POINTCLOUD2, STRING
     from skobj_ros.clouds import objects_to_cloud, skeletons_to_cloud
-    from skobj_ros.synth import generate_stream
+    from skobj_ros.datasets.synth import generate_stream
     from std_msgs.msg import String
     if not 0 < seconds <= 3600:
         raise ValueError(f'seconds must be in (0, 3600], got {seconds}')

@@ -24,7 +24,7 @@ import tempfile
 import safetensors.torch
 from skobj_ros.layout import (COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES, num_channels,
                               OBJECT_MODES)
-from skobj_ros.model import PC3D
+from skobj_ros.networks.pc3d import PC3D
 import torch
 
 #: Version of the metadata layout; bumped when a field changes meaning.

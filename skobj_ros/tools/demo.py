@@ -56,7 +56,7 @@ def source_main(argv=None):
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import PointCloud2
     from skobj_ros.clouds import objects_to_cloud, skeletons_to_cloud
-    from skobj_ros.synth import generate_stream
+    from skobj_ros.datasets.synth import generate_stream
     from std_msgs.msg import String
 
     stream = generate_stream(n_segments=args.segments, seed=args.seed)

@@ -14,10 +14,10 @@ import time
 
 import numpy as np
 
+from skobj_ros.core.sync import Synchronizer
+from skobj_ros.core.window import frames_to_clip, SlidingWindow
 from skobj_ros.encoding import build_pipeline
 from skobj_ros.layout import OBJECT_MODES
-from skobj_ros.sync import Synchronizer
-from skobj_ros.window import frames_to_clip, SlidingWindow
 
 #: Version of the ``action_result`` JSON schema (see README, "Topic contract").
 RESULT_SCHEMA = 'skobj_ros/action_result/1'
@@ -241,8 +241,8 @@ def build_recognizer(params, no_model=NO_MODEL):
     ValueError (or CheckpointError, a ValueError) with a one-line reason.
     """
     from dataclasses import fields
-    from skobj_ros.checkpoint import load_checkpoint
-    from skobj_ros.inference import make_backend, set_threads
+    from skobj_ros.backends.onednn import make_backend, set_threads
+    from skobj_ros.networks.checkpoint import load_checkpoint
     from skobj_ros.paths import default_model_path
     config = RecognizerConfig(**{f.name: params[f.name] for f in fields(RecognizerConfig)})
     config.validate()

@@ -51,7 +51,7 @@ import threading
 import time
 
 import numpy as np
-from skobj_ros.sparse_stem import SparseStem
+from skobj_ros.backends.sparse_stem import SparseStem
 import torch
 from torch import nn
 import torch.nn.functional as F
@@ -401,7 +401,7 @@ class OneDNNBackend(Backend):
     L2 caches (:data:`CHUNK_BYTES`; ``chunk_frames`` overrides), which
     saves 15-20 % of a window; results are the same up to summation order,
     because every frame sees the same arithmetic. A window the sparse stem
-    takes (see :mod:`skobj_ros.sparse_stem`) runs whole instead: its stem
+    takes (see :mod:`skobj_ros.backends.sparse_stem`) runs whole instead: its stem
     output is written once, in order, and chunks then cost more than they
     save (measured bf16 28.3 vs 31.2 ms, fp32 109.5 vs 119.9 ms per window).
     """

@@ -13,7 +13,7 @@ the checkpoint (:func:`skobj_ros.encoding.build_pipeline`, ``train=False``),
 so the figures describe what the node would output on the same windows.
 
 The metric functions are pure numpy; the data and model helpers here are
-shared with :mod:`skobj_ros.train`.
+shared with :mod:`skobj_ros.training.train`.
 """
 
 import argparse
@@ -27,7 +27,7 @@ import sys
 
 import numpy as np
 
-#: Per-frame object fields of the annotation layout (see skobj_ros.synth).
+#: Per-frame object fields of the annotation layout (see skobj_ros.datasets.synth).
 OBJECT_FIELDS = ('object_xy', 'object_score', 'object_class')
 PRECISIONS = ('bf16', 'fp32')
 
@@ -310,7 +310,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
 
     import torch
-    from skobj_ros.checkpoint import CheckpointError, load_checkpoint
+    from skobj_ros.networks.checkpoint import CheckpointError, load_checkpoint
     from skobj_ros.paths import default_model_path
     torch.set_num_threads(max(1, args.threads))
     model_path = args.model or default_model_path()

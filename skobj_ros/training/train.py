@@ -8,7 +8,7 @@ network is the package's PC3D, the loss cross-entropy, the optimizer AdamW
 (the paper uses Adam) or SGD with momentum, under a OneCycle schedule with a
 10 % warmup as in the paper, gradients clipped at norm 40 as PYSKL does.
 After every epoch the test split is scored with the node's own deterministic
-pipeline (:mod:`skobj_ros.evaluate`), and the best (by mAcc) and last
+pipeline (:mod:`skobj_ros.training.evaluate`), and the best (by mAcc) and last
 checkpoints are written in the package's safetensors format, with the
 command line, seed, data set hash, metrics, configuration, wall time and
 library versions in their provenance.
@@ -42,10 +42,10 @@ import time
 
 import numpy as np
 
-from skobj_ros.evaluate import (autocast, check_modality, class_names_of, DataError,
-                                evaluate_model, file_sha256, load_dataset, PRECISIONS,
-                                resolve_device, split_clips, to_input)
 from skobj_ros.layout import COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES, OBJECT_MODES
+from skobj_ros.training.evaluate import (autocast, check_modality, class_names_of, DataError,
+                                         evaluate_model, file_sha256, load_dataset, PRECISIONS,
+                                         resolve_device, split_clips, to_input)
 
 #: Input size and width; every other setting is shared.  ``cpu`` was picked by measuring
 #: training throughput here (README "Training"); ``full`` is the paper's network and input.
@@ -228,7 +228,7 @@ def load_splits(data_path, config):
 
 def make_meta(config, class_names, object_classes, provenance):
     """Return the checkpoint metadata of a model trained with ``config``."""
-    from skobj_ros.checkpoint import ModelMeta
+    from skobj_ros.networks.checkpoint import ModelMeta
     return ModelMeta(
         class_names=tuple(class_names), joint_names=COCO17_JOINTS,
         object_classes=tuple(object_classes), modality=config.modality,
@@ -402,7 +402,7 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
     the wall time.
     """
     import torch
-    from skobj_ros.checkpoint import build_model, load_checkpoint, save_checkpoint
+    from skobj_ros.networks.checkpoint import build_model, load_checkpoint, save_checkpoint
     stream = stream or sys.stderr
     out_dir = Path(out_dir)
     state = tensors = None
@@ -550,7 +550,7 @@ def benchmark(data_path, config, steps=5, threads=2, device='auto', stream=None)
     be weighed separately; nothing is written.
     """
     import torch
-    from skobj_ros.checkpoint import build_model
+    from skobj_ros.networks.checkpoint import build_model
     stream = stream or sys.stderr
     data, train_clips, _ = load_splits(data_path, config)
     dev = resolve_device(device)

@@ -11,7 +11,7 @@ import bisect
 
 import numpy as np
 
-from skobj_ros.frames import Frame
+from skobj_ros.core.frames import Frame
 
 
 class SlidingWindow:

@@ -3,7 +3,7 @@ The paper's modality ablation: train and score the five input rows with one reci
 
 Rows, in the order and layout of the paper's tables: skeleton only; objects
 only with the most relevant / all objects; skeleton and objects with the
-most relevant / all objects.  Every row is trained by :func:`skobj_ros.train.train`
+most relevant / all objects.  Every row is trained by :func:`skobj_ros.training.train.train`
 with the same configuration apart from its modality and object mode, and
 reported at its last epoch: the schedule is fixed in advance, so no figure
 is picked on the test split (the best epoch is kept in the JSON too).
@@ -20,7 +20,7 @@ import math
 from pathlib import Path
 import sys
 
-from skobj_ros.evaluate import DataError
+from skobj_ros.training.evaluate import DataError
 
 #: (key, modality, object mode) in the paper's row order.
 ROWS = (
@@ -83,13 +83,13 @@ def run_ablation(data_path, out_dir, base_config, rows=None, train_fn=None, stre
     """
     Train and score each row; write ``table.md`` and ``results.json``; return the rows.
 
-    ``train_fn`` defaults to :func:`skobj_ros.train.train` (tests inject a
+    ``train_fn`` defaults to :func:`skobj_ros.training.train.train` (tests inject a
     stub); it gets ``(data_path, run_dir, config, **train_kwargs)`` and
     returns a dict with ``last_metrics`` and ``best_metrics``.
     """
     stream = stream or sys.stderr
     if train_fn is None:
-        from skobj_ros.train import train as train_fn
+        from skobj_ros.training.train import train as train_fn
     wanted = [r for r in ROWS if rows is None or r[0] in rows]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -120,7 +120,7 @@ def run_ablation(data_path, out_dir, base_config, rows=None, train_fn=None, stre
 
 def main(argv=None):
     """Run ``python -m skobj_ros ablation``."""
-    from skobj_ros.train import config_from_args, PRESETS, TrainError
+    from skobj_ros.training.train import config_from_args, PRESETS, TrainError
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(
         prog='python -m skobj_ros ablation',

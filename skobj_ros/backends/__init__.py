@@ -1,0 +1,1 @@
+"""Inference backends: one interface, ``backend(input) -> probabilities``, eager to peak."""

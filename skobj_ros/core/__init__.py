@@ -1,0 +1,1 @@
+"""The ROS-free online path: frames, synchronization, the window, the recognizer, its health."""

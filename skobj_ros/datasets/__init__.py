@@ -1,0 +1,1 @@
+"""Data sets: the synthetic assembly generator and the annotation pickle format."""

@@ -1,0 +1,1 @@
+"""Training, evaluation (mAcc / top-1) and the paper's ablation."""
