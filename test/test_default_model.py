@@ -29,7 +29,7 @@ def test_default_model_beats_chance_by_a_wide_margin():
     torch.set_num_threads(1)
     model, meta, _ = load_checkpoint(MODEL)
     clips = synth.generate_dataset(0, 2 * len(synth.ACTIONS), seed=HELD_OUT_SEED)['annotations']
-    summary = evaluate_model(model, meta, clips, torch.device('cpu'), 'bf16')
+    summary = evaluate_model(model, meta, clips, torch.device('cpu'), 'auto')
     chance = 1.0 / len(synth.ACTIONS)
     assert summary['classes_present'] == len(synth.ACTIONS)
     assert summary['top1'] > 5 * chance, summary['top1']

@@ -29,7 +29,7 @@ import numpy as np
 
 #: Per-frame object fields of the annotation layout (see skobj_ros.datasets.synth).
 OBJECT_FIELDS = ('object_xy', 'object_score', 'object_class')
-PRECISIONS = ('bf16', 'fp32')
+PRECISIONS = ('auto', 'bf16', 'fp32')
 
 
 class DataError(ValueError):
@@ -233,12 +233,28 @@ def resolve_device(name='auto'):
     return torch.device(name)
 
 
-def autocast(device, precision):
-    """Return the autocast context of ``precision`` ('bf16' or 'fp32') on ``device``."""
-    import torch
+def resolve_precision(device, precision):
+    """
+    Return 'bf16' or 'fp32' for ``precision`` on ``device``.
+
+    'auto' is bf16 only where the hardware computes it natively (CUDA, or a CPU
+    with AMX / AVX512-BF16): elsewhere bf16 is emulated and several times
+    slower than fp32, for no accuracy gain.
+    """
     if precision not in PRECISIONS:
         raise ValueError(f'precision must be one of {PRECISIONS}, got {precision!r}')
-    if precision == 'fp32':
+    if precision != 'auto':
+        return precision
+    if device.type != 'cpu':
+        return 'bf16'
+    from skobj_ros.backends.onednn import cpu_features
+    return 'bf16' if cpu_features()['native_bf16'] else 'fp32'
+
+
+def autocast(device, precision):
+    """Return the autocast context of ``precision`` ('auto', 'bf16' or 'fp32') on ``device``."""
+    import torch
+    if resolve_precision(device, precision) == 'fp32':
         return contextlib.nullcontext()
     return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
 
@@ -250,7 +266,7 @@ def to_input(batch, device):
     return x.contiguous(memory_format=torch.channels_last_3d)
 
 
-def predict(model, clips, pipeline, device, precision='bf16', batch_size=16):
+def predict(model, clips, pipeline, device, precision='auto', batch_size=16):
     """Return class probabilities ``float32 [N, classes]`` of ``clips`` through ``pipeline``."""
     import torch
     model.eval()
@@ -276,7 +292,7 @@ def node_pipeline(meta, object_mode=None):
         num_joints=len(meta.joint_names), num_object_classes=len(meta.object_classes))
 
 
-def evaluate_model(model, meta, clips, device=None, precision='bf16', batch_size=16,
+def evaluate_model(model, meta, clips, device=None, precision='auto', batch_size=16,
                    object_mode=None):
     """Return :func:`summarize` of a model on annotated clips (labels from ``clip['label']``)."""
     device = device or resolve_device()
@@ -303,7 +319,8 @@ def main(argv=None):
     parser.add_argument('--confusion', metavar='PNG', help='write the confusion matrix here')
     parser.add_argument('--object-mode', choices=('all', 'most_relevant'),
                         help="override the checkpoint's object mode")
-    parser.add_argument('--precision', choices=PRECISIONS, default='bf16')
+    parser.add_argument('--precision', choices=PRECISIONS, default='auto',
+                        help='auto = bf16 where native (AMX, AVX512-BF16, CUDA), else fp32')
     parser.add_argument('--batch-size', type=int, default=16)
     parser.add_argument('--threads', type=int, default=2, help='torch CPU threads')
     parser.add_argument('--device', default='auto', help="'auto', 'cpu' or 'cuda'")
