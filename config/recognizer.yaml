@@ -3,6 +3,7 @@
 # "/**" applies to the node whatever it is renamed to (__node:=...).
 /**:
   ros__parameters:
+    autostart: true             # false: wait unconfigured for lifecycle transitions
     model_path: ""              # empty = bundled default model (models/pc3d_synth.safetensors)
     backend: auto               # auto | eager | fp32 | bf16
     num_threads: 0              # torch threads, 0 = one per core

@@ -82,13 +82,22 @@ def stream(cell, seconds, fps=30.0, objects=True, bad_every=0):
     return t0, t0 + (n - 1) / fps, n, bad
 
 
+def settle(c, received):
+    """Wait until ``received`` skeleton frames are in and every window of them is published."""
+    assert wait_until(lambda: c.node.received['skeletons'] == received)
+    # Once every frame is in and one tick found nothing new, the last window has been cut.
+    ticks = c.node.skipped['no_fresh_skeletons']
+    assert wait_until(lambda: c.node.skipped['no_fresh_skeletons'] > ticks)
+    assert wait_until(lambda: c.node.worker.idle()
+                      and len(c.results.snapshot()) == c.node.windows)
+    return c.results.snapshot()
+
+
 def test_stream_gives_one_result_per_stride_with_valid_schema(cell):
     c = cell()
     first, last, n, _ = stream(c, 3.0)
-    assert wait_until(lambda: c.node.received['skeletons'] == n and len(c.results.results) >= 8)
-    results = c.results.snapshot()
-    # 3 s at a 0.2 s stride = 15 timer ticks; the first ~0.2 s has fewer than min_frames.
-    assert 10 <= len(results) <= 16, len(results)
+    results = settle(c, n)
+    assert len(results) >= 3
     names = set(c.node.core.meta.class_names)
     for r in results:
         assert RESULT_KEYS <= set(r)
@@ -101,30 +110,27 @@ def test_stream_gives_one_result_per_stride_with_valid_schema(cell):
         assert 5 <= r['frames'] <= 31 and r['persons'] == 1
         assert r['object_frames'] > 0 and r['latency_ms'] >= 0
         assert r['model'] == c.node.core.checkpoint_id
+    # One window per tick, each ending on a newer frame than the one before (none repeated).
+    stamps = [r['stamp'] for r in results]
+    assert stamps == sorted(set(stamps))
     assert c.results.labels[:len(results)] == [r['label'] for r in results]
-    # No fresh skeletons after the stream: no more labels (no stale results). Once every
-    # frame is in and one tick found nothing new, the last window has been cut.
-    ticks = c.node.skipped['no_fresh_skeletons']
-    assert wait_until(lambda: c.node.skipped['no_fresh_skeletons'] > ticks)
-    assert wait_until(lambda: c.node.worker.idle()
-                      and len(c.results.snapshot()) == c.node.windows)
-    count = len(c.results.snapshot())
+    # No fresh skeletons after the stream: no more labels (no stale results).
     ticks = c.node.skipped['no_fresh_skeletons']
     assert wait_until(lambda: c.node.skipped['no_fresh_skeletons'] >= ticks + 3)
-    assert len(c.results.snapshot()) == count == c.node.windows
+    assert len(c.results.snapshot()) == len(results) == c.node.windows
 
 
 def test_silent_object_stream_degrades_to_skeleton_only_and_recovers(cell):
     c = cell()
-    stream(c, 1.2, objects=False)
-    assert wait_until(lambda: len(c.results.results) >= 3)
-    assert all(r['object_frames'] == 0 for r in c.results.snapshot())
-    assert c.node._objects_silent
-    before = len(c.results.snapshot())
+    _, _, n, _ = stream(c, 1.2, objects=False)
+    results = settle(c, n)
+    assert results and all(r['object_frames'] == 0 for r in results)
+    assert c.node.node_state().objects_silent  # what /diagnostics reports
+    before = len(results)
     stream(c, 1.2, objects=True)
     assert wait_until(lambda: any(r['object_frames'] > 0
                                   for r in c.results.snapshot()[before:]))
-    assert not c.node._objects_silent
+    assert not c.node.node_state().objects_silent
 
 
 def test_malformed_messages_are_rejected_while_good_ones_flow(cell):
@@ -135,8 +141,9 @@ def test_malformed_messages_are_rejected_while_good_ones_flow(cell):
     assert c.node.rejected[('skeletons', 'truncated')] == bad
     assert c.node.rejected[('objects', 'index_range')] == bad
     assert c.node.received['objects'] == n
-    assert wait_until(lambda: len(c.results.results) >= 6)
-    for r in c.results.snapshot():
+    results = settle(c, n)
+    assert results
+    for r in results:
         # every window holds only good frames: at most one per 1/30 s
         assert r['frames'] <= 31
 

@@ -276,26 +276,26 @@ def test_a_window_goes_out_when_its_last_frame_is_in_not_at_the_next_tick(make_n
     stamp = 100.0
     for i in range(10):  # the next tick is further away than the next frame: nothing yet
         feed(node, stamp + i / 30, 300.0, 310.0)
-    assert node.windows == 0 and not node._early
+    assert node.windows == 0 and not node.scheduler.early_pending
     until_tick['s'] = 0.01  # now the tick comes before the next frame would
     node.clock.t += 1 / 30
     node.on_skeletons(skeletons(stamp + 10 / 30, 300.0))
-    assert not node._early  # its objects are not in yet: the window waits for them
+    assert not node.scheduler.early_pending  # its objects are not in yet: the window waits
     node.on_objects(objects(stamp + 10 / 30, 310.0))
     assert wait_until(node.worker.idle) and node.windows == 1
     r = results(node)[-1]
     assert r['stamp'] == pytest.approx(stamp + 10 / 30) and r['object_frames'] == r['frames']
     node.on_timer()  # the tick whose window that was: passes, counts nothing
-    assert node.windows == 1 and not node.skipped and not node._early
+    assert node.windows == 1 and not node.skipped and not node.scheduler.early_pending
     until_tick['s'] = -0.05  # an overdue tick is about to run: it cuts, as without early cuts
     feed(node, stamp + 11 / 30, 300.0, 310.0)
-    assert not node._early
+    assert not node.scheduler.early_pending
     tick(node)
     assert node.windows == 2
     node.set_parameters([Parameter('early_cut', value=False)])  # off: the tick cuts
     until_tick['s'] = 0.01
     feed(node, stamp + 12 / 30, 300.0, 310.0)
-    assert not node._early and node.windows == 2
+    assert not node.scheduler.early_pending and node.windows == 2
     tick(node)
     assert node.windows == 3
 
@@ -581,7 +581,7 @@ def test_soak_keeps_memory_and_every_queue_bounded(ros_context, small_checkpoint
         # Every buffer sits at (not beyond) its bound.
         assert len(node.core.window) == node.core.window.max_frames == 512
         assert len(node.core.sync) == node.core.sync.max_messages == 2048
-        assert node.worker._queue.maxsize == 1 and node.worker._queue.qsize() == 0
+        assert node.worker.capacity == 1 and node.worker.queued() == 0
         assert len(node.diagnostics.inference) <= node.diagnostics.inference.size == 200
         assert len(_LAYOUT_CACHE) <= 64
         assert len(node.rejected) <= 2 * (len(REASONS) + 1)

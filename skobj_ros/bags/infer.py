@@ -99,26 +99,11 @@ def resolve_params(overrides=None):
     """
     Return every recognizer parameter: the node's defaults updated by ``overrides``, checked.
 
-    Unknown names and bad values raise ValueError with the node's wording.
+    Unknown names and bad values raise ValueError with the node's wording
+    (the one table: :func:`skobj_ros.core.params.resolve`).
     """
-    from skobj_ros.nodes.params import check_value, PARAMS, PARAMS_BY_NAME
-    values = {p.name: p.default for p in PARAMS}
-    for name, value in (overrides or {}).items():
-        if name == 'use_sim_time':
-            continue
-        param = PARAMS_BY_NAME.get(name)
-        if param is None:
-            raise ValueError(f'unknown recognizer parameter {name!r}')
-        if value is None and isinstance(param.default, (list, str)):
-            value = type(param.default)()
-        if isinstance(param.default, float) and isinstance(value, int) \
-                and not isinstance(value, bool):
-            value = float(value)
-        reason = check_value(name, value)
-        if reason:
-            raise ValueError(reason)
-        values[name] = value
-    return values
+    from skobj_ros.core.params import resolve
+    return resolve(overrides)
 
 
 def build_recognizer(params):

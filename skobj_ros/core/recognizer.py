@@ -14,10 +14,10 @@ import time
 
 import numpy as np
 
+from skobj_ros.core.params import default, validate
 from skobj_ros.core.sync import Synchronizer
 from skobj_ros.core.window import frames_to_clip, SlidingWindow
 from skobj_ros.encoding import build_pipeline
-from skobj_ros.layout import OBJECT_MODES
 
 #: Version of the ``action_result`` JSON schema (see README, "Topic contract").
 RESULT_SCHEMA = 'skobj_ros/action_result/1'
@@ -29,36 +29,26 @@ LOOKAHEAD_SEC = 0.5
 
 @dataclass
 class RecognizerConfig:
-    """Online settings; the model's own settings come from its checkpoint."""
+    """
+    Online settings; the model's own settings come from its checkpoint.
 
-    window_sec: float = 2.0
-    stride_sec: float = 0.5
-    min_frames: int = 8
-    sync_slop: float = 0.05
-    object_mode: str = ''  # '' = the checkpoint's mode
-    object_score_threshold: float = 0.1
-    image_width: int = 1920
-    image_height: int = 1080
-    max_persons: int = 8
+    Defaults and ranges are the parameter table's (:mod:`skobj_ros.core.params`);
+    a field here is a parameter the core itself reads.
+    """
+
+    window_sec: float = default('window_sec')
+    stride_sec: float = default('stride_sec')
+    min_frames: int = default('min_frames')
+    sync_slop: float = default('sync_slop')
+    object_mode: str = default('object_mode')  # '' = the checkpoint's mode
+    object_score_threshold: float = default('object_score_threshold')
+    image_width: int = default('image_width')
+    image_height: int = default('image_height')
+    max_persons: int = default('max_persons')
 
     def validate(self):
-        """Raise ValueError naming the first setting out of range."""
-        checks = (
-            ('window_sec', 0.05 <= self.window_sec <= 60.0, 'must be in [0.05, 60] s'),
-            ('stride_sec', 0.01 <= self.stride_sec <= 60.0, 'must be in [0.01, 60] s'),
-            ('min_frames', 1 <= self.min_frames <= 10000, 'must be in [1, 10000]'),
-            ('sync_slop', 0.0 <= self.sync_slop <= 10.0, 'must be in [0, 10] s'),
-            ('object_mode', self.object_mode in ('',) + OBJECT_MODES,
-             f"must be '' (the model's) or one of {OBJECT_MODES}"),
-            ('object_score_threshold', 0.0 <= self.object_score_threshold <= 1.0,
-             'must be in [0, 1]'),
-            ('image_width', 1 <= self.image_width <= 100000, 'must be in [1, 100000]'),
-            ('image_height', 1 <= self.image_height <= 100000, 'must be in [1, 100000]'),
-            ('max_persons', 1 <= self.max_persons <= 64, 'must be in [1, 64]'),
-        )
-        for name, ok, why in checks:
-            if not ok:
-                raise ValueError(f'{name}={getattr(self, name)!r}: {why}')
+        """Raise ValueError naming the first setting out of range (the table's ranges)."""
+        validate(vars(self))
 
 
 @dataclass

@@ -1,20 +1,29 @@
 """
 The ``recognizer`` node: skeleton + object clouds in, action labels out.
 
-It only wires topics, parameters and timers to :class:`skobj_ros.core.recognizer.Recognizer`.
-Subscriptions and the stride timer run on the executor; the timer only copies
-the window out and hands it to one inference thread, which encodes,
-classifies and publishes. A slow window therefore never blocks the
-subscriptions (torch releases the GIL while it computes), and no executor
-thread pool is needed: rclpy's MultiThreadedExecutor busy-polls and, on a
-2-core machine, starves torch's own threads (measured: 30 ms windows took
-1-7 s under it).
+A lifecycle node that only wires topics, parameters, timers and services to
+the ROS-free core: :class:`~skobj_ros.core.recognizer.Recognizer` (windows,
+encoder, model), :class:`~skobj_ros.core.scheduler.Scheduler` (when a window
+is cut) and :class:`~skobj_ros.core.worker.InferenceWorker` (the one thread
+that runs torch). Subscriptions and the stride timer run on the executor;
+the timer only copies the window out and hands it to the inference thread,
+which encodes, classifies and publishes. A slow window therefore never
+blocks the subscriptions (torch releases the GIL while it computes), and no
+executor thread pool is needed: rclpy's MultiThreadedExecutor busy-polls
+and, on a 2-core machine, starves torch's own threads (measured: 30 ms
+windows took 1-7 s under it).
+
+Lifecycle (README, "Lifecycle"): ``configure`` reads the parameters, loads
+and checks the model and warms up; ``activate`` starts the stride timer and
+the result publishers; ``deactivate`` stops both; ``cleanup`` frees the
+model; ``shutdown`` works from every state. ``autostart`` (default true) runs
+configure + activate at start.
 """
 
 from collections import Counter
+from dataclasses import fields
+import gc
 import json
-import math
-import queue
 import sys
 import threading
 import time
@@ -24,22 +33,23 @@ from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 from sensor_msgs.msg import PointCloud2
 from skobj_ros.backends.onednn import retain_freed_memory
 from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
 from skobj_ros.core.diagnostics import Diagnostics, NodeState
 from skobj_ros.core.recognizer import build_recognizer, RecognizerConfig
-from skobj_ros.nodes.params import check_value, declared_default, descriptor, PARAMS, read_value
+from skobj_ros.core.scheduler import Scheduler
+from skobj_ros.core.worker import InferenceWorker
+from skobj_ros.nodes.params import check_value, declare_all, read_all
 from std_msgs.msg import String
 
 #: Parameters that map one-to-one onto RecognizerConfig fields.
-CORE_PARAMS = ('window_sec', 'stride_sec', 'min_frames', 'sync_slop', 'object_mode',
-               'object_score_threshold', 'image_width', 'image_height', 'max_persons')
+CORE_PARAMS = tuple(f.name for f in fields(RecognizerConfig))
 
 NO_MODEL_HELP = (
     'no model: model_path is empty and this install has no bundled default model. '
@@ -47,193 +57,180 @@ NO_MODEL_HELP = (
     '`python -m skobj_ros make-checkpoint /tmp/random.safetensors` and pass '
     '`-p model_path:=/tmp/random.safetensors`.')
 
-
-#: Checkpoint fields checked at start against the parameters that set them.
+#: Checkpoint fields checked at configure against the parameters that set them.
 EXPECT_PARAMS = {'class_names': 'expected_classes', 'object_classes': 'expected_object_classes'}
 
-#: Seconds the inference thread may take to finish its window at shutdown (SIGINT/SIGTERM must
-#: end the process within 2 s; a window is well under a second on the default model).
-STOP_TIMEOUT_SEC = 1.0
+SUCCESS = TransitionCallbackReturn.SUCCESS
+FAILURE = TransitionCallbackReturn.FAILURE
 
-
-#: [bags] Timer callbacks per stride under sim time (each grid point is still cut once).
-SIM_SUBTICKS = 10
+RELIABLE_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                          reliability=ReliabilityPolicy.RELIABLE)
 
 
 class StartupError(RuntimeError):
-    """The node cannot start; the message is one line for the user."""
+    """The node cannot start (or configure); the message is one line for the user."""
 
 
-class _Call:
-    """A function for the inference thread to run, and what came of it."""
-
-    def __init__(self, fn):
-        self.fn = fn
-        self.done = threading.Event()
-        self.value = self.error = None
-
-    def __call__(self):
-        try:
-            self.value = self.fn()
-        except BaseException as exc:  # noqa: B036 - handed back to the caller, who re-raises
-            self.error = exc
-        finally:
-            self.done.set()
-
-
-class InferenceWorker:
-    """
-    One thread that does all of the node's torch work: building, warm-up, windows.
-
-    The timer asks :meth:`idle` before cutting a window, so a window is never
-    cut only to be dropped; when inference is slower than the stride the
-    ticks in between are counted as ``busy`` skips.
-
-    The model is loaded and warmed up here too (:meth:`call`), not on the
-    executor's thread: every thread that runs a torch op in parallel gets a
-    team of OpenMP threads of its own, and once libgomp manages more threads
-    than there are cores it stops spinning between parallel regions and
-    sleeps instead. Measured on 2 cores: a bf16 window took 60 ms instead
-    of 47 ms, with the second core idle 45 % of the time, as soon as the
-    main thread had run one parallel op before the inference thread.
-    """
-
-    def __init__(self, run):
-        self._run = run
-        self._queue = queue.Queue(maxsize=1)
-        self._idle = threading.Event()
-        self._idle.set()
-        self._thread = threading.Thread(target=self._loop, name='skobj_inference', daemon=True)
-        self._thread.start()
-
-    def idle(self):
-        """Return whether nothing is running or queued."""
-        return self._idle.is_set()
-
-    def submit(self, snap):
-        """Queue one snapshot for inference."""
-        self._idle.clear()
-        self._queue.put(snap)
-
-    def call(self, fn):
-        """Run ``fn()`` on the inference thread; return its value or raise its exception."""
-        job = _Call(fn)
-        self._idle.clear()
-        self._queue.put(job)
-        job.done.wait()
-        if job.error is not None:
-            raise job.error
-        return job.value
-
-    def _loop(self):
-        while True:
-            item = self._queue.get()
-            if item is None:
-                return
-            try:
-                item() if isinstance(item, _Call) else self._run(item)
-            finally:
-                self._idle.set()
-
-    def stop(self, timeout=STOP_TIMEOUT_SEC):
-        """Drop a queued window, let the one in progress finish (``timeout`` s), end the thread."""
-        while True:
-            try:
-                self._queue.put_nowait(None)
-                break
-            except queue.Full:
-                try:
-                    self._queue.get_nowait()
-                except queue.Empty:
-                    pass
-        self._thread.join(timeout)
-
-
-class RecognizerNode(Node):
+class RecognizerNode(LifecycleNode):
     """Online action recognition for one camera: see README, "Topic contract"."""
 
     def __init__(self, **kwargs):
         super().__init__('recognizer', **kwargs)
         #: Steady clock of arrival times, silence and ages (seconds); tests may replace it.
         self.steady = time.monotonic
-        self._closing = False
+        #: Done once the node has shut down (the lifecycle ``shutdown`` transition).
+        self.finished = Future()
+        self.core = self.scheduler = self.timer = None
+        self.active = self._closing = self._quiet = False
         try:
-            for param in PARAMS:
-                self.declare_parameter(param.name, declared_default(param), descriptor(param))
-        except ParameterException as exc:
+            self.params = declare_all(self)
+        except ValueError as exc:
             self.destroy_node()
-            raise StartupError(f'bad parameter: {exc}') from None
-        p = {param.name: read_value(self, param) for param in PARAMS}
-
+            raise StartupError(exc) from None
         self.worker = InferenceWorker(self.run_window)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.add_post_set_parameters_callback(self.after_set_parameters)
+        if self.params['autostart']:
+            self.autostart()
+
+    def autostart(self):
+        """Configure and activate now; on failure destroy the node and raise StartupError."""
+        self._quiet = True  # the caller reports a failure (main: one line, exit 2)
         try:
-            self.core = self.worker.call(lambda: build_recognizer(p, no_model=NO_MODEL_HELP))
-        except ValueError as exc:  # CheckpointError is a ValueError
-            self.destroy_node()
-            raise StartupError(_with_param_hint(str(exc))) from None
+            if self.trigger_configure() != SUCCESS:
+                raise self.configure_error
+            if self.trigger_activate() != SUCCESS:
+                raise StartupError('activation failed')
         except BaseException:
             self.destroy_node()
             raise
-        config, meta = self.core.config, self.core.meta
-        backend, checkpoint_id = self.core.backend, self.core.checkpoint_id
-        self.lock = threading.Lock()
-        self.rejected = Counter()
-        self.skipped = Counter()
-        self.received = Counter()
-        self.windows = 0
-        self.resets = Counter()  # 'topic/reason' -> buffer resets (stamps jumped)
-        self.object_silent_episodes = 0
-        self._objects_silent = False
-        self._last_objects_received = None
-        self._last_skeletons_received = None
-        self._max_stamp_ahead = p['max_stamp_ahead_sec']
-        self.diagnostics = Diagnostics(self.get_fully_qualified_name().lstrip('/'),
-                                       now=self.steady())
+        finally:
+            self._quiet = False
 
-        depth = p['qos_depth']
-        reliability = (ReliabilityPolicy.BEST_EFFORT if p['qos'] == 'sensor_data'
-                       else ReliabilityPolicy.RELIABLE)
-        qos_in = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability)
-        qos_out = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                             reliability=ReliabilityPolicy.RELIABLE)
+    # -- lifecycle -------------------------------------------------------------------------------
+    def on_configure(self, state):
+        """Read the parameters, load and check the model, build the backend, warm up."""
+        self.configure_error = None
+        try:
+            self.configure()
+        except Exception as exc:  # noqa: BLE001 - the transition fails, the node stays up
+            self.release()
+            self.configure_error = exc
+            if not self._quiet:
+                self.get_logger().error(f'configure failed: {exc}')
+            return FAILURE
+        return SUCCESS
+
+    def on_activate(self, state):
+        """Start the stride timer and the result publishers."""
+        self.scheduler.restart()
+        self.timer = self.create_timer(self.scheduler.tick_period(), self.on_timer)
+        self.active = True
+        if not self._quiet:
+            self.get_logger().info('activated: publishing results')
+        return super().on_activate(state)
+
+    def on_deactivate(self, state):
+        """Stop cutting windows; a window in flight finishes unpublished."""
+        self.stop_publishing()
+        self.get_logger().info('deactivated: no results until activated again')
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state):
+        """Free the model and every topic; back to unconfigured."""
+        self.release()
+        self.get_logger().info('cleaned up: model freed')
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state):
+        """Stop everything, from any state; ``finished`` completes."""
+        self.release()
+        if not self.finished.done():
+            self.finished.set_result(True)
+        return super().on_shutdown(state)
+
+    def on_error(self, state):
+        """Drop what a failed transition left; back to unconfigured."""
+        self.release()
+        return super().on_error(state)
+
+    def configure(self):
+        """Build the recognizer and its topics from the parameters; raise StartupError."""
+        p = self.params = read_all(self)
+        try:
+            core = self.worker.call(lambda: build_recognizer(p, no_model=NO_MODEL_HELP))
+        except ValueError as exc:  # CheckpointError is a ValueError
+            raise StartupError(_with_param_hint(str(exc))) from None
+        if p['warmup']:
+            t0 = time.perf_counter()
+            try:
+                self.worker.call(core.warmup)
+            except Exception as exc:  # noqa: BLE001 - one line for the user, not a traceback
+                raise StartupError(f'warm-up inference failed: {exc!r}') from None
+            self.get_logger().info(f'warm-up inference {1e3 * (time.perf_counter() - t0):.0f} ms')
+        self.core, self.lock = core, threading.Lock()
+        self.scheduler = Scheduler(core, self.lock, sim_time=self.sim_time(),
+                                   early_cut=p['early_cut'])
+        self.reset_counters()
+        qos_in = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p['qos_depth'],
+                            reliability=(ReliabilityPolicy.BEST_EFFORT
+                                         if p['qos'] == 'sensor_data'
+                                         else ReliabilityPolicy.RELIABLE))
         self.sub_skeletons = self.create_subscription(
             PointCloud2, 'skeletons', self.on_skeletons, qos_in)
         self.sub_objects = self.create_subscription(
             PointCloud2, 'objects', self.on_objects, qos_in)
-        self.pub_action = self.create_publisher(String, 'action', qos_out)
-        self.pub_result = self.create_publisher(String, 'action_result', qos_out)
-        self.add_on_set_parameters_callback(self.on_set_parameters)
-        self.add_post_set_parameters_callback(self.after_set_parameters)
-
-        self.pub_diagnostics = self.create_publisher(
-            DiagnosticArray, '/diagnostics',
-            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                       reliability=ReliabilityPolicy.RELIABLE))
-
-        if p['warmup']:
-            t0 = time.perf_counter()
-            try:
-                self.worker.call(self.core.warmup)
-            except Exception as exc:  # noqa: BLE001 - one line for the user, not a traceback
-                self.destroy_node()
-                raise StartupError(f'warm-up inference failed: {exc!r}') from None
-            self.get_logger().info(f'warm-up inference {1e3 * (time.perf_counter() - t0):.0f} ms')
-        # [bags] sim time: see tick_period() and on_timer.
-        self._sim_tick = None
-        # Live: the tick's window may be cut on the arrival of its last frame (see _cut_early).
-        self._early = False
-        self._early_enabled = p['early_cut']
-        self._frame_period = None
-        self.timer = self.create_timer(self.tick_period(config.stride_sec), self.on_timer)
+        self.pub_action = self.create_lifecycle_publisher(String, 'action', RELIABLE_OUT)
+        self.pub_result = self.create_lifecycle_publisher(String, 'action_result', RELIABLE_OUT)
+        self.pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                     RELIABLE_OUT)
         # Steady clock: the report keeps coming while sim time is paused or jumps.
         self.diagnostics_timer = self.create_timer(
             p['diagnostics_period_sec'], self.publish_diagnostics,
             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        meta, config = core.meta, core.config
         self.get_logger().info(
-            f'model {checkpoint_id} ({meta.modality}, {len(meta.class_names)} classes, '
+            f'model {core.checkpoint_id} ({meta.modality}, {len(meta.class_names)} classes, '
             f'clip {meta.clip_len}x{meta.heatmap_size[0]}x{meta.heatmap_size[1]}, '
-            f'objects {self.core.object_mode}), backend {backend.describe()}, '
+            f'objects {core.object_mode}), backend {core.backend.describe()}, '
             f'window {config.window_sec} s every {config.stride_sec} s')
+
+    def stop_publishing(self):
+        """Stop the stride timer and wait out a window in flight (it is not published)."""
+        self.active = False
+        if self.timer is not None:
+            self.destroy_timer(self.timer)
+            self.timer = None
+        if not self._closing:
+            self.worker.call(lambda: None)
+
+    def release(self):
+        """Destroy the topics and timers of ``configure`` and free the model."""
+        self.stop_publishing()
+        if self.core is None:
+            return
+        self.destroy_subscription(self.sub_skeletons)
+        self.destroy_subscription(self.sub_objects)
+        self.destroy_lifecycle_publisher(self.pub_action)
+        self.destroy_lifecycle_publisher(self.pub_result)
+        self.destroy_publisher(self.pub_diagnostics)
+        self.destroy_timer(self.diagnostics_timer)
+        self.core = self.scheduler = None
+        gc.collect()
+
+    def reset_counters(self):
+        """Zero what the health report counts (a fresh configure starts a fresh report)."""
+        self.rejected, self.skipped, self.received = Counter(), Counter(), Counter()
+        self.resets = Counter()  # 'topic/reason' -> buffer resets (stamps jumped)
+        self.windows = self.object_silent_episodes = 0
+        self._objects_silent = False
+        self._last_objects_received = self._last_skeletons_received = None
+        self.diagnostics = Diagnostics(self.get_fully_qualified_name().lstrip('/'),
+                                       now=self.steady())
+
+    def sim_time(self):
+        """Return whether the node runs on /clock (use_sim_time)."""
+        return bool(self.get_parameter('use_sim_time').value)
 
     # -- input callbacks -----------------------------------------------------------------------
     def on_skeletons(self, msg):
@@ -247,7 +244,7 @@ class RecognizerNode(Node):
             with self.lock:
                 reset = self.core.add_skeletons(frame)
                 self.received['skeletons'] += 1
-                last, self._last_skeletons_received = self._last_skeletons_received, frame.received
+                self._last_skeletons_received = frame.received
         except CloudError as exc:
             self._reject('skeletons', exc)
             return
@@ -256,10 +253,8 @@ class RecognizerNode(Node):
             return
         if reset:
             self._note_reset('skeletons', reset)
-        if last is not None and 0.0 < frame.received - last < 1.0:
-            period = self._frame_period or frame.received - last
-            self._frame_period = 0.9 * period + 0.1 * (frame.received - last)
-        self._cut_early()
+        self.scheduler.frame_arrived(frame.received)
+        self.cut_early()
 
     def on_objects(self, msg):
         """Parse and buffer one object message; bad messages are counted and dropped whole."""
@@ -284,7 +279,7 @@ class RecognizerNode(Node):
         if self._objects_silent:
             self._objects_silent = False
             self.get_logger().info('object stream is back: object channels restored')
-        self._cut_early()
+        self.cut_early()
 
     def _check_stamp(self, kind, stamp):
         """
@@ -294,7 +289,7 @@ class RecognizerNode(Node):
         frame would reset it, so one bad stamp would cost every frame held.
         An unset clock (sim time before the first /clock) checks nothing.
         """
-        ahead = self._max_stamp_ahead
+        ahead = self.params['max_stamp_ahead_sec']
         if not ahead:
             return
         now = self.get_clock().now().nanoseconds * 1e-9
@@ -332,89 +327,44 @@ class RecognizerNode(Node):
 
     # -- inference -------------------------------------------------------------------------------
     def on_timer(self):
-        """Cut the window if it is ready and the worker is free; never raises."""
+        """Cut the window if the scheduler says so; never raises."""
         try:
             self._check_object_stream()
-            # [bags] Under sim time the tick's grid point (a multiple of the stride, however late
-            # the callback runs) cuts the window, as infer-bag does (see Recognizer.snapshot).
-            # The timer runs SIM_SUBTICKS times per stride and each grid point is cut once, so
-            # ticks stay on the grid after a backwards clock jump (bag loop), where rclpy re-arms
-            # the timer one period after the jump, off the grid.
-            now = None
-            if self.get_parameter('use_sim_time').value:
-                stride = self.core.config.stride_sec
-                clock = self.get_clock().now().nanoseconds * 1e-9
-                now = math.floor(clock / stride + 1e-6) * stride
-                if now == self._sim_tick:
-                    return
-                self._sim_tick = now
-            # [/bags]
-            elif self._early:
-                self._early = False  # this tick's window went out already (see _cut_early)
-                return
-            if not self.worker.idle():
-                self._skip('busy')
-                return
-            with self.lock:
-                snap, why = self.core.snapshot(now)
-            if snap is None:
+            clock = self.get_clock().now().nanoseconds * 1e-9
+            snap, why = self.scheduler.tick(clock, self.worker.idle())
+            if snap is not None:
+                self.worker.submit(snap)
+            elif why is not None:
                 self._skip(why)
-                return
-            self.worker.submit(snap)
         except Exception as exc:  # noqa: BLE001 - keep recognizing after a bad window
             self._skip('error')
             self.get_logger().error(f'window failed: {exc!r}', throttle_duration_sec=5.0)
 
-    def _cut_early(self):
-        """
-        Cut the next tick's window now if the frames it would hold are all in (live only).
-
-        A tick comes at a random phase to the frames: on average half a frame
-        period (up to a whole one) after the newest frame arrived, which is
-        added to every result's latency. When the next tick is due within
-        about one frame period (1.1 estimated periods of skeleton arrivals:
-        frames that come just after the ticks must count too, jitter and
-        all) and the newest frame has its objects (or none are expected), the
-        tick would cut this window, or one frame more, so it is cut now and
-        the tick passes; a frame that still beats the tick goes to the next
-        window. Under sim time windows stay on the tick grid (see on_timer).
-        """
+    def cut_early(self):
+        """Send the next tick's window now if its frames are all in (Scheduler.cut_early)."""
+        if not self.active:
+            return
         try:
-            if (not self._early_enabled or self._early or not self._frame_period
-                    or not self.worker.idle() or self.get_parameter('use_sim_time').value):
-                return
             wait = self.timer.time_until_next_call()
-            # An overdue timer (wait <= 0) is about to run: let the tick cut.
-            if wait is None or not 0 < wait * 1e-9 < 1.1 * self._frame_period:
-                return
-            with self.lock:
-                newest = self.core.window.newest_stamp
-                objects = self.core.sync.newest_stamp
-                # The objects of the newest frame, not of the one before (the slop may be wider
-                # than a frame period).
-                near = min(self.core.config.sync_slop, 0.5 * self._frame_period)
-                complete = (self.core.meta.modality == 'skeleton' or self._objects_silent
-                            or (newest is not None and objects is not None
-                                and objects >= newest - near))
-                if not complete:
-                    return
-                snap, _ = self.core.snapshot()
-            if snap is not None:  # else the tick cuts (or skips, and says why) as usual
-                self._early = True
+            snap = self.scheduler.cut_early(
+                None if wait is None else wait * 1e-9, self.worker.idle(),
+                objects_expected=(self.core.meta.modality != 'skeleton'
+                                  and not self._objects_silent))
+            if snap is not None:
                 self.worker.submit(snap)
         except Exception as exc:  # noqa: BLE001 - the tick will try again
             self.get_logger().error(f'early window failed: {exc!r}', throttle_duration_sec=5.0)
 
     def run_window(self, snap):
         """Encode, classify and publish one window (inference thread); never raises."""
-        if self._closing:
+        if self._closing or not self.active:
             return
         try:
             t0 = time.perf_counter()
             result = self.core.run(snap)
             run_ms = 1e3 * (time.perf_counter() - t0)
             result['latency_ms'] = round(1e3 * (self.steady() - snap.newest_received), 3)
-            if self._closing:  # shutting down: the publishers may be gone
+            if self._closing or not self.active:  # shutting down: the publishers may be gone
                 return
             self.pub_action.publish(String(data=result['label']))
             self.pub_result.publish(String(data=json.dumps(result)))
@@ -430,6 +380,7 @@ class RecognizerNode(Node):
     def destroy_node(self):
         """Stop the inference thread before the node's entities go away."""
         self._closing = True
+        self.active = False
         if hasattr(self, 'worker'):
             self.worker.stop()
         return super().destroy_node()
@@ -439,7 +390,7 @@ class RecognizerNode(Node):
         if self.core.meta.modality == 'skeleton':
             return
         last = self._last_objects_received
-        timeout = self.get_parameter('object_timeout_sec').value
+        timeout = self.params['object_timeout_sec']
         silent = last is None or self.steady() - last > timeout
         if silent and not self._objects_silent and self.received['skeletons']:
             self._objects_silent = True
@@ -465,7 +416,7 @@ class RecognizerNode(Node):
                 objects_used=self.core.meta.modality != 'skeleton',
                 objects_silent=self._objects_silent,
                 silent_episodes=self.object_silent_episodes,
-                object_timeout_sec=self.get_parameter('object_timeout_sec').value,
+                object_timeout_sec=self.params['object_timeout_sec'],
                 object_mode=self.core.object_mode, stride_sec=cfg.stride_sec,
                 window_sec=cfg.window_sec, min_frames=cfg.min_frames)
 
@@ -491,44 +442,36 @@ class RecognizerNode(Node):
         """Validate runtime changes; a rejected change leaves the old value in force."""
         changes = {}
         for param in params:
-            value = param.value
-            reason = check_value(param.name, value)
+            reason = check_value(param.name, param.value)
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
             if param.name in CORE_PARAMS:
-                changes[param.name] = float(value) if param.type_ == Parameter.Type.DOUBLE \
-                    else value
+                changes[param.name] = float(param.value) \
+                    if param.type_ == Parameter.Type.DOUBLE else param.value
         if changes:
-            fields = dict(vars(self.core.config))
-            fields.update(changes)
+            fields_now = {name: self.get_parameter(name).value for name in CORE_PARAMS}
             try:
-                RecognizerConfig(**fields).validate()
+                RecognizerConfig(**{**fields_now, **changes}).validate()
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
     def after_set_parameters(self, params):
         """Apply accepted changes to the core (and the timer for a new stride)."""
-        for param in params:
-            if param.name == 'max_stamp_ahead_sec':
-                self._max_stamp_ahead = float(param.value)
-            elif param.name == 'early_cut':
-                self._early_enabled = bool(param.value)
+        self.params.update({p.name: p.value for p in params if p.name in self.params})
+        if self.scheduler is None:  # unconfigured: configure reads the parameters
+            return
+        self.scheduler.early_cut = self.params['early_cut']
+        self.scheduler.sim_time = self.sim_time()
         changes = {p.name: p.value for p in params if p.name in CORE_PARAMS}
         if not changes:
             return
         with self.lock:
             self.core.reconfigure(**changes)
-        if 'stride_sec' in changes:
-            self.timer.cancel()
+        if 'stride_sec' in changes and self.timer is not None:
             self.destroy_timer(self.timer)
-            self.timer = self.create_timer(self.tick_period(changes['stride_sec']),
-                                           self.on_timer)
+            self.timer = self.create_timer(self.scheduler.tick_period(), self.on_timer)
         self.get_logger().info(f'parameters changed: {changes}')
-
-    def tick_period(self, stride):
-        """[bags] Return the stride timer's period: finer under sim time (see on_timer)."""
-        return stride / SIM_SUBTICKS if self.get_parameter('use_sim_time').value else stride
 
 
 def _with_param_hint(text):
@@ -540,7 +483,7 @@ def _with_param_hint(text):
 
 
 def main(args=None):
-    """Run the node until Ctrl-C / SIGTERM; exit 2 with one line if it cannot start."""
+    """Run the node until Ctrl-C / SIGTERM / shutdown; exit 2 with one line if it cannot start."""
     retain_freed_memory()  # this process is the node's own (see the function)
     try:
         rclpy.init(args=args)
@@ -569,7 +512,7 @@ def main(args=None):
         return 0
     try:
         executor.add_node(node)
-        executor.spin()
+        executor.spin_until_future_complete(node.finished)  # the shutdown transition ends it
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

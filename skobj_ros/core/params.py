@@ -1,0 +1,165 @@
+"""
+The recognizer's one parameter table: name, default (and so type), range or choices, docs.
+
+Everything else derives from :data:`PARAMS`: the node's rcl descriptors
+(``nodes/params.py``), :class:`~skobj_ros.core.recognizer.RecognizerConfig`'s
+defaults and validation, ``infer-bag -p NAME:=VALUE`` (:func:`resolve`) and
+the test that keeps ``config/recognizer.yaml`` in step. No ROS here, so the
+offline tools and the core use it without rclpy.
+
+To add a parameter, add one ``Param(...)`` line below, its line in
+``config/recognizer.yaml`` and its row in the README's Parameters table. The
+type is the default's (bool, int, float, str, or a list = string array);
+``read_only`` parameters are fixed once the node is configured (they pick
+the model, threads and QoS), the others may change at runtime.
+"""
+
+from dataclasses import dataclass
+
+from skobj_ros.layout import OBJECT_MODES
+
+
+@dataclass(frozen=True)
+class Param:
+    """One declared parameter: its default fixes its type."""
+
+    name: str
+    default: object
+    description: str
+    read_only: bool = False
+    bounds: tuple = None  # (min, max) for numbers, both inclusive
+    choices: tuple = None  # allowed strings
+
+    @property
+    def kind(self):
+        """Return the Python type of the value (list = array of strings)."""
+        return type(self.default)
+
+
+PARAMS = (
+    Param('autostart', True,
+          'configure and activate at start (false: wait unconfigured for lifecycle '
+          'transitions on recognizer/change_state)', read_only=True),
+    Param('model_path', '', 'PC3D checkpoint (.safetensors); empty = the bundled default model',
+          read_only=True),
+    Param('backend', 'auto',
+          'inference backend: auto (fastest here), eager (reference), fp32, bf16 (AMX / '
+          'AVX512-BF16 CPUs)', read_only=True, choices=('auto', 'eager', 'fp32', 'bf16')),
+    Param('num_threads', 0, 'torch intra-op threads; 0 = one per core', read_only=True,
+          bounds=(0, 256)),
+    Param('warmup', True, 'run one inference at start so the first window is not slow',
+          read_only=True),
+    Param('qos', 'sensor_data',
+          'input QoS: sensor_data (best effort; reliable publishers connect too) or reliable',
+          read_only=True, choices=('sensor_data', 'reliable')),
+    Param('qos_depth', 100, 'input queue depth (messages kept per topic while busy)',
+          read_only=True, bounds=(1, 10000)),
+    Param('window_sec', 2.0, 'sliding window length, seconds of skeleton frames',
+          bounds=(0.05, 60.0)),
+    Param('stride_sec', 0.5, 'inference period on the ROS clock (use_sim_time works)',
+          bounds=(0.01, 60.0)),
+    Param('early_cut', True,
+          'live: cut a window as soon as its last frame (with its objects) is in, instead of at '
+          'the next stride tick, when that tick comes first (lower latency; off under sim time)'),
+    Param('min_frames', 8, 'windows with fewer skeleton frames are skipped', bounds=(1, 10000)),
+    Param('sync_slop', 0.05, 'max |stamp difference| pairing a skeleton frame with objects, s',
+          bounds=(0.0, 10.0)),
+    Param('object_mode', '', "'' = the model's mode, all, or most_relevant",
+          choices=('',) + OBJECT_MODES),
+    Param('object_score_threshold', 0.1, 'objects below this score are ignored',
+          bounds=(0.0, 1.0)),
+    Param('object_timeout_sec', 1.0,
+          'no object message for this long = object stream silent (skeleton-only, warned)',
+          bounds=(0.01, 3600.0)),
+    Param('image_width', 1920, 'camera image width, pixels (off-image points are rejected)',
+          bounds=(1, 100000)),
+    Param('image_height', 1080, 'camera image height, pixels', bounds=(1, 100000)),
+    Param('max_persons', 8, 'persons per window encoded (the most persistent tracks)',
+          bounds=(1, 64)),
+    Param('expected_classes', [],
+          'action class names the checkpoint must have, in order; empty = any', read_only=True),
+    Param('expected_object_classes', [],
+          'object class names the checkpoint must have, in order; empty = any', read_only=True),
+    Param('max_stamp_ahead_sec', 60.0,
+          'messages stamped further ahead of the node clock are rejected; 0 = no check',
+          bounds=(0.0, 1e9)),
+    Param('diagnostics_period_sec', 1.0,
+          'period of /diagnostics on the steady clock (published while sim time is paused)',
+          read_only=True, bounds=(0.05, 60.0)),
+)
+
+PARAMS_BY_NAME = {p.name: p for p in PARAMS}
+
+
+def default(name):
+    """Return the default of parameter ``name`` (a fresh list for string arrays)."""
+    value = PARAMS_BY_NAME[name].default
+    return list(value) if isinstance(value, list) else value
+
+
+def defaults():
+    """Return ``{name: default}`` for every parameter."""
+    return {p.name: default(p.name) for p in PARAMS}
+
+
+def coerce(name, value):
+    """Return ``value`` as its parameter stores it: an int literal is a fine float."""
+    param = PARAMS_BY_NAME.get(name)
+    if (param is not None and param.kind is float and isinstance(value, int)
+            and not isinstance(value, bool)):
+        return float(value)
+    return value
+
+
+def check_value(name, value):
+    """Return None if ``value`` is acceptable for ``name``, else the reason it is not."""
+    param = PARAMS_BY_NAME.get(name)
+    if param is None:
+        return None
+    value = coerce(name, value)
+    expected = param.kind
+    if expected is list:
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+            return f'{name} must be a list of strings, got {type(value).__name__} {value!r}'
+        return None
+    if not isinstance(value, expected) or (expected is int and isinstance(value, bool)):
+        return f'{name} must be {expected.__name__}, got {type(value).__name__} {value!r}'
+    if param.choices is not None and value not in param.choices:
+        return f'{name}={value!r}: must be one of {param.choices}'
+    if param.bounds is not None and not (param.bounds[0] <= value <= param.bounds[1]):
+        return f'{name}={value!r}: must be in [{param.bounds[0]}, {param.bounds[1]}]'
+    return None
+
+
+def validate(values):
+    """Raise ValueError naming the first of ``values`` (name -> value) that is not acceptable."""
+    for name, value in values.items():
+        reason = check_value(name, value)
+        if reason:
+            raise ValueError(reason)
+
+
+def resolve(overrides=None, ignore=('use_sim_time',)):
+    """
+    Return every parameter: the defaults updated by ``overrides``, checked.
+
+    Offline tools take the node's parameters through here (``-p NAME:=VALUE``
+    and params files), so they mean what they mean to the node. Unknown names
+    and bad values raise ValueError with the node's wording; ``None`` (a
+    params file's empty value) is an empty string or list.
+    """
+    values = defaults()
+    for name, value in (overrides or {}).items():
+        if name in ignore:
+            continue
+        param = PARAMS_BY_NAME.get(name)
+        if param is None:
+            raise ValueError(f'unknown recognizer parameter {name!r}')
+        if value is None and param.kind in (list, str):
+            value = param.kind()
+        value = coerce(name, value)
+        reason = check_value(name, value)
+        if reason:
+            raise ValueError(reason)
+        values[name] = value
+    return values

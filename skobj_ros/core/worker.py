@@ -1,0 +1,106 @@
+"""
+The one thread that does all of a recognizer's torch work: building, warm-up, windows.
+
+ROS-free: the node hands it snapshots and functions, and it runs them in
+order. Every torch op of the process runs on this thread (see
+:class:`InferenceWorker` for the measured reason).
+"""
+
+import queue
+import threading
+
+#: Seconds the inference thread may take to finish its window at shutdown (SIGINT/SIGTERM must
+#: end the process within 2 s; a window is well under a second on the default model).
+STOP_TIMEOUT_SEC = 1.0
+
+
+class _Call:
+    """A function for the inference thread to run, and what came of it."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        self.done = threading.Event()
+        self.value = self.error = None
+
+    def __call__(self):
+        try:
+            self.value = self.fn()
+        except BaseException as exc:  # noqa: B036 - handed back to the caller, who re-raises
+            self.error = exc
+        finally:
+            self.done.set()
+
+
+class InferenceWorker:
+    """
+    One thread that does all of the node's torch work: building, warm-up, windows.
+
+    The timer asks :meth:`idle` before cutting a window, so a window is never
+    cut only to be dropped; when inference is slower than the stride the
+    ticks in between are counted as ``busy`` skips.
+
+    The model is loaded and warmed up here too (:meth:`call`), not on the
+    executor's thread: every thread that runs a torch op in parallel gets a
+    team of OpenMP threads of its own, and once libgomp manages more threads
+    than there are cores it stops spinning between parallel regions and
+    sleeps instead. Measured on 2 cores: a bf16 window took 60 ms instead
+    of 47 ms, with the second core idle 45 % of the time, as soon as the
+    main thread had run one parallel op before the inference thread.
+    """
+
+    #: Snapshots waiting at most (a newer window is never queued behind an older one).
+    capacity = 1
+
+    def __init__(self, run):
+        self._run = run
+        self._queue = queue.Queue(maxsize=self.capacity)
+        self._idle = threading.Event()
+        self._idle.set()
+        self._thread = threading.Thread(target=self._loop, name='skobj_inference', daemon=True)
+        self._thread.start()
+
+    def idle(self):
+        """Return whether nothing is running or queued."""
+        return self._idle.is_set()
+
+    def queued(self):
+        """Return how many items wait (not counting the one running)."""
+        return self._queue.qsize()
+
+    def submit(self, snap):
+        """Queue one snapshot for inference."""
+        self._idle.clear()
+        self._queue.put(snap)
+
+    def call(self, fn):
+        """Run ``fn()`` on the inference thread; return its value or raise its exception."""
+        job = _Call(fn)
+        self._idle.clear()
+        self._queue.put(job)
+        job.done.wait()
+        if job.error is not None:
+            raise job.error
+        return job.value
+
+    def _loop(self):
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            try:
+                item() if isinstance(item, _Call) else self._run(item)
+            finally:
+                self._idle.set()
+
+    def stop(self, timeout=STOP_TIMEOUT_SEC):
+        """Drop a queued window, let the one in progress finish (``timeout`` s), end the thread."""
+        while True:
+            try:
+                self._queue.put_nowait(None)
+                break
+            except queue.Full:
+                try:
+                    self._queue.get_nowait()
+                except queue.Empty:
+                    pass
+        self._thread.join(timeout)
