@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from skobj_ros.encoding import build_pipeline, Compose, GenerateHeatmaps, HEATMAP_EPS
+from skobj_ros.encoding import Compose, GenerateHeatmaps, HEATMAP_EPS, pipeline_for
 
 
 def _draw(out, mu_x, mu_y, value, sigma, eps):
@@ -75,11 +75,7 @@ def bench_encoder(meta, clip, repeats=4, rounds=5):
     """
     if meta.modality != 'both':
         raise ValueError('the encoder benchmark needs a model with both modalities')
-    pipeline = build_pipeline(
-        clip_len=meta.clip_len, heatmap_size=tuple(meta.heatmap_size), modality=meta.modality,
-        object_mode=meta.object_mode, object_score_threshold=meta.object_score_threshold,
-        sigma=meta.sigma, num_joints=len(meta.joint_names),
-        num_object_classes=len(meta.object_classes))
+    pipeline = pipeline_for(meta)
     heatmaps = pipeline.transforms[-1]
     if not isinstance(heatmaps, GenerateHeatmaps):
         raise ValueError('the pipeline does not end in GenerateHeatmaps')

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from skobj_ros.backends.onednn import cpu_features, make_backend, OneDNNBackend
-from skobj_ros.encoding import build_pipeline
+from skobj_ros.encoding import pipeline_for
 import torch
 
 
@@ -23,11 +23,7 @@ def encoded_windows(meta, count, seed=0):
     Clips of the synthetic test split (``skobj_ros.datasets.synth``) when it is
     available, else windows of the benchmark scene at random times.
     """
-    pipeline = build_pipeline(
-        clip_len=meta.clip_len, heatmap_size=tuple(meta.heatmap_size), modality=meta.modality,
-        object_mode=meta.object_mode, object_score_threshold=meta.object_score_threshold,
-        sigma=meta.sigma, num_joints=len(meta.joint_names),
-        num_object_classes=len(meta.object_classes))
+    pipeline = pipeline_for(meta)
     try:
         from skobj_ros.datasets import synth
         clips = synth.generate_dataset(0, count, seed=seed)['annotations']

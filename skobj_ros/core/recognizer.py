@@ -17,7 +17,7 @@ import numpy as np
 from skobj_ros.core.params import default, validate
 from skobj_ros.core.sync import Synchronizer
 from skobj_ros.core.window import frames_to_clip, SlidingWindow
-from skobj_ros.encoding import build_pipeline
+from skobj_ros.encoding import pipeline_for
 
 #: Version of the ``action_result`` JSON schema (see README, "Topic contract").
 RESULT_SCHEMA = 'skobj_ros/action_result/1'
@@ -86,17 +86,9 @@ class Recognizer:
         return self.config.object_mode or self.meta.object_mode
 
     def _build_pipeline(self):
-        self.pipeline = build_pipeline(
-            clip_len=self.meta.clip_len,
-            heatmap_size=tuple(self.meta.heatmap_size),
-            modality=self.meta.modality,
-            object_mode=self.object_mode,
-            object_score_threshold=self.config.object_score_threshold,
-            sigma=self.meta.sigma,
-            train=False,
-            num_joints=len(self.meta.joint_names),
-            num_object_classes=len(self.meta.object_classes),
-        )
+        self.pipeline = pipeline_for(
+            self.meta, object_mode=self.object_mode,
+            object_score_threshold=self.config.object_score_threshold)
 
     def reconfigure(self, **changes):
         """Apply runtime changes atomically; raise ValueError and keep the old ones if bad."""

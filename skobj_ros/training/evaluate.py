@@ -9,7 +9,7 @@ the mean (and listed as absent) rather than counted as 0 or 1, so a split
 that lacks a class is not penalized or flattered for it.
 
 The clips are encoded by the same test pipeline the online node builds from
-the checkpoint (:func:`skobj_ros.encoding.build_pipeline`, ``train=False``),
+the checkpoint (:func:`skobj_ros.encoding.pipeline_for`, ``train=False``),
 so the figures describe what the node would output on the same windows.
 
 The metric functions are pure numpy; the data and model helpers here are
@@ -282,22 +282,13 @@ def predict(model, clips, pipeline, device, precision='auto', batch_size=16):
     return np.concatenate(out).astype(np.float32)
 
 
-def node_pipeline(meta, object_mode=None):
-    """Return the node's deterministic encoder for a checkpoint's metadata."""
-    from skobj_ros.encoding import build_pipeline
-    return build_pipeline(
-        clip_len=meta.clip_len, heatmap_size=tuple(meta.heatmap_size), modality=meta.modality,
-        object_mode=object_mode or meta.object_mode,
-        object_score_threshold=meta.object_score_threshold, sigma=meta.sigma, train=False,
-        num_joints=len(meta.joint_names), num_object_classes=len(meta.object_classes))
-
-
 def evaluate_model(model, meta, clips, device=None, precision='auto', batch_size=16,
                    object_mode=None):
     """Return :func:`summarize` of a model on annotated clips (labels from ``clip['label']``)."""
     device = device or resolve_device()
     check_modality(clips, meta.modality)
-    probs = predict(model, clips, node_pipeline(meta, object_mode), device, precision,
+    from skobj_ros.encoding import pipeline_for
+    probs = predict(model, clips, pipeline_for(meta, object_mode), device, precision,
                     batch_size)
     labels = np.array([int(c['label']) for c in clips], np.int64)
     preds = probs.argmax(axis=1) if len(clips) else np.zeros(0, np.int64)
