@@ -5,13 +5,13 @@ import threading
 
 import numpy as np
 import pytest
-from skobj_ros.backends import onednn as inference
-from skobj_ros.backends.onednn import BACKENDS, BackendUnavailable, make_backend
+from skobj_ros.backends import auto as backend_factory, onednn
+from skobj_ros.backends import BACKENDS, BackendUnavailable, cpu_features, make_backend
 from skobj_ros.encoding import build_pipeline
 from skobj_ros.networks.checkpoint import load_checkpoint, make_random_checkpoint
 import torch
 
-NATIVE_BF16 = inference.cpu_features()['native_bf16']
+NATIVE_BF16 = cpu_features()['native_bf16']
 needs_bf16 = pytest.mark.skipif(not NATIVE_BF16, reason='CPU has no native bf16')
 CLIP_LEN, SIZE = 8, 32
 SHAPE = (24, CLIP_LEN, SIZE, SIZE)
@@ -92,8 +92,8 @@ def test_bf16_close_to_eager_and_same_top1(model, windows, reference, engine):
 
 
 def test_bf16_refused_without_native_support(model, monkeypatch):
-    features = dict(inference.cpu_features(), native_bf16=False, capability='AVX2')
-    monkeypatch.setattr(inference, 'cpu_features', lambda: features)
+    features = dict(cpu_features(), native_bf16=False, capability='AVX2')
+    monkeypatch.setattr(backend_factory, 'cpu_features', lambda: features)
     with pytest.raises(BackendUnavailable, match='no native bf16.*use fp32 or auto'):
         make_backend('bf16', model)
     auto = make_backend('auto', model, SHAPE)
@@ -138,8 +138,8 @@ def test_a_new_window_shape_is_prepared_on_first_use(model):
 def test_build_failure_falls_back_to_the_next_engine(model, monkeypatch, windows, reference):
     def broken(*args, **kwargs):
         raise BackendUnavailable('oneDNN ops missing')
-    monkeypatch.setattr(inference, '_ENGINE_CLASSES',
-                        dict(inference._ENGINE_CLASSES, onednn=broken))
+    monkeypatch.setattr(backend_factory, '_ENGINE_CLASSES',
+                        dict(backend_factory._ENGINE_CLASSES, onednn=broken))
     backend = make_backend('fp32', model, SHAPE)
     assert backend.engine == 'channels_last'
     np.testing.assert_allclose(backend.logits(windows[0]), reference[0], atol=1e-4)
@@ -148,7 +148,7 @@ def test_build_failure_falls_back_to_the_next_engine(model, monkeypatch, windows
 def test_auto_falls_back_when_the_first_window_fails(model, monkeypatch, windows, reference):
     def fail(self, x):
         raise RuntimeError('primitive creation failed')
-    monkeypatch.setattr(inference.OneDNNBackend, '_logits', fail)
+    monkeypatch.setattr(onednn.OneDNNBackend, '_logits', fail)
     auto = make_backend('auto', model)  # lazy: the failure comes with the first window
     probs = auto(windows[0])
     assert auto.engine == 'channels_last'
@@ -199,7 +199,7 @@ def test_fast_max_pool_equals_aten_on_relu_outputs(dtype, kernel, padding):
     x = x.to(dtype).contiguous(memory_format=torch.channels_last_3d)
     x[0, :, 1, 4, 4] = float('inf')
     pool = {'kernel_size': kernel, 'stride': (1, 1, 1), 'padding': padding}
-    got = inference._max_pool(x, pool)
+    got = onednn._max_pool(x, pool)
     want = torch.nn.functional.max_pool3d(x, kernel, 1, padding)
     assert got.dtype == dtype and torch.equal(got, want)
 
@@ -209,8 +209,8 @@ def test_frame_chunks_give_the_whole_window_result(model, windows, reference, dt
     if dtype == torch.bfloat16 and not NATIVE_BF16:
         pytest.skip('CPU has no native bf16')
     # The dense stem's path (windows the sparse stem takes run whole).
-    whole = inference.OneDNNBackend(model, dtype, SHAPE, chunk_frames=CLIP_LEN, sparse_stem=False)
-    chunked = inference.OneDNNBackend(model, dtype, SHAPE, chunk_frames=3, sparse_stem=False)
+    whole = onednn.OneDNNBackend(model, dtype, SHAPE, chunk_frames=CLIP_LEN, sparse_stem=False)
+    chunked = onednn.OneDNNBackend(model, dtype, SHAPE, chunk_frames=3, sparse_stem=False)
     assert chunked.front == 4 and chunked._chunks(SHAPE) == [(0, 3), (3, 5), (5, 8)]
     # Every frame gets the same arithmetic; only oneDNN's choice of kernel per shape (and,
     # in bf16, the rounding that follows it) may differ.
@@ -225,7 +225,7 @@ RETAIN_PROBE = """
 import resource, sys, threading
 import numpy as np
 import torch
-from skobj_ros.backends.onednn import make_backend, retain_freed_memory
+from skobj_ros.backends import make_backend, retain_freed_memory
 from skobj_ros.networks.pc3d import PC3D
 applied = retain_freed_memory() if sys.argv[1] == '1' else None
 faults = []

@@ -4,7 +4,7 @@ import os
 
 import numpy as np
 import pytest
-from skobj_ros.backends import onednn as inference, sparse_stem
+from skobj_ros.backends import cpu_features, make_backend, OneDNNBackend, sparse_stem
 from skobj_ros.backends.sparse_stem import SparseStem, unfit
 from skobj_ros.networks.checkpoint import load_checkpoint, make_random_checkpoint
 import torch
@@ -168,12 +168,12 @@ def model(tmp_path_factory):
 @needs_kernel
 @pytest.mark.parametrize('dtype', [torch.float32, torch.bfloat16])
 def test_backend_runs_sparse_windows_sparse_and_dense_windows_dense(model, dtype):
-    if dtype == torch.bfloat16 and not inference.cpu_features()['native_bf16']:
+    if dtype == torch.bfloat16 and not cpu_features()['native_bf16']:
         pytest.skip('CPU has no native bf16')
     shape = (24, 8, 24, 24)
-    backend = inference.OneDNNBackend(model, dtype, shape, chunk_frames=3)
-    dense_only = inference.OneDNNBackend(model, dtype, shape, chunk_frames=3, sparse_stem=False)
-    eager = inference.make_backend('eager', model)
+    backend = OneDNNBackend(model, dtype, shape, chunk_frames=3)
+    dense_only = OneDNNBackend(model, dtype, shape, chunk_frames=3, sparse_stem=False)
+    eager = make_backend('eager', model)
     assert 'sparse stem' in backend.describe()
     assert 'dense stem (disabled)' in dense_only.describe()
     atol = 2e-2 if dtype == torch.bfloat16 else 1e-4
@@ -191,9 +191,9 @@ def test_backend_runs_sparse_windows_sparse_and_dense_windows_dense(model, dtype
 def test_backend_without_the_kernel_says_so(model, monkeypatch):
     monkeypatch.setattr(sparse_stem, '_stem', None)
     monkeypatch.setattr(sparse_stem, 'UNAVAILABLE', 'the sparse stem kernel is not built (test)')
-    backend = inference.OneDNNBackend(model, torch.float32, (24, 8, 24, 24))
+    backend = OneDNNBackend(model, torch.float32, (24, 8, 24, 24))
     assert backend.sparse is None
     assert 'dense stem (the sparse stem kernel is not built (test))' in backend.describe()
     window = sparse_window((24, 8, 24, 24), 0.01).numpy()
-    np.testing.assert_allclose(backend(window), inference.make_backend('eager', model)(window),
+    np.testing.assert_allclose(backend(window), make_backend('eager', model)(window),
                                rtol=0, atol=1e-4)

@@ -41,7 +41,7 @@ def unfit(stem, pool):
     Return why the sparse kernel cannot compute this stem and pool, or None if it can.
 
     ``stem`` and ``pool`` are the fused plan's entries (see
-    :func:`skobj_ros.backends.onednn.plan_of`): a 1 x KH x KW convolution with
+    :func:`skobj_ros.backends.fold.plan_of`): a 1 x KH x KW convolution with
     stride 1, no dilation and "same" padding (odd KH, KW) followed by a
     ReLU (the plan checks it), and a 1 x PH x PW max pool with stride 1
     and "same" padding.

@@ -29,6 +29,7 @@ from rosbags.interfaces import (MessageDefinitionFormat, Qos, QosDurability, Qos
                                 QosLiveliness, QosReliability, QosTime)
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer
 from rosbags.typesys import get_types_from_idl, get_types_from_msg, get_typestore, Stores
+from skobj_ros.errors import one_line
 
 POINTCLOUD2 = 'sensor_msgs/msg/PointCloud2'
 STRING = 'std_msgs/msg/String'
@@ -218,7 +219,7 @@ class Bag:
             if 'Profile is not ros2' in str(exc):
                 raise BagError(f'{self.path}: not a ROS 2 MCAP file (its profile is not '
                                '"ros2"; ROS 1 recordings are not supported)') from None
-            raise BagError(f'{self.path}: corrupt or truncated bag ({_why(exc)})') from None
+            raise BagError(f'{self.path}: corrupt or truncated bag ({one_line(exc)})') from None
         self.storage = 'sqlite3' if target.suffix == '.db3' else (
             'mcap' if target.suffix == '.mcap' else self._folder_storage(target))
         self._connections = {}
@@ -227,7 +228,7 @@ class Bag:
             connections = list(self._reader.connections)
         except Exception as exc:  # noqa: BLE001
             self.close()
-            raise BagError(f'{self.path}: corrupt bag metadata ({_why(exc)})') from None
+            raise BagError(f'{self.path}: corrupt bag metadata ({one_line(exc)})') from None
         for conn in connections:
             self._connections.setdefault(conn.topic, []).append(conn)
         for name, conns in sorted(self._connections.items()):
@@ -304,7 +305,7 @@ class Bag:
                 return
             except Exception as exc:  # noqa: BLE001 - rosbags, apsw, zstd, lz4 errors alike
                 raise BagError(f'{self.path}: corrupt or truncated data after {count} '
-                               f'messages ({_why(exc)})') from None
+                               f'messages ({one_line(exc)})') from None
             count += 1
             yield Message(conn.topic, int(log_ns), bytes(raw))
 
@@ -319,7 +320,7 @@ class Bag:
         except Exception as exc:  # noqa: BLE001 - SerdeError, struct.error, ...
             raise BagError(f'{self.path}: corrupt message on {message.topic} at log time '
                            f'{message.log_ns * 1e-9:.9f}: not a valid {typename} '
-                           f'({_why(exc)})') from None
+                           f'({one_line(exc)})') from None
 
     def decoded(self, topics=None):
         """Yield ``(Message, decoded message)`` in log-time order."""
@@ -362,7 +363,7 @@ class Bag:
                 store.register(types)
             except Exception as exc:  # noqa: BLE001 - TypesysError and parser errors
                 raise BagError(f"{self.path}: topic {topic}: the bag's definition of "
-                               f'{typename} cannot be parsed ({_why(exc)})') from None
+                               f'{typename} cannot be parsed ({one_line(exc)})') from None
             if typename in store.fielddefs:
                 return store, typename
         jazzy = jazzy_typestore()
@@ -419,11 +420,6 @@ class Bag:
         return Roles(**chosen)
 
 
-def _why(exc):
-    text = str(exc).strip().splitlines()
-    return f'{type(exc).__name__}: {text[0]}' if text else type(exc).__name__
-
-
 def open_bag(path):
     """Open a bag (rosbag2 folder, .mcap or .db3 file); raise BagError if it cannot be read."""
     return Bag(path)
@@ -459,7 +455,7 @@ class BagWriter:
         try:
             self._writer.open()
         except Exception as exc:  # noqa: BLE001
-            raise BagError(f'{self.path}: cannot create the bag ({_why(exc)})') from None
+            raise BagError(f'{self.path}: cannot create the bag ({one_line(exc)})') from None
         self._connections = {}
         self.counts = {}
         self.closed = False

@@ -240,7 +240,7 @@ def build_parser():
 def main(argv=None):
     """Run ``python -m skobj_ros infer-bag``; exit 2 with one line on a bad bag or setting."""
     args = build_parser().parse_args(argv)
-    from skobj_ros.backends.onednn import retain_freed_memory
+    from skobj_ros.backends import retain_freed_memory
     retain_freed_memory()  # the command owns its process (see the function)
     try:
         overrides = read_params_file(args.params_file) if args.params_file else {}

@@ -248,7 +248,7 @@ def main(argv=None):
     with tempfile.TemporaryDirectory(prefix='skobj_bench_') as tmp:
         _ros_environment(tmp)
         import torch
-        from skobj_ros.backends.onednn import set_threads
+        from skobj_ros.backends import set_threads
         from skobj_ros.bench import machine
         from skobj_ros.networks.checkpoint import load_checkpoint
         set_threads(args.threads)

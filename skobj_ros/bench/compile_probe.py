@@ -24,7 +24,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     os.environ['TORCHINDUCTOR_CACHE_DIR'] = args.cache
     import numpy as np
-    from skobj_ros.backends.onednn import cpu_features, make_backend, set_threads
+    from skobj_ros.backends import cpu_features, make_backend, set_threads
     from skobj_ros.networks.checkpoint import load_checkpoint
     set_threads(args.threads)
     model, meta, _ = load_checkpoint(args.model)

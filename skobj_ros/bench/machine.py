@@ -75,7 +75,7 @@ def network_gflop(model, shape):
 
 def describe():
     """Return the machine facts as a dict for the report."""
-    from skobj_ros.backends.onednn import cpu_features
+    from skobj_ros.backends import cpu_features
     features = cpu_features()
     return {'cpu': cpu_name(), 'cores': os.cpu_count(), 'torch': torch.__version__,
             'torch_threads': torch.get_num_threads(), 'capability': features['capability'],

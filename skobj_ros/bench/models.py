@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from skobj_ros.backends.onednn import cpu_features, make_backend, OneDNNBackend
+from skobj_ros.backends import cpu_features, make_backend, OneDNNBackend
 from skobj_ros.encoding import pipeline_for
 import torch
 

@@ -173,7 +173,7 @@ def main(argv=None):
                         help='leave malloc as it is (the recognizer main retains freed memory)')
     args = parser.parse_args(argv)
     if not args.no_retain:
-        from skobj_ros.backends.onednn import retain_freed_memory
+        from skobj_ros.backends import retain_freed_memory
         retain_freed_memory()  # as the recognizer's main does
     figures = run_online(args.model, seconds=args.seconds, num_threads=args.threads,
                          log=lambda text: print(text, file=sys.stderr, flush=True))

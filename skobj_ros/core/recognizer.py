@@ -223,7 +223,7 @@ def build_recognizer(params, no_model=NO_MODEL):
     ValueError (or CheckpointError, a ValueError) with a one-line reason.
     """
     from dataclasses import fields
-    from skobj_ros.backends.onednn import make_backend, set_threads
+    from skobj_ros.backends import make_backend, set_threads
     from skobj_ros.networks.checkpoint import load_checkpoint
     from skobj_ros.paths import default_model_path
     config = RecognizerConfig(**{f.name: params[f.name] for f in fields(RecognizerConfig)})

@@ -1,0 +1,175 @@
+"""Pick and build a backend by name: ``make_backend`` and the ``auto`` fallback chain."""
+
+import os
+import threading
+
+import numpy as np
+from skobj_ros.backends.base import BackendUnavailable, EagerBackend
+from skobj_ros.backends.cpu import cpu_features
+from skobj_ros.backends.engines import ChannelsLastBackend, CompiledBackend
+from skobj_ros.backends.onednn import OneDNNBackend
+from skobj_ros.errors import one_line
+import torch
+
+BACKENDS = ('auto', 'eager', 'fp32', 'bf16')
+
+#: Ways to run the fp32 / bf16 backends; ``None`` picks the first that builds.
+ENGINES = ('onednn', 'channels_last', 'compile')
+
+#: Environment override of the engine (benchmarks, debugging).
+ENGINE_ENV = 'SKOBJ_ROS_ENGINE'
+
+_ENGINE_CLASSES = {'onednn': OneDNNBackend, 'channels_last': ChannelsLastBackend,
+                   'compile': CompiledBackend}
+
+
+# --------------------------------------------------------------------------- factory
+
+def _build(kind, model, engine, input_shape):
+    """Build ``kind`` ('fp32'/'bf16') with the first engine that works; return (backend, notes)."""
+    dtype = torch.bfloat16 if kind == 'bf16' else torch.float32
+    engines = [engine] if engine else ['onednn', 'channels_last']
+    notes = []
+    for name in engines:
+        try:
+            return _ENGINE_CLASSES[name](model, dtype, input_shape=input_shape), notes
+        except Exception as exc:  # noqa: BLE001 - try the next engine, say why
+            notes.append(f'{kind}/{name}: {one_line(exc)}')
+    raise BackendUnavailable(f'no engine could build the {kind} backend: ' + '; '.join(notes))
+
+
+class AutoBackend:
+    """
+    The first of a chain of backends that builds and runs its first window.
+
+    Built lazily (without ``input_shape``), a backend meets its window shape
+    only at the first call, so a failure there moves on to the next
+    candidate instead of failing the node; after one good window errors
+    propagate as usual.
+    """
+
+    def __init__(self, builders, input_shape=None):
+        self._builders = list(builders)
+        self._lock = threading.Lock()
+        self._proven = False
+        self.notes = []
+        self.current = None
+        self._next()
+        if input_shape is not None:
+            self.warmup(input_shape)
+
+    def _next(self):
+        while self._builders:
+            kind, build = self._builders.pop(0)
+            try:
+                self.current = build()
+                return
+            except Exception as exc:  # noqa: BLE001 - fall back to the next candidate
+                self.notes.append(f'{kind}: {one_line(exc)}')
+        raise BackendUnavailable('no backend works here: ' + '; '.join(self.notes))
+
+    @property
+    def name(self):
+        """Name of the backend in use (``bf16``, ``fp32`` or ``eager``)."""
+        return self.current.name
+
+    @property
+    def engine(self):
+        """Engine of the backend in use."""
+        return self.current.engine
+
+    @property
+    def tolerance(self):
+        """Tolerance of the backend in use against eager."""
+        return self.current.tolerance
+
+    @property
+    def startup_s(self):
+        """Start-up seconds of the backend in use."""
+        return self.current.startup_s
+
+    def _first(self, run):
+        with self._lock:
+            while True:
+                try:
+                    result = run(self.current)
+                    self._proven = True
+                    return result
+                except ValueError:
+                    raise  # the caller's window is wrong, not the backend
+                except Exception as exc:  # noqa: BLE001 - fall back to the next candidate
+                    self.notes.append(f'{self.current.name}/{self.current.engine}: '
+                                      f'{one_line(exc)}')
+                    self._next()
+
+    def __call__(self, imgs):
+        """Classify one window with the current backend, falling back on a first failure."""
+        if self._proven:
+            return self.current(imgs)
+
+        def run(backend):
+            probs = backend(imgs)
+            if not np.all(np.isfinite(probs)):
+                raise RuntimeError('non-finite output')
+            return probs
+        return self._first(run)
+
+    def warmup(self, shape):
+        """Prepare and run one window of ``shape``; return its seconds."""
+        return self._first(lambda backend: backend.warmup(shape))
+
+    def logits(self, imgs):
+        """Return the chosen backend's logits for one window, float64 numpy."""
+        if not self._proven:
+            self(imgs)
+        return self.current.logits(imgs)
+
+    def describe(self):
+        """Return a one-line summary for logs, with the fallbacks taken."""
+        text = f'auto -> {self.current.describe()}'
+        return text + (f'; passed over: {"; ".join(self.notes)}' if self.notes else '')
+
+
+def make_backend(kind, model, input_shape=None, engine=None):
+    """
+    Return the backend called ``kind``; ``auto`` picks the fastest that works here.
+
+    ``input_shape`` ([C, T, H, W], e.g. ``(meta.in_channels, meta.clip_len,
+    *meta.heatmap_size)``) prepares and runs one window now, so start-up
+    cost is paid here and reported in ``backend.startup_s``; without it the
+    first call pays it (the node's warm-up window). ``engine`` (or the
+    ``SKOBJ_ROS_ENGINE`` environment variable) forces one of :data:`ENGINES`
+    for fp32 / bf16. Every backend has ``name`` (``eager``, ``fp32`` or
+    ``bf16``: what ``auto`` chose), ``engine`` and ``describe()``.
+    """
+    if kind not in BACKENDS:
+        raise ValueError(f'backend={kind!r}: must be one of {BACKENDS}')
+    engine = engine or os.environ.get(ENGINE_ENV) or None
+    if engine is not None and engine not in ENGINES:
+        raise ValueError(f'engine={engine!r}: must be one of {ENGINES}')
+    features = cpu_features()
+    if kind == 'eager':
+        return EagerBackend(model, input_shape)
+    if kind == 'bf16' and not features['native_bf16']:
+        raise BackendUnavailable(
+            f'backend=bf16: this CPU has no native bf16 (AMX or AVX512-BF16; torch sees '
+            f'{features["capability"]}), where bf16 is slower than fp32; use fp32 or auto')
+    if kind in ('fp32', 'bf16'):
+        return _build(kind, model, engine, input_shape)[0]
+
+    builders = []
+    kinds = (['bf16'] if features['native_bf16'] else []) + ['fp32']
+    for candidate in kinds:
+        dtype = torch.bfloat16 if candidate == 'bf16' else torch.float32
+        for name in dict.fromkeys(([engine] if engine else []) + ['onednn', 'channels_last']):
+            builders.append((f'{candidate}/{name}',
+                             _partial(_ENGINE_CLASSES[name], model, dtype)))
+    builders.append(('eager', _partial(EagerBackend, model)))
+    auto = AutoBackend(builders, input_shape)
+    if not features['native_bf16']:
+        auto.notes.insert(0, f'bf16: no native bf16 on this CPU ({features["capability"]})')
+    return auto
+
+
+def _partial(cls, *args):
+    return lambda: cls(*args)

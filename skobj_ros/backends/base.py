@@ -1,0 +1,111 @@
+"""
+The backend interface every engine implements, and the eager reference.
+
+A backend prepares itself for the window shape it is first called with
+(``input_shape`` prepares at construction); :meth:`Backend.warmup` runs
+one window so the first real one is fast. Calls are serialized by a lock, so
+a backend may be built in one thread and called from another (the node's
+inference thread), or from several.
+"""
+
+import threading
+import time
+
+import numpy as np
+import torch
+
+#: The activation layout of the fast engines.
+CHANNELS_LAST = torch.channels_last_3d
+
+
+class BackendUnavailable(ValueError):
+    """A backend cannot run on this machine or model; ``str(e)`` says why in one line."""
+
+
+def softmax(logits):
+    """Return softmax probabilities in float64 (stable: the maximum is subtracted first)."""
+    logits = np.asarray(logits, np.float64)
+    e = np.exp(logits - logits.max())
+    return e / e.sum()
+
+
+class Backend:
+    """
+    Base of all backends: shape checks, a lock, warm-up and start-up timing.
+
+    Subclasses implement ``_prepare(shape)`` (called once per window shape)
+    and ``_logits(x)`` for a ``[1, C, T, H, W]`` float32 tensor.
+    """
+
+    name = 'base'
+    engine = 'none'
+    #: Largest |difference| to eager expected on softmax probabilities.
+    tolerance = 0.0
+
+    def __init__(self, model, input_shape=None):
+        self.model = model.eval()
+        self.in_channels = getattr(model, 'in_channels', None)
+        self._lock = threading.Lock()
+        self._prepared = set()
+        #: Seconds spent preparing (packing, compiling) and in the first window.
+        self.startup_s = 0.0
+        if input_shape is not None:
+            self.warmup(input_shape)
+
+    def _check(self, imgs):
+        imgs = np.asarray(imgs)
+        if imgs.ndim != 4:
+            raise ValueError(f'expected one window [C, T, H, W], got shape {imgs.shape}')
+        if self.in_channels is not None and imgs.shape[0] != self.in_channels:
+            raise ValueError(f'window has {imgs.shape[0]} channels, the model takes '
+                             f'{self.in_channels}')
+        return imgs
+
+    def _ensure(self, shape):
+        if shape not in self._prepared:
+            t0 = time.perf_counter()
+            self._prepare(shape)
+            self._prepared.add(shape)
+            self.startup_s += time.perf_counter() - t0
+
+    def _prepare(self, shape):
+        pass
+
+    def logits(self, imgs):
+        """Return the network's logits for one window ``[C, T, H, W]``, float64 numpy."""
+        imgs = self._check(imgs)
+        x = torch.from_numpy(np.ascontiguousarray(imgs, dtype=np.float32))[None]
+        with self._lock, torch.inference_mode():
+            self._ensure(tuple(imgs.shape))
+            return self._logits(x)[0].double().numpy()
+
+    def __call__(self, imgs):
+        """Classify one encoded window; return softmax probabilities as float64 numpy."""
+        return softmax(self.logits(imgs))
+
+    def warmup(self, shape):
+        """Prepare for windows of ``shape`` [C, T, H, W] and run one; return its seconds."""
+        shape = tuple(int(s) for s in shape)
+        t0 = time.perf_counter()
+        fresh = shape not in self._prepared
+        probs = self(np.zeros(shape, np.float32))
+        if not np.all(np.isfinite(probs)):
+            raise RuntimeError(f'{self.name} backend produced non-finite output')
+        elapsed = time.perf_counter() - t0
+        if fresh:
+            self.startup_s = elapsed
+        return elapsed
+
+    def describe(self):
+        """Return a one-line summary for logs: name, engine, start-up time."""
+        return f'{self.name} ({self.engine}, start-up {self.startup_s:.2f} s)'
+
+
+class EagerBackend(Backend):
+    """Plain PyTorch fp32 forward, the numerical reference."""
+
+    name = 'eager'
+    engine = 'eager'
+
+    def _logits(self, x):
+        return self.model(x)
