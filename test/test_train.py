@@ -6,8 +6,9 @@ import json
 import numpy as np
 import pytest
 from skobj_ros.datasets import synth
+from skobj_ros.datasets.annotations import DataError
 from skobj_ros.networks.checkpoint import load_checkpoint
-from skobj_ros.training.evaluate import DataError, file_sha256
+from skobj_ros.training.evaluate import file_sha256
 from skobj_ros.training.train import (config_from_args, PRESETS, read_state, temporal_crop, train,
                                       TrainConfig, TrainError)
 import torch

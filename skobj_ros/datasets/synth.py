@@ -84,12 +84,12 @@ source.
 
 import argparse
 from pathlib import Path
-import pickle
 import sys
 import time
 
 import numpy as np
-
+# Re-exported: the generator writes the one annotation format.
+from skobj_ros.datasets.annotations import load_annotations, save_annotations  # noqa: F401
 from skobj_ros.layout import IKEA_OBJECT_CLASSES, NUM_JOINTS
 
 VERSION = '1.0'
@@ -1079,26 +1079,6 @@ def generate_dataset(n_train, n_test, seed=0, n_subjects=(10, 5), fps=FPS, img_s
             'subjects': subjects_out,
         },
     }
-
-
-def save_annotations(path, data):
-    """Write an annotation dict as a pickle (the layout PYSKL reads)."""
-    with open(path, 'wb') as f:
-        pickle.dump(data, f, protocol=pickle.HIGHEST_PROTOCOL)
-
-
-def load_annotations(path):
-    """
-    Read an annotation pickle written by ``save_annotations``.
-
-    Unpickling can run arbitrary code: only load files from a trusted
-    source, such as ones this project generated itself.
-    """
-    with open(path, 'rb') as f:
-        data = pickle.load(f)
-    if not isinstance(data, dict) or 'annotations' not in data or 'split' not in data:
-        raise ValueError(f'{path} is not an annotation file (needs split and annotations)')
-    return data
 
 
 # ---------------------------------------------------------------------------

@@ -20,7 +20,7 @@ import math
 from pathlib import Path
 import sys
 
-from skobj_ros.training.evaluate import DataError
+from skobj_ros.datasets.annotations import DataError
 
 #: (key, modality, object mode) in the paper's row order.
 ROWS = (

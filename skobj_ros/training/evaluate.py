@@ -20,121 +20,15 @@ import argparse
 import contextlib
 import hashlib
 import json
-import math
 from pathlib import Path
-import pickle
 import sys
 
 import numpy as np
+from skobj_ros.datasets.annotations import (check_modality, DataError, load_annotations,
+                                            split_clips)
+from skobj_ros.training.metrics import format_summary, summarize
 
-#: Per-frame object fields of the annotation layout (see skobj_ros.datasets.synth).
-OBJECT_FIELDS = ('object_xy', 'object_score', 'object_class')
 PRECISIONS = ('auto', 'bf16', 'fp32')
-
-
-class DataError(ValueError):
-    """An annotation file cannot be used as asked; ``str(e)`` is one line for users."""
-
-
-# --------------------------------------------------------------------------- metrics
-
-def confusion_matrix(labels, preds, num_classes):
-    """
-    Count clips per (true class, predicted class), ``int64 [C, C]``.
-
-    Rows are the true class, so row sums are the clips per class; a label or
-    prediction outside ``[0, num_classes)`` is a caller bug and raises.
-    """
-    labels = np.asarray(labels, np.int64).ravel()
-    preds = np.asarray(preds, np.int64).ravel()
-    if labels.shape != preds.shape:
-        raise ValueError(f'{labels.size} labels but {preds.size} predictions')
-    for name, values in (('label', labels), ('prediction', preds)):
-        if values.size and (values.min() < 0 or values.max() >= num_classes):
-            raise ValueError(f'{name} outside [0, {num_classes})')
-    cm = np.zeros((num_classes, num_classes), np.int64)
-    np.add.at(cm, (labels, preds), 1)
-    return cm
-
-
-def per_class_accuracy(cm):
-    """Return each class's accuracy from a confusion matrix; NaN for classes without clips."""
-    cm = np.asarray(cm)
-    support = cm.sum(axis=1)
-    with np.errstate(invalid='ignore', divide='ignore'):
-        return np.where(support > 0, np.diag(cm) / np.maximum(support, 1), np.nan)
-
-
-def mean_class_accuracy(labels, preds, num_classes):
-    """
-    Return mAcc: the mean of per-class accuracies over the classes present in ``labels``.
-
-    Absent classes are excluded (not counted as 0); NaN when there are no clips.
-    """
-    acc = per_class_accuracy(confusion_matrix(labels, preds, num_classes))
-    present = ~np.isnan(acc)
-    return float(acc[present].mean()) if present.any() else float('nan')
-
-
-def top1_accuracy(labels, preds):
-    """Return the fraction of clips whose top prediction is right (every clip weighs the same)."""
-    labels = np.asarray(labels).ravel()
-    preds = np.asarray(preds).ravel()
-    if labels.shape != preds.shape:
-        raise ValueError(f'{labels.size} labels but {preds.size} predictions')
-    return float((labels == preds).mean()) if labels.size else float('nan')
-
-
-def _finite_or_none(value):
-    return None if value is None or not math.isfinite(value) else float(value)
-
-
-def summarize(labels, preds, class_names):
-    """
-    Return the JSON-ready evaluation summary of one split.
-
-    Keys: ``mAcc``, ``top1`` (fractions in [0, 1], None without clips),
-    ``num_clips``, ``num_classes``, ``classes_present``, ``absent_classes``
-    (names excluded from mAcc), ``per_class`` (``name``, ``clips``,
-    ``correct``, ``accuracy`` -- None when absent) and ``confusion`` (rows =
-    true class).
-    """
-    class_names = list(class_names)
-    cm = confusion_matrix(labels, preds, len(class_names))
-    acc = per_class_accuracy(cm)
-    present = ~np.isnan(acc)
-    return {
-        'mAcc': _finite_or_none(mean_class_accuracy(labels, preds, len(class_names))),
-        'top1': _finite_or_none(top1_accuracy(labels, preds)),
-        'num_clips': int(cm.sum()),
-        'num_classes': len(class_names),
-        'classes_present': int(present.sum()),
-        'absent_classes': [n for n, p in zip(class_names, present) if not p],
-        'per_class': [{'name': n, 'clips': int(cm[i].sum()), 'correct': int(cm[i, i]),
-                       'accuracy': _finite_or_none(acc[i])}
-                      for i, n in enumerate(class_names)],
-        'confusion': cm.tolist(),
-    }
-
-
-def format_summary(summary, title=''):
-    """Return the human-readable per-class table and the two headline figures."""
-    width = max([len(c['name']) for c in summary['per_class']] + [5])
-    lines = [title] if title else []
-    lines.append(f'{"class":<{width}}  clips  correct  accuracy')
-    for c in summary['per_class']:
-        acc = '  absent' if c['accuracy'] is None else f'{100 * c["accuracy"]:7.1f}%'
-        lines.append(f'{c["name"]:<{width}}  {c["clips"]:5d}  {c["correct"]:7d}  {acc}')
-
-    def pct(v):
-        return 'n/a' if v is None else f'{100 * v:.1f}%'
-    lines.append(f'mAcc {pct(summary["mAcc"])} (mean over the {summary["classes_present"]} '
-                 f'classes present)  top1 {pct(summary["top1"])} over '
-                 f'{summary["num_clips"]} clips')
-    if summary['absent_classes']:
-        lines.append(f'absent from this split, excluded from mAcc: '
-                     f'{", ".join(summary["absent_classes"])}')
-    return '\n'.join(lines)
 
 
 def save_confusion_png(path, summary, title='confusion matrix'):
@@ -174,55 +68,6 @@ def file_sha256(path):
     return digest.hexdigest()
 
 
-def load_dataset(path):
-    """
-    Read a PYSKL annotation pickle (``split`` + ``annotations``), synthetic or converted.
-
-    Pickles can run code when loaded: read only files you made or trust.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(f'data file not found: {path}')
-    with open(path, 'rb') as f:
-        data = pickle.load(f)
-    if not isinstance(data, dict) or 'annotations' not in data or 'split' not in data:
-        raise DataError(f'{path} is not a PYSKL annotation file (needs "split" and '
-                        '"annotations")')
-    return data
-
-
-def class_names_of(data):
-    """Return the action names of a data set: its ``classes``, else ``class_<i>`` by label."""
-    if data.get('classes'):
-        return tuple(str(c) for c in data['classes'])
-    top = max(int(a['label']) for a in data['annotations'])
-    return tuple(f'class_{i}' for i in range(top + 1))
-
-
-def split_clips(data, split):
-    """Return the annotations named by ``data['split'][split]``, in that order."""
-    if split not in data['split']:
-        raise DataError(f'split {split!r} not in the data (has {sorted(data["split"])})')
-    by_dir = {a['frame_dir']: a for a in data['annotations']}
-    missing = [d for d in data['split'][split] if d not in by_dir]
-    if missing:
-        raise DataError(f'split {split!r} names {len(missing)} clips without annotation, '
-                        f'e.g. {missing[0]!r}')
-    return [by_dir[d] for d in data['split'][split]]
-
-
-def check_modality(clips, modality):
-    """Refuse a modality the clips cannot feed (objects asked for, none annotated)."""
-    if modality == 'skeleton' or not clips:
-        return
-    lacking = sum(1 for c in clips if not all(k in c for k in OBJECT_FIELDS))
-    if lacking:
-        raise DataError(
-            f'modality {modality!r} needs the per-frame object fields {OBJECT_FIELDS}, but '
-            f'{lacking} of {len(clips)} clips lack them; use --modality skeleton or add '
-            'object detections to the annotations')
-
-
 # --------------------------------------------------------------------------- model
 
 def resolve_device(name='auto'):
@@ -247,7 +92,7 @@ def resolve_precision(device, precision):
         return precision
     if device.type != 'cpu':
         return 'bf16'
-    from skobj_ros.backends.onednn import cpu_features
+    from skobj_ros.backends import cpu_features
     return 'bf16' if cpu_features()['native_bf16'] else 'fp32'
 
 
@@ -327,7 +172,7 @@ def main(argv=None):
         return 2
     try:
         model, meta, cid = load_checkpoint(model_path)
-        data = load_dataset(args.data)
+        data = load_annotations(args.data)
         clips = split_clips(data, args.split)
         if data.get('classes') and tuple(data['classes']) != tuple(meta.class_names):
             raise DataError('the classes of the data set differ from the class names of the '

@@ -41,11 +41,11 @@ import sys
 import time
 
 import numpy as np
-
+from skobj_ros.datasets.annotations import (check_modality, class_names_of, DataError,
+                                            load_annotations, split_clips)
 from skobj_ros.layout import COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES, OBJECT_MODES
-from skobj_ros.training.evaluate import (autocast, check_modality, class_names_of, DataError,
-                                         evaluate_model, file_sha256, load_dataset, PRECISIONS,
-                                         resolve_device, split_clips, to_input)
+from skobj_ros.training.evaluate import (autocast, evaluate_model, file_sha256, PRECISIONS,
+                                         resolve_device, to_input)
 
 #: Input size and width; every other setting is shared.  ``cpu`` was picked by measuring
 #: training throughput here (README "Training"); ``full`` is the paper's network and input.
@@ -207,7 +207,7 @@ class TrainBatches:
 
 def load_splits(data_path, config):
     """Return ``(data, train clips, test clips)`` after checking they fit ``config``."""
-    data = load_dataset(data_path)
+    data = load_annotations(data_path)
     train_clips = split_clips(data, config.train_split)
     test_clips = split_clips(data, config.test_split)
     if not train_clips:
@@ -236,6 +236,26 @@ def make_meta(config, class_names, object_classes, provenance):
         object_mode=config.object_mode, object_score_threshold=config.object_score_threshold,
         base_channels=config.base_channels, stage_blocks=config.stage_blocks,
         provenance=provenance)
+
+
+def train_step(model, optimizer, scheduler, loss_fn, inputs, labels, device, config):
+    """
+    Run one optimizer step on a numpy batch; return the loss tensor.
+
+    Shared by :func:`train` and :func:`benchmark`, so the benchmark times
+    the step training really takes (mixed precision, gradient clipping).
+    """
+    import torch
+    with autocast(device, config.precision):
+        logits = model(to_input(inputs, device))
+    loss = loss_fn(logits.float(), torch.from_numpy(labels).to(device))
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if config.grad_clip:
+        torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+    optimizer.step()
+    scheduler.step()
+    return loss
 
 
 def make_optimizer(model, config, total_steps):
@@ -478,17 +498,7 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
         losses = []
         bar.start(batches.steps_per_epoch, f'epoch {epoch + 1}/{config.epochs}')
         for inputs, labels in batches.epoch():
-            x = to_input(inputs, dev)
-            y = torch.from_numpy(labels).to(dev)
-            with autocast(dev, config.precision):
-                logits = model(x)
-            loss = loss_fn(logits.float(), y)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            if config.grad_clip:
-                torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-            optimizer.step()
-            scheduler.step()
+            loss = train_step(model, optimizer, scheduler, loss_fn, inputs, labels, dev, config)
             step += 1
             steps_session += 1
             losses.append(float(loss.detach()))
@@ -576,13 +586,7 @@ def benchmark(data_path, config, steps=5, threads=2, device='auto', stream=None)
             epoch = batches.epoch()
             inputs, labels = next(epoch)
         t1 = time.perf_counter()
-        with autocast(dev, config.precision):
-            logits = model(to_input(inputs, dev))
-        loss = loss_fn(logits.float(), torch.from_numpy(labels).to(dev))
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        scheduler.step()
+        train_step(model, optimizer, scheduler, loss_fn, inputs, labels, dev, config)
         if dev.type == 'cuda':
             torch.cuda.synchronize()
         t2 = time.perf_counter()
