@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import PointCloud2
-from skobj_ros.bags import infer as offline
-from skobj_ros.bags.bagio import (BagError, BagWriter, jazzy_typestore, open_bag, playback_qos,
-                                  POINTCLOUD2, QosSpec, STRING)
+from skobj_ros.bags import demo_bag, infer as offline, infer_cli
+from skobj_ros.bags.bagio import (BagError, BagWriter, CLOCK_LAG_SEC, jazzy_typestore, open_bag,
+                                  playback_qos, POINTCLOUD2, QosSpec, STRING)
 from skobj_ros.clouds import objects_to_cloud, skeletons_from_cloud, skeletons_to_cloud
 from skobj_ros.nodes import replayer_node
 from std_msgs.msg import String
@@ -193,7 +193,7 @@ def test_bad_bags_get_one_line_errors_naming_the_problem(tmp_path, case, capsys,
                 pass
     assert str(path) in str(err.value) and '\n' not in str(err.value)
     # Both command-line tools stop with exit 2 and that one line, no traceback.
-    assert offline.main([str(path), '--model', str(small_checkpoint)]) == 2
+    assert infer_cli.main([str(path), '--model', str(small_checkpoint)]) == 2
     if case != 'corrupt_message':  # found only while reading: a replay would start first
         assert replayer_node.main([str(path)]) == 2
     lines = [x for x in capsys.readouterr().err.splitlines() if x.strip()]
@@ -256,9 +256,9 @@ def test_infer_bag_command_writes_one_json_line_per_window(
     (tmp_path / 'p.yaml').write_text('/**:\n  ros__parameters:\n    window_sec: 1.0\n'
                                      '    min_frames: 5\n')
     out = tmp_path / 'r.jsonl'
-    code = offline.main([str(tmp_path / 'b'), '--model', str(labelled_checkpoint), '--out',
-                         str(out), '--params-file', str(tmp_path / 'p.yaml'),
-                         '-p', 'stride_sec:=1', '-p', 'num_threads:=1'])
+    code = infer_cli.main([str(tmp_path / 'b'), '--model', str(labelled_checkpoint), '--out',
+                           str(out), '--params-file', str(tmp_path / 'p.yaml'),
+                           '-p', 'stride_sec:=1', '-p', 'num_threads:=1'])
     assert code == 0
     lines = [json.loads(x) for x in out.read_text().splitlines()]
     # Grid points 1 s and 2 s after the first frame (the one at 0 s has too few frames).
@@ -266,14 +266,14 @@ def test_infer_bag_command_writes_one_json_line_per_window(
     assert [x['stamp'] - T0_NS * 1e-9 for x in lines] == pytest.approx([1.0, 1.96], abs=1e-6)
     printed = capsys.readouterr().out
     assert '2 windows' in printed and 'top-1' in printed and 'mAcc' in printed
-    assert offline.main([str(tmp_path / 'b'), '--model', str(labelled_checkpoint),
-                         '-p', 'bogus:=1']) == 2
+    assert infer_cli.main([str(tmp_path / 'b'), '--model', str(labelled_checkpoint),
+                           '-p', 'bogus:=1']) == 2
     assert 'unknown recognizer parameter' in capsys.readouterr().err
 
 
 def test_make_demo_bag_has_skeletons_objects_and_ground_truth_on_one_clock(tmp_path):
     from skobj_ros.datasets.synth import ACTIONS
-    frames, used = offline.make_demo_bag(tmp_path / 'demo.mcap', seconds=3.0, seed=3)
+    frames, used = demo_bag.make_demo_bag(tmp_path / 'demo.mcap', seconds=3.0, seed=3)
     assert frames == 75 and set(used) <= set(ACTIONS)
     with open_bag(tmp_path / 'demo.mcap') as bag:
         assert {t: i.count for t, i in bag.topics.items()} == {
@@ -329,7 +329,7 @@ def test_play_keeps_relative_timing_and_publishes_before_the_clock(tmp_path):
     # Published at (log time - start) / rate after the start, to within the clock period.
     for _, wall, ns in msgs:
         assert wall - 100.0 == pytest.approx((ns - T0_NS) * 1e-9 / 2.0, abs=1e-6)
-    lag_ns = round(offline.CLOCK_LAG_SEC * 1e9)
+    lag_ns = round(CLOCK_LAG_SEC * 1e9)
     clocks = [e for e in events if e[0] == 'clock']
     logged = np.array([m[2] for m in msgs])
     published = 0
@@ -358,4 +358,4 @@ def test_play_loop_restarts_and_the_clock_jumps_back(tmp_path):
     assert passes >= 3
     jumps = [i for i in range(1, len(clocks)) if clocks[i] < clocks[i - 1]]
     assert len(jumps) == passes - 1
-    assert all(clocks[i] == T0_NS - round(offline.CLOCK_LAG_SEC * 1e9) for i in jumps)
+    assert all(clocks[i] == T0_NS - round(CLOCK_LAG_SEC * 1e9) for i in jumps)

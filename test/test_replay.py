@@ -16,7 +16,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosharness import (objects_msg, RELIABLE, ResultCollector, skeleton_msg, SpinThread,
                         wait_until)
 from sensor_msgs.msg import PointCloud2
-from skobj_ros.bags import infer as offline
+from skobj_ros.bags import demo_bag, infer as offline
 from skobj_ros.bags.bagio import open_bag
 from skobj_ros.clouds import skeletons_from_cloud
 from skobj_ros.nodes.recognizer_node import RecognizerNode
@@ -154,7 +154,7 @@ PARAMS = {'stride_sec': 0.5, 'window_sec': 1.0, 'min_frames': 5, 'qos': 'reliabl
 @pytest.fixture(scope='module')
 def demo(tmp_path_factory):
     path = tmp_path_factory.mktemp('demo') / 'demo.mcap'
-    offline.make_demo_bag(path, seconds=4.0, seed=1)
+    demo_bag.make_demo_bag(path, seconds=4.0, seed=1)
     return path
 
 

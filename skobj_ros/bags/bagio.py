@@ -31,6 +31,10 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StorageP
 from rosbags.typesys import get_types_from_idl, get_types_from_msg, get_typestore, Stores
 from skobj_ros.errors import one_line
 
+#: Bag seconds by which ``replay --clock`` publishes messages ahead of its clock (the
+#: replayer and ``infer-bag`` must agree on it to cut the same windows).
+CLOCK_LAG_SEC = 0.02
+
 POINTCLOUD2 = 'sensor_msgs/msg/PointCloud2'
 STRING = 'std_msgs/msg/String'
 CLOCK = 'rosgraph_msgs/msg/Clock'

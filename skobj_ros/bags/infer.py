@@ -28,21 +28,14 @@ stamp.  top-1 is the fraction of windows whose label matches, mAcc the mean
 over ground-truth classes of the per-class fraction.
 """
 
-import argparse
 from collections import Counter
 from dataclasses import dataclass, field
-import json
 import math
 from pathlib import Path
-import sys
 import time
 
 import numpy as np
-
-from skobj_ros.bags.bagio import BagError, open_bag
-
-#: Bag seconds by which ``replay --clock`` publishes messages ahead of its clock.
-CLOCK_LAG_SEC = 0.02
+from skobj_ros.bags.bagio import CLOCK_LAG_SEC
 
 #: Stamps are compared with this tolerance (float seconds from sec + nanosec).
 _EPS = 1e-6
@@ -197,176 +190,18 @@ def label_at(timeline, stamps):
 
 def score_windows(results, timeline):
     """Return top-1, mAcc and per-class accuracy of windows against the ground-truth timeline."""
+    from skobj_ros.training.metrics import summarize
     truth = label_at(timeline, [r['stamp'] for r in results])
     pairs = [(gt, r['label']) for gt, r in zip(truth, results) if gt is not None]
-    per_class = {}
-    for gt in sorted({gt for gt, _ in pairs}):
-        hits = [pred == gt for g, pred in pairs if g == gt]
-        per_class[gt] = {'windows': len(hits), 'accuracy': float(np.mean(hits))}
+    names = sorted({gt for gt, _ in pairs} | {pred for _, pred in pairs})
+    index = {name: i for i, name in enumerate(names)}
+    summary = summarize([index[gt] for gt, _ in pairs], [index[pred] for _, pred in pairs],
+                        names)
+    nan = float('nan')
     return {
-        'windows': len(pairs),
-        'top1': float(np.mean([gt == pred for gt, pred in pairs])) if pairs else float('nan'),
-        'mean_class_accuracy': (float(np.mean([c['accuracy'] for c in per_class.values()]))
-                                if per_class else float('nan')),
-        'per_class': per_class,
+        'windows': summary['num_clips'],
+        'top1': nan if summary['top1'] is None else summary['top1'],
+        'mean_class_accuracy': nan if summary['mAcc'] is None else summary['mAcc'],
+        'per_class': {c['name']: {'windows': c['clips'], 'accuracy': c['accuracy']}
+                      for c in summary['per_class'] if c['clips']},
     }
-
-
-# -- command line ---------------------------------------------------------------------------------
-def build_parser():
-    """Return the argparse parser of ``python -m skobj_ros infer-bag``."""
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros infer-bag',
-        description='Run the recognizer core over a recorded bag without DDS, as fast as the '
-                    'CPU allows; one action_result JSON line per window. With a ground-truth '
-                    'topic, print top-1 and mAcc.')
-    parser.add_argument('bag', help='rosbag2 folder, or an .mcap / .db3 file')
-    parser.add_argument('--model', help='checkpoint (.safetensors); default: the bundled model')
-    parser.add_argument('--out', help='JSON-lines output file (default: standard output)')
-    parser.add_argument('--backend', help='inference backend (as the node parameter)')
-    parser.add_argument('--skeletons', help='skeleton topic (default: the one ending in '
-                                            '"skeletons")')
-    parser.add_argument('--objects', help='object topic (default: the one ending in "objects")')
-    parser.add_argument('--ground-truth', help='std_msgs/String label topic (default: the one '
-                                               'ending in "ground_truth")')
-    parser.add_argument('--params-file', help='ROS 2 params file (as the node takes)')
-    parser.add_argument('-p', dest='params', action='append', default=[], metavar='NAME:=VALUE',
-                        help='recognizer parameter (repeatable), e.g. -p stride_sec:=0.25')
-    parser.add_argument('--lag', type=float, default=CLOCK_LAG_SEC,
-                        help='delivery lead of replay --clock, bag seconds (match the replay)')
-    return parser
-
-
-def main(argv=None):
-    """Run ``python -m skobj_ros infer-bag``; exit 2 with one line on a bad bag or setting."""
-    args = build_parser().parse_args(argv)
-    from skobj_ros.backends import retain_freed_memory
-    retain_freed_memory()  # the command owns its process (see the function)
-    try:
-        overrides = read_params_file(args.params_file) if args.params_file else {}
-        overrides.update(parse_assignments(args.params))
-        if args.model:
-            overrides['model_path'] = args.model
-        if args.backend:
-            overrides['backend'] = args.backend
-        params = resolve_params(overrides)
-        with open_bag(args.bag) as bag:
-            roles = bag.pick_roles(args.skeletons, args.objects, args.ground_truth)
-            from skobj_ros.networks.checkpoint import CheckpointError
-            try:
-                recognizer = build_recognizer(params)
-            except CheckpointError as exc:
-                raise ValueError(str(exc)) from None
-            out = open(args.out, 'w') if args.out else sys.stdout
-            try:
-                report = infer_bag(bag, recognizer, roles, lag=args.lag,
-                                   on_result=lambda r: out.write(json.dumps(r) + '\n'))
-            finally:
-                if args.out:
-                    out.close()
-    except (BagError, ValueError) as exc:
-        print(f'infer-bag: {exc}', file=sys.stderr)
-        return 2
-    summary = sys.stdout if args.out else sys.stderr
-    print(format_summary(report), file=summary)
-    return 0
-
-
-def format_summary(report):
-    """Return the human-readable lines printed after a run."""
-    n = len(report.results)
-    rate = n / report.seconds if report.seconds > 0 else float('inf')
-    lines = [f'{n} windows from {report.messages["skeletons"]} skeleton and '
-             f'{report.messages["objects"]} object messages in {report.seconds:.2f} s '
-             f'({rate:.1f} windows/s); skeletons {report.roles.skeletons}, objects '
-             f'{report.roles.objects or "none"}']
-    if report.rejected:
-        lines.append('rejected messages: ' + ', '.join(
-            f'{role}/{reason} {count}'
-            for (role, reason), count in sorted(report.rejected.items())))
-    m = report.metrics
-    if m is not None:
-        lines.append(f'ground truth {report.roles.ground_truth}: top-1 {100 * m["top1"]:.1f} %, '
-                     f'mAcc {100 * m["mean_class_accuracy"]:.1f} % over {len(m["per_class"])} '
-                     f'classes ({m["windows"]} windows)')
-        known = {r['label'] for r in report.results} | set(
-            report.results[0]['scores'] if report.results else ())
-        unknown = sorted(set(m['per_class']) - known)
-        if unknown:
-            lines.append(f'note: {len(unknown)} ground-truth labels are not classes of this '
-                         f'model (e.g. {unknown[0]!r})')
-    return '\n'.join(lines)
-
-
-# -- demo bag -------------------------------------------------------------------------------------
-#: Header stamp of the demo bag's first frame (fixed, so the same seed gives the same bag).
-DEMO_START_NS = 1_700_000_000 * 1_000_000_000
-DEMO_TOPICS = ('/skeletons', '/objects', '/ground_truth')
-
-
-def make_demo_bag(out, seconds=60.0, seed=0):
-    """
-    Write the demo bag from the synthetic stream; return ``(frames, labels used)``.
-
-    One skeleton cloud, one object cloud (empty when nothing is detected: a
-    detector publishes every frame) and one ground-truth label per frame, all
-    stamped and logged at the frame's time, so replay and infer-bag line
-    up.  MCAP with zstd chunks; 60 s is about 1 MB.
-    """
-    from builtin_interfaces.msg import Time
-    from rclpy.serialization import serialize_message
-    from skobj_ros.bags.bagio import BagWriter, POINTCLOUD2, STRING
-    from skobj_ros.clouds import objects_to_cloud, skeletons_to_cloud
-    from skobj_ros.datasets.synth import generate_stream
-    from std_msgs.msg import String
-    if not 0 < seconds <= 3600:
-        raise ValueError(f'seconds must be in (0, 3600], got {seconds}')
-    segments = max(2, int(seconds / 2) + 2)
-    while True:
-        stream = generate_stream(n_segments=segments, seed=seed)
-        fps = float(stream['fps'])
-        n = int(round(seconds * fps))
-        if stream['keypoint'].shape[1] >= n:
-            break
-        segments *= 2
-    names = stream['classes']
-    kp, ks = stream['keypoint'][:, :n], stream['keypoint_score'][:, :n]
-    present = ks.max(axis=2) > 0  # [M, T]: a person is in a frame if any joint is seen
-    with BagWriter(out, storage='mcap', compress=True) as writer:
-        for topic, typename in zip(DEMO_TOPICS, (POINTCLOUD2, POINTCLOUD2, STRING)):
-            writer.add_topic(topic, typename)
-        for i in range(n):
-            ns = DEMO_START_NS + int(round(i * 1e9 / fps))
-            stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-            who = np.flatnonzero(present[:, i])
-            writer.write('/skeletons', ns, serialize_message(skeletons_to_cloud(
-                kp[who, i], ks[who, i], stamp, persons=who)))
-            seen = stream['object_score'][i] > 0
-            writer.write('/objects', ns, serialize_message(objects_to_cloud(
-                stream['object_xy'][i][seen], stream['object_score'][i][seen],
-                stream['object_class'][i][seen], stamp)))
-            writer.write('/ground_truth', ns, serialize_message(
-                String(data=names[int(stream['label'][i])])))
-    used = sorted({names[int(x)] for x in stream['label'][:n]})
-    return n, used
-
-
-def demo_main(argv=None):
-    """Run ``python -m skobj_ros make-demo-bag OUT.mcap``."""
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros make-demo-bag',
-        description='Write a demo bag (MCAP) of the synthetic assembly stream: skeletons, '
-                    'objects and a ground_truth label topic.')
-    parser.add_argument('out', help='output: a file ending in .mcap, or a new folder')
-    parser.add_argument('--seconds', type=float, default=60.0)
-    parser.add_argument('--seed', type=int, default=0)
-    args = parser.parse_args(argv)
-    try:
-        frames, used = make_demo_bag(args.out, seconds=args.seconds, seed=args.seed)
-    except (BagError, ValueError) as exc:
-        print(f'make-demo-bag: {exc}', file=sys.stderr)
-        return 2
-    size = sum(p.stat().st_size for p in Path(args.out).rglob('*')) if Path(args.out).is_dir() \
-        else Path(args.out).stat().st_size
-    print(f'wrote {args.out}: {frames} frames, {len(used)} labels, {size / 1e6:.2f} MB')
-    return 0

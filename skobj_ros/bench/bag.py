@@ -14,7 +14,8 @@ import time
 def bench_bag(model_path, kinds, seconds=30.0, num_threads=0, log=print):
     """Return windows/s per backend of ``kinds`` and label agreement with eager (if run)."""
     from skobj_ros.bags.bagio import open_bag
-    from skobj_ros.bags.infer import build_recognizer, infer_bag, make_demo_bag, resolve_params
+    from skobj_ros.bags.demo_bag import make_demo_bag
+    from skobj_ros.bags.infer import build_recognizer, infer_bag, resolve_params
     out = {}
     with tempfile.TemporaryDirectory(prefix='skobj_bench_bag_') as tmp:
         path = os.path.join(tmp, 'demo.mcap')

@@ -30,8 +30,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
-from skobj_ros.bags.bagio import BagError, open_bag, playback_qos
-from skobj_ros.bags.infer import CLOCK_LAG_SEC
+from skobj_ros.bags.bagio import BagError, CLOCK_LAG_SEC, open_bag, playback_qos
 
 
 def message_class(typename):

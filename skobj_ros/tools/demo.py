@@ -55,7 +55,7 @@ def source_main(argv=None):
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import PointCloud2
-    from skobj_ros.clouds import objects_to_cloud, skeletons_to_cloud
+    from skobj_ros.datasets.stream_messages import frame_messages
     from skobj_ros.datasets.synth import generate_stream
     from std_msgs.msg import String
 
@@ -74,14 +74,10 @@ def source_main(argv=None):
         t0 = time.time()
         for i in range(n):
             stamp = t0 + i / fps
-            valid = stream['object_score'][i] > 0
-            pub_sk.publish(skeletons_to_cloud(stream['keypoint'][:, i],
-                                              stream['keypoint_score'][:, i], stamp))
-            pub_obj.publish(objects_to_cloud(stream['object_xy'][i][valid],
-                                             stream['object_score'][i][valid],
-                                             stream['object_class'][i][valid], stamp))
-            label = stream['classes'][int(stream['label'][i])]
-            pub_gt.publish(String(data=label))
+            skeletons, objects, label = frame_messages(stream, i, stamp, present_only=False)
+            pub_sk.publish(skeletons)
+            pub_obj.publish(objects)
+            pub_gt.publish(label)
             time.sleep(max(0.0, t0 + (i + 1) / fps - time.time()))
     except KeyboardInterrupt:
         pass

@@ -1,0 +1,75 @@
+"""
+``python -m skobj_ros make-demo-bag``: the synthetic assembly stream written as a bag.
+
+Skeletons, objects and a ground-truth label topic, stamped and logged at
+each frame's time, so ``replay`` and ``infer-bag`` line up.
+"""
+
+import argparse
+from pathlib import Path
+import sys
+
+from skobj_ros.bags.bagio import BagError
+
+
+#: Header stamp of the demo bag's first frame (fixed, so the same seed gives the same bag).
+DEMO_START_NS = 1_700_000_000 * 1_000_000_000
+DEMO_TOPICS = ('/skeletons', '/objects', '/ground_truth')
+
+
+def make_demo_bag(out, seconds=60.0, seed=0):
+    """
+    Write the demo bag from the synthetic stream; return ``(frames, labels used)``.
+
+    One skeleton cloud, one object cloud (empty when nothing is detected: a
+    detector publishes every frame) and one ground-truth label per frame, all
+    stamped and logged at the frame's time, so replay and infer-bag line
+    up.  MCAP with zstd chunks; 60 s is about 1 MB.
+    """
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import serialize_message
+    from skobj_ros.bags.bagio import BagWriter, POINTCLOUD2, STRING
+    from skobj_ros.datasets.stream_messages import frame_messages
+    from skobj_ros.datasets.synth import generate_stream
+    if not 0 < seconds <= 3600:
+        raise ValueError(f'seconds must be in (0, 3600], got {seconds}')
+    segments = max(2, int(seconds / 2) + 2)
+    while True:
+        stream = generate_stream(n_segments=segments, seed=seed)
+        fps = float(stream['fps'])
+        n = int(round(seconds * fps))
+        if stream['keypoint'].shape[1] >= n:
+            break
+        segments *= 2
+    names = stream['classes']
+    with BagWriter(out, storage='mcap', compress=True) as writer:
+        for topic, typename in zip(DEMO_TOPICS, (POINTCLOUD2, POINTCLOUD2, STRING)):
+            writer.add_topic(topic, typename)
+        for i in range(n):
+            ns = DEMO_START_NS + int(round(i * 1e9 / fps))
+            stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+            for topic, msg in zip(DEMO_TOPICS, frame_messages(stream, i, stamp)):
+                writer.write(topic, ns, serialize_message(msg))
+    used = sorted({names[int(x)] for x in stream['label'][:n]})
+    return n, used
+
+
+def main(argv=None):
+    """Run ``python -m skobj_ros make-demo-bag OUT.mcap``."""
+    parser = argparse.ArgumentParser(
+        prog='python -m skobj_ros make-demo-bag',
+        description='Write a demo bag (MCAP) of the synthetic assembly stream: skeletons, '
+                    'objects and a ground_truth label topic.')
+    parser.add_argument('out', help='output: a file ending in .mcap, or a new folder')
+    parser.add_argument('--seconds', type=float, default=60.0)
+    parser.add_argument('--seed', type=int, default=0)
+    args = parser.parse_args(argv)
+    try:
+        frames, used = make_demo_bag(args.out, seconds=args.seconds, seed=args.seed)
+    except (BagError, ValueError) as exc:
+        print(f'make-demo-bag: {exc}', file=sys.stderr)
+        return 2
+    size = sum(p.stat().st_size for p in Path(args.out).rglob('*')) if Path(args.out).is_dir() \
+        else Path(args.out).stat().st_size
+    print(f'wrote {args.out}: {frames} frames, {len(used)} labels, {size / 1e6:.2f} MB')
+    return 0

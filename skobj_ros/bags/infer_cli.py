@@ -1,0 +1,94 @@
+"""``python -m skobj_ros infer-bag``: the command line of offline bag inference."""
+
+import argparse
+import json
+import sys
+
+from skobj_ros.bags.bagio import BagError, CLOCK_LAG_SEC, open_bag
+from skobj_ros.bags.infer import (build_recognizer, infer_bag, parse_assignments,
+                                  read_params_file, resolve_params)
+
+
+def build_parser():
+    """Return the argparse parser of ``python -m skobj_ros infer-bag``."""
+    parser = argparse.ArgumentParser(
+        prog='python -m skobj_ros infer-bag',
+        description='Run the recognizer core over a recorded bag without DDS, as fast as the '
+                    'CPU allows; one action_result JSON line per window. With a ground-truth '
+                    'topic, print top-1 and mAcc.')
+    parser.add_argument('bag', help='rosbag2 folder, or an .mcap / .db3 file')
+    parser.add_argument('--model', help='checkpoint (.safetensors); default: the bundled model')
+    parser.add_argument('--out', help='JSON-lines output file (default: standard output)')
+    parser.add_argument('--backend', help='inference backend (as the node parameter)')
+    parser.add_argument('--skeletons', help='skeleton topic (default: the one ending in '
+                                            '"skeletons")')
+    parser.add_argument('--objects', help='object topic (default: the one ending in "objects")')
+    parser.add_argument('--ground-truth', help='std_msgs/String label topic (default: the one '
+                                               'ending in "ground_truth")')
+    parser.add_argument('--params-file', help='ROS 2 params file (as the node takes)')
+    parser.add_argument('-p', dest='params', action='append', default=[], metavar='NAME:=VALUE',
+                        help='recognizer parameter (repeatable), e.g. -p stride_sec:=0.25')
+    parser.add_argument('--lag', type=float, default=CLOCK_LAG_SEC,
+                        help='delivery lead of replay --clock, bag seconds (match the replay)')
+    return parser
+
+
+def main(argv=None):
+    """Run ``python -m skobj_ros infer-bag``; exit 2 with one line on a bad bag or setting."""
+    args = build_parser().parse_args(argv)
+    from skobj_ros.backends import retain_freed_memory
+    retain_freed_memory()  # the command owns its process (see the function)
+    try:
+        overrides = read_params_file(args.params_file) if args.params_file else {}
+        overrides.update(parse_assignments(args.params))
+        if args.model:
+            overrides['model_path'] = args.model
+        if args.backend:
+            overrides['backend'] = args.backend
+        params = resolve_params(overrides)
+        with open_bag(args.bag) as bag:
+            roles = bag.pick_roles(args.skeletons, args.objects, args.ground_truth)
+            from skobj_ros.networks.checkpoint import CheckpointError
+            try:
+                recognizer = build_recognizer(params)
+            except CheckpointError as exc:
+                raise ValueError(str(exc)) from None
+            out = open(args.out, 'w') if args.out else sys.stdout
+            try:
+                report = infer_bag(bag, recognizer, roles, lag=args.lag,
+                                   on_result=lambda r: out.write(json.dumps(r) + '\n'))
+            finally:
+                if args.out:
+                    out.close()
+    except (BagError, ValueError) as exc:
+        print(f'infer-bag: {exc}', file=sys.stderr)
+        return 2
+    summary = sys.stdout if args.out else sys.stderr
+    print(format_summary(report), file=summary)
+    return 0
+
+
+def format_summary(report):
+    """Return the human-readable lines printed after a run."""
+    n = len(report.results)
+    rate = n / report.seconds if report.seconds > 0 else float('inf')
+    lines = [f'{n} windows from {report.messages["skeletons"]} skeleton and '
+             f'{report.messages["objects"]} object messages in {report.seconds:.2f} s '
+             f'({rate:.1f} windows/s); skeletons {report.roles.skeletons}, objects '
+             f'{report.roles.objects or "none"}']
+    if report.rejected:
+        lines.append('rejected messages: ' + ', '.join(
+            f'{role}/{reason} {count}'
+            for (role, reason), count in sorted(report.rejected.items())))
+    m = report.metrics
+    if m is not None:
+        lines.append(f'ground truth {report.roles.ground_truth}: top-1 {100 * m["top1"]:.1f} %, '
+                     f'mAcc {100 * m["mean_class_accuracy"]:.1f} % over {len(m["per_class"])} '
+                     f'classes ({m["windows"]} windows)')
+        known = {r['label'] for r in report.results} | set(
+            report.results[0]['scores'] if report.results else ())
+        unknown = sorted(set(m['per_class']) - known)
+        if unknown:
+            lines.append(f'note: {len(unknown)} ground-truth labels are not classes of this '
+                         f'model (e.g. {unknown[0]!r})')
+    return '\n'.join(lines)
