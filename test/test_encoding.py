@@ -8,33 +8,8 @@ import pytest
 from skobj_ros.encoding import (build_pipeline, Compose, encode_clip, Flip, gaussian_heatmaps,
                                 GenerateHeatmaps, PoseCompact, RandomResizedCrop, Resize,
                                 SelectObjects, UniformSampleFrames)
+from skobj_ros.encoding.reference import reference_joint_heatmaps
 from skobj_ros.layout import LEFT_WRIST, RIGHT_WRIST
-
-
-def reference_heatmaps(kp, score, shape, sigma=0.6, eps=1e-3):
-    """Draw heatmaps one point at a time, PYSKL's generate_a_heatmap rule."""
-    num_persons, frames, joints, _ = kp.shape
-    height, width = shape
-    out = np.zeros((frames, joints, height, width), np.float32)
-    for t in range(frames):
-        for v in range(joints):
-            for m in range(num_persons):
-                value = float(score[m, t, v])
-                if value < eps:
-                    continue
-                mu_x, mu_y = float(kp[m, t, v, 0]), float(kp[m, t, v, 1])
-                st_x = max(int(mu_x - 3 * sigma), 0)
-                ed_x = min(int(mu_x + 3 * sigma) + 1, width)
-                st_y = max(int(mu_y - 3 * sigma), 0)
-                ed_y = min(int(mu_y + 3 * sigma) + 1, height)
-                if st_x >= ed_x or st_y >= ed_y:
-                    continue
-                x = np.arange(st_x, ed_x, dtype=np.float64)
-                y = np.arange(st_y, ed_y, dtype=np.float64)[:, None]
-                patch = np.exp(-((x - mu_x) ** 2 + (y - mu_y) ** 2) / (2 * sigma ** 2)) * value
-                region = out[t, v, st_y:ed_y, st_x:ed_x]
-                out[t, v, st_y:ed_y, st_x:ed_x] = np.maximum(region, patch)
-    return out
 
 
 def make_clip(persons=2, frames=6, objects=3, img_shape=(480, 640), seed=0, joints=17):
@@ -88,7 +63,7 @@ def test_heatmaps_match_reference_on_random_inputs(sigma, seed):
     score[2, 1, :2] = 1e-3               # exactly eps (as float32) is drawn
     score[2, 2, :2] = 0.0
     got = gaussian_heatmaps(kp, score, shape, sigma=sigma)
-    want = reference_heatmaps(kp, score, shape, sigma=sigma)
+    want = reference_joint_heatmaps(kp, score, shape, sigma=sigma)
     assert got.dtype == np.float32 and got.shape == (frames, joints) + shape
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
     assert got.max() > 0
@@ -106,7 +81,7 @@ def test_heatmaps_edge_points_follow_pyskl_truncation():
     score = np.full((len(points), 1, 1), 0.8, np.float32)
     for i in range(len(points)):
         got = gaussian_heatmaps(kp[i:i + 1], score[i:i + 1], shape)
-        want = reference_heatmaps(kp[i:i + 1], score[i:i + 1], shape)
+        want = reference_joint_heatmaps(kp[i:i + 1], score[i:i + 1], shape)
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
     assert gaussian_heatmaps(kp[:1], score[:1], shape)[0, 0, 4, 0] > 0
     assert not gaussian_heatmaps(kp[1:2], score[1:2], shape).any()
@@ -411,7 +386,7 @@ def test_object_channels_equal_one_joint_per_class_route():
     frames, k = score.shape
     kp = np.broadcast_to(xy.transpose(1, 0, 2)[:, :, None, :], (k, frames, 7, 2))
     per_class = np.where(cls.T[:, :, None] == np.arange(7), score.T[:, :, None], 0.0)
-    want = reference_heatmaps(kp, per_class, (30, 30)).transpose(1, 0, 2, 3)
+    want = reference_joint_heatmaps(kp, per_class, (30, 30)).transpose(1, 0, 2, 3)
     got = GenerateHeatmaps(modality='objects')(clip)['imgs']
     np.testing.assert_allclose(got, want, atol=1e-6)
     t, j = np.nonzero(cls == 2)

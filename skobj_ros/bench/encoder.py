@@ -4,8 +4,8 @@ Encoder benchmark: the package's vectorized heatmaps against a per-point loop.
 The reference draws one Gaussian per point with PYSKL's ``generate_a_heatmap``
 rule (window ``[int(mu - 3 sigma), int(mu + 3 sigma)]``, merge by maximum),
 joints and object centers alike, the way PYSKL's pipeline spends its time.
-It is this module's own loop, kept in step with the per-point reference of
-``test/test_encoding.py``; both must agree with the encoder to 1e-6.
+The reference is :mod:`skobj_ros.encoding.reference`, the one the tests
+check the encoder against (to 1e-6).
 """
 
 import time
@@ -13,38 +13,7 @@ import time
 import numpy as np
 
 from skobj_ros.encoding import Compose, GenerateHeatmaps, HEATMAP_EPS, pipeline_for
-
-
-def _draw(out, mu_x, mu_y, value, sigma, eps):
-    if not value >= eps:
-        return
-    height, width = out.shape
-    st_x, ed_x = max(int(mu_x - 3 * sigma), 0), min(int(mu_x + 3 * sigma) + 1, width)
-    st_y, ed_y = max(int(mu_y - 3 * sigma), 0), min(int(mu_y + 3 * sigma) + 1, height)
-    if st_x >= ed_x or st_y >= ed_y:
-        return
-    x = np.arange(st_x, ed_x, dtype=np.float64)
-    y = np.arange(st_y, ed_y, dtype=np.float64)[:, None]
-    patch = np.exp(-((x - mu_x) ** 2 + (y - mu_y) ** 2) / (2 * sigma ** 2)) * value
-    out[st_y:ed_y, st_x:ed_x] = np.maximum(out[st_y:ed_y, st_x:ed_x], patch)
-
-
-def reference_heatmaps(clip, shape, num_joints, num_classes, sigma=0.6, eps=HEATMAP_EPS):
-    """Return ``[C, T, H, W]`` (joints, then one channel per object class), point by point."""
-    kp, score = clip['keypoint'], clip['keypoint_score']
-    xy, obj_score, obj_class = clip['object_xy'], clip['object_score'], clip['object_class']
-    frames = int(clip['total_frames'])
-    out = np.zeros((num_joints + num_classes, frames) + tuple(shape), np.float32)
-    for t in range(frames):
-        for v in range(num_joints):
-            for m in range(kp.shape[0]):
-                _draw(out[v, t], float(kp[m, t, v, 0]), float(kp[m, t, v, 1]),
-                      float(score[m, t, v]), sigma, eps)
-        for k in range(xy.shape[1]):
-            if obj_class[t, k] >= 0:
-                _draw(out[num_joints + int(obj_class[t, k]), t], float(xy[t, k, 0]),
-                      float(xy[t, k, 1]), float(obj_score[t, k]), sigma, eps)
-    return out
+from skobj_ros.encoding.reference import reference_heatmaps
 
 
 def _interleaved_ms(fns, repeats, rounds):
