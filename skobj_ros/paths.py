@@ -42,8 +42,3 @@ def find_share_file(relative):
 def default_model_path():
     """Return the bundled default model, or None when this install has none."""
     return find_share_file(Path('models') / DEFAULT_MODEL_NAME)
-
-
-def default_config_path(name='recognizer.yaml'):
-    """Return the bundled parameter file ``config/<name>``, or None."""
-    return find_share_file(Path('config') / name)

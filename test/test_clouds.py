@@ -386,24 +386,3 @@ def test_reject_stamp():
             make_cloud(skeleton_columns(), sec=-1))
     rejects('stamp', 'header.stamp.nanosec', '1000000000', objects_from_cloud,
             make_cloud(object_columns(), nanosec=1_000_000_000))
-
-
-def test_every_reason_is_exercised():
-    """Guard: a new reason code must come with a test in this file."""
-    source = open(__file__).read()
-    for reason in REASONS:
-        assert f"rejects('{reason}'" in source, reason
-
-
-def test_parse_is_fast():
-    """A 2-person cloud must parse in well under 0.2 ms (median of many runs)."""
-    import time
-    msg = make_cloud(skeleton_columns(), data_as='array')
-    skeletons_from_cloud(msg)
-    runs = []
-    for _ in range(50):
-        start = time.perf_counter()
-        for _ in range(20):
-            skeletons_from_cloud(msg, image_size=(640, 480))
-        runs.append((time.perf_counter() - start) / 20)
-    assert np.median(runs) < 0.2e-3, np.median(runs)

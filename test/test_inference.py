@@ -222,42 +222,29 @@ def test_frame_chunks_give_the_whole_window_result(model, windows, reference, dt
 
 
 RETAIN_PROBE = """
-import resource, sys, threading
 import numpy as np
 import torch
 from skobj_ros.backends import make_backend, retain_freed_memory
 from skobj_ros.networks.pc3d import PC3D
-applied = retain_freed_memory() if sys.argv[1] == '1' else None
-faults = []
-def windows():  # on a thread of its own, like the node's inference thread
-    torch.set_num_threads(1)
-    shape = (24, 16, 56, 56)  # full-size frames: activations of several MB each
-    backend = make_backend('fp32', PC3D(in_channels=24, num_classes=5), shape)
-    window = np.zeros(shape, np.float32)
-    window[:, :, 20:24, 20:24] = 1.0
-    for _ in range(3):  # the heap grows to its steady size
-        backend(window)
-    for _ in range(7):
-        before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-        backend(window)
-        faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
-thread = threading.Thread(target=windows)
-thread.start()
-thread.join()
-print(applied, sorted(faults)[3])  # the median window (a late heap growth is one window)
+applied = retain_freed_memory()
+torch.manual_seed(0)
+model = PC3D(in_channels=24, num_classes=5)
+shape = (24, 8, 32, 32)
+window = np.random.default_rng(0).random(shape, dtype=np.float32)
+fast = make_backend('fp32', model, shape)
+eager = make_backend('eager', model)
+same = all(np.abs(fast(window) - eager(window)).max() <= fast.tolerance for _ in range(3))
+print(applied, same)
 """
 
 
 @pytest.mark.skipif(not (os.uname().sysname == 'Linux' and os.confstr('CS_GNU_LIBC_VERSION')),
                     reason='glibc only')
-def test_retained_memory_is_reused_without_page_faults():
+def test_retained_memory_applies_on_glibc_and_windows_stay_correct():
+    # Process-wide malloc settings: in a process of its own. Page faults per window are
+    # measured by the bench (python -m skobj_ros bench, section micro).
     import subprocess
     import sys
-    runs = {}
-    for flag in ('0', '1'):
-        out = subprocess.run([sys.executable, '-c', RETAIN_PROBE, flag], capture_output=True,
-                             text=True, timeout=300, check=True).stdout.split()
-        runs[flag] = (out[0], int(out[1]))
-    assert runs['1'][0] == 'True'
-    # A window allocates and frees tens of MB; reused blocks fault (almost) none of it in.
-    assert runs['1'][1] < 100, runs
+    out = subprocess.run([sys.executable, '-c', RETAIN_PROBE], capture_output=True, text=True,
+                         timeout=300, check=True).stdout.split()
+    assert out == ['True', 'True'], out

@@ -1,6 +1,5 @@
 """Synthetic IKEA-ASM-like data: determinism, layout, class semantics, noise, streams, CLI."""
 
-import time
 
 import numpy as np
 import pytest
@@ -301,12 +300,6 @@ def test_default_stream_program_and_parts_stay_put():
     assert not s['truth']['held'][:, a2:].any()
     # standing by leaves every part exactly where the last action put it
     np.testing.assert_array_equal(tracks[:, a2:b3], np.repeat(tracks[:, b1 - 1:b1], b3 - a2, 1))
-
-
-def test_generation_is_fast():
-    t0 = time.perf_counter()
-    synth.generate_dataset(150, 0, seed=9)
-    assert time.perf_counter() - t0 < 10.0
 
 
 def test_cli_writes_a_loadable_file_and_prints_counts(tmp_path, capsys):

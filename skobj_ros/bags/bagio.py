@@ -477,10 +477,6 @@ class BagWriter:
             offered_qos_profiles=[rosbags_qos(q) for q in qos])
         self.counts[name] = 0
 
-    def has_topic(self, name):
-        """Return whether ``name`` was added."""
-        return name in self._connections
-
     def write(self, topic, log_ns, raw):
         """Append one serialized (CDR) message logged at ``log_ns`` nanoseconds."""
         self._writer.write(self._connections[topic], int(log_ns), raw)

@@ -7,7 +7,8 @@ shared and absolute times move with the load; the load average before and
 after is part of the report. Sections: machine (matmul peak, network
 GFLOP), inference backends (and their start-up), torch.compile start-up
 cold and warm (in fresh processes), encoder, the online node over DDS,
-infer-bag throughput. One table on stdout; ``--json`` adds a last line with
+infer-bag throughput, small timings (cloud parsing, synthetic generation,
+page faults per window). One table on stdout; ``--json`` adds a last line with
 one JSON object. Progress goes to stderr. Never part of the test suite.
 """
 
@@ -232,7 +233,7 @@ def build_parser():
     parser.add_argument('--online-seconds', type=float, help='online stream length')
     parser.add_argument('--skip', default='',
                         help='comma list of sections to skip: '
-                             'bundled,compile,encoder,online,bag')
+                             'bundled,compile,encoder,micro,online,bag')
     return parser
 
 
@@ -285,6 +286,9 @@ def main(argv=None):
             _section(report, 'compile', lambda: _compile_probes(model_path, tmp, args.threads))
         if 'encoder' not in skip:
             _section(report, 'encoder', lambda: _encoder(meta))
+        if 'micro' not in skip:
+            from skobj_ros.bench.micro import bench_micro
+            _section(report, 'micro', bench_micro)
         if 'online' not in skip:
             from skobj_ros.bench.online import run_fresh
             _section(report, 'online', lambda: run_fresh(

@@ -121,12 +121,6 @@ class Recognizer:
         """Buffer one parsed object message; return True if it reset the buffer."""
         return self.sync.add_objects(objects)
 
-    def reset(self):
-        """Forget every buffered message (e.g. after a time jump)."""
-        self.window.clear()
-        self.sync.clear()
-        self._last_end = float('-inf')
-
     # -- inference -------------------------------------------------------------------------------
     def warmup(self):
         """Run one window of a still person through the pipeline so the first real one is fast."""
