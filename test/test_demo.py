@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import pytest
+from skobj_ros.paths import default_model_path
 from skobj_ros.tools.demo import window_truth
 
 pytestmark = pytest.mark.ros
@@ -20,15 +21,26 @@ def test_window_truth_is_the_majority_label_inside_the_window():
     assert window_truth(truth, 5.0, 6.0) is None
 
 
-def test_demo_runs_headless_and_reports_accuracy(small_checkpoint):
+#: The bundled model scored 46.7 % and 47.2 % (45 and 53 windows, 30 s) and 40.0 % (15 windows,
+#: 20 s, a loaded machine skipping busy ticks) on the demo's default seed; chance is about 3 %.
+ACCURACY_FLOOR = 25.0
+
+
+def test_demo_runs_headless_and_the_bundled_model_beats_the_floor(small_checkpoint):
+    bundled = default_model_path()
+    model = [] if bundled else ['--model', str(small_checkpoint)]
     proc = subprocess.run(
-        [sys.executable, '-m', 'skobj_ros', 'demo', '--seconds', '4', '--stride', '0.5',
-         '--model', str(small_checkpoint)],
+        [sys.executable, '-m', 'skobj_ros', 'demo', '--seconds', '30' if bundled else '4',
+         '--stride', '0.5', *model],
         cwd=ROOT, env=dict(os.environ), stdin=subprocess.DEVNULL, capture_output=True, text=True,
-        timeout=180)
+        timeout=240)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert re.search(r'^accuracy \d+\.\d% over \d+ windows$', proc.stdout, re.M), proc.stdout
+    found = re.search(r'^accuracy (\d+\.\d)% over (\d+) windows$', proc.stdout, re.M)
+    assert found, proc.stdout
     assert 'Traceback' not in proc.stderr
+    if bundled:  # a random small checkpoint only has to run
+        assert int(found[2]) >= 10, proc.stdout
+        assert float(found[1]) >= ACCURACY_FLOOR, proc.stdout
 
 
 def test_demo_fails_when_the_recognizer_cannot_start(tmp_path):

@@ -83,6 +83,7 @@ source.
 """
 
 import argparse
+from collections import namedtuple
 from pathlib import Path
 import sys
 import time
@@ -107,8 +108,11 @@ FRONT_PANEL = IKEA_OBJECT_CLASSES.index('front_panel')
 BOTTOM_PANEL = IKEA_OBJECT_CLASSES.index('bottom_panel')
 REAR_PANEL = IKEA_OBJECT_CLASSES.index('rear_panel')
 
-# (label name, scene sampler, object script, body program, moved part class)
-_SPECS = (
+#: How one action is generated: its label name, the scene sampler (``_SCENES``), the object
+#: script (``_SCRIPTS``), the body program (``_PROGRAMS``) and the class of the part it moves.
+ActionSpec = namedtuple('ActionSpec', 'label scene script program part')
+
+_SPECS = tuple(ActionSpec(*spec) for spec in (
     ('NA', 'corner', 'corner', 'idle', LEG),
     ('align leg screw with table thread', 'corner', 'corner', 'align', LEG),
     ('spin leg', 'corner', 'corner', 'spin', LEG),
@@ -124,10 +128,10 @@ _SPECS = (
     ('flip table', 'flip_table', 'flip', 'flip', TABLE_TOP),
     ('push table', 'push', 'push', 'push', TABLE_TOP),
     ('rotate table', 'rotate', 'rotate', 'rotate', TABLE_TOP),
-)
+))
 
 #: Label names, index = label.
-ACTIONS = tuple(s[0] for s in _SPECS)
+ACTIONS = tuple(spec.label for spec in _SPECS)
 
 
 def _ids(*names):
@@ -177,7 +181,7 @@ _JOINT_MISS = np.array([0.01, 0.012, 0.012, 0.03, 0.03, 0.01, 0.01, 0.02, 0.02, 
 # ---------------------------------------------------------------------------
 # small helpers
 
-def _ss(x, a, b):
+def _smoothstep(x, a, b):
     """Smoothstep from 0 at ``a`` to 1 at ``b`` (clipped outside)."""
     u = np.clip((np.asarray(x, dtype=float) - a) / max(b - a, 1e-6), 0.0, 1.0)
     return u * u * (3.0 - 2.0 * u)
@@ -416,7 +420,7 @@ def _walk(tau, n, fps, disp, a, b, speed=1.0):
     """Root path that covers ``disp`` by ``tau == b``, starting early enough to walk it."""
     need = float(np.hypot(*disp)) * fps / (speed * n)
     a = max(min(a, b - need), 0.0)
-    return disp[None] * _ss(tau, a, min(max(b, a + need), 1.0))[:, None]
+    return disp[None] * _smoothstep(tau, a, min(max(b, a + need), 1.0))[:, None]
 
 
 def _script_corner(scene, sc, subject, fps):
@@ -445,7 +449,7 @@ def _script_pick(scene, sc, subject, fps):
     root = _walk(tau, n, fps, disp, tr0 - 0.1, tg)
     carry = np.array([disp[0] + sc.uniform(-0.08, 0.08), disp[1] + sc.uniform(0.25, 0.4),
                       subject['height'] * sc.uniform(0.52, 0.6)])
-    s = _ss(tau, tg, tl)[:, None]
+    s = _smoothstep(tau, tg, tl)[:, None]
     path = p0 + (carry - p0) * s + _noise(sc, n, 3, fps, 1.0, 0.006) * s
     path[:, 2] += 0.06 * np.sin(np.pi * s[:, 0])
     held = tau >= tg
@@ -462,7 +466,7 @@ def _script_place(scene, sc, subject, fps):
     te = ts + sc.uniform(0.3, 0.42)
     trel = te + sc.uniform(0.02, 0.08)
     root = _walk(tau, n, fps, _approach(p2[:2], 0.5), 0.0, te)
-    s = _ss(tau, ts, te)[:, None]
+    s = _smoothstep(tau, ts, te)[:, None]
     path = p1 + (p2 - p1) * s + _noise(sc, n, 3, fps, 1.0, 0.006) * (1.0 - s)
     path[:, 2] += 0.04 * np.sin(np.pi * s[:, 0])
     held = tau < trel
@@ -486,7 +490,7 @@ def _script_table(kind, scene, sc, subject, fps):
     c0 = top['pos']
     ts = sc.uniform(0.12, 0.3)
     te = min(ts + sc.uniform(0.4, 0.55), 0.9)
-    s = _ss(tau, ts, te)
+    s = _smoothstep(tau, ts, te)
     trel = te
     pivot0 = c0
     if kind == 'push':
@@ -528,13 +532,15 @@ _SCRIPTS = {
 # body programs: hand targets, point of attention, root path and extra lean
 
 def _dims(subject):
+    """Return the body's lengths in metres (half widths of shoulders and hips, limb lengths)."""
     h = subject['height']
-    return {'h': h, 'hip_z': 0.515 * h, 'torso': 0.30 * h, 'sw': 0.118 * h * subject['shoulder'],
-            'hw': 0.055 * h * subject['hip'], 'ua': 0.186 * h * subject['arm'],
-            'fa': 0.15 * h * subject['arm'], 'thigh': 0.245 * h, 'shin': 0.246 * h}
+    return {'height': h, 'hip_z': 0.515 * h, 'torso': 0.30 * h,
+            'shoulder_half': 0.118 * h * subject['shoulder'],
+            'hip_half': 0.055 * h * subject['hip'], 'upper_arm': 0.186 * h * subject['arm'],
+            'forearm': 0.15 * h * subject['arm'], 'thigh': 0.245 * h, 'shin': 0.246 * h}
 
 
-def _dom(subject):
+def _dominant_hand(subject):
     """Index of the dominant hand in ``[left, right]`` and its side sign."""
     return (1, 1.0) if subject['handedness'] == 'right' else (0, -1.0)
 
@@ -547,9 +553,9 @@ def _rest(subject, root, rng, fps):
     d = _dims(subject)
     n = len(root)
     rest = np.empty((n, 2, 3))
-    rest[:, :, 0] = root[:, None, 0] + np.array([-1.0, 1.0]) * (d['sw'] + 0.04)
+    rest[:, :, 0] = root[:, None, 0] + np.array([-1.0, 1.0]) * (d['shoulder_half'] + 0.04)
     rest[:, :, 1] = root[:, None, 1] + 0.06
-    rest[:, :, 2] = 0.49 * d['h']
+    rest[:, :, 2] = 0.49 * d['height']
     return rest + _noise(rng, n, 6, fps, 0.4, subject['sway']).reshape(n, 2, 3)
 
 
@@ -578,10 +584,10 @@ def _body_pick(out, scene, rng, subject, fps):
     rest = _rest(subject, root, rng, fps)
     grip = _pair(c['path'], rng.uniform(0.09, 0.2))
     grip += _noise(rng, n, 6, fps, 1.5, 0.004).reshape(n, 2, 3)
-    g = _ss(tau, c['tr0'], c['tg'])
+    g = _smoothstep(tau, c['tr0'], c['tg'])
     w = _lerp(rest, grip, g)
     w[:, :, 2] += 0.07 * np.sin(np.pi * g)[:, None]
-    focus = _lerp(_ahead(root, subject), c['path'], _ss(tau, c['tr0'] - 0.15, c['tr0']))
+    focus = _lerp(_ahead(root, subject), c['path'], _smoothstep(tau, c['tr0'] - 0.15, c['tr0']))
     return {'w': w, 'focus': focus, 'root': root, 'lean': np.zeros(n)}
 
 
@@ -591,10 +597,11 @@ def _body_lay(out, scene, rng, subject, fps):
     rest = _rest(subject, root, rng, fps)
     grip = _pair(c['path'], rng.uniform(0.09, 0.2))
     grip += _noise(rng, n, 6, fps, 1.5, 0.004).reshape(n, 2, 3)
-    r = _ss(tau, c['trel'], c['trel'] + rng.uniform(0.15, 0.3))
+    r = _smoothstep(tau, c['trel'], c['trel'] + rng.uniform(0.15, 0.3))
     w = _lerp(grip, rest, r)
     w[:, :, 2] += 0.05 * np.sin(np.pi * r)[:, None]
-    focus = _lerp(c['path'], _ahead(root, subject), _ss(tau, c['trel'] + 0.1, c['trel'] + 0.35))
+    focus = _lerp(c['path'], _ahead(root, subject),
+                  _smoothstep(tau, c['trel'] + 0.1, c['trel'] + 0.35))
     return {'w': w, 'focus': focus, 'root': root, 'lean': np.zeros(n)}
 
 
@@ -603,7 +610,7 @@ def _body_attach(out, scene, rng, subject, fps):
     tau, t = _tau(n), np.arange(n) / fps
     rest = _rest(subject, root, rng, fps)
     half = rng.uniform(0.09, 0.2)
-    m = _ss(tau, c['trel'], c['trel'] + 0.12)
+    m = _smoothstep(tau, c['trel'], c['trel'] + 0.12)
     grip = _pair(c['path'], half + rng.uniform(0.06, 0.14) * m)
     grip += _noise(rng, n, 6, fps, 1.5, 0.004).reshape(n, 2, 3)
     f = rng.uniform(1.0, 2.2) * subject['speed']
@@ -612,7 +619,7 @@ def _body_attach(out, scene, rng, subject, fps):
     tap = amp * (0.5 - 0.5 * np.cos(2 * np.pi * f * t[:, None] + ph)) * m[:, None]
     grip[:, :, 1] += tap
     grip[:, :, 2] -= 0.4 * tap
-    w = _lerp(rest, grip, np.minimum(1.0, _ss(tau, -0.05, 0.0)))
+    w = _lerp(rest, grip, np.minimum(1.0, _smoothstep(tau, -0.05, 0.0)))
     lean = rng.uniform(0.1, 0.25) * m
     return {'w': w, 'focus': c['path'], 'root': root, 'lean': lean}
 
@@ -621,7 +628,7 @@ def _body_idle(out, scene, rng, subject, fps):
     n = out['n']
     root = out['root'] + _noise(rng, n, 2, fps, 0.3, 0.02)
     d = _dims(subject)
-    h, di, sgn = d['h'], *_dom(subject)
+    h, di, sgn = d['height'], *_dominant_hand(subject)
     r3 = _root3(root)
     w = _rest(subject, root, rng, fps)
     w += _noise(rng, n, 6, fps, 0.5, rng.uniform(0.02, 0.06) * subject['amplitude']).reshape(
@@ -631,12 +638,12 @@ def _body_idle(out, scene, rng, subject, fps):
     a = rng.uniform(0.0, 0.5) * dur
     b = a + rng.uniform(0.25, 0.5) * dur
     t = np.arange(n) / fps
-    env = _ss(t, a, a + 0.5) * (1.0 - _ss(t, b, b + 0.5))
+    env = _smoothstep(t, a, a + 0.5) * (1.0 - _smoothstep(t, b, b + 0.5))
     if kind == 1:  # hand to the face
         w[:, di] = _lerp(w[:, di], r3 + [sgn * 0.03, 0.35, 0.84 * h], env)
     elif kind == 2:  # hands on the hips
-        hips = r3[:, None] + np.array([[-(d['hw'] + 0.07), -0.02, 0.53 * h],
-                                       [d['hw'] + 0.07, -0.02, 0.53 * h]])
+        hips = r3[:, None] + np.array([[-(d['hip_half'] + 0.07), -0.02, 0.53 * h],
+                                       [d['hip_half'] + 0.07, -0.02, 0.53 * h]])
         w = _lerp(w, hips, np.full(n, 0.9))
     elif kind == 3:  # arms crossed
         cross = r3[:, None] + np.array([[0.12, 0.2, 0.68 * h], [-0.12, 0.2, 0.68 * h]])
@@ -647,7 +654,7 @@ def _body_idle(out, scene, rng, subject, fps):
     leg = out.get('ctx', {}).get('leg')
     if leg is not None:
         look = rng.uniform(0.0, 0.7)
-        focus = _lerp(focus, leg, look * _ss(t, a, a + 0.5))
+        focus = _lerp(focus, leg, look * _smoothstep(t, a, a + 0.5))
     return {'w': w, 'focus': focus, 'root': root, 'lean': np.full(n, rng.uniform(-0.05, 0.1))}
 
 
@@ -665,13 +672,13 @@ def _start_on(n, fps, rng, scene):
     arrive = rng.uniform(0.0, 0.5)
     if scene is not None and scene.get('stream'):
         return np.ones(n)
-    return _ss(np.arange(n) / fps, -0.15, arrive)
+    return _smoothstep(np.arange(n) / fps, -0.15, arrive)
 
 
 def _body_align(out, scene, rng, subject, fps):
     c, n, root = out['ctx'], out['n'], out['root']
     t = np.arange(n) / fps
-    di, sgn = _dom(subject)
+    di, sgn = _dominant_hand(subject)
     amp = subject['amplitude']
     rest = _rest(subject, root, rng, fps)
     tgt = np.empty((n, 2, 3))
@@ -690,7 +697,7 @@ def _body_align(out, scene, rng, subject, fps):
 def _body_spin(out, scene, rng, subject, fps):
     c, n, root = out['ctx'], out['n'], out['root']
     t = np.arange(n) / fps
-    di, sgn = _dom(subject)
+    di, sgn = _dominant_hand(subject)
     leg = c['leg']
     rest = _rest(subject, root, rng, fps)
     r = rng.uniform(0.06, 0.09)
@@ -711,7 +718,7 @@ def _body_spin(out, scene, rng, subject, fps):
 def _body_tighten(out, scene, rng, subject, fps):
     c, n, root = out['ctx'], out['n'], out['root']
     t = np.arange(n) / fps
-    di, sgn = _dom(subject)
+    di, sgn = _dominant_hand(subject)
     leg = c['leg']
     rest = _rest(subject, root, rng, fps)
     amp = rng.uniform(0.35, 0.7) * subject['amplitude']
@@ -736,8 +743,8 @@ def _body_table(out, scene, rng, subject, fps):
     g0 = c['top0'] + local @ _rot_z(c['yaw0']).T
     grips = c['pivot'][:, None] + np.einsum('tij,kj->tki', c['rot'], g0 - c['pivot0'])
     grips += _noise(rng, n, 6, fps, 1.0, 0.004).reshape(n, 2, 3)
-    a = _ss(tau, c['ts'] - rng.uniform(0.1, 0.2), c['ts'])
-    rel = _ss(tau, c['trel'], c['trel'] + rng.uniform(0.12, 0.25))
+    a = _smoothstep(tau, c['ts'] - rng.uniform(0.1, 0.2), c['ts'])
+    rel = _smoothstep(tau, c['trel'], c['trel'] + rng.uniform(0.12, 0.25))
     m = a * (1.0 - rel)
     root = out['root']
     if c['kind'] == 'rotate':
@@ -785,8 +792,8 @@ def _two_bone(a, target, l1, l2, pole, straight=0.999):
 def _pose(subject, root, w, focus, lean, fps=FPS):
     """Solve COCO-17 3D joints ``[T, 17, 3]`` that put the wrists on ``w``."""
     d = _dims(subject)
-    h, n = d['h'], len(root)
-    reach = 0.96 * (d['ua'] + d['fa'])
+    h, n = d['height'], len(root)
+    reach = 0.96 * (d['upper_arm'] + d['forearm'])
     hands = w.mean(1)
     yaw = np.arctan2(hands[:, 0] - root[:, 0], np.maximum(hands[:, 1] - root[:, 1], 0.05))
     yaw = _smooth(np.clip(0.6 * yaw, -0.6, 0.6), 5)
@@ -798,7 +805,7 @@ def _pose(subject, root, w, focus, lean, fps=FPS):
     neck_xy = pel_xy + d['torso'] * np.sin(phi)[..., None] * fwd
     neck_z = d['hip_z'] - sq + d['torso'] * np.cos(phi)
     side = np.array([-1.0, 1.0])[:, None]
-    sh_xy = neck_xy[..., None, :] + d['sw'] * side * lat[:, None, :]
+    sh_xy = neck_xy[..., None, :] + d['shoulder_half'] * side * lat[:, None, :]
     dx = w[..., :2] - sh_xy
     dz = w[..., 2] - neck_z[..., None]
     excess = np.maximum(np.sqrt((dx ** 2).sum(-1) + dz ** 2) - reach, 0.0).sum(-1)
@@ -814,9 +821,9 @@ def _pose(subject, root, w, focus, lean, fps=FPS):
     fwd3 = np.concatenate([fwd, np.zeros((n, 1))], 1)
     neck = pelvis + d['torso'] * up_t
     j = np.zeros((n, NUM_JOINTS, 3))
-    j[:, 5], j[:, 6] = neck - d['sw'] * lat3, neck + d['sw'] * lat3
+    j[:, 5], j[:, 6] = neck - d['shoulder_half'] * lat3, neck + d['shoulder_half'] * lat3
     hip_lat = np.stack([np.cos(0.4 * yaw), -np.sin(0.4 * yaw), np.zeros(n)], -1)
-    j[:, 11], j[:, 12] = pelvis - d['hw'] * hip_lat, pelvis + d['hw'] * hip_lat
+    j[:, 11], j[:, 12] = pelvis - d['hip_half'] * hip_lat, pelvis + d['hip_half'] * hip_lat
     # feet with a simple gait while the root moves
     step = np.linalg.norm(np.diff(root, axis=0, prepend=root[:1]), axis=1)
     phase = np.cumsum(step) / 0.35 * np.pi
@@ -824,7 +831,7 @@ def _pose(subject, root, w, focus, lean, fps=FPS):
     for k, (s, hp) in enumerate(((-1.0, 11), (1.0, 12))):
         ph = phase + k * np.pi
         ankle = np.concatenate([root, np.full((n, 1), 0.04 * h)], 1)
-        ankle = ankle + s * (d['hw'] + 0.03) * np.array([1.0, 0.0, 0.0])
+        ankle = ankle + s * (d['hip_half'] + 0.03) * np.array([1.0, 0.0, 0.0])
         ankle[:, :2] += (0.12 * np.cos(ph) * moving)[:, None] * fwd
         ankle[:, 2] += 0.06 * np.maximum(np.sin(ph), 0.0) * moving
         pole = fwd3 + [0.0, 0.0, 0.1]
@@ -835,7 +842,7 @@ def _pose(subject, root, w, focus, lean, fps=FPS):
         # elbows hang out and back; the higher the hand, the more they drop
         u_z = _unit(w[:, k] - j[:, 5 + k])[:, 2:]
         pole = s * lat3 - 0.8 * fwd3 - [0.0, 0.0, 1.2] * np.clip(u_z + 0.5, 0.0, 1.0)
-        elbow, wrist = _two_bone(j[:, 5 + k], w[:, k], d['ua'], d['fa'], pole)
+        elbow, wrist = _two_bone(j[:, 5 + k], w[:, k], d['upper_arm'], d['forearm'], pole)
         j[:, 7 + k], j[:, 9 + k] = elbow, wrist
     # head turned toward the point of attention
     head = neck + 0.07 * h * _unit(up_t + [0.0, 0.0, 0.6])
@@ -1001,7 +1008,7 @@ def generate_clip(label, rng, subject=None, view=None, fps=FPS, img_shape=IMG_SH
     _, scene_kind, script, program, cls = _SPECS[label]
     sc = st['scene']
     cam = _sample_camera(sc, view, img_shape)
-    sgn = _dom(subject)[1]
+    sgn = _dominant_hand(subject)[1]
     side = sgn if sc.random() < 0.75 else -sgn
     scene = _SCENES[scene_kind](cls, sc, st['background'], subject, side)
     out = _SCRIPTS[script](scene, sc, subject, fps)
@@ -1111,7 +1118,7 @@ def _initial_world(rng, subject):
     top = _obj(TABLE_TOP, [rng.uniform(-0.1, 0.1), rng.uniform(0.6, 0.75), FLOOR_Z],
                yaw=rng.uniform(-0.2, 0.2), upside_down=False)
     world = [top]
-    side = _dom(subject)[1]
+    side = _dominant_hand(subject)[1]
     for k in range(4):
         world.append(_obj(LEG, [-side * (0.55 + 0.09 * k), rng.uniform(0.3, 0.45), FLOOR_Z]))
     world.append(_obj(SHELF, [side * rng.uniform(0.6, 0.8), rng.uniform(0.5, 0.8), FLOOR_Z]))
@@ -1229,22 +1236,22 @@ def generate_stream(labels=None, n_segments=None, seed=0, fps=FPS, subject=None,
     for lab in labels:
         spec = _SPECS[lab]
         st = _streams(rng)
-        sgn = _dom(subject)[1]
+        sgn = _dominant_hand(subject)[1]
         side = sgn if st['scene'].random() < 0.75 else -sgn
         scene = _scene_from_world(world, spec, origin, st['scene'], subject, side, held_idx)
         scene['stream'] = True
-        if spec[2] == 'flip' and any(o['attached'] for o in scene['objects']):
+        if spec.script == 'flip' and any(o['attached'] for o in scene['objects']):
             # a table with legs lands on its legs (or its top): keep it above the floor
             top = scene['objects'][scene['target']]
             scene['rise'] = (TABLE_Z if top['upside_down'] else FLOOR_Z) - top['pos'][2]
-        out = _SCRIPTS[spec[2]](scene, st['scene'], subject, fps)
-        if spec[3] == 'idle':
+        out = _SCRIPTS[spec.script](scene, st['scene'], subject, fps)
+        if spec.program == 'idle':
             out['moved'] = {}  # standing by leaves every part exactly where it is
-        body = _PROGRAMS[spec[3]](out, scene, st['body'], subject, fps)
+        body = _PROGRAMS[spec.program](out, scene, st['body'], subject, fps)
         n = out['n']
         j = _pose(subject, body['root'], body['w'], body['focus'], body['lean'], fps) + origin
         nb = max(1, min(int(round(blend_s * fps)), n))
-        fade = (1.0 - _ss(np.arange(nb) / nb, 0.0, 1.0))[:, None]
+        fade = (1.0 - _smoothstep(np.arange(nb) / nb, 0.0, 1.0))[:, None]
         if last is not None:
             j[:nb] += (last - j[0]) * fade[..., None]
         tr = np.repeat(np.array([o['pos'] for o in world])[:, None], n, 1)
@@ -1260,12 +1267,12 @@ def generate_stream(labels=None, n_segments=None, seed=0, fps=FPS, subject=None,
         # the new state
         for i in range(len(world)):
             world[i]['pos'] = tr[i, -1].copy()
-        if spec[2] == 'pick':
+        if spec.script == 'pick':
             held_idx = scene['target']
-        elif spec[2] in ('place', 'corner'):
+        elif spec.script in ('place', 'corner'):
             if held_idx == scene['target']:
                 held_idx = None
-            if spec[3] == 'attach':
+            if spec.program == 'attach':
                 world[scene['target']]['attached'] = True
         else:
             _update_table(world, scene['target'], out['ctx'])
