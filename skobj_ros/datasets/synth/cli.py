@@ -1,0 +1,63 @@
+"""``python -m skobj_ros synth``: generate a data set and print its counts."""
+
+import argparse
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+from skobj_ros.datasets.annotations import save_annotations
+from skobj_ros.datasets.synth.clips import generate_dataset
+from skobj_ros.datasets.synth.common import FPS
+
+
+# command line
+
+def summarize(data):
+    """Return a text table of clip counts per class and split."""
+    by_dir = {a['frame_dir']: a['label'] for a in data['annotations']}
+    classes = data['classes']
+    counts = {name: np.bincount([by_dir[f] for f in dirs], minlength=len(classes))
+              for name, dirs in data['split'].items()}
+    width = max(len(c) for c in classes)
+    names = list(counts)
+    lines = [f'{"class":{width}s} ' + ' '.join(f'{n:>6s}' for n in names)]
+    for k, c in enumerate(classes):
+        lines.append(f'{c:{width}s} ' + ' '.join(f'{counts[n][k]:6d}' for n in names))
+    lines.append(f'{"total":{width}s} ' + ' '.join(f'{counts[n].sum():6d}' for n in names))
+    return '\n'.join(lines)
+
+
+def main(argv=None):
+    """Generate an annotation file: ``python -m skobj_ros synth --out data/synth.pkl``."""
+    parser = argparse.ArgumentParser(
+        prog='skobj_ros synth',
+        description='Generate synthetic IKEA-ASM-like 2D assembly clips (skeletons + '
+                    'object centers) as a PYSKL annotation pickle.')
+    parser.add_argument('--out', default='data/synth.pkl', help='output pickle path')
+    parser.add_argument('--train', type=int, default=1400, help='number of training clips')
+    parser.add_argument('--test', type=int, default=600, help='number of test clips')
+    parser.add_argument('--seed', type=int, default=0, help='master seed')
+    parser.add_argument('--train-subjects', type=int, default=10,
+                        help='distinct subjects in the training split')
+    parser.add_argument('--test-subjects', type=int, default=5,
+                        help='distinct subjects in the test split (disjoint from train)')
+    parser.add_argument('--fps', type=int, default=FPS, help='frame rate')
+    parser.add_argument('--bystander-prob', type=float, default=0.07,
+                        help='probability of a second person in a clip')
+    args = parser.parse_args(argv)
+    t0 = time.perf_counter()
+    data = generate_dataset(args.train, args.test, seed=args.seed,
+                            n_subjects=(args.train_subjects, args.test_subjects),
+                            fps=args.fps, bystander_prob=args.bystander_prob)
+    elapsed = time.perf_counter() - t0
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_annotations(out, data)
+    print(summarize(data))
+    print(f'wrote {out}: {len(data["annotations"])} clips in {elapsed:.1f} s (seed {args.seed})')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

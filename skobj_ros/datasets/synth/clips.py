@@ -1,0 +1,146 @@
+"""Trimmed clips and the train / test data set, in the annotation layout PYSKL reads."""
+
+import numpy as np
+from skobj_ros.datasets.synth.body import (_body_idle, _dominant_hand, _pose, _PROGRAMS,
+                                           make_subject)
+from skobj_ros.datasets.synth.common import (_label_index, _rot_z, _SPECS, _STREAMS, ACTIONS, FPS,
+                                             IMG_SHAPE, VERSION, VIEWS)
+from skobj_ros.datasets.synth.detector import _detect, _keypoint_noise, _project, _sample_camera
+from skobj_ros.datasets.synth.scene import _SCENES, _SCRIPTS
+from skobj_ros.layout import IKEA_OBJECT_CLASSES
+
+
+# clips
+
+def _streams(rng):
+    seeds = rng.integers(0, 2 ** 63 - 1, size=len(_STREAMS))
+    return {k: np.random.default_rng(int(s)) for k, s in zip(_STREAMS, seeds)}
+
+
+def _bystander(rng, n, fps, side):
+    sub = make_subject(rng, 'bystander')
+    body = _body_idle({'n': n, 'root': np.zeros((n, 2)), 'ctx': {}}, None, rng, sub, fps)
+    j = _pose(sub, body['root'], body['w'], body['focus'], body['lean'], fps)
+    off = np.array([-side * rng.uniform(1.2, 2.2), rng.uniform(0.6, 2.0), 0.0])
+    return j @ _rot_z(rng.uniform(-np.pi, np.pi)).T + off
+
+
+def _tracks(objects, moved, n):
+    tracks = np.repeat(np.array([o['pos'] for o in objects]).reshape(-1, 1, 3), n, 1)
+    held = np.zeros((len(objects), n), bool)
+    for i, (path, hd) in moved.items():
+        tracks[i], held[i] = path, hd
+    return tracks, held
+
+
+def _render(persons, tracks, classes, held, cam, st, img_shape, fps):
+    clean = _project(np.stack(persons), cam)
+    kp, ks = _keypoint_noise(clean, st['keypoint'], img_shape)
+    det = _detect(_project(tracks, cam), classes, held, st['object'], img_shape, fps)
+    clip = {
+        'keypoint': kp, 'keypoint_score': ks,
+        'object_xy': det['object_xy'], 'object_score': det['object_score'],
+        'object_class': det['object_class'],
+        'img_shape': (int(img_shape[0]), int(img_shape[1])),
+        'total_frames': int(tracks.shape[1] if tracks.size else clean.shape[1]),
+    }
+    return clip, clean, det
+
+
+def generate_clip(label, rng, subject=None, view=None, fps=FPS, img_shape=IMG_SHAPE,
+                  bystander_prob=0.07, truth=False):
+    """
+    Generate one trimmed clip of ``label`` (index or name) as a clip dict.
+
+    ``rng`` is a ``numpy.random.Generator``; ``subject`` comes from
+    ``make_subject`` and ``view`` is one of ``VIEWS`` (both drawn from
+    ``rng`` when None).  With ``truth`` the dict also holds ``'truth'``: the
+    3D joints, clean keypoints, part tracks and, per detection slot, whether
+    it is a false positive -- for tests and plots, not for training.
+    """
+    label = _label_index(label)
+    if subject is None:
+        subject = make_subject(rng, 'random')
+    if view is None:
+        view = VIEWS[int(rng.integers(len(VIEWS)))]
+    st = _streams(rng)
+    _, scene_kind, script, program, cls = _SPECS[label]
+    sc = st['scene']
+    cam = _sample_camera(sc, view, img_shape)
+    sgn = _dominant_hand(subject)[1]
+    side = sgn if sc.random() < 0.75 else -sgn
+    scene = _SCENES[scene_kind](cls, sc, st['background'], subject, side)
+    out = _SCRIPTS[script](scene, sc, subject, fps)
+    body = _PROGRAMS[program](out, scene, st['body'], subject, fps)
+    persons = [_pose(subject, body['root'], body['w'], body['focus'], body['lean'], fps)]
+    if st['extra'].random() < bystander_prob:
+        persons.append(_bystander(st['extra'], out['n'], fps, side))
+    tracks, held = _tracks(scene['objects'], out['moved'], out['n'])
+    classes = [o['cls'] for o in scene['objects']]
+    clip, clean, det = _render(persons, tracks, classes, held, cam, st, img_shape, fps)
+    clip['label'] = label
+    if truth:
+        clip['truth'] = {
+            'joints3d': np.stack(persons), 'keypoint': clean.astype(np.float32),
+            'object_track': _project(tracks, cam).astype(np.float32), 'object_track3d': tracks,
+            'object_track_class': np.asarray(classes, dtype=np.int64), 'held': held,
+            'moved': scene['target'], 'is_fp': det['is_fp'], 'instance': det['instance'],
+            'camera': cam, 'subject': subject, 'view': view,
+        }
+    return clip
+
+
+# data sets
+
+def generate_dataset(n_train, n_test, seed=0, n_subjects=(10, 5), fps=FPS, img_shape=IMG_SHAPE,
+                     bystander_prob=0.07, labels=None):
+    """
+    Generate a PYSKL-style annotation dict with subject-disjoint splits.
+
+    Labels are balanced (cycled, then shuffled); subjects are drawn per
+    split from independent seed streams, and every clip has its own seed,
+    so a clip does not change when other clips are added.
+    """
+    labels = (tuple(range(len(ACTIONS))) if labels is None
+              else tuple(_label_index(x) for x in labels))
+    annotations, split, subjects_out = [], {}, {}
+    splits = (('train', n_train, n_subjects[0]), ('test', n_test, n_subjects[1]))
+    for si, (name, count, n_sub) in enumerate(splits):
+        sub_seq, clip_seq = np.random.SeedSequence([int(seed), si]).spawn(2)
+        srng = np.random.default_rng(sub_seq)
+        subjects = [make_subject(srng, f'{name}{k:02d}') for k in range(max(n_sub, 1))]
+        crng = np.random.default_rng(clip_seq)
+        lab = np.resize(np.array(labels), count)
+        crng.shuffle(lab)
+        who = np.resize(np.arange(len(subjects)), count)
+        crng.shuffle(who)
+        views = crng.integers(0, len(VIEWS), count)
+        seeds = clip_seq.spawn(count)
+        split[name] = []
+        for i in range(count):
+            sub = subjects[who[i]]
+            clip = generate_clip(int(lab[i]), np.random.default_rng(seeds[i]), sub,
+                                 VIEWS[views[i]], fps, img_shape, bystander_prob)
+            clip['frame_dir'] = f'synth_{name}_{i:05d}'
+            clip['original_shape'] = clip['img_shape']
+            clip['subject'] = sub['id']
+            clip['view'] = VIEWS[views[i]]
+            annotations.append(clip)
+            split[name].append(clip['frame_dir'])
+        subjects_out[name] = subjects
+    return {
+        'split': split,
+        'annotations': annotations,
+        'classes': ACTIONS,
+        'object_classes': IKEA_OBJECT_CLASSES,
+        'generator': {
+            'name': 'skobj_ros.synth', 'version': VERSION, 'seed': int(seed),
+            'parameters': {
+                'n_train': int(n_train), 'n_test': int(n_test),
+                'n_subjects': tuple(int(x) for x in n_subjects), 'fps': fps,
+                'img_shape': tuple(img_shape), 'bystander_prob': bystander_prob,
+                'labels': labels, 'views': VIEWS,
+            },
+            'subjects': subjects_out,
+        },
+    }
