@@ -26,6 +26,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-opencv</exec_depend>
   <!-- Not in rosdep's base set: install with pip (see README, "On a ROS 2 install"). -->
   <exec_depend>python3-torch-pip</exec_depend>
   <exec_depend>python3-safetensors-pip</exec_depend>

@@ -36,6 +36,7 @@ setup(
     entry_points={
         'console_scripts': [
             'recognizer = skobj_ros.nodes.recognizer_node:main',
+            'import_ikea_asm = skobj_ros.datasets.ikea_asm:main',
             'skobj_ros = skobj_ros.__main__:main',
         ],
     },

@@ -12,6 +12,8 @@ COMMANDS = {
                         'write a checkpoint with deterministic random weights (bring-up, tests)'),
     'synth': ('skobj_ros.datasets.synth', 'main',
               'generate a synthetic assembly data set (pickle)'),
+    'import-ikea-asm': ('skobj_ros.datasets.ikea_asm', 'main',
+                        'import the IKEA ASM release (annotation pickle, or one scan as a bag)'),
     'train': ('skobj_ros.training.train', 'main', 'train PC3D on an annotation pickle'),
     'evaluate': ('skobj_ros.training.evaluate', 'main',
                  'mAcc / top-1 / confusion matrix of a model'),
