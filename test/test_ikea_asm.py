@@ -539,3 +539,19 @@ def test_bag_of_a_scan_is_scored_by_infer_bag(release, tmp_path, capsys):
 def test_command_is_registered():
     from skobj_ros.__main__ import COMMANDS
     assert COMMANDS['import-ikea-asm'][:2] == ('skobj_ros.datasets.ikea_asm', 'main')
+
+
+def test_evaluate_scores_an_imported_file_with_a_33_class_model(release, tmp_path, capsys):
+    from skobj_ros.networks.checkpoint import make_random_checkpoint
+    from skobj_ros.training import evaluate
+    out = tmp_path / 'top.pkl'
+    assert run(release, out, '--object-views', 'top') == 0
+    classes = pickle.loads(out.read_bytes())['classes']
+    ckpt = tmp_path / 'm.safetensors'
+    make_random_checkpoint(str(ckpt), seed=1, class_names=list(classes), clip_len=8,
+                           heatmap_size=(16, 16), base_channels=8)
+    capsys.readouterr()
+    assert evaluate.main(['--model', str(ckpt), '--data', str(out), '--json', '--precision',
+                          'fp32', '--threads', '1', '--device', 'cpu']) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary['num_clips'] == len(TEST) * len(SEGMENTS) and summary['num_classes'] == 33
