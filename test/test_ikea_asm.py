@@ -482,11 +482,11 @@ def test_existing_output_survives_a_failed_run(tmp_path, capsys):
 
 def test_training_loader_and_encoder_read_the_pickle(release, tmp_path):
     from skobj_ros.encoding import build_pipeline
-    from skobj_ros.training.evaluate import check_modality, class_names_of, load_dataset, \
-        split_clips
+    from skobj_ros.datasets.annotations import check_modality, class_names_of, \
+        load_annotations, split_clips
     out = tmp_path / 'c.pkl'
     assert run(release, out, '--object-views', 'copy-top') == 0
-    data = load_dataset(out)
+    data = load_annotations(out)
     assert len(class_names_of(data)) == 33
     clips = split_clips(data, 'train') + split_clips(data, 'test')
     check_modality(clips, 'both')
@@ -496,7 +496,7 @@ def test_training_loader_and_encoder_read_the_pickle(release, tmp_path):
 
 
 def test_bag_of_a_scan_is_scored_by_infer_bag(release, tmp_path, capsys):
-    from skobj_ros.bags import infer
+    from skobj_ros.bags import infer_cli
     from skobj_ros.bags.bagio import open_bag
     from skobj_ros.networks.checkpoint import make_random_checkpoint
     bag_path = tmp_path / 'scan.mcap'
@@ -519,8 +519,9 @@ def test_bag_of_a_scan_is_scored_by_infer_bag(release, tmp_path, capsys):
     ckpt = tmp_path / 'ikea.safetensors'
     make_random_checkpoint(str(ckpt), seed=0, class_names=list(classes), clip_len=8,
                            heatmap_size=(16, 16), base_channels=8)
-    code = infer.main([str(bag_path), '--model', str(ckpt), '--out', str(tmp_path / 'r.jsonl'),
-                       '-p', 'num_threads:=1', '-p', 'warmup:=false'])
+    code = infer_cli.main([str(bag_path), '--model', str(ckpt), '--out',
+                           str(tmp_path / 'r.jsonl'), '-p', 'num_threads:=1', '-p',
+                           'warmup:=false'])
     printed = capsys.readouterr().out
     assert code == 0, printed
     lines = [json.loads(x) for x in (tmp_path / 'r.jsonl').read_text().splitlines()]

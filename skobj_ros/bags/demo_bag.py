@@ -17,6 +17,37 @@ DEMO_START_NS = 1_700_000_000 * 1_000_000_000
 DEMO_TOPICS = ('/skeletons', '/objects', '/ground_truth')
 
 
+def write_stream_bag(out, stream, frames, fps, objects=True, start_ns=DEMO_START_NS):
+    """
+    Write the first ``frames`` frames of a stream dict as a bag; return ``frames``.
+
+    ``stream`` has the layout of :func:`skobj_ros.datasets.synth.generate_stream`
+    (``keypoint``, ``keypoint_score``, the object fields, ``label``,
+    ``classes``); each frame becomes the messages of
+    :func:`skobj_ros.datasets.stream_messages.frame_messages`, stamped and
+    logged at ``start_ns + i / fps``.  Without ``objects`` the object topic
+    is left out.  MCAP with zstd chunks; a failure leaves nothing at ``out``.
+    """
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import serialize_message
+    from skobj_ros.bags.bagio import BagWriter, POINTCLOUD2, STRING
+    from skobj_ros.datasets.stream_messages import frame_messages
+    if not fps > 0:
+        raise ValueError(f'fps must be > 0, got {fps}')
+    topics = [(t, kind) for t, kind in zip(DEMO_TOPICS, (POINTCLOUD2, POINTCLOUD2, STRING))
+              if objects or t != DEMO_TOPICS[1]]
+    with BagWriter(out, storage='mcap', compress=True) as writer:
+        for topic, typename in topics:
+            writer.add_topic(topic, typename)
+        for i in range(frames):
+            ns = start_ns + int(round(i * 1e9 / fps))
+            stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+            for topic, msg in zip(DEMO_TOPICS, frame_messages(stream, i, stamp)):
+                if objects or topic != DEMO_TOPICS[1]:
+                    writer.write(topic, ns, serialize_message(msg))
+    return frames
+
+
 def make_demo_bag(out, seconds=60.0, seed=0):
     """
     Write the demo bag from the synthetic stream; return ``(frames, labels used)``.
@@ -26,10 +57,6 @@ def make_demo_bag(out, seconds=60.0, seed=0):
     stamped and logged at the frame's time, so replay and infer-bag line
     up.  MCAP with zstd chunks; 60 s is about 1 MB.
     """
-    from builtin_interfaces.msg import Time
-    from rclpy.serialization import serialize_message
-    from skobj_ros.bags.bagio import BagWriter, POINTCLOUD2, STRING
-    from skobj_ros.datasets.stream_messages import frame_messages
     from skobj_ros.datasets.synth import generate_stream
     if not 0 < seconds <= 3600:
         raise ValueError(f'seconds must be in (0, 3600], got {seconds}')
@@ -42,14 +69,7 @@ def make_demo_bag(out, seconds=60.0, seed=0):
             break
         segments *= 2
     names = stream['classes']
-    with BagWriter(out, storage='mcap', compress=True) as writer:
-        for topic, typename in zip(DEMO_TOPICS, (POINTCLOUD2, POINTCLOUD2, STRING)):
-            writer.add_topic(topic, typename)
-        for i in range(n):
-            ns = DEMO_START_NS + int(round(i * 1e9 / fps))
-            stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-            for topic, msg in zip(DEMO_TOPICS, frame_messages(stream, i, stamp)):
-                writer.write(topic, ns, serialize_message(msg))
+    write_stream_bag(out, stream, n, fps)
     used = sorted({names[int(x)] for x in stream['label'][:n]})
     return n, used
 

@@ -35,7 +35,6 @@ from collections import Counter
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
-import pickle
 import string
 import sys
 
@@ -376,14 +375,14 @@ def build_dataset(root, options):
 
 def write_pickle(path, data):
     """Write ``data`` to ``path`` through a temporary file, so a failure leaves nothing there."""
+    from skobj_ros.datasets.annotations import save_annotations
     path = Path(path)
     if path.is_dir():
         raise ValueError(f'--out {path} is a folder')
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f'.{path.name}.{os.getpid()}.part')
     try:
-        with open(tmp, 'wb') as f:
-            pickle.dump(data, f, protocol=pickle.HIGHEST_PROTOCOL)
+        save_annotations(tmp, data)
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -392,15 +391,31 @@ def write_pickle(path, data):
 
 # --------------------------------------------------------------------------- bag
 
-def scan_labels(release, scan, n, labels='actions'):
-    """Return the ground-truth label name of each of the ``n`` frames of a scan."""
+def scan_labels(release, scan, n):
+    """Return the release class index of each of the ``n`` frames of a scan (0 = NA)."""
     index = np.zeros(n, np.int64)  # NA where no segment covers a frame
     for start, end, action in release.segments[scan]:
         index[start:end + 1] = release.classes.index(action)
-    names = list(release.classes)
+    return index
+
+
+def label_names(classes, labels='actions'):
+    """Return the ground-truth name of each release class: itself, or its verb (``verbs``)."""
     if labels == 'verbs':
-        names = [verb_of(c) or c for c in names]
-    return [names[i] for i in index]
+        return [verb_of(c) or c for c in classes]
+    return list(classes)
+
+
+def all_people(people, score_map):
+    """Return every detection of each frame, padded: ``[M, T, 17, 2]``, ``[M, T, 17]``."""
+    t = len(people)
+    m = max([len(xy) for xy, _, _ in people] + [0])
+    kp = np.zeros((m, t, NUM_JOINTS, 2), np.float32)
+    score = np.zeros((m, t, NUM_JOINTS), np.float32)
+    for i, (xy, raw, _) in enumerate(people):
+        kp[:len(xy), i] = xy
+        score[:len(xy), i] = rel.map_scores(raw, score_map)
+    return kp, score
 
 
 def export_bag(root, options, scan, view, out, persons='selected'):
@@ -408,12 +423,13 @@ def export_bag(root, options, scan, view, out, persons='selected'):
     Write one scan's view as a bag (skeletons, objects, ground truth); return the frame count.
 
     Every frame of the view is a message, stamped ``i / fps`` after a fixed
-    start.  ``persons``: ``selected`` publishes the official loader's active
-    person (what the imported clips hold), ``all`` every detection of the
-    frame, as a live pose estimator would (ids are the detection rank; the
-    release has no tracks).
+    start (the demo bag's writer, :func:`skobj_ros.bags.demo_bag.write_stream_bag`).
+    ``persons``: ``selected`` publishes the official loader's active person
+    (what the imported clips hold), ``all`` every detection of the frame, as
+    a live pose estimator would (ids are the detection rank; the release
+    has no tracks).  With ``--objects none`` the bag has no object topic.
     """
-    from skobj_ros.bags.recording import Frame, write_recording
+    from skobj_ros.bags.demo_bag import write_stream_bag
     options.check()
     if view not in rel.VIEWS:
         raise ValueError(f'--view must be one of {rel.VIEWS}, got {view!r}')
@@ -427,33 +443,17 @@ def export_bag(root, options, scan, view, out, persons='selected'):
     n = _check_segments(release, scan, view, have)
     frames = np.arange(n)
     people = read_people(folder, frames, have)
-    labels = scan_labels(release, scan, n, options.labels)
     objects, sourced = view_objects(release, scan, view)
     center = (rel.IMG_SHAPE[1] / 2.0, rel.IMG_SHAPE[0] / 2.0)
-    padded = (None if objects is None else
-              pad_objects(objects, frames, release.stats if sourced else None))
     if persons == 'selected':
         kp, score = select_people(people, release.stats, options.pose_scores, center)
-
-    def stream():
-        for i in range(n):
-            if persons == 'selected':
-                seen = score[i].max(axis=1) > 0
-                k, s, who = kp[i][seen], score[i][seen], np.flatnonzero(seen)
-            else:
-                xy, raw, _ = people[i]
-                k, s, who = xy, rel.map_scores(raw, options.pose_scores), np.arange(len(xy))
-            frame = Frame(np.asarray(k, np.float32).reshape(-1, NUM_JOINTS, 2),
-                          np.asarray(s, np.float32).reshape(-1, NUM_JOINTS), who,
-                          label=labels[i])
-            if padded is not None:
-                on = padded['object_score'][i] > 0
-                frame.object_xy = padded['object_xy'][i][on]
-                frame.object_score = padded['object_score'][i][on]
-                frame.object_class = padded['object_class'][i][on]
-            yield frame
-    count = write_recording(out, stream(), options.fps, objects=padded is not None)
-    release.stats['frames'] = count
+        kp, score = kp.transpose(1, 0, 2, 3), score.transpose(1, 0, 2)
+    else:
+        kp, score = all_people(people, options.pose_scores)
+    stream = {'keypoint': kp, 'keypoint_score': score, 'label': scan_labels(release, scan, n),
+              'classes': label_names(release.classes, options.labels)}
+    stream.update(pad_objects(objects or {}, frames, release.stats if sourced else None))
+    count = write_stream_bag(out, stream, n, options.fps, objects=objects is not None)
     return count, release.stats
 
 

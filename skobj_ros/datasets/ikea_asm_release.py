@@ -28,6 +28,7 @@ import re
 
 import numpy as np
 
+from skobj_ros.errors import one_line
 from skobj_ros.layout import IKEA_OBJECT_CLASSES, NUM_JOINTS
 
 #: Camera folders of a scan; ``dev3`` is the top view, the only one with object masks.
@@ -61,10 +62,6 @@ class ReleaseError(ValueError):
     """A release file is missing or malformed; ``str(e)`` is one line for users."""
 
 
-def _one_line(text):
-    return ' '.join(str(text).split())
-
-
 def read_json(path, what):
     """Return a parsed JSON file; a missing or malformed file is a ReleaseError naming it."""
     path = Path(path)
@@ -77,7 +74,7 @@ def read_json(path, what):
         raise ReleaseError(f'malformed json: {path}: {exc.msg} at line {exc.lineno} '
                            f'column {exc.colno}') from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise ReleaseError(f'cannot read {path}: {_one_line(exc)}') from None
+        raise ReleaseError(f'cannot read {path}: {one_line(exc)}') from None
 
 
 def read_lines(path, what):
@@ -88,7 +85,7 @@ def read_lines(path, what):
     try:
         text = path.read_text(encoding='utf-8')
     except (OSError, UnicodeDecodeError) as exc:
-        raise ReleaseError(f'cannot read {path}: {_one_line(exc)}') from None
+        raise ReleaseError(f'cannot read {path}: {one_line(exc)}') from None
     return [line.strip() for line in text.splitlines() if line.strip()]
 
 
@@ -207,7 +204,7 @@ def list_pose_frames(folder):
     try:
         names = os.listdir(folder)
     except OSError as exc:
-        raise ReleaseError(f'cannot list {folder}: {_one_line(exc.strerror or exc)}') from None
+        raise ReleaseError(f'cannot list {folder}: {one_line(exc)}') from None
     frames = [int(m.group(1)) for m in map(_POSE_NAME.match, names) if m]
     return np.array(sorted(frames), np.int64)
 
