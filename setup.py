@@ -1,10 +1,22 @@
 """ament_python build of skobj_ros (colcon on a ROS install, or pip on a plain machine)."""
 
 from glob import glob
+import importlib.util
 
 from setuptools import Extension, find_packages, setup
 
 package_name = 'skobj_ros'
+
+
+def console_scripts():
+    """Return one console script per tool of skobj_ros/__main__.py's COMMANDS (ros2 run names)."""
+    # Loaded by path: importing the package here would need its dependencies at build time.
+    spec = importlib.util.spec_from_file_location('skobj_ros_commands',
+                                                  package_name + '/__main__.py')
+    commands = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(commands)
+    return commands.console_scripts()
+
 
 # The sparse stem kernel (see skobj_ros/backends/sparse_stem.py). Optional: without a C
 # compiler the build goes on and inference uses the dense stem instead.
@@ -33,11 +45,6 @@ setup(
     description='Skeleton + object action recognition (PoseConv3D) for ROS 2.',
     license='Apache-2.0',
     tests_require=['pytest'],
-    entry_points={
-        'console_scripts': [
-            'recognizer = skobj_ros.nodes.recognizer_node:main',
-            'import_ikea_asm = skobj_ros.datasets.ikea_asm:main',
-            'skobj_ros = skobj_ros.__main__:main',
-        ],
-    },
+    # lib/skobj_ros/<tool> (setup.cfg install_scripts), so `ros2 run skobj_ros <tool>` works.
+    entry_points={'console_scripts': console_scripts()},
 )

@@ -1,6 +1,14 @@
-"""``python -m skobj_ros``: the one command-line entry for every tool of the package."""
+"""
+``python -m skobj_ros``: the one command-line entry for every tool of the package.
+
+:data:`COMMANDS` is also the table of ``ros2 run skobj_ros <tool>`` executables:
+setup.py installs one console script per command into ``lib/skobj_ros``,
+named with underscores (``infer-bag`` -> ``infer_bag``), each running
+:func:`run_tool`. A new tool is one line in COMMANDS.
+"""
 
 import importlib
+import os
 import sys
 
 #: subcommand -> (module, function, one-line help). Modules are imported only when used,
@@ -34,6 +42,23 @@ COMMANDS = {
 }
 
 USAGE = 'usage: python -m skobj_ros COMMAND [ARGS...]   (python -m skobj_ros COMMAND --help)'
+
+
+def ros2_name(command):
+    """Return the ``ros2 run`` executable name of ``command`` (ROS names take no dashes)."""
+    return command.replace('-', '_')
+
+
+def console_scripts():
+    """Return setup.py's console_scripts: one per command, plus ``skobj_ros`` itself."""
+    return ([f'{ros2_name(name)} = skobj_ros.__main__:run_tool' for name in COMMANDS]
+            + ['skobj_ros = skobj_ros.__main__:main'])
+
+
+def run_tool():
+    """Run the command named by this executable (``lib/skobj_ros/infer_bag`` = infer-bag)."""
+    name = os.path.basename(sys.argv[0]).replace('_', '-')
+    return main([name] + sys.argv[1:])
 
 
 def print_help(stream=sys.stdout):

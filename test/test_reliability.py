@@ -560,10 +560,10 @@ def test_soak_keeps_memory_and_every_queue_bounded(ros_context, small_checkpoint
         rate = (n - warmup) / (time.perf_counter() - t_warm)
         gc.collect()
         rss.append(rss_bytes())
-        assert wait_until(lambda: node.worker.idle())
     finally:
         spin.stop()
     try:
+        assert wait_until(lambda: node.worker.idle() and node.worker.queued() == 0)
         growth = (rss[1] - rss[0]) / rss[0]
         report = {'messages': n, 'warmup': warmup, 'seconds': round(elapsed, 2),
                   'messages_per_s': round(rate), 'rss_after_warmup_mb': round(rss[0] / 2**20, 1),
@@ -580,7 +580,7 @@ def test_soak_keeps_memory_and_every_queue_bounded(ros_context, small_checkpoint
         # Every buffer sits at (not beyond) its bound.
         assert len(node.core.window) == node.core.window.max_frames == 512
         assert len(node.core.sync) == node.core.sync.max_messages == 2048
-        assert node.worker.capacity == 1 and node.worker.queued() == 0
+        assert node.worker.capacity == 1
         assert len(node.diagnostics.inference) <= node.diagnostics.inference.size == 200
         assert len(_LAYOUT_CACHE) <= 64
         assert len(node.rejected) <= 2 * (len(REASONS) + 1)

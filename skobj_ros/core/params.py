@@ -10,8 +10,9 @@ offline tools and the core use it without rclpy.
 To add a parameter, add one ``Param(...)`` line below, its line in
 ``config/recognizer.yaml`` and its row in the README's Parameters table. The
 type is the default's (bool, int, float, str, or a list = string array);
-``read_only`` parameters are fixed once the node is configured (they pick
-the model, threads and QoS), the others may change at runtime.
+``read_only`` parameters are read by the lifecycle ``configure`` transition
+(they pick the model, threads and QoS) and may change only while the node is
+unconfigured; the others may change at any time.
 """
 
 from dataclasses import dataclass

@@ -54,14 +54,15 @@ class InferenceWorker:
     def __init__(self, run):
         self._run = run
         self._queue = queue.Queue(maxsize=self.capacity)
-        self._idle = threading.Event()
-        self._idle.set()
+        self._pending = 0  # submitted and not finished (queued or running)
+        self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._loop, name='skobj_inference', daemon=True)
         self._thread.start()
 
     def idle(self):
         """Return whether nothing is running or queued."""
-        return self._idle.is_set()
+        with self._lock:
+            return self._pending == 0
 
     def queued(self):
         """Return how many items wait (not counting the one running)."""
@@ -69,14 +70,17 @@ class InferenceWorker:
 
     def submit(self, snap):
         """Queue one snapshot for inference."""
-        self._idle.clear()
-        self._queue.put(snap)
+        self._put(snap)
+
+    def _put(self, item):
+        with self._lock:
+            self._pending += 1
+        self._queue.put(item)
 
     def call(self, fn):
         """Run ``fn()`` on the inference thread; return its value or raise its exception."""
         job = _Call(fn)
-        self._idle.clear()
-        self._queue.put(job)
+        self._put(job)
         job.done.wait()
         if job.error is not None:
             raise job.error
@@ -90,7 +94,8 @@ class InferenceWorker:
             try:
                 item() if isinstance(item, _Call) else self._run(item)
             finally:
-                self._idle.set()
+                with self._lock:
+                    self._pending -= 1
 
     def stop(self, timeout=STOP_TIMEOUT_SEC):
         """Drop a queued window, let the one in progress finish (``timeout`` s), end the thread."""

@@ -16,6 +16,15 @@ _KINDS = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEG
           list: ParameterType.PARAMETER_STRING_ARRAY}
 
 
+def fixed_now(name, configured):
+    """Return why ``name`` cannot change now (a configure-time parameter while configured)."""
+    param = PARAMS_BY_NAME.get(name)
+    if configured and param is not None and param.read_only:
+        return (f'{name} is read when the node is configured: deactivate and clean up, '
+                'set it, then configure again')
+    return None
+
+
 def declared_default(param):
     """
     Return what to pass to ``declare_parameter`` as the default of ``param``.
@@ -43,8 +52,10 @@ def descriptor(param):
     text = param.description
     if param.choices:
         text += f' (one of: {", ".join(repr(c) for c in param.choices)})'
-    desc = ParameterDescriptor(name=param.name, type=kind, description=text,
-                               read_only=param.read_only)
+    if param.read_only:
+        # Not rcl's read_only: a lifecycle node takes a new model etc. while unconfigured.
+        text += ' [read by configure: change it only while unconfigured]'
+    desc = ParameterDescriptor(name=param.name, type=kind, description=text)
     if param.bounds is not None and kind == ParameterType.PARAMETER_INTEGER:
         desc.integer_range = [IntegerRange(from_value=int(param.bounds[0]),
                                            to_value=int(param.bounds[1]), step=0)]

@@ -45,7 +45,7 @@ from skobj_ros.core.diagnostics import Diagnostics, NodeState
 from skobj_ros.core.recognizer import build_recognizer, RecognizerConfig
 from skobj_ros.core.scheduler import Scheduler
 from skobj_ros.core.worker import InferenceWorker
-from skobj_ros.nodes.params import check_value, declare_all, read_all
+from skobj_ros.nodes.params import check_value, declare_all, fixed_now, read_all
 from std_msgs.msg import String
 
 #: Parameters that map one-to-one onto RecognizerConfig fields.
@@ -442,7 +442,8 @@ class RecognizerNode(LifecycleNode):
         """Validate runtime changes; a rejected change leaves the old value in force."""
         changes = {}
         for param in params:
-            reason = check_value(param.name, param.value)
+            reason = (fixed_now(param.name, configured=self.core is not None)
+                      or check_value(param.name, param.value))
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
             if param.name in CORE_PARAMS:

@@ -1,0 +1,229 @@
+"""
+The recognizer as a lifecycle node, driven through its standard services.
+
+Each test starts the node with ``autostart:=false`` and moves it with an
+in-process client of ``recognizer/change_state``, ``recognizer/get_state`` and
+``recognizer/get_available_transitions``, as ``ros2 lifecycle`` would.
+"""
+
+import os
+from pathlib import Path
+import subprocess
+import sys
+import time
+
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
+import numpy as np
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+from rosharness import (objects_msg, RELIABLE, ResultCollector, skeleton_msg, SpinThread,
+                        wait_until)
+from sensor_msgs.msg import PointCloud2
+from skobj_ros.nodes.recognizer_node import RecognizerNode
+
+pytestmark = pytest.mark.ros
+ROOT = Path(__file__).resolve().parent.parent
+
+
+class LifecycleClient:
+    """Calls a recognizer's lifecycle services from a node of its own."""
+
+    def __init__(self, node, target):
+        self.change = node.create_client(ChangeState, f'{target}/change_state')
+        self.state = node.create_client(GetState, f'{target}/get_state')
+        self.transitions = node.create_client(GetAvailableTransitions,
+                                              f'{target}/get_available_transitions')
+        for client in (self.change, self.state, self.transitions):
+            assert client.wait_for_service(timeout_sec=20), client.srv_name
+
+    @staticmethod
+    def _call(client, request, timeout=60):
+        future = client.call_async(request)
+        assert wait_until(future.done, timeout=timeout), client.srv_name
+        return future.result()
+
+    def go(self, transition_id):
+        """Request one transition; return the service's ``success``."""
+        request = ChangeState.Request(transition=Transition(id=transition_id))
+        return self._call(self.change, request).success
+
+    def get(self):
+        """Return the label of the current state."""
+        return self._call(self.state, GetState.Request()).current_state.label
+
+    def available(self):
+        """Return the labels of the transitions the current state allows."""
+        response = self._call(self.transitions, GetAvailableTransitions.Request())
+        return {t.transition.label for t in response.available_transitions}
+
+
+class LogRecorder:
+    """Replaces the node's logger and keeps (level, text) of every line."""
+
+    def __init__(self):
+        self.lines = []
+
+    def __getattr__(self, level):
+        return lambda text, **_: self.lines.append((level, text))
+
+
+class Managed:
+    """A recognizer waiting unconfigured, a client feeding it, and its lifecycle client."""
+
+    def __init__(self, context, name, **params):
+        params = {'autostart': False, 'stride_sec': 0.1, 'window_sec': 1.0, 'min_frames': 5,
+                  'qos': 'reliable', 'warmup': False, **params}
+        self.node = RecognizerNode(context=context, namespace=name, parameter_overrides=[
+            Parameter(k, value=v) for k, v in params.items()])
+        self.log = LogRecorder()
+        self.node.get_logger = lambda: self.log
+        self.client = rclpy.create_node(f'{name}_client', namespace=name, context=context)
+        self.pub_sk = self.client.create_publisher(PointCloud2, 'skeletons', RELIABLE)
+        self.pub_obj = self.client.create_publisher(PointCloud2, 'objects', RELIABLE)
+        self.results = ResultCollector(self.client)
+        self.spin = SpinThread(self.node, self.client)
+        self.lifecycle = LifecycleClient(self.client, f'/{name}/recognizer')
+        self.stamp = time.time()
+        self.rng = np.random.default_rng(0)
+
+    def publishers(self, topic):
+        return self.client.count_publishers(f'{self.node.get_namespace()}/{topic}')
+
+    def feed(self, frames):
+        """Publish ``frames`` skeleton + object frames (stamps continue from the last call)."""
+        for _ in range(frames):
+            self.pub_sk.publish(skeleton_msg(self.stamp, rng=self.rng))
+            self.pub_obj.publish(objects_msg(self.stamp, rng=self.rng))
+            self.stamp += 1 / 30
+
+    def received(self):
+        return self.node.node_state().received.get('skeletons', 0)
+
+    def close(self):
+        self.spin.stop()
+        self.client.destroy_node()
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def managed(ros_context, small_checkpoint, request):
+    made = []
+
+    def make(**params):
+        params.setdefault('model_path', str(small_checkpoint))
+        made.append(Managed(ros_context, f'lc_{request.node.name[5:22]}_{len(made)}', **params))
+        return made[-1]
+    yield make
+    for m in made:
+        m.close()
+
+
+def test_waits_unconfigured_then_each_transition_does_its_job(managed):
+    m = managed()
+    lc = m.lifecycle
+    assert lc.get() == 'unconfigured'
+    assert lc.available() == {'configure', 'shutdown'}
+    assert m.publishers('action_result') == 0  # nothing is wired before configure
+
+    assert lc.go(Transition.TRANSITION_CONFIGURE)
+    assert lc.get() == 'inactive'
+    assert lc.available() == {'activate', 'cleanup', 'shutdown'}
+    assert wait_until(lambda: m.results.matched()
+                      and m.pub_sk.get_subscription_count() == 1)
+    m.feed(40)  # inactive: frames are taken in, no window is cut or published
+    assert wait_until(lambda: m.received() == 40)
+
+    assert lc.go(Transition.TRANSITION_ACTIVATE)
+    assert lc.get() == 'active'
+    m.feed(40)
+    assert wait_until(lambda: len(m.results.snapshot()) >= 2)
+
+    assert lc.go(Transition.TRANSITION_DEACTIVATE)
+    assert lc.get() == 'inactive'
+    # The service answers once a window in flight is done: what came until now is all.
+    published = len(m.results.snapshot()), len(m.results.labels)
+    m.feed(60)
+    assert wait_until(lambda: m.received() == 140)
+    # Several stride periods of fresh frames: an active node would have published by now.
+    deadline = time.monotonic() + 1.0
+    assert not wait_until(lambda: time.monotonic() > deadline
+                          and (len(m.results.snapshot()), len(m.results.labels)) != published,
+                          timeout=1.5)
+    assert (len(m.results.snapshot()), len(m.results.labels)) == published
+    assert m.node.node_state().windows == published[0]
+
+    assert lc.go(Transition.TRANSITION_ACTIVATE)  # back on: results again
+    m.feed(40)
+    assert wait_until(lambda: len(m.results.snapshot()) > published[0])
+    assert lc.go(Transition.TRANSITION_DEACTIVATE)
+
+    assert lc.go(Transition.TRANSITION_CLEANUP)
+    assert lc.get() == 'unconfigured'
+    assert m.node.core is None  # the model is freed
+    assert wait_until(lambda: m.publishers('action_result') == 0)
+    assert lc.go(Transition.TRANSITION_CONFIGURE)  # and can be loaded again
+    assert lc.get() == 'inactive' and m.node.core is not None
+
+
+def test_configure_time_parameters_change_only_while_unconfigured(managed, small_checkpoint):
+    m = managed(model_path='/nonexistent/model.safetensors')
+    lc = m.lifecycle
+    assert not lc.go(Transition.TRANSITION_CONFIGURE)  # a bad model fails the transition
+    assert lc.get() == 'unconfigured'
+    errors = [text for level, text in m.log.lines if level == 'error']
+    assert len(errors) == 1 and 'configure failed' in errors[0], m.log.lines
+    assert 'model.safetensors' in errors[0] and '\n' not in errors[0]
+    # Unconfigured, the model may be replaced; then configure succeeds.
+    assert m.node.set_parameters([Parameter('model_path', value=str(small_checkpoint))])[0] \
+        .successful
+    assert lc.go(Transition.TRANSITION_CONFIGURE) and lc.get() == 'inactive'
+    result = m.node.set_parameters([Parameter('model_path', value='/other.safetensors')])[0]
+    assert not result.successful and 'model_path' in result.reason
+    assert m.node.get_parameter('model_path').value == str(small_checkpoint)
+
+
+@pytest.mark.parametrize('start', ['unconfigured', 'inactive', 'active'])
+def test_shutdown_works_from_every_state(managed, start):
+    m = managed()
+    lc = m.lifecycle
+    steps = {'unconfigured': [], 'inactive': [Transition.TRANSITION_CONFIGURE],
+             'active': [Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE]}[start]
+    for step in steps:
+        assert lc.go(step)
+    assert lc.get() == start
+    shutdown = {'unconfigured': Transition.TRANSITION_UNCONFIGURED_SHUTDOWN,
+                'inactive': Transition.TRANSITION_INACTIVE_SHUTDOWN,
+                'active': Transition.TRANSITION_ACTIVE_SHUTDOWN}[start]
+    assert lc.go(shutdown)
+    assert lc.get() == 'finalized'
+    assert m.node.finished.done()  # main() returns on this
+    assert wait_until(lambda: m.publishers('action_result') == 0)
+
+
+def test_process_with_a_bad_model_keeps_running_unconfigured_until_shut_down(ros_context):
+    cmd = [sys.executable, '-m', 'skobj_ros', 'recognizer', '--ros-args',
+           '-r', '__ns:=/lc_proc', '-p', 'autostart:=false',
+           '-p', 'model_path:=/nonexistent/bad.safetensors']
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=dict(os.environ), stdin=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    client = rclpy.create_node('lc_proc_client', context=ros_context)
+    spin = SpinThread(client)
+    try:
+        lc = LifecycleClient(client, '/lc_proc/recognizer')
+        assert lc.get() == 'unconfigured'
+        assert not lc.go(Transition.TRANSITION_CONFIGURE)
+        assert lc.get() == 'unconfigured' and proc.poll() is None
+        assert lc.go(Transition.TRANSITION_UNCONFIGURED_SHUTDOWN)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        spin.stop()
+        client.destroy_node()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert 'Traceback' not in err
+    failed = [line for line in err.splitlines() if 'configure failed' in line]
+    assert len(failed) == 1 and 'bad.safetensors' in failed[0], err
