@@ -37,6 +37,13 @@ class LifecycleClient:
                                               f'{target}/get_available_transitions')
         for client in (self.change, self.state, self.transitions):
             assert client.wait_for_service(timeout_sec=20), client.srv_name
+        # A request sent before the server's reply writer has matched us can go unanswered:
+        # ask for the state (harmless to repeat) until one reply comes, then the rest get through.
+        assert wait_until(self._answered, timeout=60), 'no reply from get_state'
+
+    def _answered(self):
+        future = self.state.call_async(GetState.Request())
+        return wait_until(future.done, timeout=2.0)
 
     @staticmethod
     def _call(client, request, timeout=60):
