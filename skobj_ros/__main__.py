@@ -39,7 +39,14 @@ COMMANDS = {
                       'write the synthetic demo bag (skeletons, objects, ground truth)'),
     'bench': ('skobj_ros.bench', 'main',
               'benchmark backends, encoder, online node, infer-bag (--json, --quick)'),
+    'mask_centers': ('skobj_ros.nodes.mask_centers_node', 'main',
+                     'run the mask -> object centers node (takes --ros-args ...)'),
+    'render': ('skobj_ros.tools.render', 'main',
+               'render a bag to a video: skeletons, objects, recognized and true labels'),
 }
+
+#: Commands that are rclpy nodes: they take ``--ros-args`` and get argv[0] prepended.
+ROS_NODES = ('recognizer', 'mask_centers')
 
 USAGE = 'usage: python -m skobj_ros COMMAND [ARGS...]   (python -m skobj_ros COMMAND --help)'
 
@@ -57,7 +64,8 @@ def console_scripts():
 
 def run_tool():
     """Run the command named by this executable (``lib/skobj_ros/infer_bag`` = infer-bag)."""
-    name = os.path.basename(sys.argv[0]).replace('_', '-')
+    base = os.path.basename(sys.argv[0])
+    name = base if base in COMMANDS else base.replace('_', '-')  # mask_centers is itself
     return main([name] + sys.argv[1:])
 
 
@@ -81,11 +89,11 @@ def main(argv=None):
         print_help(sys.stderr)
         return 2
     module, func, _ = COMMANDS[name]
-    if name == 'recognizer':
+    if name in ROS_NODES:
         if rest and rest[0] in ('-h', '--help'):
-            print('usage: python -m skobj_ros recognizer [--ros-args -p NAME:=VALUE '
-                  '--params-file FILE -r FROM:=TO ...]\nParameters: see config/recognizer.yaml '
-                  'and README "Parameters".')
+            print(f'usage: python -m skobj_ros {name} [--ros-args -p NAME:=VALUE '
+                  f'--params-file FILE -r FROM:=TO ...]\nParameters: see config/{name}.yaml '
+                  'and README.')
             return 0
         rest = [sys.argv[0]] + rest  # rclpy expects argv[0]
     try:

@@ -133,6 +133,35 @@ def _delta(now, before, key):
     return now.get(key, 0) - before.get(key, 0)
 
 
+def topic_inputs(topics, state, before, dt, thresholds):
+    """
+    Return ``(level, problems, values)`` for the input topics of any node.
+
+    ``state`` and ``before`` have ``received`` (topic -> accepted) and
+    ``rejected`` ((topic, reason) -> count) dicts; the level follows the
+    rejected share of each topic's messages in the period (see
+    :class:`Thresholds`), so every node of the package judges its inputs alike.
+    """
+    level, problems, values = OK, [], []
+    for topic in topics:
+        got = _delta(state.received, before.received, topic)
+        bad = sum(n - before.rejected.get(key, 0) for key, n in state.rejected.items()
+                  if key[0] == topic)
+        total_bad = sum(n for key, n in state.rejected.items() if key[0] == topic)
+        values += [(f'{topic}_received', _fmt(state.received.get(topic, 0))),
+                   (f'{topic}_hz', _fmt(got / dt)),
+                   (f'{topic}_rejected', _fmt(total_bad)),
+                   (f'{topic}_rejected_hz', _fmt(bad / dt))]
+        ratio = bad / (got + bad) if got + bad else 0.0
+        if ratio >= thresholds.reject_error_ratio:
+            level = max(level, ERROR)
+            problems.append(f'{100 * ratio:.0f}% of {topic} messages rejected')
+        elif ratio >= thresholds.reject_warn_ratio:
+            level = max(level, WARN)
+            problems.append(f'{100 * ratio:.0f}% of {topic} messages rejected')
+    return level, problems, values
+
+
 class Diagnostics:
     """
     Turns successive :class:`NodeState` copies into statuses.
@@ -170,23 +199,7 @@ class Diagnostics:
     # -- components ------------------------------------------------------------------------------
     def _inputs(self, state, before, dt):
         t = self.thresholds
-        level, problems, values = OK, [], []
-        for topic in ('skeletons', 'objects'):
-            got = _delta(state.received, before.received, topic)
-            bad = sum(n - before.rejected.get(key, 0) for key, n in state.rejected.items()
-                      if key[0] == topic)
-            total_bad = sum(n for key, n in state.rejected.items() if key[0] == topic)
-            values += [(f'{topic}_received', _fmt(state.received.get(topic, 0))),
-                       (f'{topic}_hz', _fmt(got / dt)),
-                       (f'{topic}_rejected', _fmt(total_bad)),
-                       (f'{topic}_rejected_hz', _fmt(bad / dt))]
-            ratio = bad / (got + bad) if got + bad else 0.0
-            if ratio >= t.reject_error_ratio:
-                level = max(level, ERROR)
-                problems.append(f'{100 * ratio:.0f}% of {topic} messages rejected')
-            elif ratio >= t.reject_warn_ratio:
-                level = max(level, WARN)
-                problems.append(f'{100 * ratio:.0f}% of {topic} messages rejected')
+        level, problems, values = topic_inputs(('skeletons', 'objects'), state, before, dt, t)
         values.append(('skeleton_age_s', _fmt(state.skeleton_age)))
         for (topic, reason), n in sorted(state.rejected.items()):
             values.append((f'rejected/{topic}/{reason}', _fmt(n)))
@@ -266,3 +279,71 @@ class Diagnostics:
                           [('status', 'silent')] + values)
         return Status(OK, self._name('objects'), f'receiving {got / dt:.1f} Hz',
                       [('status', 'ok')] + values)
+
+
+# -- mask_centers ---------------------------------------------------------------------------------
+@dataclass
+class CentersState:
+    """A copy of the mask_centers node's counters at one instant."""
+
+    received: dict  # topic -> accepted messages ('masks', 'mask_scores')
+    rejected: dict  # (topic, reason) -> rejected messages
+    published: int = 0  # object clouds published
+    instances: int = 0  # instances published in total
+    dropped: dict = field(default_factory=dict)  # reason -> instances / pixels not published
+    unpaired: dict = field(default_factory=dict)  # 'no_scores' / 'no_mask' -> count
+    mask_age: float = None  # seconds since the last accepted mask
+    budget_ms: float = None  # time per mask that keeps up with the input rate
+
+
+class CentersDiagnostics:
+    """
+    The mask_centers node's health: ``<node>: inputs`` and ``<node>: objects``.
+
+    ``inputs`` judges the mask and score topics as the recognizer judges its
+    clouds (:func:`topic_inputs`), and warns when no mask came for
+    ``input_timeout_sec``; ``objects`` reports publish rate, instances per
+    mask, drops by reason and the time per mask (``processing``, ms), warned
+    when its p95 exceeds the period masks arrive at (the node would queue).
+    """
+
+    def __init__(self, prefix, now, thresholds=None, samples=200):
+        self.prefix = prefix
+        self.thresholds = thresholds or Thresholds()
+        self.processing = RingBuffer(samples)
+        self._before = None
+        self._before_time = float(now)
+
+    def report(self, now, state):
+        """Return the two statuses for the period since the previous report."""
+        before = self._before or CentersState(received={}, rejected={})
+        dt = max(float(now) - self._before_time, 1e-9)
+        t = self.thresholds
+        level, problems, values = topic_inputs(('masks', 'mask_scores'), state, before, dt, t)
+        values.append(('mask_age_s', _fmt(state.mask_age)))
+        values += [(f'rejected/{topic}/{reason}', _fmt(n))
+                   for (topic, reason), n in sorted(state.rejected.items())]
+        if state.mask_age is None or state.mask_age > t.input_timeout_sec:
+            level = max(level, WARN)
+            problems.append('no mask messages' if state.mask_age is None else
+                            f'no mask message for {state.mask_age:.1f} s')
+        inputs = Status(level, f'{self.prefix}: inputs',
+                        '; '.join(problems) if problems else 'receiving', values)
+
+        sent = state.published - before.published
+        found = state.instances - before.instances
+        times = self.processing.percentiles()
+        values = [('published', _fmt(state.published)), ('published_hz', _fmt(sent / dt)),
+                  ('instances_per_mask', _fmt(found / sent if sent else 0.0)),
+                  ('processing_ms_p50', _fmt(times and times[0])),
+                  ('processing_ms_p95', _fmt(times and times[1]))]
+        values += [(f'dropped/{k}', _fmt(v)) for k, v in sorted(state.dropped.items())]
+        values += [(f'unpaired/{k}', _fmt(v)) for k, v in sorted(state.unpaired.items())]
+        level, message = OK, (f'{sent / dt:.1f} clouds/s, {found / sent:.1f} objects each'
+                              if sent else 'idle (no masks)')
+        if times and state.budget_ms and times[1] > state.budget_ms:
+            level = WARN
+            message = (f'p95 {times[1]:.1f} ms per mask exceeds the input period '
+                       f'({state.budget_ms:.1f} ms): masks queue')
+        self._before, self._before_time = state, float(now)
+        return [inputs, Status(level, f'{self.prefix}: objects', message, values)]

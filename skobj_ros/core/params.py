@@ -112,12 +112,17 @@ def coerce(name, value):
     return value
 
 
-def check_value(name, value):
-    """Return None if ``value`` is acceptable for ``name``, else the reason it is not."""
-    param = PARAMS_BY_NAME.get(name)
+def check_value(name, value, table=None):
+    """
+    Return None if ``value`` is acceptable for ``name``, else the reason it is not.
+
+    ``table`` (name -> Param) defaults to the recognizer's; other nodes pass theirs.
+    """
+    param = (PARAMS_BY_NAME if table is None else table).get(name)
     if param is None:
         return None
-    value = coerce(name, value)
+    if param.kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
     expected = param.kind
     if expected is list:
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):

@@ -66,21 +66,22 @@ def descriptor(param):
     return desc
 
 
-def declare_all(node):
+def declare_all(node, params=PARAMS):
     """
     Declare every parameter of the table on ``node``; return their values by name.
 
+    ``params`` defaults to the recognizer's table; other nodes pass theirs.
     Raises ValueError with rclpy's reason when an override has the wrong type
     or is out of range (rclpy checks the descriptors).
     """
     try:
-        for param in PARAMS:
+        for param in params:
             node.declare_parameter(param.name, declared_default(param), descriptor(param))
     except ParameterException as exc:
         raise ValueError(f'bad parameter: {exc}') from None
-    return read_all(node)
+    return read_all(node, params)
 
 
-def read_all(node):
+def read_all(node, params=PARAMS):
     """Return ``{name: value}`` of every declared parameter of the table."""
-    return {param.name: read_value(node, param) for param in PARAMS}
+    return {param.name: read_value(node, param) for param in params}

@@ -1,0 +1,513 @@
+"""
+Instance segmentation masks -> object centers, the method's object input (no ROS).
+
+The paper's objects are a segmenter's masks reduced to one point each, the
+mask's center of mass.  This module decodes ``sensor_msgs/Image`` masks (any
+object with the message's attributes: rclpy messages and ``rosbags``-decoded
+ones both work), splits them into instances and returns one center, score
+and class id per instance, ready for :func:`skobj_ros.clouds.objects_to_cloud`.
+
+Two encoding families (see README, "Objects from masks"):
+
+* a *class map* (``mono8``, ``8UC1``, ``mono16``, ``16UC1``): pixel =
+  class_id + 1, 0 = background.  Instances are the 8-connected components of
+  each class, so two touching parts of one class are one instance;
+* a *class + instance map* (``8UC2``, ``16UC2``): channel 0 = class_id + 1
+  (0 = background), channel 1 = instance id.  Every distinct (class,
+  instance) pair is one instance, touching or not.
+
+Centers are pixel centers of mass (``cv2.moments``: m10 / m00, m01 / m00) in
+the pixel-index convention (pixel ``(row, col)`` is the point ``x = col,
+y = row``).  From a mask downscaled from the camera image, ``output_size``
+maps them back with pixel centers aligned: ``x_out = (x + 0.5) * W_out / W -
+0.5``.
+
+Speed (1920x1080, 7 classes, 10 instances, one core, bench key
+``mask_centers_ms``): work is per class on what the class occupies.  One
+``cv2.compare`` per class finds its pixels, ``cv2.findContours`` (fast) finds
+its components' outer borders and their bounding boxes; a component whose box
+meets no other box of its class is measured directly on its box, and only a
+cluster of overlapping boxes (interleaved shapes, a part inside another's
+hole) goes through ``cv2.connectedComponentsWithStats`` on the cluster's box.
+The full-frame connected-components pass this avoids costs 4-18 ms alone.
+
+A message that cannot be read is rejected whole with a :class:`ImageError`
+naming the field, the value and a reason code from :data:`REASONS`.
+"""
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from skobj_ros.clouds import CloudError, stamp_to_sec
+
+#: Stable short codes in :attr:`ImageError.reason`, for counting rejections.
+REASONS = (
+    'encoding',    # not one of the accepted encodings for this topic
+    'size',        # zero (or negative) width or height, or a size the pair disagrees on
+    'step',        # step smaller than width x bytes per pixel
+    'truncated',   # data shorter than step x height
+    'layout',      # data longer than step x height, or not a byte buffer
+    'not_finite',  # NaN or inf in a score image
+    'score_range',  # a score pixel outside [0, 1]
+    'stamp',       # negative sec or nanosec outside [0, 1e9)
+)
+
+#: Class-map encodings: encoding -> (numpy dtype, channels).
+CLASS_MAP_ENCODINGS = {'mono8': ('u1', 1), '8UC1': ('u1', 1),
+                       'mono16': ('u2', 1), '16UC1': ('u2', 1)}
+#: Class + instance map encodings.
+INSTANCE_MAP_ENCODINGS = {'8UC2': ('u1', 2), '16UC2': ('u2', 2)}
+MASK_ENCODINGS = {**CLASS_MAP_ENCODINGS, **INSTANCE_MAP_ENCODINGS}
+#: The score image's one encoding: mean of an instance's pixels = its score.
+SCORE_ENCODINGS = {'32FC1': ('f4', 1)}
+
+#: More overlapping component boxes than this in one class: one labelling pass on their
+#: union instead of grouping them pairwise (salt noise would make the grouping quadratic).
+_MAX_GROUPED = 64
+
+
+class ImageError(ValueError):
+    """
+    An image that cannot be used; the message must be dropped whole.
+
+    ``field`` names the message field at fault, ``value`` the offending value
+    and ``reason`` one of :data:`REASONS`, so a node counts rejections by
+    cause and warns with something the segmenter's author can act on.
+    """
+
+    def __init__(self, kind, field, value, reason, detail):
+        self.kind = kind
+        self.field = field
+        self.value = value
+        self.reason = reason
+        shown = value if isinstance(value, str) else repr(value)
+        super().__init__(f'{kind}: field {field!r} = {shown}: {detail}')
+
+
+def image_stamp(msg, kind='masks'):
+    """Return an Image's header stamp as float seconds, as an ImageError when unusable."""
+    try:
+        return stamp_to_sec(msg.header.stamp, kind)
+    except CloudError as exc:
+        raise ImageError(kind, exc.field, exc.value, 'stamp', str(exc).rsplit(': ', 1)[-1]) \
+            from None
+
+
+def decode_image(msg, encodings=MASK_ENCODINGS, kind='masks'):
+    """
+    Return an Image's pixels as a numpy array ``[H, W]`` or ``[H, W, C]`` in native byte order.
+
+    ``step`` may exceed the row (padding is skipped); big-endian 16/32-bit
+    images are byte-swapped, not rejected.  The array shares the message's
+    buffer when rows are unpadded and the byte order is native.
+    """
+    encoding = str(msg.encoding)
+    if encoding not in encodings:
+        raise ImageError(kind, 'encoding', encoding, 'encoding',
+                         f'must be one of {", ".join(encodings)}')
+    code, channels = encodings[encoding]
+    height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    if height <= 0 or width <= 0:
+        name = 'height' if height <= 0 else 'width'
+        raise ImageError(kind, name, height if height <= 0 else width, 'size', 'must be > 0')
+    dtype = np.dtype(code).newbyteorder('>' if msg.is_bigendian else '<')
+    row = width * channels * dtype.itemsize
+    if step < row:
+        raise ImageError(kind, 'step', step, 'step',
+                         f'smaller than width x bytes per pixel = {row}')
+    data = msg.data
+    try:
+        buf = (np.ascontiguousarray(data).reshape(-1).view(np.uint8)
+               if isinstance(data, np.ndarray) else np.frombuffer(data, dtype=np.uint8))
+    except (TypeError, ValueError) as exc:
+        raise ImageError(kind, 'data', type(data).__name__, 'layout',
+                         f'not a byte buffer ({exc})') from None
+    need = step * height
+    if buf.size < need:
+        raise ImageError(kind, 'data', f'{buf.size} bytes', 'truncated',
+                         f'step x height needs {need}')
+    if buf.size > need:
+        raise ImageError(kind, 'data', f'{buf.size} bytes', 'layout',
+                         f'longer than step x height = {need}')
+    rows = buf.reshape(height, step)
+    if step != row:
+        rows = np.ascontiguousarray(rows[:, :row])
+    pixels = rows.view(dtype).reshape((height, width, channels) if channels > 1
+                                      else (height, width))
+    if not dtype.isnative:
+        pixels = pixels.astype(dtype.newbyteorder('='))
+    return pixels
+
+
+def decode_scores(msg, kind='mask_scores'):
+    """Return a ``32FC1`` score image as float32 ``[H, W]``; NaN or values off [0, 1] reject it."""
+    scores = decode_image(msg, SCORE_ENCODINGS, kind)
+    ok, where = cv2.checkRange(scores, quiet=True, minVal=0.0, maxVal=1.0 + 1e-6)
+    if not ok:
+        x, y = int(where[0]), int(where[1])
+        value = float(scores[y, x])
+        reason = 'not_finite' if not np.isfinite(value) else 'score_range'
+        raise ImageError(kind, 'data', f'{value!r} at (x={x}, y={y})', reason,
+                         'score pixels must be finite and in [0, 1]')
+    return scores
+
+
+# -- centers of mass ------------------------------------------------------------------------------
+def center_of_mass(mask, origin=(0, 0)):
+    """
+    Return ``(x, y, area)`` of a binary mask's pixels (``cv2.moments``), or None if empty.
+
+    ``mask`` is any 2-D array, nonzero = inside; ``origin`` is the pixel
+    position of ``mask[0, 0]`` in the full image (for crops).
+    """
+    m = cv2.moments(_binary(mask), binaryImage=True)
+    if m['m00'] <= 0:
+        return None
+    return (m['m10'] / m['m00'] + origin[0], m['m01'] / m['m00'] + origin[1], m['m00'])
+
+
+def polygons_center_of_mass(polygons, subpixel_bits=4):
+    """
+    Return ``(x, y, area)`` of the pixels a polygon mask covers, or None if it covers none.
+
+    ``polygons`` is a list of ``[N, 2]`` (or flat COCO ``[x0, y0, x1, ...]``)
+    vertex lists in pixels, all parts of one instance; they are filled with
+    ``cv2.fillPoly`` (vertices kept to 1/2**subpixel_bits px) into a mask
+    the size of their bounding box, so an annotation far from the origin
+    costs no more than one near it.
+    """
+    pts = [np.asarray(p, np.float64).reshape(-1, 2) for p in polygons]
+    pts = [p for p in pts if len(p) >= 3 and np.isfinite(p).all()]
+    if not pts:
+        return None
+    allp = np.concatenate(pts)
+    x0, y0 = np.floor(allp.min(axis=0)).astype(int) - 1
+    x1, y1 = np.ceil(allp.max(axis=0)).astype(int) + 2
+    canvas = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    scale = float(1 << subpixel_bits)
+    cv2.fillPoly(canvas, [np.round((p - (x0, y0)) * scale).astype(np.int32) for p in pts], 1,
+                 lineType=cv2.LINE_8, shift=subpixel_bits)
+    return center_of_mass(canvas, origin=(x0, y0))
+
+
+def _binary(mask):
+    mask = np.asarray(mask)
+    if mask.dtype != np.uint8:
+        mask = (mask != 0).view(np.uint8)
+    return np.ascontiguousarray(mask)
+
+
+# -- instances ------------------------------------------------------------------------------------
+@dataclass
+class Instances:
+    """The instances found in one mask, ready for ``objects_to_cloud``."""
+
+    xy: np.ndarray  # [N, 2] float64 centers in output pixels
+    scores: np.ndarray  # [N] float32
+    class_ids: np.ndarray  # [N] int64
+    areas: np.ndarray  # [N] int64 mask pixels
+    dropped: dict = field(default_factory=dict)  # reason -> instances dropped ('small', ...)
+
+    def __len__(self):
+        return len(self.class_ids)
+
+
+@dataclass
+class MaskSettings:
+    """What :func:`find_instances` keeps and how it scales; the node's parameters."""
+
+    num_classes: int = 7
+    keep_classes: tuple = ()  # class ids to keep; empty = every class
+    min_area: int = 50
+    default_score: float = 1.0
+    output_size: tuple = (0, 0)  # (width, height); 0 = the mask's
+    max_objects: int = 256
+
+
+def _boxes_overlap(boxes):
+    """Return the groups (index arrays) of boxes ``[N, 4]`` (x, y, w, h) connected by overlap."""
+    n = len(boxes)
+    x0, y0 = boxes[:, 0], boxes[:, 1]
+    x1, y1 = x0 + boxes[:, 2], y0 + boxes[:, 3]
+    meet = ((x0[:, None] < x1[None]) & (x0[None] < x1[:, None])
+            & (y0[:, None] < y1[None]) & (y0[None] < y1[:, None]))
+    group = np.arange(n)
+    for _ in range(n):  # label propagation; converges in <= n rounds, n <= _MAX_GROUPED
+        new = np.where(meet, group[None], n).min(axis=1)
+        if np.array_equal(new, group):
+            break
+        group = new
+    return [np.flatnonzero(group == g) for g in np.unique(group)]
+
+
+def _union(boxes):
+    x0, y0 = boxes[:, 0].min(), boxes[:, 1].min()
+    x1, y1 = (boxes[:, 0] + boxes[:, 2]).max(), (boxes[:, 1] + boxes[:, 3]).max()
+    return int(x0), int(y0), int(x1 - x0), int(y1 - y0)
+
+
+def _outer_boxes(binary, mode=cv2.RETR_EXTERNAL):
+    """Return the bounding boxes ``[N, 4]`` of the 8-connected components' outer borders."""
+    contours, hierarchy = cv2.findContours(binary, mode, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return np.zeros((0, 4), np.int64)
+    if mode == cv2.RETR_CCOMP:  # top level = outer borders (also of parts inside holes)
+        contours = [c for c, h in zip(contours, hierarchy[0]) if h[3] < 0]
+    return np.array([cv2.boundingRect(c) for c in contours], np.int64).reshape(-1, 4)
+
+
+def _regions(foreground):
+    """
+    Return disjoint boxes that together hold every foreground pixel, each whole blobs.
+
+    Boxes of overlapping blobs are merged, and merged again until no two
+    overlap, so a crop never holds a piece of a blob that belongs to another.
+    """
+    boxes = _outer_boxes(foreground)
+    if len(boxes) > _MAX_GROUPED:
+        return [_union(boxes)]
+    while True:
+        groups = _boxes_overlap(boxes)
+        if len(groups) == len(boxes):
+            return [tuple(int(v) for v in b) for b in boxes]
+        boxes = np.array([_union(boxes[g]) for g in groups], np.int64)
+
+
+def _moments(binary, scores):
+    """Return (m00, m10, m01, score sum) of the nonzero pixels of ``binary``."""
+    m = cv2.moments(binary, binaryImage=True)
+    total = None
+    if scores is not None and m['m00'] > 0:
+        total = cv2.mean(scores, mask=binary)[0] * m['m00']
+    return m['m00'], m['m10'], m['m01'], total
+
+
+def _class_components(binary, scores, out):
+    """Append (m00, m10, m01, score sum) of each 8-connected component of ``binary``."""
+    boxes = _outer_boxes(binary, cv2.RETR_CCOMP)
+    groups = ([np.arange(len(boxes))] if len(boxes) > _MAX_GROUPED
+              else _boxes_overlap(boxes) if len(boxes) > 1 else [np.arange(len(boxes))])
+    for group in groups:
+        if not len(group):
+            continue
+        x, y, w, h = _union(boxes[group])
+        crop = binary[y:y + h, x:x + w]
+        sc = None if scores is None else scores[y:y + h, x:x + w]
+        if len(group) == 1:  # one component alone in its box
+            m00, m10, m01, total = _moments(crop, sc)
+            out.append((m00, m10 + x * m00, m01 + y * m00, total))
+            continue
+        # Interleaved components, or one inside another's hole: label the cluster's box.
+        n, labels, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(
+            crop, 8, cv2.CV_32S, cv2.CCL_BBDT)
+        for k in range(1, n):
+            m00 = float(stats[k, cv2.CC_STAT_AREA])
+            total = None
+            if sc is not None:
+                bx, by, bw, bh = (int(v) for v in stats[k, :4])
+                sub = cv2.compare(labels[by:by + bh, bx:bx + bw], k, cv2.CMP_EQ)
+                total = cv2.mean(sc[by:by + bh, bx:bx + bw], mask=sub)[0] * m00
+            # The centroid is sum(x) / area, i.e. m10 / m00.
+            out.append((m00, (centroids[k, 0] + x) * m00, (centroids[k, 1] + y) * m00, total))
+
+
+def _foreground(pixels):
+    """
+    Return the nonzero pixels of a class or class + instance map as an 8-bit mask.
+
+    A two-channel map is viewed as one wider integer per pixel (no channel
+    copy: splitting a full-HD map costs ~2 ms a channel); a pixel with class
+    0 but a nonzero instance id only widens a crop, where channel 0 decides.
+    """
+    if pixels.ndim == 2:
+        return cv2.compare(pixels, 0, cv2.CMP_NE)
+    wide = np.ascontiguousarray(pixels).view(np.uint16 if pixels.dtype == np.uint8
+                                             else np.int32)[..., 0]
+    return cv2.compare(wide, 0, cv2.CMP_NE)
+
+
+def _find(pixels, scores, class_ids, num_classes, dropped):
+    """Return ``{key: [m00, m10, m01, score sum, class_id]}`` over every region of the mask."""
+    found = {}
+    wanted = np.zeros(num_classes + 1, bool)
+    wanted[np.asarray(class_ids, np.int64) + 1] = True
+    for x, y, w, h in _regions(_foreground(pixels)):
+        if pixels.ndim == 3:
+            cls = np.ascontiguousarray(pixels[y:y + h, x:x + w, 0])
+            instances = np.ascontiguousarray(pixels[y:y + h, x:x + w, 1])
+        else:
+            cls, instances = pixels[y:y + h, x:x + w], None
+        sc = None if scores is None else scores[y:y + h, x:x + w]
+        counts = np.bincount(cls.ravel(), minlength=num_classes + 1)
+        unknown = int(counts[num_classes + 1:].sum())
+        if unknown:
+            dropped['unknown_class_pixels'] = dropped.get('unknown_class_pixels', 0) + unknown
+        filtered = int(counts[1:num_classes + 1][~wanted[1:]].sum())
+        if filtered:
+            dropped['filtered_class_pixels'] = dropped.get('filtered_class_pixels', 0) + filtered
+        for value in np.flatnonzero(counts[:num_classes + 1] * wanted):
+            binary = cv2.compare(cls, int(value), cv2.CMP_EQ)
+            if instances is None:
+                local = []
+                _class_components(binary, sc, local)
+                for i, (m00, m10, m01, total) in enumerate(local):
+                    found[(x, y, int(value), i)] = [m00, m10 + x * m00, m01 + y * m00, total,
+                                                    int(value) - 1]
+                continue
+            ids = instances
+            for k in np.flatnonzero(np.bincount(ids[binary > 0])):
+                sub = cv2.bitwise_and(binary, cv2.compare(ids, int(k), cv2.CMP_EQ))
+                bx, by, bw, bh = cv2.boundingRect(sub)
+                m00, m10, m01, total = _moments(
+                    sub[by:by + bh, bx:bx + bw],
+                    None if sc is None else sc[by:by + bh, bx:bx + bw])
+                # One instance may lie in several regions (split by an occluder): sum moments.
+                acc = found.setdefault((int(value), int(k)), [0.0, 0.0, 0.0, None, int(value) - 1])
+                acc[0] += m00
+                acc[1] += m10 + (x + bx) * m00
+                acc[2] += m01 + (y + by) * m00
+                if total is not None:
+                    acc[3] = (acc[3] or 0.0) + total
+    return found
+
+
+def find_instances(pixels, settings, scores=None):
+    """
+    Return the :class:`Instances` of a decoded mask (see :func:`decode_image`).
+
+    ``pixels`` is ``[H, W]`` (class map) or ``[H, W, 2]`` (class + instance
+    map); ``scores`` an optional float32 ``[H, W]`` score image of the same
+    size (an instance's score is the mean of its pixels, else
+    ``settings.default_score``).  Instances smaller than ``min_area`` pixels
+    and classes not kept are dropped and counted; pixel values above
+    ``num_classes`` are classes this node does not know (counted as
+    ``'class'``, found by one comparison).  At most ``max_objects`` are kept,
+    highest score and largest first.
+    """
+    h, w = pixels.shape[:2]
+    if scores is not None and scores.shape != (h, w):
+        raise ImageError('mask_scores', 'width x height', f'{scores.shape[1]}x{scores.shape[0]}',
+                         'size', f'must match the mask ({w}x{h})')
+    keep = set(settings.keep_classes) if settings.keep_classes else None
+    class_ids = [c for c in range(settings.num_classes) if keep is None or c in keep]
+    dropped = {}
+    found = _find(pixels, scores, class_ids, settings.num_classes, dropped)
+    arr = np.array([v[:3] + [v[4]] for v in found.values()], np.float64).reshape(-1, 4)
+    score = np.array([settings.default_score if v[3] is None else v[3] / v[0]
+                      for v in found.values()], np.float64)
+    big = arr[:, 0] >= settings.min_area
+    if (~big).any():
+        dropped['small'] = int((~big).sum())
+    arr, score = arr[big], score[big]
+    order = np.lexsort((-arr[:, 0], -score))
+    if len(order) > settings.max_objects:
+        dropped['too_many'] = len(order) - settings.max_objects
+        order = order[:settings.max_objects]
+    arr, score = arr[order], score[order]
+    xy = arr[:, 1:3] / arr[:, :1]
+    out_w, out_h = settings.output_size
+    if out_w or out_h:
+        xy = (xy + 0.5) * ((out_w or w) / w, (out_h or h) / h) - 0.5
+    return Instances(xy=xy, scores=np.clip(score, 0.0, 1.0).astype(np.float32),
+                     class_ids=arr[:, 3].astype(np.int64), areas=arr[:, 0].astype(np.int64),
+                     dropped=dropped)
+
+
+def mask_to_instances(msg, settings, score_msg=None):
+    """Decode a mask message (and its score image) and return its :class:`Instances`."""
+    pixels = decode_image(msg)
+    scores = None if score_msg is None else decode_scores(score_msg)
+    return find_instances(pixels, settings, scores)
+
+
+# -- pairing masks with score images --------------------------------------------------------------
+class ScorePairer:
+    """
+    Pairs each mask with the score image of exactly its stamp, in either arrival order.
+
+    A mask waits at most ``timeout_sec`` (node steady clock) for its score
+    image while a score stream exists, then goes out with the default score;
+    a score image whose mask never came is dropped after as long. At most
+    ``size`` of each are held, so a stream of one kind alone cannot grow it.
+    """
+
+    def __init__(self, timeout_sec=0.2, size=8):
+        self.timeout_sec = float(timeout_sec)
+        self.size = int(size)
+        self._masks = {}  # stamp key -> (item, arrival)
+        self._scores = {}
+        self.unpaired = {'no_scores': 0, 'no_mask': 0}
+
+    def _hold(self, table, key, item, now, reason):
+        table[key] = (item, now)
+        while len(table) > self.size:
+            oldest = min(table, key=lambda k: table[k][1])
+            out = table.pop(oldest)
+            if table is self._masks:
+                return [(out[0], None)]
+            self.unpaired[reason] += 1
+        return []
+
+    def add_mask(self, key, item, now, wait=True):
+        """Return the (mask, scores or None) pairs ready now; ``wait``: a score stream exists."""
+        if key in self._scores:
+            return [(item, self._scores.pop(key)[0])]
+        if not wait:
+            return [(item, None)]
+        ready = self._hold(self._masks, key, item, now, 'no_scores')
+        self.unpaired['no_scores'] += len(ready)
+        return ready
+
+    def add_scores(self, key, item, now):
+        """Return the (mask, scores) pair this score image completes, if its mask is waiting."""
+        if key in self._masks:
+            return [(self._masks.pop(key)[0], item)]
+        self._hold(self._scores, key, item, now, 'no_mask')
+        return []
+
+    def expire(self, now):
+        """Return the masks that waited too long, with None scores; drop stale score images."""
+        ready = []
+        for table, reason in ((self._masks, 'no_scores'), (self._scores, 'no_mask')):
+            for key in [k for k, (_, t) in table.items() if now - t > self.timeout_sec]:
+                item = table.pop(key)[0]
+                self.unpaired[reason] += 1
+                if table is self._masks:
+                    ready.append((item, None))
+        return ready
+
+    def waiting(self):
+        """Return how many masks wait for their score image."""
+        return len(self._masks)
+
+
+def image_msg(pixels, encoding, stamp, frame_id='camera'):
+    """
+    Return a sensor_msgs/Image of a numpy array (segmenter side: demo, tests, tools).
+
+    ``pixels`` is ``[H, W]`` or ``[H, W, C]`` of the encoding's dtype;
+    ``stamp`` float seconds or a builtin_interfaces/Time. Little-endian,
+    unpadded rows. sensor_msgs is imported here only, so the decoding side
+    stays ROS-free.
+    """
+    from sensor_msgs.msg import Image
+    from skobj_ros.clouds import sec_to_stamp
+    from std_msgs.msg import Header
+    table = {**MASK_ENCODINGS, **SCORE_ENCODINGS}
+    if encoding not in table:
+        raise ValueError(f'encoding must be one of {", ".join(table)}, got {encoding!r}')
+    code, channels = table[encoding]
+    pixels = np.ascontiguousarray(pixels, dtype=np.dtype(code).newbyteorder('<'))
+    if pixels.shape[2:] != ((channels,) if channels > 1 else ()):
+        raise ValueError(f'{encoding} needs {channels} channel(s), got shape {pixels.shape}')
+    msg = Image()
+    msg.header = Header(stamp=stamp if hasattr(stamp, 'sec') else sec_to_stamp(float(stamp)),
+                        frame_id=frame_id)
+    msg.height, msg.width = int(pixels.shape[0]), int(pixels.shape[1])
+    msg.encoding = encoding
+    msg.is_bigendian = False
+    msg.step = int(pixels.strides[0])
+    msg.data = pixels.tobytes()
+    return msg

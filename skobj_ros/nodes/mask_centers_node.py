@@ -1,0 +1,277 @@
+"""
+The ``mask_centers`` node: a segmenter's masks in, the recognizer's object clouds out.
+
+``masks`` (sensor_msgs/Image: a class map or a class + instance map) and
+the optional ``mask_scores`` (32FC1) become ``objects`` (PointCloud2, the
+topic contract of :mod:`skobj_ros.clouds`), one point per instance at its
+center of mass.  The work is :mod:`skobj_ros.core.masks`; this module wires
+topics, parameters and ``/diagnostics`` to it.  See README, "Objects from
+masks" for the contract, the parameters and what QoS large images need.
+"""
+
+from collections import Counter
+import sys
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image, PointCloud2
+from skobj_ros.clouds import objects_to_cloud
+from skobj_ros.core.diagnostics import CentersDiagnostics, CentersState
+from skobj_ros.core.masks import (decode_image, decode_scores, find_instances, image_stamp,
+                                  ImageError, MaskSettings, ScorePairer)
+from skobj_ros.core.params import check_value, Param
+from skobj_ros.layout import IKEA_OBJECT_CLASSES
+from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
+from skobj_ros.nodes.params import declare_all, read_all
+
+PARAMS = (
+    Param('qos', 'reliable',
+          'input QoS of masks and mask_scores: reliable (delivers full-HD masks with Fast DDS '
+          'defaults) or sensor_data (best effort: see README for the transport it needs)',
+          read_only=True, choices=('reliable', 'sensor_data')),
+    Param('qos_depth', 2, 'input queue depth (masks kept while one is processed)',
+          read_only=True, bounds=(1, 100)),
+    Param('object_classes', [],
+          'class names in class_id order (pixel value = class_id + 1); empty = the 7 IKEA ASM '
+          'classes', read_only=True),
+    Param('keep_classes', [], 'class names to publish; empty = every class'),
+    Param('min_area', 50, 'instances with fewer mask pixels are dropped', bounds=(0, 10 ** 8)),
+    Param('default_score', 1.0, 'score of every instance when no mask_scores image pairs',
+          bounds=(0.0, 1.0)),
+    Param('output_width', 0, "width of the skeleton image centers are given in; 0 = the mask's",
+          bounds=(0, 100000)),
+    Param('output_height', 0, "height of the skeleton image; 0 = the mask's",
+          bounds=(0, 100000)),
+    Param('max_objects', 256, 'most instances per cloud (highest score, then largest, first)',
+          bounds=(1, 100000)),
+    Param('score_timeout_sec', 0.2,
+          'a mask waits this long for the mask_scores image of its stamp (while a score '
+          'publisher exists), then goes out with default_score', bounds=(0.0, 10.0)),
+    Param('diagnostics_period_sec', 1.0, 'period of /diagnostics on the steady clock',
+          read_only=True, bounds=(0.05, 60.0)),
+)
+PARAMS_BY_NAME = {p.name: p for p in PARAMS}
+
+
+class MaskCentersNode(Node):
+    """Masks -> object centers for one camera: see README, "Objects from masks"."""
+
+    def __init__(self, **kwargs):
+        super().__init__('mask_centers', **kwargs)
+        self.steady = time.monotonic
+        try:
+            p = declare_all(self, PARAMS)
+        except ValueError:
+            self.destroy_node()
+            raise
+        self.classes = tuple(p['object_classes']) or IKEA_OBJECT_CLASSES
+        self.settings = self._settings(p)
+        self.lock = threading.Lock()
+        self.received, self.rejected, self.dropped = Counter(), Counter(), Counter()
+        self.published = self.instances = 0
+        self._last_mask = None
+        self._period = None  # smoothed seconds between masks
+        self.pairer = ScorePairer(p['score_timeout_sec'])
+        self.diagnostics = CentersDiagnostics(self.get_fully_qualified_name().lstrip('/'),
+                                              now=self.steady())
+
+        reliability = (ReliabilityPolicy.RELIABLE if p['qos'] == 'reliable'
+                       else ReliabilityPolicy.BEST_EFFORT)
+        qos_in = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p['qos_depth'],
+                            reliability=reliability)
+        self.sub_masks = self.create_subscription(Image, 'masks', self.on_mask, qos_in)
+        self.sub_scores = self.create_subscription(Image, 'mask_scores', self.on_scores, qos_in)
+        self.pub_objects = self.create_publisher(
+            PointCloud2, 'objects', QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                                               reliability=ReliabilityPolicy.RELIABLE))
+        self.pub_diagnostics = self.create_publisher(
+            DiagnosticArray, '/diagnostics',
+            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE))
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.add_post_set_parameters_callback(self.after_set_parameters)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.expire_timer = self.create_timer(0.05, self.on_expire, clock=steady)
+        self.diagnostics_timer = self.create_timer(p['diagnostics_period_sec'],
+                                                   self.publish_diagnostics, clock=steady)
+        self.get_logger().info(
+            f'mask centers: {len(self.classes)} classes, qos {p["qos"]} depth {p["qos_depth"]}, '
+            f'min_area {self.settings.min_area}, output size {self.settings.output_size}')
+
+    def _settings(self, p):
+        """Return the MaskSettings for parameter values ``p``; ValueError for unknown names."""
+        unknown = [n for n in p['keep_classes'] if n not in self.classes]
+        if unknown:
+            raise ValueError(f'keep_classes: {unknown} not in object_classes {self.classes}')
+        return MaskSettings(
+            num_classes=len(self.classes),
+            keep_classes=tuple(self.classes.index(n) for n in p['keep_classes']),
+            min_area=p['min_area'], default_score=p['default_score'],
+            output_size=(p['output_width'], p['output_height']), max_objects=p['max_objects'])
+
+    # -- input callbacks -----------------------------------------------------------------------
+    def on_mask(self, msg):
+        """Decode one mask and publish its centers (or hold it for its scores); never raises."""
+        try:
+            image_stamp(msg, 'masks')
+            pixels = decode_image(msg)
+            now = self.steady()
+            with self.lock:
+                self.received['masks'] += 1
+                if self._last_mask is not None and 0.0 < now - self._last_mask < 5.0:
+                    gap = now - self._last_mask
+                    self._period = gap if self._period is None else 0.9 * self._period + 0.1 * gap
+                self._last_mask = now
+            wait = self.sub_scores.get_publisher_count() > 0
+            ready = self.pairer.add_mask(_key(msg), (msg, pixels), now, wait=wait)
+        except ImageError as exc:
+            self._reject('masks', exc)
+            return
+        except Exception as exc:  # noqa: BLE001 - a callback must never raise
+            self._reject('masks', exc, reason='internal')
+            return
+        self._publish(ready)
+
+    def on_scores(self, msg):
+        """Decode one score image and pair it with its mask; never raises."""
+        try:
+            image_stamp(msg, 'mask_scores')
+            scores = decode_scores(msg)
+            with self.lock:
+                self.received['mask_scores'] += 1
+            ready = self.pairer.add_scores(_key(msg), scores, self.steady())
+        except ImageError as exc:
+            self._reject('mask_scores', exc)
+            return
+        except Exception as exc:  # noqa: BLE001 - a callback must never raise
+            self._reject('mask_scores', exc, reason='internal')
+            return
+        self._publish(ready)
+
+    def on_expire(self):
+        """Send the masks whose score image did not come in time with the default score."""
+        try:
+            self._publish(self.pairer.expire(self.steady()))
+        except Exception as exc:  # noqa: BLE001 - a timer must never raise
+            self.get_logger().error(f'score pairing failed: {exc!r}', throttle_duration_sec=5.0)
+
+    def _publish(self, ready):
+        for (msg, pixels), scores in ready:
+            try:
+                t0 = time.perf_counter()
+                try:
+                    found = find_instances(pixels, self.settings, scores)
+                except ImageError as exc:  # a score image that does not fit its mask
+                    self._reject('mask_scores', exc)
+                    found = find_instances(pixels, self.settings, None)
+                cloud = objects_to_cloud(found.xy, found.scores, found.class_ids,
+                                         msg.header.stamp, msg.header.frame_id)
+                self.pub_objects.publish(cloud)
+                self.diagnostics.processing.add(1e3 * (time.perf_counter() - t0))
+                with self.lock:
+                    self.published += 1
+                    self.instances += len(found)
+                    self.dropped.update(found.dropped)
+            except Exception as exc:  # noqa: BLE001 - keep going after one bad mask
+                self._reject('masks', exc, reason='internal')
+
+    def _reject(self, topic, exc, reason=None):
+        reason = reason or getattr(exc, 'reason', 'invalid')
+        with self.lock:
+            self.rejected[(topic, reason)] += 1
+        if reason == 'internal':
+            self.get_logger().error(f'{topic} message dropped on an internal error: {exc!r}',
+                                    throttle_duration_sec=5.0)
+        else:
+            self.get_logger().warning(f'rejected {topic} message: {exc}',
+                                      throttle_duration_sec=5.0)
+
+    # -- diagnostics -----------------------------------------------------------------------------
+    def node_state(self):
+        """Return a consistent copy of the counters for the health report."""
+        with self.lock:
+            return CentersState(
+                received=dict(self.received), rejected=dict(self.rejected),
+                published=self.published, instances=self.instances, dropped=dict(self.dropped),
+                unpaired=dict(self.pairer.unpaired),
+                mask_age=None if self._last_mask is None else self.steady() - self._last_mask,
+                budget_ms=None if self._period is None else 1e3 * self._period)
+
+    def publish_diagnostics(self):
+        """Publish the health report on /diagnostics; never raises."""
+        try:
+            statuses = self.diagnostics.report(self.steady(), self.node_state())
+            self.pub_diagnostics.publish(to_diagnostic_array(
+                statuses, self.get_clock().now().to_msg(), self.get_fully_qualified_name()))
+        except Exception as exc:  # noqa: BLE001 - a timer must never raise
+            self.get_logger().error(f'diagnostics failed: {exc!r}', throttle_duration_sec=5.0)
+
+    # -- parameters ------------------------------------------------------------------------------
+    def on_set_parameters(self, params):
+        """Validate runtime changes; a rejected change leaves the old values in force."""
+        values = read_all(self, PARAMS)
+        for param in params:
+            reason = check_value(param.name, param.value, PARAMS_BY_NAME)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+            if param.name in values:
+                values[param.name] = param.value
+        try:
+            self._settings(values)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def after_set_parameters(self, params):
+        """Apply accepted changes."""
+        self.settings = self._settings(read_all(self, PARAMS))
+        self.pairer.timeout_sec = float(self.get_parameter('score_timeout_sec').value)
+
+
+def _key(msg):
+    """Return the exact stamp a mask and its score image share."""
+    return int(msg.header.stamp.sec), int(msg.header.stamp.nanosec)
+
+
+def main(args=None):
+    """Run the node until Ctrl-C / SIGTERM; exit 2 with one line if it cannot start."""
+    import cv2
+    from skobj_ros.core.memory import retain_freed_memory
+    retain_freed_memory()  # full-HD temporaries are reused, not refaulted (see the function)
+    cv2.setNumThreads(1)  # per-mask work is small: threads cost more than they bring here
+    try:
+        rclpy.init(args=args)
+    except RCLError as exc:
+        print(f'mask_centers: cannot start: bad --ros-args: {str(exc).split(", at ")[0]}',
+              file=sys.stderr)
+        return 2
+    executor = SingleThreadedExecutor()
+    try:
+        node = MaskCentersNode()
+    except ValueError as exc:
+        print(f'mask_centers: cannot start: {exc}', file=sys.stderr)
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
