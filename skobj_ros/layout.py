@@ -44,3 +44,22 @@ def num_channels(modality, num_joints=NUM_JOINTS,
     joints = num_joints if modality in ('skeleton', 'both') else 0
     objects = num_object_classes if modality in ('objects', 'both') else 0
     return joints + objects
+
+
+#: COCO-17 limbs (joint index pairs) drawn between keypoints (render, debug pictures).
+COCO17_LIMBS = (
+    (15, 13), (13, 11), (16, 14), (14, 12), (11, 12), (5, 11), (6, 12), (5, 6),
+    (5, 7), (6, 8), (7, 9), (8, 10), (1, 2), (0, 1), (0, 2), (1, 3), (2, 4), (3, 5), (4, 6),
+)
+
+#: The paper's colours of the seven object classes (RGB, its Fig. of object centers), in
+#: ``IKEA_OBJECT_CLASSES`` order. OpenCV draws BGR: reverse each triple.
+OBJECT_CLASS_COLORS_RGB = (
+    (70, 0, 129),     # table_top
+    (0, 120, 220),    # leg
+    (220, 100, 255),  # shelf
+    (255, 231, 6),    # side_panel
+    (130, 0, 89),     # front_panel
+    (64, 221, 251),   # bottom_panel
+    (255, 5, 5),      # rear_panel
+)
