@@ -43,6 +43,18 @@ def test_demo_runs_headless_and_the_bundled_model_beats_the_floor(small_checkpoi
         assert float(found[1]) >= ACCURACY_FLOOR, proc.stdout
 
 
+def test_demo_with_masks_runs_segmenter_masks_through_mask_centers(small_checkpoint):
+    proc = subprocess.run(
+        [sys.executable, '-m', 'skobj_ros', 'demo', '--seconds', '4', '--stride', '0.5',
+         '--model', str(small_checkpoint), '--objects', 'masks'],
+        cwd=ROOT, env=dict(os.environ), stdin=subprocess.DEVNULL, capture_output=True, text=True,
+        timeout=180)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    found = re.search(r'^objects in (\d+) of (\d+) windows \(masks\)$', proc.stdout, re.M)
+    assert found and int(found.group(1)) > 0, proc.stdout
+    assert re.search(r'^accuracy \d+\.\d% over \d+ windows$', proc.stdout, re.M), proc.stdout
+
+
 def test_demo_fails_when_the_recognizer_cannot_start(tmp_path):
     proc = subprocess.run(
         [sys.executable, '-m', 'skobj_ros', 'demo', '--seconds', '2',

@@ -25,6 +25,12 @@ import tempfile
 import time
 
 
+#: Where the demo's objects come from: ready-made centers, or masks through mask_centers.
+OBJECT_SOURCES = ('centers', 'masks')
+#: Mask size / camera image size in the masks demo (quarter size: 270 x 480 maps).
+MASK_SCALE = 0.25
+
+
 def _ensure_local_dds():
     """Keep DDS on this machine, in a private domain, with logs in a temp dir."""
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -50,8 +56,14 @@ def source_main(argv=None):
     parser.add_argument('--seed', type=int, default=7)
     parser.add_argument('--wait', type=float, default=60.0,
                         help='wait this long for a subscriber before starting')
+    parser.add_argument('--objects', choices=OBJECT_SOURCES, default='centers',
+                        help='centers: object clouds; masks: class + instance maps and score '
+                             'images for mask_centers')
+    parser.add_argument('--mask-scale', type=float, default=MASK_SCALE,
+                        help='mask size / camera image size (masks only)')
     args, ros_args = parser.parse_known_args(argv)
 
+    import numpy as np
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import PointCloud2
@@ -59,24 +71,48 @@ def source_main(argv=None):
     from skobj_ros.datasets.synth import generate_stream
     from std_msgs.msg import String
 
-    stream = generate_stream(n_segments=args.segments, seed=args.seed)
+    masks = args.objects == 'masks'
+    stream = generate_stream(n_segments=args.segments, seed=args.seed, truth=masks)
     fps = float(stream['fps'])
     n = min(len(stream['stamp']), int(args.seconds * fps))
     rclpy.init(args=[sys.argv[0]] + ros_args)
     node = rclpy.create_node('demo_source')
     pub_sk = node.create_publisher(PointCloud2, 'skeletons', qos_profile_sensor_data)
-    pub_obj = node.create_publisher(PointCloud2, 'objects', qos_profile_sensor_data)
+    if masks:
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import Image
+        from skobj_ros.core.masks import image_msg
+        from skobj_ros.datasets.mask_render import render_masks
+        # Reliable and shallow, as mask_centers subscribes (large images: README, QoS).
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        pub_mask = node.create_publisher(Image, 'masks', qos)
+        pub_score = node.create_publisher(Image, 'mask_scores', qos)
+        image_size = stream['img_shape'][::-1]
+        px_per_m = stream['truth']['camera']['scale']
+    else:
+        pub_obj = node.create_publisher(PointCloud2, 'objects', qos_profile_sensor_data)
     pub_gt = node.create_publisher(String, 'ground_truth', 100)
     try:
         deadline = time.monotonic() + args.wait
-        while pub_sk.get_subscription_count() == 0 and time.monotonic() < deadline:
+        while (pub_sk.get_subscription_count() == 0
+               or (masks and pub_mask.get_subscription_count() == 0)) \
+                and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.05)
         t0 = time.time()
         for i in range(n):
             stamp = t0 + i / fps
             skeletons, objects, label = frame_messages(stream, i, stamp, present_only=False)
             pub_sk.publish(skeletons)
-            pub_obj.publish(objects)
+            if masks:
+                pixels, scores = render_masks(
+                    stream['object_xy'][i], stream['object_score'][i], stream['object_class'][i],
+                    image_size, px_per_m, scale=args.mask_scale)
+                pub_score.publish(image_msg(scores, '32FC1', stamp))
+                pub_mask.publish(image_msg(pixels, '8UC2' if pixels.dtype == np.uint8
+                                           else '16UC2', stamp))
+            else:
+                pub_obj.publish(objects)
             pub_gt.publish(label)
             time.sleep(max(0.0, t0 + (i + 1) / fps - time.time()))
     except KeyboardInterrupt:
@@ -113,6 +149,9 @@ def main(argv=None):
     parser.add_argument('--model', default='', help='checkpoint (default: the bundled model)')
     parser.add_argument('--stride', type=float, default=0.5)
     parser.add_argument('--window', type=float, default=2.0)
+    parser.add_argument('--objects', choices=OBJECT_SOURCES, default='centers',
+                        help='centers: the cell publishes object centers; masks: it publishes '
+                             'segmentation masks and mask_centers turns them into centers')
     args = parser.parse_args(argv)
     _ensure_local_dds()
 
@@ -126,7 +165,11 @@ def main(argv=None):
     rec = _start(['recognizer', '--ros-args', '-r', f'__ns:={ns}', *model,
                   '-p', f'stride_sec:={args.stride}', '-p', f'window_sec:={args.window}'],
                  stderr=rec_log)
-    src = None
+    src = centers = None
+    if args.objects == 'masks':
+        # The maps are MASK_SCALE of the camera image: centers go out in camera pixels.
+        centers = _start(['mask_centers', '--ros-args', '-r', f'__ns:={ns}',
+                          '-p', 'output_width:=1920', '-p', 'output_height:=1080'])
     rclpy.init()
     node = rclpy.create_node('demo_monitor', namespace=ns)
     reliable = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -138,16 +181,21 @@ def main(argv=None):
                              lambda m: results.append(json.loads(m.data)), reliable)
     correct = shown = 0
     code = 0
-    print(f'skobj_ros demo: starting the recognizer and a {args.seconds:.0f} s synthetic cell ...',
-          flush=True)
+    print(f'skobj_ros demo: starting the recognizer and a {args.seconds:.0f} s synthetic cell '
+          f'(objects from {args.objects}) ...', flush=True)
     try:
         deadline = time.monotonic() + 120
         while node.count_publishers(f'{ns}/action_result') == 0:
             rclpy.spin_once(node, timeout_sec=0.1)
             if rec.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError('the recognizer did not start')
+        if centers is not None:
+            while node.count_publishers(f'{ns}/objects') == 0:
+                rclpy.spin_once(node, timeout_sec=0.1)
+                if centers.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError('mask_centers did not start')
         src = _start(['demo-source', '--seconds', str(args.seconds), '--seed', str(args.seed),
-                      '--ros-args', '-r', f'__ns:={ns}'])
+                      '--objects', args.objects, '--ros-args', '-r', f'__ns:={ns}'])
         t_start = None
         print(f'{"time":>6}  {"recognized":<36} {"score":>5}   {"ground truth":<36}', flush=True)
         while True:
@@ -176,7 +224,7 @@ def main(argv=None):
         print(f'demo: {exc}', file=sys.stderr, flush=True)
         code = 1
     finally:
-        for proc in (src, rec):
+        for proc in (src, centers, rec):
             if proc is not None:
                 _stop(proc)
         rec_log.seek(0)
@@ -186,6 +234,8 @@ def main(argv=None):
     if code == 1 and err:
         print(err.strip().splitlines()[-1], file=sys.stderr)
     if shown:
+        with_objects = sum(1 for r in results[:shown] if r.get('object_frames'))
+        print(f'objects in {with_objects} of {shown} windows ({args.objects})', flush=True)
         print(f'accuracy {100.0 * correct / shown:.1f}% over {shown} windows', flush=True)
     elif code == 0:
         print('demo: the recognizer published no result', file=sys.stderr)
