@@ -26,6 +26,8 @@ GOALS = (
     ('bf16', 'bf16 >= 10x eager, top-1 agreement with fp32 >= 99%'),
     ('encoder', 'encoder >= 10x per-point reference, equal to 1e-6'),
     ('online', '0 dropped/rejected, >= 4.5 Hz, p95 latency <= window compute + 50 ms'),
+    ('mask_centers', 'mask_centers <= 5 ms per 1920x1080 class map (7 classes, 10 instances), '
+                     'one core'),
 )
 
 
@@ -112,6 +114,8 @@ def derive(r):
     if 'inference_hz' in r:
         goals['online'] = (r['dropped'] == 0 and r['rejected'] == 0 and r['inference_hz'] >= 4.5
                            and r['latency_p95_ms'] <= r['online_window_ms'] + 50.0)
+    if 'mask_centers_ms' in r:
+        goals['mask_centers'] = r['mask_centers_ms'] <= 5.0
     r['goals'] = goals
     return r
 
@@ -199,6 +203,7 @@ def table(r):
     add('online: latency p50 / p95', 'latency_p95_ms', 'ms (p95)', 1,
         note=f'p50 {_fmt(r.get("latency_p50_ms"))} ms; window compute '
         f'{_fmt(r.get("online_window_ms"))} ms (encode {_fmt(r.get("online_encode_ms"))})')
+    _image_rows(add)
     for key in ('auto', 'bf16', 'fp32', 'eager'):
         add(f'infer-bag --backend {key}', f'bag_{key}_windows_per_s', 'windows/s', 1,
             note=(f'labels = eager on {100 * r[f"bag_{key}_label_agreement"]:.1f}%'
@@ -218,6 +223,16 @@ def table(r):
     return '\n'.join(lines)
 
 
+def _image_rows(add):
+    """Add the rows of the image section (bench/images.py) to the table."""
+    add('mask_centers (class map)', 'mask_centers_ms', 'ms', 2,
+        note='1920x1080, 7 classes, 10 instances, one thread; median (best '
+        'in JSON: mask_centers_best_ms)')
+    add('mask_centers (class + instance map)', 'mask_centers_instance_map_ms', 'ms', 2)
+    add('mask_centers (class map + scores)', 'mask_centers_with_scores_ms', 'ms', 2)
+    add('debug image', 'debug_image_ms', 'ms', 2, note='24x48x56x56 window, one thread')
+
+
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros bench``."""
     parser = argparse.ArgumentParser(
@@ -233,7 +248,7 @@ def build_parser():
     parser.add_argument('--online-seconds', type=float, help='online stream length')
     parser.add_argument('--skip', default='',
                         help='comma list of sections to skip: '
-                             'bundled,compile,encoder,micro,online,bag')
+                             'bundled,compile,encoder,micro,images,online,bag')
     return parser
 
 
@@ -289,6 +304,9 @@ def main(argv=None):
         if 'micro' not in skip:
             from skobj_ros.bench.micro import bench_micro
             _section(report, 'micro', bench_micro)
+        if 'images' not in skip:
+            from skobj_ros.bench.images import bench_images
+            _section(report, 'images', bench_images)
         if 'online' not in skip:
             from skobj_ros.bench.online import run_fresh
             _section(report, 'online', lambda: run_fresh(
