@@ -348,6 +348,16 @@ def test_full_hd_masks_between_processes(ros_context, qos, tmp_path):
             node.wait()
 
 
+def test_config_file_lists_every_parameter_with_its_default():
+    import yaml
+    from skobj_ros.nodes.mask_centers_node import PARAMS
+    values = yaml.safe_load((ROOT / 'config' / 'mask_centers.yaml').read_text())
+    values = values['mask_centers']['ros__parameters']
+    assert set(values) == {p.name for p in PARAMS}
+    for p in PARAMS:
+        assert values[p.name] == p.default, p.name
+
+
 def test_ros2_run_executable_name_maps_to_the_command(monkeypatch, capsys):
     from skobj_ros.__main__ import COMMANDS, ros2_name, run_tool
     assert ros2_name('mask_centers') == 'mask_centers' and 'mask_centers' in COMMANDS

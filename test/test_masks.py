@@ -292,6 +292,10 @@ def test_image_msg_checks_channels():
         image_msg(np.zeros((4, 4), np.uint8), '8UC2', 0.0)
     with pytest.raises(ValueError):
         image_msg(np.zeros((4, 4), np.uint8), 'bgr8', 0.0)
+    with pytest.raises(ValueError):
+        image_msg(np.zeros((4, 4, 3), np.uint8), 'rgb8', 0.0)
+    msg = image_msg(np.zeros((4, 5, 3), np.uint8), 'bgr8', 0.0)
+    assert (msg.width, msg.height, msg.step, len(msg.data)) == (5, 4, 15, 60)
 
 
 # -- pairing --------------------------------------------------------------------------------------

@@ -62,6 +62,8 @@ INSTANCE_MAP_ENCODINGS = {'8UC2': ('u1', 2), '16UC2': ('u2', 2)}
 MASK_ENCODINGS = {**CLASS_MAP_ENCODINGS, **INSTANCE_MAP_ENCODINGS}
 #: The score image's one encoding: mean of an instance's pixels = its score.
 SCORE_ENCODINGS = {'32FC1': ('f4', 1)}
+#: Pictures for people (the recognizer's debug image).
+PICTURE_ENCODINGS = {'bgr8': ('u1', 3)}
 
 #: More overlapping component boxes than this in one class: one labelling pass on their
 #: union instead of grouping them pairwise (salt noise would make the grouping quadratic).
@@ -485,7 +487,7 @@ class ScorePairer:
 
 def image_msg(pixels, encoding, stamp, frame_id='camera'):
     """
-    Return a sensor_msgs/Image of a numpy array (segmenter side: demo, tests, tools).
+    Return a sensor_msgs/Image of a numpy array (segmenter side, debug pictures, tests).
 
     ``pixels`` is ``[H, W]`` or ``[H, W, C]`` of the encoding's dtype;
     ``stamp`` float seconds or a builtin_interfaces/Time. Little-endian,
@@ -495,7 +497,7 @@ def image_msg(pixels, encoding, stamp, frame_id='camera'):
     from sensor_msgs.msg import Image
     from skobj_ros.clouds import sec_to_stamp
     from std_msgs.msg import Header
-    table = {**MASK_ENCODINGS, **SCORE_ENCODINGS}
+    table = {**MASK_ENCODINGS, **SCORE_ENCODINGS, **PICTURE_ENCODINGS}
     if encoding not in table:
         raise ValueError(f'encoding must be one of {", ".join(table)}, got {encoding!r}')
     code, channels = table[encoding]
