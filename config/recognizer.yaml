@@ -24,4 +24,5 @@
     expected_classes: []        # checkpoint must have these action classes; [] = any
     expected_object_classes: [] # checkpoint must have these object classes; [] = any
     max_stamp_ahead_sec: 60.0   # reject stamps further ahead of the node clock; 0 = off
+    debug_image: false          # publish debug_image (bgr8) while someone subscribes
     diagnostics_period_sec: 1.0 # /diagnostics period, steady clock

@@ -84,6 +84,9 @@ PARAMS = (
     Param('max_stamp_ahead_sec', 60.0,
           'messages stamped further ahead of the node clock are rejected; 0 = no check',
           bounds=(0.0, 1e9)),
+    Param('debug_image', False,
+          'publish debug_image (sensor_msgs/Image, bgr8) after each window: its joint and object '
+          'heatmaps as the model sees them, top-3 and frame count (only while subscribed)'),
     Param('diagnostics_period_sec', 1.0,
           'period of /diagnostics on the steady clock (published while sim time is paused)',
           read_only=True, bounds=(0.05, 60.0)),

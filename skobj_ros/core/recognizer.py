@@ -171,15 +171,21 @@ class Recognizer:
         )
         return snap, None
 
-    def run(self, snap):
-        """Encode and classify a snapshot; return the result dict (latency filled by caller)."""
+    def run(self, snap, keep_input=False):
+        """
+        Encode and classify a snapshot; return the result dict (latency filled by caller).
+
+        With ``keep_input`` return ``(result, imgs)``: the network input
+        ``[C, T, H, W]`` too, for the debug picture (no copy is made).
+        """
         t0 = time.perf_counter()
         imgs = self.pipeline(dict(snap.clip))['imgs']
         t1 = time.perf_counter()
         probs = np.asarray(self.backend(imgs), dtype=np.float64)
         t2 = time.perf_counter()
-        return self.make_result(snap, probs, encode_ms=(t1 - t0) * 1e3,
-                                inference_ms=(t2 - t1) * 1e3)
+        result = self.make_result(snap, probs, encode_ms=(t1 - t0) * 1e3,
+                                  inference_ms=(t2 - t1) * 1e3)
+        return (result, imgs) if keep_input else result
 
     def make_result(self, snap, probs, encode_ms=0.0, inference_ms=0.0):
         """Build the ``action_result`` dict (schema RESULT_SCHEMA) from class probabilities."""

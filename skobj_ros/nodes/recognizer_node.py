@@ -28,7 +28,7 @@ import sys
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
@@ -38,13 +38,16 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
-from sensor_msgs.msg import PointCloud2
+from sensor_msgs.msg import Image, PointCloud2
 from skobj_ros.backends.onednn import retain_freed_memory
 from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
+from skobj_ros.core.debug_image import top_k, window_image
 from skobj_ros.core.diagnostics import Diagnostics, NodeState
+from skobj_ros.core.masks import image_msg
 from skobj_ros.core.recognizer import build_recognizer, RecognizerConfig
 from skobj_ros.core.scheduler import Scheduler
 from skobj_ros.core.worker import InferenceWorker
+from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
 from skobj_ros.nodes.params import check_value, declare_all, fixed_now, read_all
 from std_msgs.msg import String
 
@@ -182,6 +185,10 @@ class RecognizerNode(LifecycleNode):
             PointCloud2, 'objects', self.on_objects, qos_in)
         self.pub_action = self.create_lifecycle_publisher(String, 'action', RELIABLE_OUT)
         self.pub_result = self.create_lifecycle_publisher(String, 'action_result', RELIABLE_OUT)
+        # A picture per window: keep only the newest (a slow viewer must not queue them).
+        self.pub_debug = self.create_lifecycle_publisher(
+            Image, 'debug_image', QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                             reliability=ReliabilityPolicy.RELIABLE))
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      RELIABLE_OUT)
         # Steady clock: the report keeps coming while sim time is paused or jumps.
@@ -213,6 +220,7 @@ class RecognizerNode(LifecycleNode):
         self.destroy_subscription(self.sub_objects)
         self.destroy_lifecycle_publisher(self.pub_action)
         self.destroy_lifecycle_publisher(self.pub_result)
+        self.destroy_lifecycle_publisher(self.pub_debug)
         self.destroy_publisher(self.pub_diagnostics)
         self.destroy_timer(self.diagnostics_timer)
         self.core = self.scheduler = None
@@ -222,7 +230,7 @@ class RecognizerNode(LifecycleNode):
         """Zero what the health report counts (a fresh configure starts a fresh report)."""
         self.rejected, self.skipped, self.received = Counter(), Counter(), Counter()
         self.resets = Counter()  # 'topic/reason' -> buffer resets (stamps jumped)
-        self.windows = self.object_silent_episodes = 0
+        self.windows = self.object_silent_episodes = self.debug_images = 0
         self._objects_silent = False
         self._last_objects_received = self._last_skeletons_received = None
         self.diagnostics = Diagnostics(self.get_fully_qualified_name().lstrip('/'),
@@ -360,8 +368,12 @@ class RecognizerNode(LifecycleNode):
         if self._closing or not self.active:
             return
         try:
+            # The picture costs nothing unless asked for and looked at.
+            debug = self.params['debug_image'] and self.pub_debug.get_subscription_count() > 0
             t0 = time.perf_counter()
-            result = self.core.run(snap)
+            result = self.core.run(snap, keep_input=debug)
+            if debug:
+                result, imgs = result
             run_ms = 1e3 * (time.perf_counter() - t0)
             result['latency_ms'] = round(1e3 * (self.steady() - snap.newest_received), 3)
             if self._closing or not self.active:  # shutting down: the publishers may be gone
@@ -371,11 +383,24 @@ class RecognizerNode(LifecycleNode):
             with self.lock:
                 self.windows += 1
             self.diagnostics.record_window(run_ms, result['latency_ms'])
+            if debug:
+                self.publish_debug_image(result, imgs)
         except Exception as exc:  # noqa: BLE001 - keep recognizing after a bad window
             if self._closing:
                 return
             self._skip('error')
             self.get_logger().error(f'inference failed: {exc!r}', throttle_duration_sec=5.0)
+
+    def publish_debug_image(self, result, imgs):
+        """Publish the window's picture, stamped with the window's end (inference thread)."""
+        picture = window_image(imgs, self.core.meta.modality, top_k(result['scores']),
+                               frames=result['frames'],
+                               num_joints=len(self.core.meta.joint_names),
+                               num_object_classes=len(self.core.meta.object_classes))
+        self.pub_debug.publish(image_msg(picture, 'bgr8', result['stamp'],
+                                         frame_id='skobj_debug'))
+        with self.lock:
+            self.debug_images += 1
 
     def destroy_node(self):
         """Stop the inference thread before the node's entities go away."""
@@ -425,15 +450,8 @@ class RecognizerNode(LifecycleNode):
         try:
             self._check_object_stream()
             statuses = self.diagnostics.report(self.steady(), self.node_state())
-            msg = DiagnosticArray()
-            msg.header.stamp = self.get_clock().now().to_msg()
-            hardware_id = self.get_fully_qualified_name()
-            msg.status = [
-                DiagnosticStatus(level=bytes([s.level]), name=s.name, message=s.message,
-                                 hardware_id=hardware_id,
-                                 values=[KeyValue(key=k, value=v) for k, v in s.values])
-                for s in statuses]
-            self.pub_diagnostics.publish(msg)
+            self.pub_diagnostics.publish(to_diagnostic_array(
+                statuses, self.get_clock().now().to_msg(), self.get_fully_qualified_name()))
         except Exception as exc:  # noqa: BLE001 - a timer must never raise
             self.get_logger().error(f'diagnostics failed: {exc!r}', throttle_duration_sec=5.0)
 
