@@ -313,8 +313,8 @@ def test_full_hd_masks_between_processes(ros_context, qos, tmp_path):
     ns = f'mc_big_{qos}'
     node = subprocess.Popen(
         [sys.executable, '-m', 'skobj_ros', 'mask_centers', '--ros-args', '-r', f'__ns:=/{ns}',
-         '-p', f'qos:={qos}'], env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE, start_new_session=True)
+         '-p', f'qos:={qos}'], cwd=str(ROOT), env=env, stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     client = rclpy.create_node(f'{ns}_client', namespace=ns, context=ros_context)
     got = Cloud()
     sub = client.create_subscription(PointCloud2, 'objects', got, RELIABLE)

@@ -26,8 +26,8 @@ GOALS = (
     ('bf16', 'bf16 >= 10x eager, top-1 agreement with fp32 >= 99%'),
     ('encoder', 'encoder >= 10x per-point reference, equal to 1e-6'),
     ('online', '0 dropped/rejected, >= 4.5 Hz, p95 latency <= window compute + 50 ms'),
-    ('mask_centers', 'mask_centers <= 5 ms per 1920x1080 class map (7 classes, 10 instances), '
-                     'one core'),
+    ('mask_centers', 'mask_centers <= 5 ms CPU per 1920x1080 class map (7 classes, '
+                     '10 instances), one core'),
 )
 
 
@@ -114,8 +114,8 @@ def derive(r):
     if 'inference_hz' in r:
         goals['online'] = (r['dropped'] == 0 and r['rejected'] == 0 and r['inference_hz'] >= 4.5
                            and r['latency_p95_ms'] <= r['online_window_ms'] + 50.0)
-    if 'mask_centers_ms' in r:
-        goals['mask_centers'] = r['mask_centers_ms'] <= 5.0
+    if 'mask_centers_cpu_ms' in r:
+        goals['mask_centers'] = r['mask_centers_cpu_ms'] <= 5.0
     r['goals'] = goals
     return r
 
@@ -203,7 +203,7 @@ def table(r):
     add('online: latency p50 / p95', 'latency_p95_ms', 'ms (p95)', 1,
         note=f'p50 {_fmt(r.get("latency_p50_ms"))} ms; window compute '
         f'{_fmt(r.get("online_window_ms"))} ms (encode {_fmt(r.get("online_encode_ms"))})')
-    _image_rows(add)
+    _image_rows(add, r)
     for key in ('auto', 'bf16', 'fp32', 'eager'):
         add(f'infer-bag --backend {key}', f'bag_{key}_windows_per_s', 'windows/s', 1,
             note=(f'labels = eager on {100 * r[f"bag_{key}_label_agreement"]:.1f}%'
@@ -223,14 +223,17 @@ def table(r):
     return '\n'.join(lines)
 
 
-def _image_rows(add):
+def _image_rows(add, r):
     """Add the rows of the image section (bench/images.py) to the table."""
-    add('mask_centers (class map)', 'mask_centers_ms', 'ms', 2,
-        note='1920x1080, 7 classes, 10 instances, one thread; median (best '
-        'in JSON: mask_centers_best_ms)')
-    add('mask_centers (class + instance map)', 'mask_centers_instance_map_ms', 'ms', 2)
-    add('mask_centers (class map + scores)', 'mask_centers_with_scores_ms', 'ms', 2)
-    add('debug image', 'debug_image_ms', 'ms', 2, note='24x48x56x56 window, one thread')
+    for key, what in (('mask_centers', 'mask_centers (class map)'),
+                      ('mask_centers_instance_map', 'mask_centers (class + instance map)'),
+                      ('mask_centers_with_scores', 'mask_centers (class map + scores)'),
+                      ('debug_image', 'debug image')):
+        scene = '24x48x56x56 window' if key == 'debug_image' else \
+            '1920x1080, 7 classes, 10 instances'
+        add(f'{what}, CPU', f'{key}_cpu_ms', 'ms', 2,
+            note=f'one thread, {scene}; wall median {_fmt(r.get(key + "_ms"), 2)} ms, best '
+            f'{_fmt(r.get(key + "_best_ms"), 2)} ms')
 
 
 def build_parser():

@@ -5,7 +5,9 @@ Image work per message: ``mask_centers_ms`` and ``debug_image_ms`` (OpenCV, one 
 classes and 10 instances (ellipses of about 160 x 80 pixels, random places
 and angles), decoded from a sensor_msgs/Image-like message and reduced to
 centers, with OpenCV on one thread (and torch's threads, though unused, set
-to one). The goal is at most 5 ms so a 30 Hz segmenter never queues. The
+to one). The goal is at most 5 ms so a 30 Hz segmenter never queues; it is
+judged on the thread's CPU time (``mask_centers_cpu_ms``: the cost on one
+core, whatever else the machine runs), wall time is reported beside it. The
 class + instance map of the same scene and the same with a score image are
 reported beside it. ``debug_image_ms`` times the recognizer's debug picture
 of one paper-size window (24 x 48 x 56 x 56).
@@ -21,13 +23,21 @@ MASK_CENTERS_GOAL_MS = 5.0
 
 
 def _timed(fn, runs):
+    """
+    Return (median wall ms, best wall ms, median CPU ms of this thread) of ``fn()``.
+
+    The thread's CPU time is the cost on one core whatever else the machine
+    runs; wall time on a shared machine also holds the waits for a core.
+    """
     fn()
-    times = []
+    wall, cpu = [], []
     for _ in range(runs):
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times)), 1e3 * float(np.min(times))
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+    return (1e3 * float(np.median(wall)), 1e3 * float(np.min(wall)),
+            1e3 * float(np.median(cpu)))
 
 
 def mask_scene(seed=0, size=(1920, 1080), classes=7, instances=10):
@@ -78,11 +88,11 @@ def bench_images(runs=200):
                  lambda: find_instances(decode_image(msgs['instance']), settings)),
                 ('mask_centers_with_scores',
                  lambda: find_instances(decode_image(msgs['class']), settings, score))):
-            out[f'{key}_ms'], out[f'{key}_best_ms'] = _timed(fn, runs)
+            out[f'{key}_ms'], out[f'{key}_best_ms'], out[f'{key}_cpu_ms'] = _timed(fn, runs)
         rng = np.random.default_rng(0)
         imgs = rng.random((24, 48, 56, 56), dtype=np.float32) ** 8
         top = [('pick up leg', 0.7), ('spin leg', 0.2), ('NA', 0.1)]
-        out['debug_image_ms'], out['debug_image_best_ms'] = _timed(
+        out['debug_image_ms'], out['debug_image_best_ms'], out['debug_image_cpu_ms'] = _timed(
             lambda: window_image(imgs, 'both', top, frames=50), max(20, runs // 4))
         out['image_threads'] = 1
         return out
