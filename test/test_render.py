@@ -3,7 +3,7 @@
 import cv2
 import numpy as np
 import pytest
-from skobj_ros.bags.infer import make_demo_bag
+from skobj_ros.bags.demo_bag import make_demo_bag
 from skobj_ros.layout import OBJECT_CLASS_COLORS_RGB
 from skobj_ros.tools import render
 
