@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from skobj_ros.core.masks import (center_of_mass, decode_image, decode_scores, find_instances,
                                   image_msg, image_stamp, ImageError, mask_to_instances,
-                                  MaskSettings, polygons_center_of_mass, ScorePairer)
+                                  MaskSettings, ScorePairer)
 
 H, W = 240, 320
 
@@ -191,19 +191,12 @@ def test_empty_mask_gives_no_instances():
         assert len(found) == 0 and found.xy.shape == (0, 2)
 
 
-def test_center_of_mass_and_polygons():
+def test_center_of_mass_of_a_binary_mask_and_a_crop():
     mask = np.zeros((50, 60), bool)
     mask[10:20, 5:25] = True
     assert center_of_mass(mask) == pytest.approx((14.5, 14.5, 200.0))
     assert center_of_mass(mask, origin=(100, 200))[:2] == pytest.approx((114.5, 214.5))
     assert center_of_mass(np.zeros((4, 4), np.uint8)) is None
-    # a COCO-style flat polygon far from the origin, and a two-part instance
-    x, y, area = polygons_center_of_mass([[1000, 500, 1040, 500, 1040, 520, 1000, 520]])
-    assert (x, y) == pytest.approx((1020.0, 510.0), abs=0.5) and area > 700
-    two = polygons_center_of_mass([[[0, 0], [10, 0], [10, 10], [0, 10]],
-                                   [[100, 0], [110, 0], [110, 10], [100, 10]]])
-    assert two[:2] == pytest.approx((55.0, 5.0), abs=0.5)
-    assert polygons_center_of_mass([[0, 0, 1, 1]]) is None  # fewer than 3 vertices
 
 
 # -- decoding and bad images ----------------------------------------------------------------------

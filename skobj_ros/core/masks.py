@@ -170,30 +170,6 @@ def center_of_mass(mask, origin=(0, 0)):
     return (m['m10'] / m['m00'] + origin[0], m['m01'] / m['m00'] + origin[1], m['m00'])
 
 
-def polygons_center_of_mass(polygons, subpixel_bits=4):
-    """
-    Return ``(x, y, area)`` of the pixels a polygon mask covers, or None if it covers none.
-
-    ``polygons`` is a list of ``[N, 2]`` (or flat COCO ``[x0, y0, x1, ...]``)
-    vertex lists in pixels, all parts of one instance; they are filled with
-    ``cv2.fillPoly`` (vertices kept to 1/2**subpixel_bits px) into a mask
-    the size of their bounding box, so an annotation far from the origin
-    costs no more than one near it.
-    """
-    pts = [np.asarray(p, np.float64).reshape(-1, 2) for p in polygons]
-    pts = [p for p in pts if len(p) >= 3 and np.isfinite(p).all()]
-    if not pts:
-        return None
-    allp = np.concatenate(pts)
-    x0, y0 = np.floor(allp.min(axis=0)).astype(int) - 1
-    x1, y1 = np.ceil(allp.max(axis=0)).astype(int) + 2
-    canvas = np.zeros((y1 - y0, x1 - x0), np.uint8)
-    scale = float(1 << subpixel_bits)
-    cv2.fillPoly(canvas, [np.round((p - (x0, y0)) * scale).astype(np.int32) for p in pts], 1,
-                 lineType=cv2.LINE_8, shift=subpixel_bits)
-    return center_of_mass(canvas, origin=(x0, y0))
-
-
 def _binary(mask):
     mask = np.asarray(mask)
     if mask.dtype != np.uint8:
