@@ -255,7 +255,7 @@ def test_corrupt_and_missing_metadata(tmp_path, small_ckpt):
     (lambda m: m.update(provenance=[1]), ['provenance']),
     (lambda m: m.pop('sigma'), ['sigma', 'missing']),
     (lambda m: m.update(extra=1), ['unknown field', 'extra']),
-    (lambda m: m.update(schema=2, extra=1), ['schema 2', 'newer']),
+    (lambda m: m.update(schema=3, extra=1), ['schema 3', 'newer']),
 ])
 def test_invalid_metadata_fields_are_named(tmp_path, small_ckpt, edit, words):
     path = _rewrite(small_ckpt[0], tmp_path / 'm.safetensors', edit_meta=edit)

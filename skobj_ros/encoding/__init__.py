@@ -11,7 +11,10 @@ from skobj_ros.encoding.pipeline import (build_pipeline, Compose, encode_clip, F
                                          gaussian_heatmaps, GenerateHeatmaps, HEATMAP_EPS,
                                          PoseCompact, RandomResizedCrop, Resize, SelectObjects,
                                          UniformSampleFrames)
+from skobj_ros.encoding.skeleton_image import (build_skeleton_image_pipeline, coordinate_range,
+                                               main_person, skeleton_image, SkeletonImage)
 
-__all__ = ['build_pipeline', 'Compose', 'encode_clip', 'Flip', 'gaussian_heatmaps',
-           'GenerateHeatmaps', 'HEATMAP_EPS', 'PoseCompact', 'RandomResizedCrop', 'Resize',
-           'pipeline_for', 'SelectObjects', 'UniformSampleFrames']
+__all__ = ['build_pipeline', 'build_skeleton_image_pipeline', 'Compose', 'coordinate_range',
+           'encode_clip', 'Flip', 'gaussian_heatmaps', 'GenerateHeatmaps', 'HEATMAP_EPS',
+           'main_person', 'pipeline_for', 'PoseCompact', 'RandomResizedCrop', 'Resize',
+           'SelectObjects', 'skeleton_image', 'SkeletonImage', 'UniformSampleFrames']

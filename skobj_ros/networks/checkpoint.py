@@ -1,9 +1,10 @@
 """
-PC3D checkpoints: safetensors weights plus the metadata needed to use them.
+Checkpoints: safetensors weights plus the metadata needed to use them.
 
-A checkpoint is one ``.safetensors`` file.  Its tensors are the PC3D state
-dict; its header metadata holds, under ``skobj_ros``, the JSON of a
-:class:`ModelMeta` (class names, input encoding, network size, provenance).
+A checkpoint is one ``.safetensors`` file.  Its tensors are the network's
+state dict (PC3D or the 2D-CNN, named by ``model_type``); its header
+metadata holds, under ``skobj_ros``, the JSON of a :class:`ModelMeta`
+(model type, class names, input encoding, network size, provenance).
 Everything a node needs to encode heatmaps the way the network was trained is
 therefore in the file, and a file can be checked against what a caller expects
 before any weight is used.
@@ -24,11 +25,30 @@ import tempfile
 import safetensors.torch
 from skobj_ros.layout import (COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES, num_channels,
                               OBJECT_MODES)
+from skobj_ros.networks.cnn2d import CNN2D
 from skobj_ros.networks.pc3d import PC3D
 import torch
+from torch import nn
 
-#: Version of the metadata layout; bumped when a field changes meaning.
-SCHEMA_VERSION = 1
+#: Version of the metadata layout; bumped when a field changes meaning.  Schema 2 added
+#: the model type and the 2D-CNN's encoding settings; schema-1 files are PC3D.
+SCHEMA_VERSION = 2
+#: The two classifiers of the paper: PoseConv3D's SlowOnly (heatmaps) and VA-CNN's ResNet-50.
+MODEL_TYPES = ('pc3d', 'cnn2d')
+#: Fields schema 2 added, with the value a schema-1 (PC3D) file implies.
+_SCHEMA_2_FIELDS = {'model_type': 'pc3d', 'c_min': None, 'c_max': None, 'input_size': None}
+#: Settings only one model type uses; the other must leave them None.
+_PC3D_ONLY = ('clip_len', 'heatmap_size', 'sigma')
+_CNN2D_ONLY = ('c_min', 'c_max', 'input_size')
+#: Per model type: defaults of the fields left None.
+_DEFAULTS = {
+    'pc3d': {'clip_len': 48, 'heatmap_size': (56, 56), 'sigma': 0.6, 'base_channels': 32,
+             'stage_blocks': (4, 6, 3), 'object_mode': 'all'},
+    'cnn2d': {'input_size': (224, 224), 'base_channels': 64, 'stage_blocks': (3, 4, 6, 3),
+              'object_mode': 'most_relevant'},
+}
+#: Image channels of the 2D-CNN input (R = x, G = y, B = 0).
+CNN2D_CHANNELS = 3
 #: Header-metadata key holding the ModelMeta JSON.
 METADATA_KEY = 'skobj_ros'
 SUFFIX = '.safetensors'
@@ -103,49 +123,83 @@ def _ints_field(name, value, length, low, high):
 @dataclass(frozen=True)
 class ModelMeta:
     """
-    What a PC3D checkpoint was trained on and how its input must be encoded.
+    What a checkpoint was trained on and how its input must be encoded.
 
     Constructing one validates every field (raising :class:`CheckpointError`),
     so an invalid description can neither be saved nor loaded.  Sequences are
-    stored as tuples; ``in_channels`` is derived from the modality and the
-    joint/object lists and, when given, must agree with them.
+    stored as tuples.  ``model_type`` picks the network and its encoder:
+
+    * ``pc3d``: heatmap volumes (``clip_len``, ``heatmap_size``, ``sigma``);
+      ``in_channels`` = joints and/or object classes.
+    * ``cnn2d``: VA-CNN skeleton images (``c_min``, ``c_max``: the training
+      set's joint coordinate range; ``input_size``: the network's image),
+      ``in_channels`` = 3, ``object_mode`` ``most_relevant`` only.
+
+    Settings of the other model type must be None; settings left None get
+    the model type's defaults (``base_channels`` 32 / 64, ``stage_blocks``
+    (4, 6, 3) / (3, 4, 6, 3), ...).  ``in_channels`` is derived and, when
+    given, must agree.
     """
 
     class_names: tuple
     joint_names: tuple = COCO17_JOINTS
     object_classes: tuple = IKEA_OBJECT_CLASSES
     modality: str = 'both'
-    clip_len: int = 48
-    heatmap_size: tuple = (56, 56)
-    sigma: float = 0.6
-    object_mode: str = 'all'
+    clip_len: int = None
+    heatmap_size: tuple = None
+    sigma: float = None
+    object_mode: str = None
     object_score_threshold: float = 0.1
-    base_channels: int = 32
-    stage_blocks: tuple = (4, 6, 3)
+    base_channels: int = None
+    stage_blocks: tuple = None
     in_channels: int = None
     provenance: dict = field(default_factory=dict)
     schema: int = SCHEMA_VERSION
+    model_type: str = 'pc3d'
+    c_min: float = None
+    c_max: float = None
+    input_size: tuple = None
 
     def __post_init__(self):
         def put(name, value):
             object.__setattr__(self, name, value)
 
         _check_schema(self.schema)
+        kind = _choice_field('model_type', self.model_type, MODEL_TYPES)
+        other = _CNN2D_ONLY if kind == 'pc3d' else _PC3D_ONLY
+        for name in other:
+            if getattr(self, name) is not None:
+                _fail(name, getattr(self, name), f'None for model_type {kind!r} (a setting of '
+                      f'the other model type)')
+        for name, value in _DEFAULTS[kind].items():
+            if getattr(self, name) is None:
+                put(name, value)
         put('class_names', _names_field('class_names', self.class_names, False))
         put('modality', _choice_field('modality', self.modality, MODALITIES))
         put('joint_names', _names_field('joint_names', self.joint_names,
                                         self.modality == 'objects'))
         put('object_classes', _names_field('object_classes', self.object_classes,
                                            self.modality == 'skeleton'))
-        _int_field('clip_len', self.clip_len, 1, 1024)
-        put('heatmap_size', _ints_field('heatmap_size', self.heatmap_size, 2, 8, 1024))
-        put('sigma', _float_field('sigma', self.sigma, 0.0, 100.0, low_open=True))
-        _choice_field('object_mode', self.object_mode, OBJECT_MODES)
+        if kind == 'pc3d':
+            _int_field('clip_len', self.clip_len, 1, 1024)
+            put('heatmap_size', _ints_field('heatmap_size', self.heatmap_size, 2, 8, 1024))
+            put('sigma', _float_field('sigma', self.sigma, 0.0, 100.0, low_open=True))
+            _choice_field('object_mode', self.object_mode, OBJECT_MODES)
+        else:
+            put('input_size', _ints_field('input_size', self.input_size, 2, 16, 4096))
+            put('c_min', _float_field('c_min', self.c_min, -1e9, 1e9))
+            put('c_max', _float_field('c_max', self.c_max, -1e9, 1e9))
+            if not self.c_max > self.c_min:
+                _fail('c_max', self.c_max, f'greater than c_min ({self.c_min})')
+            _choice_field('object_mode', self.object_mode, ('most_relevant',))
         put('object_score_threshold', _float_field(
             'object_score_threshold', self.object_score_threshold, 0.0, 1.0))
         _int_field('base_channels', self.base_channels, 1, 1024)
-        put('stage_blocks', _ints_field('stage_blocks', self.stage_blocks, 3, 1, 64))
+        blocks = len(_DEFAULTS[kind]['stage_blocks'])
+        put('stage_blocks', _ints_field('stage_blocks', self.stage_blocks, blocks, 1, 64))
         derived = num_channels(self.modality, len(self.joint_names), len(self.object_classes))
+        if kind == 'cnn2d':
+            derived = CNN2D_CHANNELS
         if self.in_channels is None:
             put('in_channels', derived)
         elif not _is_int(self.in_channels) or self.in_channels != derived:
@@ -184,6 +238,8 @@ class ModelMeta:
         unknown = sorted(set(d) - set(names))
         if unknown:
             raise CheckpointError(f'metadata has unknown field {unknown[0]!r}')
+        if d.get('schema') == 1:  # written before the 2D-CNN existed: a PC3D checkpoint
+            d = {**_SCHEMA_2_FIELDS, **d, 'schema': SCHEMA_VERSION}
         missing = [n for n in names if n not in d]
         if missing:
             raise CheckpointError(f'metadata field {missing[0]!r} is missing')
@@ -191,7 +247,10 @@ class ModelMeta:
 
 
 def build_model(meta, dropout=0.5):
-    """Return a freshly initialized PC3D of the size ``meta`` describes."""
+    """Return a freshly initialized network (PC3D or 2D-CNN) of the size ``meta`` describes."""
+    if meta.model_type == 'cnn2d':
+        return CNN2D(meta.num_classes, in_channels=meta.in_channels,
+                     base_channels=meta.base_channels, stage_blocks=meta.stage_blocks)
     return PC3D(meta.in_channels, meta.num_classes, base_channels=meta.base_channels,
                 stage_blocks=meta.stage_blocks, dropout=dropout)
 
@@ -204,7 +263,7 @@ def _tensor_spec(meta):
 
 
 def _size_text(meta):
-    return (f'{meta.num_classes} classes, {meta.in_channels} input channels, '
+    return (f'{meta.model_type}, {meta.num_classes} classes, {meta.in_channels} input channels, '
             f'base_channels {meta.base_channels}, stage_blocks {list(meta.stage_blocks)}')
 
 
@@ -419,57 +478,80 @@ def load_checkpoint(path, expect=None):
     return model, meta, checkpoint_id(path, data)
 
 
+def _roles(model):
+    """Map state-dict prefixes to 'bn', 'bn_last' (a residual branch's last BN) or 'fc'."""
+    roles = {}
+    for name, module in model.named_modules():
+        if isinstance(module, nn.modules.batchnorm._BatchNorm):
+            last = name.endswith(('conv3.bn', 'bn3'))
+            roles[name + '.'] = 'bn_last' if last else 'bn'
+        elif isinstance(module, nn.Linear):
+            roles[name + '.'] = 'fc'
+    return roles
+
+
 def _fill_random(model, generator):
     """
     Overwrite every tensor with seeded values resembling a trained network.
 
     Unlike the training init (zeroed residual BN, tiny classifier) every branch
     contributes and logits spread over a few units, so bring-up and tests
-    exercise the whole network.
+    exercise the whole network.  Works for PC3D and the 2D-CNN alike (roles
+    come from the module types, not from names).
     """
+    roles = _roles(model)
     with torch.no_grad():
         for name, tensor in model.state_dict().items():
             shape = tensor.shape
-            if name.endswith('num_batches_tracked'):
+            prefix, _, leaf = name.rpartition('.')
+            role = roles.get(prefix + '.')
+            if leaf == 'num_batches_tracked':
                 tensor.zero_()
                 continue
-            if tensor.dim() == 5:
-                fan_out = shape[0] * shape[2] * shape[3] * shape[4]
+            if tensor.dim() in (4, 5):
+                fan_out = shape[0] * math.prod(shape[2:])
                 value = torch.randn(shape, generator=generator) * math.sqrt(2.0 / fan_out)
-            elif name.endswith('conv3.bn.weight'):
+            elif role == 'bn_last' and leaf == 'weight':
                 value = torch.rand(shape, generator=generator) * 0.3
-            elif name.endswith('bn.weight'):
+            elif role == 'bn' and leaf == 'weight':
                 value = 0.5 + 0.5 * torch.rand(shape, generator=generator)
-            elif name.endswith('running_var'):
+            elif leaf == 'running_var':
                 value = 0.5 + torch.rand(shape, generator=generator)
-            elif name.endswith(('bn.bias', 'running_mean')):
+            elif role in ('bn', 'bn_last') and leaf in ('bias', 'running_mean'):
                 value = 0.1 * torch.randn(shape, generator=generator)
-            elif name.endswith('fc_cls.weight'):
+            elif role == 'fc' and leaf == 'weight':
                 value = torch.randn(shape, generator=generator) / math.sqrt(shape[1])
             else:
                 value = 0.01 * torch.randn(shape, generator=generator)
             tensor.copy_(value)
 
 
-def make_random_checkpoint(path, seed=0, class_names=None, clip_len=48, heatmap_size=(56, 56),
-                           modality='both', object_mode='all', base_channels=32,
-                           stage_blocks=(4, 6, 3), joint_names=COCO17_JOINTS,
-                           object_classes=IKEA_OBJECT_CLASSES, sigma=0.6,
-                           object_score_threshold=0.1):
+def make_random_checkpoint(path, seed=0, class_names=None, clip_len=None, heatmap_size=None,
+                           modality='both', object_mode=None, base_channels=None,
+                           stage_blocks=None, joint_names=COCO17_JOINTS,
+                           object_classes=IKEA_OBJECT_CLASSES, sigma=None,
+                           object_score_threshold=0.1, model_type='pc3d', c_min=None,
+                           c_max=None, input_size=None):
     """
     Write an untrained checkpoint with seeded weights; return ``(meta, checkpoint_id)``.
 
     For tests and bring-up without a trained model.  The file has no timestamp,
     so the same arguments give a byte-identical file (and the same id).
     ``class_names`` defaults to 33 placeholders, IKEA ASM's number of actions.
+    Settings left None take the model type's defaults (:class:`ModelMeta`); a
+    2D-CNN's coordinate range defaults to a 1920-pixel-wide image (0, 1920).
     """
     if class_names is None:
         class_names = [f'class_{i:02d}' for i in range(33)]
+    if model_type == 'cnn2d':
+        c_min = 0.0 if c_min is None else c_min
+        c_max = 1920.0 if c_max is None else c_max
     meta = ModelMeta(
         class_names=class_names, joint_names=joint_names, object_classes=object_classes,
         modality=modality, clip_len=clip_len, heatmap_size=heatmap_size, sigma=sigma,
         object_mode=object_mode, object_score_threshold=object_score_threshold,
-        base_channels=base_channels, stage_blocks=stage_blocks,
+        base_channels=base_channels, stage_blocks=stage_blocks, model_type=model_type,
+        c_min=c_min, c_max=c_max, input_size=input_size,
         provenance={'command': 'make_random_checkpoint', 'seed': int(seed), 'dataset': None,
                     'epochs': 0, 'note': 'random weights, untrained'})
     model = build_model(meta)
@@ -483,25 +565,40 @@ def main(argv=None):
     import sys
     parser = argparse.ArgumentParser(
         prog='python -m skobj_ros make-checkpoint',
-        description='Write a PC3D checkpoint with deterministic random weights (bring-up and '
-                    'tests; it recognizes nothing).')
+        description='Write a PC3D or 2D-CNN checkpoint with deterministic random weights '
+                    '(bring-up and tests; it recognizes nothing).')
     parser.add_argument('path', help='output .safetensors file')
+    parser.add_argument('--model', choices=MODEL_TYPES, default='pc3d',
+                        help='pc3d (heatmap volumes, SlowOnly) or cnn2d (skeleton image, '
+                             'ResNet-50)')
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--classes', type=int, default=33, help='number of action classes')
-    parser.add_argument('--clip-len', type=int, default=48)
-    parser.add_argument('--size', type=int, default=56, help='heatmap height = width')
+    parser.add_argument('--clip-len', type=int, help='pc3d: frames per clip (48)')
+    parser.add_argument('--size', type=int,
+                        help='heatmap (pc3d, 56) or input image (cnn2d, 224) height = width')
+    parser.add_argument('--c-min', type=float, help='cnn2d: joint coordinate minimum (0)')
+    parser.add_argument('--c-max', type=float, help='cnn2d: joint coordinate maximum (1920)')
     parser.add_argument('--modality', choices=MODALITIES, default='both')
-    parser.add_argument('--object-mode', choices=OBJECT_MODES, default='all')
-    parser.add_argument('--base-channels', type=int, default=32)
+    parser.add_argument('--object-mode', choices=OBJECT_MODES,
+                        help='pc3d: all (default) or most_relevant; cnn2d: most_relevant')
+    parser.add_argument('--base-channels', type=int, help='width (pc3d 32, cnn2d 64)')
     args = parser.parse_args(argv)
+    size = None if args.size is None else (args.size, args.size)
+    cnn2d = args.model == 'cnn2d'
     try:
+        if cnn2d and args.clip_len is not None:
+            raise CheckpointError('--clip-len is a pc3d setting (the 2D-CNN takes whole windows)')
+        if not cnn2d and (args.c_min is not None or args.c_max is not None):
+            raise CheckpointError('--c-min / --c-max are cnn2d settings')
         meta, cid = make_random_checkpoint(
             args.path, seed=args.seed, class_names=[f'class_{i:02d}' for i in range(args.classes)],
-            clip_len=args.clip_len, heatmap_size=(args.size, args.size), modality=args.modality,
-            object_mode=args.object_mode, base_channels=args.base_channels)
+            clip_len=args.clip_len, heatmap_size=None if cnn2d else size,
+            input_size=size if cnn2d else None, modality=args.modality,
+            object_mode=args.object_mode, base_channels=args.base_channels,
+            model_type=args.model, c_min=args.c_min, c_max=args.c_max)
     except CheckpointError as exc:
         print(f'make-checkpoint: {exc}', file=sys.stderr)
         return 2
-    print(f'wrote {args.path} (model id {cid}, {meta.in_channels} channels, '
+    print(f'wrote {args.path} ({meta.model_type}, model id {cid}, {meta.in_channels} channels, '
           f'{len(meta.class_names)} classes)')
     return 0

@@ -104,11 +104,19 @@ def autocast(device, precision):
     return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
 
 
+def memory_format(meta_or_ndim):
+    """Return the channels-last format of a model's input: 3d for PC3D, 2d for the 2D-CNN."""
+    import torch
+    ndim = meta_or_ndim if isinstance(meta_or_ndim, int) else \
+        (4 if meta_or_ndim.model_type == 'cnn2d' else 5)
+    return torch.channels_last if ndim == 4 else torch.channels_last_3d
+
+
 def to_input(batch, device):
-    """Move a ``[N, C, T, H, W]`` numpy batch to ``device`` in channels_last_3d."""
+    """Move a ``[N, C, T, H, W]`` (or 2D-CNN ``[N, 3, H, W]``) batch to ``device``, channels-last."""
     import torch
     x = torch.from_numpy(np.ascontiguousarray(batch)).to(device)
-    return x.contiguous(memory_format=torch.channels_last_3d)
+    return x.contiguous(memory_format=memory_format(x.dim()))
 
 
 def predict(model, clips, pipeline, device, precision='auto', batch_size=16):
@@ -178,14 +186,15 @@ def main(argv=None):
             raise DataError('the classes of the data set differ from the class names of the '
                             'checkpoint')
         device = resolve_device(args.device)
-        model.to(device).to(memory_format=torch.channels_last_3d)
+        model.to(device).to(memory_format=memory_format(meta))
         summary = evaluate_model(model, meta, clips, device, args.precision, args.batch_size,
                                  args.object_mode)
-    except (CheckpointError, DataError) as exc:
+    except (CheckpointError, DataError, ValueError) as exc:
         print(f'evaluate: {exc}', file=sys.stderr)
         return 2
     summary.update({'model': cid, 'model_path': str(model_path), 'data': str(args.data),
-                    'split': args.split, 'modality': meta.modality,
+                    'split': args.split, 'model_type': meta.model_type,
+                    'modality': meta.modality,
                     'object_mode': args.object_mode or meta.object_mode})
     if args.confusion:
         save_confusion_png(args.confusion, summary,
@@ -194,7 +203,7 @@ def main(argv=None):
     if args.json:
         print(json.dumps(summary))
     else:
-        print(format_summary(summary, f'{cid} on {args.data} [{args.split}], '
+        print(format_summary(summary, f'{cid} on {args.data} [{args.split}], {meta.model_type} '
                                       f'{meta.modality} / {summary["object_mode"]}'))
         if args.confusion:
             print(f'confusion matrix: {args.confusion}')

@@ -1,5 +1,11 @@
 """
-Train PC3D on a PYSKL-layout annotation file with PYSKL's recipe, sized for a CPU.
+Train PC3D or the 2D-CNN on a PYSKL-layout annotation file, sized for a CPU.
+
+``--model pc3d`` (the default) trains PoseConv3D's network on heatmaps;
+``--model cnn2d`` trains the paper's 2D-CNN (VA-CNN's skeleton image and a
+ResNet-50, see :mod:`skobj_ros.encoding.skeleton_image`) with the same loop,
+optimizer and schedule; its coordinate range ``c_min``/``c_max`` is computed
+over the training split's joints and stored in the checkpoint.
 
 The recipe follows PoseConv3D's (and the paper's): clips are encoded by the
 package's one encoder in train mode (random frame sampling, PoseCompact,
@@ -44,8 +50,9 @@ import numpy as np
 from skobj_ros.datasets.annotations import (check_modality, class_names_of, DataError,
                                             load_annotations, split_clips)
 from skobj_ros.layout import COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES, OBJECT_MODES
-from skobj_ros.training.evaluate import (autocast, evaluate_model, file_sha256, PRECISIONS,
-                                         resolve_device, to_input)
+from skobj_ros.networks.checkpoint import MODEL_TYPES
+from skobj_ros.training.evaluate import (autocast, evaluate_model, file_sha256, memory_format,
+                                         PRECISIONS, resolve_device, to_input)
 
 #: Input size and width; every other setting is shared.  ``cpu`` was picked by measuring
 #: training throughput here (README "Training"); ``full`` is the paper's network and input.
@@ -53,6 +60,18 @@ PRESETS = {
     'cpu': {'clip_len': 32, 'size': 48, 'base_channels': 16},
     'full': {'clip_len': 48, 'size': 56, 'base_channels': 32},
 }
+#: The 2D-CNN's presets: ``size`` is the input image.  ``cpu`` (a quarter-width ResNet-50 on
+#: 112x112 images, batch 16) trains at ~70 samples/s on one core here; ``full`` is ResNet-50
+#: at 224x224, VA-CNN's network.
+CNN2D_PRESETS = {
+    'cpu': {'size': 112, 'base_channels': 16, 'batch_size': 16},
+    'full': {'size': 224, 'base_channels': 64, 'batch_size': 32},
+}
+#: Per model: blocks per stage and training precision when not given (bf16 autocast is
+#: 2-2.5x faster for PC3D here but ~10x slower for 2D convolutions without native bf16).
+MODEL_DEFAULTS = {'pc3d': {'stage_blocks': (4, 6, 3), 'precision': 'bf16'},
+                  'cnn2d': {'stage_blocks': (3, 4, 6, 3), 'precision': 'fp32',
+                            'object_mode': 'most_relevant'}}
 OPTIMIZERS = ('adamw', 'sgd')
 #: Max learning rate of the OneCycle schedule per optimizer (batch 8).
 DEFAULT_LR = {'adamw': 1e-3, 'sgd': 0.05}
@@ -70,11 +89,11 @@ class TrainConfig:
     """Everything that decides what a run computes (stored with every checkpoint)."""
 
     modality: str = 'both'
-    object_mode: str = 'all'
+    object_mode: str = None    # None: 'all' (pc3d), 'most_relevant' (cnn2d)
     clip_len: int = PRESETS['cpu']['clip_len']
     size: int = PRESETS['cpu']['size']
     base_channels: int = PRESETS['cpu']['base_channels']
-    stage_blocks: tuple = (4, 6, 3)
+    stage_blocks: tuple = None  # None: MODEL_DEFAULTS[model]
     epochs: int = 12
     batch_size: int = 8
     optimizer: str = 'adamw'
@@ -83,7 +102,7 @@ class TrainConfig:
     warmup: float = 0.1
     grad_clip: float = 40.0
     dropout: float = 0.5
-    precision: str = 'bf16'
+    precision: str = None       # None: MODEL_DEFAULTS[model]
     seed: int = 0
     temporal_crop: float = 0.0  # seconds; 0 = whole clips
     temporal_crop_prob: float = 0.5
@@ -92,8 +111,18 @@ class TrainConfig:
     train_split: str = 'train'
     test_split: str = 'test'
     eval_batch_size: int = 16
+    model: str = 'pc3d'
 
     def __post_init__(self):
+        if self.model not in MODEL_TYPES:
+            raise TrainError(f'model={self.model!r}: must be one of {MODEL_TYPES}')
+        defaults = MODEL_DEFAULTS[self.model]
+        if self.object_mode is None:
+            self.object_mode = defaults.get('object_mode', 'all')
+        if self.stage_blocks is None:
+            self.stage_blocks = defaults['stage_blocks']
+        if self.precision is None:
+            self.precision = defaults['precision']
         self.stage_blocks = tuple(int(b) for b in self.stage_blocks)
         if self.lr is None:
             self.lr = DEFAULT_LR.get(self.optimizer)
@@ -119,6 +148,9 @@ class TrainConfig:
         for name, ok, why in checks:
             if not ok:
                 raise TrainError(f'{name}={getattr(self, name)!r}: must be {why}')
+        if self.model == 'cnn2d' and self.object_mode != 'most_relevant':
+            raise TrainError(f"object_mode={self.object_mode!r}: the 2D-CNN encodes one object "
+                             "per class, only 'most_relevant' exists")
 
     def to_dict(self):
         """Return a JSON-ready dict."""
@@ -171,16 +203,20 @@ class TrainBatches:
     smaller than one batch.
     """
 
-    def __init__(self, clips, config, rng, num_object_classes):
+    def __init__(self, clips, config, rng, num_object_classes, meta=None):
         from skobj_ros.encoding import build_pipeline
         self.clips = clips
         self.config = config
         self.rng = rng
-        self.pipeline = build_pipeline(
-            clip_len=config.clip_len, heatmap_size=config.size, modality=config.modality,
-            object_mode=config.object_mode,
-            object_score_threshold=config.object_score_threshold, sigma=config.sigma,
-            train=True, rng=rng, num_object_classes=num_object_classes)
+        if config.model == 'cnn2d':
+            from skobj_ros.encoding import pipeline_for
+            self.pipeline = pipeline_for(meta, train=True, rng=rng)
+        else:
+            self.pipeline = build_pipeline(
+                clip_len=config.clip_len, heatmap_size=config.size, modality=config.modality,
+                object_mode=config.object_mode,
+                object_score_threshold=config.object_score_threshold, sigma=config.sigma,
+                train=True, rng=rng, num_object_classes=num_object_classes)
         self.crop_frames = int(round(config.temporal_crop * FPS))
         self.labels = np.array([int(c['label']) for c in clips], np.int64)
 
@@ -190,14 +226,14 @@ class TrainBatches:
         return max(1, len(self.clips) // self.config.batch_size)
 
     def encode(self, index):
-        """Return one augmented ``[C, T, H, W]`` input of training clip ``index``."""
+        """Return one augmented input (``[C, T, H, W]``, 2D-CNN ``[3, H, W]``) of clip ``index``."""
         clip = self.clips[index]
         if self.crop_frames and self.rng.random() < self.config.temporal_crop_prob:
             clip = temporal_crop(clip, self.crop_frames, self.rng)
         return self.pipeline(dict(clip))['imgs']
 
     def epoch(self):
-        """Yield ``(inputs [N, C, T, H, W], labels [N])`` numpy batches for one epoch."""
+        """Yield ``(inputs [N, ...], labels [N])`` numpy batches for one epoch."""
         order = self.rng.permutation(len(self.clips))
         size = min(self.config.batch_size, len(self.clips))
         for step in range(self.steps_per_epoch):
@@ -226,9 +262,25 @@ def load_splits(data_path, config):
 
 # --------------------------------------------------------------------------- model + optimizer
 
-def make_meta(config, class_names, object_classes, provenance):
+def coordinate_range_of(train_clips, config):
+    """Return the 2D-CNN's ``(c_min, c_max)`` over the training clips (None for PC3D)."""
+    if config.model != 'cnn2d':
+        return None
+    from skobj_ros.encoding import coordinate_range
+    return coordinate_range(train_clips)
+
+
+def make_meta(config, class_names, object_classes, provenance, c_range=None):
     """Return the checkpoint metadata of a model trained with ``config``."""
     from skobj_ros.networks.checkpoint import ModelMeta
+    if config.model == 'cnn2d':
+        return ModelMeta(
+            class_names=tuple(class_names), joint_names=COCO17_JOINTS,
+            object_classes=tuple(object_classes), modality=config.modality,
+            object_mode=config.object_mode, object_score_threshold=config.object_score_threshold,
+            base_channels=config.base_channels, stage_blocks=config.stage_blocks,
+            model_type='cnn2d', c_min=c_range[0], c_max=c_range[1],
+            input_size=(config.size, config.size), provenance=provenance)
     return ModelMeta(
         class_names=tuple(class_names), joint_names=COCO17_JOINTS,
         object_classes=tuple(object_classes), modality=config.modality,
@@ -451,15 +503,16 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
     rng = np.random.Generator(np.random.PCG64(config.seed))
     class_names = class_names_of(data)
     object_classes = tuple(data.get('object_classes') or IKEA_OBJECT_CLASSES)
-    batches = TrainBatches(train_clips, config, rng, len(object_classes))
+    c_range = coordinate_range_of(train_clips, config)
+    meta = make_meta(config, class_names, object_classes, {}, c_range)
+    batches = TrainBatches(train_clips, config, rng, len(object_classes), meta)
     total_steps = config.epochs * batches.steps_per_epoch
 
-    meta = make_meta(config, class_names, object_classes, {})
     model = build_model(meta, dropout=config.dropout)
     if state is not None:
         loaded, _, _ = load_checkpoint(resume)
         model.load_state_dict(loaded.state_dict())
-    model.to(dev).to(memory_format=torch.channels_last_3d)
+    model.to(dev).to(memory_format=memory_format(meta))
     optimizer, scheduler = make_optimizer(model, config, total_steps)
     loss_fn = torch.nn.CrossEntropyLoss()
     history, best, start_epoch, step, wall_before = [], None, 0, 0, 0.0
@@ -523,14 +576,15 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
         history.append(row)
         metrics = {k: row[k] for k in ('epoch', 'mAcc', 'top1', 'loss')}
         save_checkpoint(last_path, model, make_meta(
-            config, class_names, object_classes, provenance(metrics, epoch + 1, wall)))
+            config, class_names, object_classes, provenance(metrics, epoch + 1, wall), c_range))
         improved = summary is not None and (best is None or (summary['mAcc'] or 0) >
                                             (best['mAcc'] or 0))
         if improved or (summary is None and best is None):
             best = metrics
         if improved or summary is None:
             save_checkpoint(best_path, model, make_meta(
-                config, class_names, object_classes, provenance(metrics, epoch + 1, wall)))
+                config, class_names, object_classes, provenance(metrics, epoch + 1, wall),
+                c_range))
         save_state(out_dir / 'last', optimizer, scheduler, rng, {
             'epoch': epoch + 1, 'step': step, 'wall_time_s': wall, 'history': history,
             'best': best, 'config': config.to_dict(), 'dataset': dataset_info,
@@ -569,10 +623,11 @@ def benchmark(data_path, config, steps=5, threads=2, device='auto', stream=None)
     torch.manual_seed(config.seed)
     rng = np.random.Generator(np.random.PCG64(config.seed))
     object_classes = tuple(data.get('object_classes') or IKEA_OBJECT_CLASSES)
-    batches = TrainBatches(train_clips, config, rng, len(object_classes))
-    meta = make_meta(config, class_names_of(data), object_classes, {})
+    meta = make_meta(config, class_names_of(data), object_classes, {},
+                     coordinate_range_of(train_clips, config))
+    batches = TrainBatches(train_clips, config, rng, len(object_classes), meta)
     model = build_model(meta, dropout=config.dropout).to(dev)
-    model.to(memory_format=torch.channels_last_3d).train()
+    model.to(memory_format=memory_format(meta)).train()
     optimizer, scheduler = make_optimizer(model, config, 1000)
     loss_fn = torch.nn.CrossEntropyLoss()
     encode_s = step_s = 0.0
@@ -594,7 +649,7 @@ def benchmark(data_path, config, steps=5, threads=2, device='auto', stream=None)
             encode_s += t1 - t0
             step_s += t2 - t1
             samples += len(labels)
-    result = {'clip_len': config.clip_len, 'size': config.size,
+    result = {'model': config.model, 'clip_len': config.clip_len, 'size': config.size,
               'base_channels': config.base_channels, 'precision': config.precision,
               'batch_size': config.batch_size, 'device': str(dev),
               'threads': torch.get_num_threads(), 'steps': steps,
@@ -618,14 +673,20 @@ def _parser():
                     'log and exact resume.')
     p.add_argument('--data', required=True, help='annotation pickle (trusted files only)')
     p.add_argument('--out', required=False, help='run directory (checkpoints, log.jsonl)')
+    p.add_argument('--model', choices=MODEL_TYPES, default='pc3d',
+                   help='pc3d (PoseConv3D heatmaps, default) or cnn2d (VA-CNN skeleton image + '
+                        'ResNet-50, the paper\'s 2D-CNN)')
     p.add_argument('--preset', choices=sorted(PRESETS), default='cpu',
-                   help='input size and width: cpu = T32 48x48 base 16 (fits an hour on 2 '
-                        'cores), full = the paper T48 56x56 base 32 (GPU)')
+                   help='input size and width: pc3d cpu = T32 48x48 base 16 (fits an hour on 2 '
+                        'cores), full = the paper T48 56x56 base 32 (GPU); cnn2d cpu = 112x112 '
+                        'base 16, full = ResNet-50 at 224x224')
     p.add_argument('--modality', choices=MODALITIES)
     p.add_argument('--object-mode', choices=OBJECT_MODES)
     p.add_argument('--clip-len', type=int, help='frames per clip (preset)')
-    p.add_argument('--size', type=int, help='heatmap height = width (preset)')
-    p.add_argument('--base-channels', type=int, help='network width (preset; 32 = paper)')
+    p.add_argument('--size', type=int, help='heatmap (pc3d) or input image (cnn2d) height = '
+                                            'width (preset)')
+    p.add_argument('--base-channels', type=int,
+                   help='network width (preset; 32 = paper PC3D, 64 = ResNet-50)')
     p.add_argument('--epochs', type=int)
     p.add_argument('--batch-size', type=int)
     p.add_argument('--optimizer', choices=OPTIMIZERS)
@@ -654,7 +715,9 @@ def _parser():
 
 def config_from_args(args):
     """Return the TrainConfig of parsed arguments: preset values, then explicit flags."""
-    values = dict(PRESETS[args.preset])
+    model = getattr(args, 'model', None) or 'pc3d'
+    values = dict((CNN2D_PRESETS if model == 'cnn2d' else PRESETS)[args.preset])
+    values['model'] = model
     for f in fields(TrainConfig):
         given = getattr(args, f.name, None)
         if given is not None:
