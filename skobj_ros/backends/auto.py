@@ -147,6 +147,10 @@ def make_backend(kind, model, input_shape=None, engine=None):
     engine = engine or os.environ.get(ENGINE_ENV) or None
     if engine is not None and engine not in ENGINES:
         raise ValueError(f'engine={engine!r}: must be one of {ENGINES}')
+    from skobj_ros.networks.cnn2d import CNN2D
+    if isinstance(model, CNN2D):  # one skeleton image per window: the 2D-CNN's own backends
+        from skobj_ros.backends.cnn2d import make_cnn2d_backend
+        return make_cnn2d_backend(kind, model, input_shape, engine)
     features = cpu_features()
     if kind == 'eager':
         return EagerBackend(model, input_shape)

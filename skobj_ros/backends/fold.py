@@ -15,9 +15,13 @@ from torch import nn
 
 def _fold(convbn):
     """Return (weight, bias) of conv followed by eval BatchNorm, in float64."""
-    conv, bn = convbn.conv, convbn.bn
+    return fold_conv_bn(convbn.conv, convbn.bn)
+
+
+def fold_conv_bn(conv, bn):
+    """Return (weight, bias) of ``conv`` (2D or 3D) followed by eval ``bn``, in float64."""
     scale = bn.weight.detach().double() / torch.sqrt(bn.running_var.detach().double() + bn.eps)
-    weight = conv.weight.detach().double() * scale.view(-1, 1, 1, 1, 1)
+    weight = conv.weight.detach().double() * scale.view(-1, *[1] * (conv.weight.dim() - 1))
     bias = bn.bias.detach().double() - bn.running_mean.detach().double() * scale
     if conv.bias is not None:
         bias = bias + conv.bias.detach().double() * scale

@@ -116,6 +116,8 @@ def derive(r):
                            and r['latency_p95_ms'] <= r['online_window_ms'] + 50.0)
     if 'mask_centers_cpu_ms' in r:
         goals['mask_centers'] = r['mask_centers_cpu_ms'] <= 5.0
+    from skobj_ros.bench import cnn2d
+    goals.update(cnn2d.goals(r))
     r['goals'] = goals
     return r
 
@@ -208,7 +210,9 @@ def table(r):
         add(f'infer-bag --backend {key}', f'bag_{key}_windows_per_s', 'windows/s', 1,
             note=(f'labels = eager on {100 * r[f"bag_{key}_label_agreement"]:.1f}%'
                   if f'bag_{key}_label_agreement' in r else ''))
-    for key, text in GOALS:
+    from skobj_ros.bench import cnn2d
+    rows += cnn2d.rows(r)
+    for key, text in GOALS + cnn2d.GOALS:
         if key in r.get('goals', {}):
             rows.append((f'GOAL {key}', 'met' if r['goals'][key] else 'MISSED', '', text))
     for key, value in r.items():
@@ -251,7 +255,7 @@ def build_parser():
     parser.add_argument('--online-seconds', type=float, help='online stream length')
     parser.add_argument('--skip', default='',
                         help='comma list of sections to skip: '
-                             'bundled,compile,encoder,micro,images,online,bag')
+                             'bundled,compile,encoder,micro,images,online,bag,cnn2d')
     return parser
 
 
@@ -310,6 +314,10 @@ def main(argv=None):
         if 'images' not in skip:
             from skobj_ros.bench.images import bench_images
             _section(report, 'images', bench_images)
+        if 'cnn2d' not in skip:
+            from skobj_ros.bench.cnn2d import bench_cnn2d
+            _section(report, 'cnn2d', lambda: bench_cnn2d(rounds=3 if args.quick else 7,
+                                                          log=_log))
         if 'online' not in skip:
             from skobj_ros.bench.online import run_fresh
             _section(report, 'online', lambda: run_fresh(

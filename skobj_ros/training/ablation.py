@@ -11,6 +11,14 @@ is picked on the test split (the best epoch is kept in the JSON too).
 A row whose run directory already holds a finished run of the same
 configuration is not trained again, so an interrupted ablation resumes by
 running the same command.
+
+``--models pc3d,cnn2d`` runs the rows for both classifiers and prints the
+paper's two column pairs (2D-CNN, PC3D); the 2D-CNN encodes one object per
+class, so its "all objects" rows are ``---`` as in the paper.  PC3D runs go
+to ``OUT/<row>``, 2D-CNN runs to ``OUT/cnn2d/<row>``.  ``--labels verbs``
+first maps every class to its verb (:mod:`skobj_ros.datasets.verbs`, the
+paper's "only verbs" study), writes the relabelled set to
+``OUT/verbs.pkl`` and trains on it.
 """
 
 import argparse
@@ -31,6 +39,44 @@ ROWS = (
     ('both_all', 'both', 'all'),
 )
 COLUMNS = ('skeleton', 'object', 'used objects', 'mAcc', 'top1')
+#: Column titles of the models, in the paper's order (2D-CNN first).
+MODEL_TITLES = {'cnn2d': '2D-CNN', 'pc3d': 'PC3D'}
+
+
+def rows_of(model):
+    """Return the rows a model can run: the 2D-CNN has no "all objects" rows."""
+    if model == 'cnn2d':
+        return tuple(r for r in ROWS if r[1] == 'skeleton' or r[2] == 'most_relevant')
+    return ROWS
+
+
+def relabel_by_verb(data):
+    """
+    Return a copy of an annotation set whose classes are the verbs of its classes.
+
+    The verb of a class comes from :func:`skobj_ros.datasets.verbs.verb_classes`
+    (``NA`` kept as its own class); only the verbs that occur are kept, in the
+    paper's order.  Clips of a class without a verb (``other``) are dropped
+    from the splits.
+    """
+    from skobj_ros.datasets.verbs import verb_classes
+    from skobj_ros.training.evaluate import class_names_of
+    names, mapping = verb_classes(class_names_of(data), keep_na=True)
+    used = sorted({m for m in mapping if m >= 0})
+    renumber = {old: new for new, old in enumerate(used)}
+    annotations, kept = [], set()
+    for clip in data['annotations']:
+        target = mapping[int(clip['label'])]
+        if target < 0:
+            continue
+        annotations.append({**clip, 'label': renumber[target]})
+        kept.add(clip['frame_dir'])
+    out = dict(data)
+    out['annotations'] = annotations
+    out['classes'] = [names[i] for i in used]
+    out['split'] = {k: [d for d in v if d in kept] for k, v in data['split'].items()}
+    out['labels'] = 'verbs'
+    return out
 
 
 def _pct(value):
@@ -44,25 +90,57 @@ def _cells(row, mark):
     return (skeleton, mark if objects else '', used, _pct(row['mAcc']), _pct(row['top1']))
 
 
+def _merged(rows):
+    """Return one-model rows unchanged, else (header, cells) with a column pair per model."""
+    models = [m for m in MODEL_TITLES if any(r.get('model', 'pc3d') == m for r in rows)]
+    if len(models) < 2:
+        return COLUMNS, None, models
+    header = COLUMNS[:3] + tuple(f'{MODEL_TITLES[m]} {c}' for m in models for c in COLUMNS[3:])
+    by_key = {(r.get('model', 'pc3d'), r['row']): r for r in rows}
+    merged = []
+    for key, modality, object_mode in ROWS:
+        found = [by_key.get((m, key)) for m in models]
+        if not any(found):
+            continue
+        merged.append((key, modality, object_mode, found))
+    return header, merged, models
+
+
 def format_table(rows, markdown=False):
     """
     Return the ablation table in the paper's layout (figures in percent).
 
     ``rows`` are dicts with ``modality``, ``object_mode``, ``mAcc`` and
-    ``top1`` (fractions; None for not measured).  Plain text marks a used
-    input with ``x``, markdown with a check mark.
+    ``top1`` (fractions; None for not measured) and optionally ``model`` and
+    ``row``.  Rows of two models become one table with a column pair per
+    model (2D-CNN first, as in the paper; ``---`` where a model has no such
+    row).  Plain text marks a used input with ``x``, markdown with a check
+    mark.
     """
-    cells = [_cells(r, '✓' if markdown else 'x') for r in rows]
+    mark = '✓' if markdown else 'x'
+    header, merged, _ = _merged(rows)
+    if merged is None:
+        cells = [_cells(r, mark) for r in rows]
+    else:
+        cells = []
+        for _, modality, object_mode, found in merged:
+            base = _cells({'modality': modality, 'object_mode': object_mode, 'mAcc': None,
+                           'top1': None}, mark)[:3]
+            figures = ()
+            for r in found:
+                figures += (_pct(r['mAcc']), _pct(r['top1'])) if r else ('---', '---')
+            cells.append(base + figures)
     if markdown:
-        lines = ['| ' + ' | '.join(COLUMNS) + ' |', '|:-:|:-:|:-:|--:|--:|']
+        lines = ['| ' + ' | '.join(header) + ' |',
+                 '|:-:|:-:|:-:|' + '--:|' * (len(header) - 3)]
         lines += ['| ' + ' | '.join(c) + ' |' for c in cells]
         return '\n'.join(lines)
-    widths = [max(len(h), *(len(c[i]) for c in cells)) for i, h in enumerate(COLUMNS)]
-    align = ('^', '^', '<', '>', '>')
+    widths = [max(len(h), *(len(c[i]) for c in cells)) for i, h in enumerate(header)]
+    align = ('^', '^', '<') + ('>',) * (len(header) - 3)
 
     def line(values):
         return '  '.join(f'{v:{a}{w}}' for v, a, w in zip(values, align, widths)).rstrip()
-    return '\n'.join([line(COLUMNS), line(['-' * w for w in widths])] + [line(c) for c in cells])
+    return '\n'.join([line(header), line(['-' * w for w in widths])] + [line(c) for c in cells])
 
 
 def _finished(run_dir, config):
@@ -79,24 +157,30 @@ def _finished(run_dir, config):
 
 
 def run_ablation(data_path, out_dir, base_config, rows=None, train_fn=None, stream=None,
-                 **train_kwargs):
+                 configs=None, **train_kwargs):
     """
     Train and score each row; write ``table.md`` and ``results.json``; return the rows.
 
     ``train_fn`` defaults to :func:`skobj_ros.training.train.train` (tests inject a
     stub); it gets ``(data_path, run_dir, config, **train_kwargs)`` and
-    returns a dict with ``last_metrics`` and ``best_metrics``.
+    returns a dict with ``last_metrics`` and ``best_metrics``.  ``configs``
+    (model type -> base TrainConfig) runs several models, in that order;
+    without it, the one model of ``base_config``.
     """
     stream = stream or sys.stderr
     if train_fn is None:
         from skobj_ros.training.train import train as train_fn
-    wanted = [r for r in ROWS if rows is None or r[0] in rows]
+    configs = configs or {base_config.model: base_config}
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    wanted = [(model, config, row) for model, config in configs.items()
+              for row in rows_of(model) if rows is None or row[0] in rows]
     results = []
-    for key, modality, object_mode in wanted:
-        config = replace(base_config, modality=modality, object_mode=object_mode)
-        run_dir = out_dir / key
+    for model, model_config, (key, modality, object_mode) in wanted:
+        if model == 'cnn2d':
+            object_mode = 'most_relevant'  # its only mode (no object row: unused)
+        config = replace(model_config, modality=modality, object_mode=object_mode)
+        run_dir = out_dir / key if model == 'pc3d' else out_dir / model / key
         done = _finished(run_dir, config)
         if done is None:
             print(f'ablation: training {key} ({modality}, {object_mode}) -> {run_dir}',
@@ -105,7 +189,8 @@ def run_ablation(data_path, out_dir, base_config, rows=None, train_fn=None, stre
         else:
             print(f'ablation: {key} already trained in {run_dir}, reusing it', file=stream)
         last = done['last_metrics'] or {}
-        results.append({'row': key, 'modality': modality, 'object_mode': object_mode,
+        results.append({'row': key, 'model': model, 'modality': modality,
+                        'object_mode': object_mode,
                         'mAcc': last.get('mAcc'), 'top1': last.get('top1'),
                         'epoch': last.get('epoch'), 'best': done.get('best_metrics'),
                         'wall_time_s': done.get('wall_time_s'),
@@ -113,13 +198,16 @@ def run_ablation(data_path, out_dir, base_config, rows=None, train_fn=None, stre
         # Written after every row, so an interrupted ablation still leaves its table.
         (out_dir / 'table.md').write_text(format_table(results, markdown=True) + '\n')
         (out_dir / 'results.json').write_text(json.dumps(
-            {'data': str(data_path), 'config': base_config.to_dict(), 'rows': results,
+            {'data': str(data_path), 'config': base_config.to_dict(),
+             'configs': {m: c.to_dict() for m, c in configs.items()}, 'rows': results,
              'reported': 'last epoch'}, indent=1) + '\n')
     return results
 
 
 def main(argv=None):
     """Run ``python -m skobj_ros ablation``."""
+    import argparse as _argparse
+    from skobj_ros.networks.checkpoint import MODEL_TYPES
     from skobj_ros.training.train import config_from_args, PRESETS, TrainError
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(
@@ -133,6 +221,16 @@ def main(argv=None):
     p.add_argument('--out', required=True, help='directory, one run per row')
     p.add_argument('--preset', choices=sorted(PRESETS), default='cpu')
     p.add_argument('--rows', help='comma-separated subset of ' + ','.join(r[0] for r in ROWS))
+    p.add_argument('--models', default='pc3d',
+                   help='comma list of pc3d, cnn2d (default pc3d); two models give the '
+                        "paper's table with a column pair each")
+    p.add_argument('--labels', choices=('actions', 'verbs'), default='actions',
+                   help="verbs: map each class to its verb first (the paper's only-verbs study)")
+    for flag, kind in (('--cnn2d-size', int), ('--cnn2d-base-channels', int),
+                       ('--cnn2d-batch-size', int), ('--cnn2d-lr', float),
+                       ('--cnn2d-epochs', int)):
+        p.add_argument(flag, type=kind, help='2D-CNN runs only (default: its preset; the '
+                                             'shared flag when only cnn2d is listed)')
     for flag, kind in (('--epochs', int), ('--batch-size', int), ('--lr', float),
                        ('--clip-len', int), ('--size', int), ('--base-channels', int),
                        ('--seed', int), ('--temporal-crop', float), ('--weight-decay', float)):
@@ -149,11 +247,38 @@ def main(argv=None):
     if unknown:
         print(f'ablation: unknown row {unknown[0]!r}', file=sys.stderr)
         return 2
+    models = [m.strip() for m in args.models.split(',') if m.strip()]
+    bad = [m for m in models if m not in MODEL_TYPES]
+    if bad or not models:
+        print(f'ablation: unknown model {bad[0] if bad else args.models!r} (one of '
+              f'{", ".join(MODEL_TYPES)})', file=sys.stderr)
+        return 2
     try:
-        results = run_ablation(args.data, args.out, config_from_args(args), rows,
-                               progress=not args.no_progress, threads=args.threads,
-                               device=args.device)
-    except (DataError, TrainError) as exc:
+        configs = {}
+        for model in sorted(models, key=list(MODEL_TITLES).index):
+            values = vars(args).copy()
+            if model == 'cnn2d' and len(models) > 1:  # size and width flags are PC3D's then
+                for name in ('clip_len', 'size', 'base_channels', 'batch_size', 'lr', 'epochs'):
+                    values[name] = None
+            if model == 'cnn2d':
+                for name in ('size', 'base_channels', 'batch_size', 'lr', 'epochs'):
+                    if values[f'cnn2d_{name}'] is not None:
+                        values[name] = values[f'cnn2d_{name}']
+                values['epochs'] = values['epochs'] or args.epochs
+            values['model'] = model
+            configs[model] = config_from_args(_argparse.Namespace(**values))
+        data_path = args.data
+        if args.labels == 'verbs':
+            import pickle
+            from skobj_ros.training.evaluate import load_dataset
+            data_path = Path(args.out) / 'verbs.pkl'
+            data_path.parent.mkdir(parents=True, exist_ok=True)
+            with open(data_path, 'wb') as f:
+                pickle.dump(relabel_by_verb(load_dataset(args.data)), f)
+        results = run_ablation(data_path, args.out, next(iter(configs.values())), rows,
+                               configs=configs, progress=not args.no_progress,
+                               threads=args.threads, device=args.device)
+    except (DataError, TrainError, ValueError) as exc:
         print(f'ablation: {exc}', file=sys.stderr)
         return 2
     print(format_table(results))
