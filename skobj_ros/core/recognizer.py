@@ -86,9 +86,12 @@ class Recognizer:
         return self.config.object_mode or self.meta.object_mode
 
     def _build_pipeline(self):
-        self.pipeline = pipeline_for(
-            self.meta, object_mode=self.object_mode,
-            object_score_threshold=self.config.object_score_threshold)
+        self.pipeline = self._pipeline_for(self.config)
+
+    def _pipeline_for(self, config):
+        """Return the checkpoint's encoder under ``config``; ValueError if it cannot be built."""
+        return pipeline_for(self.meta, object_mode=config.object_mode or self.meta.object_mode,
+                            object_score_threshold=config.object_score_threshold)
 
     def reconfigure(self, **changes):
         """Apply runtime changes atomically; raise ValueError and keep the old ones if bad."""
@@ -99,10 +102,11 @@ class Recognizer:
         fields.update(changes)
         candidate = RecognizerConfig(**fields)
         candidate.validate()
+        pipeline = self._pipeline_for(candidate)
         self.config = candidate
         self.window.window_sec = candidate.window_sec + LOOKAHEAD_SEC
         self.sync.slop = candidate.sync_slop
-        self._build_pipeline()
+        self.pipeline = pipeline
 
     # -- input -----------------------------------------------------------------------------------
     def add_skeletons(self, skeletons):
@@ -124,7 +128,9 @@ class Recognizer:
     # -- inference -------------------------------------------------------------------------------
     def warmup(self):
         """Run one window of a still person through the pipeline so the first real one is fast."""
-        t = self.meta.clip_len
+        # PC3D samples clip_len frames; the 2D-CNN takes the window's frames (at 25 fps).
+        t = self.meta.clip_len or max(self.config.min_frames, int(round(self.config.window_sec
+                                                                        * 25)))
         v = len(self.meta.joint_names)
         rng = np.random.default_rng(0)
         kp = rng.uniform(400, 800, (1, 1, v, 2)).astype(np.float32).repeat(t, axis=1)
@@ -204,6 +210,7 @@ class Recognizer:
             'object_frames': snap.object_frames,
             'object_mode': self.object_mode,
             'modality': self.meta.modality,
+            'model_type': self.meta.model_type,
             'encode_ms': round(encode_ms, 3),
             'inference_ms': round(inference_ms, 3),
             'latency_ms': None,

@@ -219,6 +219,20 @@ class ModelMeta:
         """Return the number of action classes the network predicts."""
         return len(self.class_names)
 
+    @property
+    def input_text(self):
+        """Return the network input in words, for logs (``clip 48x56x56`` / ``image 224x224``)."""
+        if self.model_type == 'cnn2d':
+            return f'skeleton image {self.input_size[0]}x{self.input_size[1]}'
+        return f'clip {self.clip_len}x{self.heatmap_size[0]}x{self.heatmap_size[1]}'
+
+    @property
+    def input_shape(self):
+        """Return the shape of one encoded window, ``[C, T, H, W]`` or ``[3, H, W]``."""
+        if self.model_type == 'cnn2d':
+            return (self.in_channels, *self.input_size)
+        return (self.in_channels, self.clip_len, *self.heatmap_size)
+
     def to_dict(self):
         """Return a JSON-ready dict (lists, not tuples) of every field."""
         d = asdict(self)

@@ -198,7 +198,7 @@ class RecognizerNode(LifecycleNode):
         meta, config = core.meta, core.config
         self.get_logger().info(
             f'model {core.checkpoint_id} ({meta.modality}, {len(meta.class_names)} classes, '
-            f'clip {meta.clip_len}x{meta.heatmap_size[0]}x{meta.heatmap_size[1]}, '
+            f'{meta.model_type} {meta.input_text}, '
             f'objects {core.object_mode}), backend {core.backend.describe()}, '
             f'window {config.window_sec} s every {config.stride_sec} s')
 
