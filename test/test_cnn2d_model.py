@@ -36,7 +36,8 @@ def test_full_width_is_resnet50():
     assert net.conv1.kernel_size == (7, 7) and net.conv1.stride == (2, 2)
     assert net.layer3[0].conv2.stride == (2, 2)   # stride on the 3x3 (v1.5)
     small = CNN2D(5, base_channels=4).eval()
-    assert small.features(torch.zeros(1, 3, 224, 224)).shape == (1, 128, 7, 7)  # 4 * 2**3 planes * 4
+    # base 4: the last stage has 4 * 2**3 planes, expanded 4x.
+    assert small.features(torch.zeros(1, 3, 224, 224)).shape == (1, 128, 7, 7)
     assert small(torch.zeros(2, 3, 112, 96)).shape == (2, 5)
 
 

@@ -1,4 +1,4 @@
-"""The recognizer node and infer-bag with a 2D-CNN checkpoint: encoder and network from the file."""
+"""The node and infer-bag with a 2D-CNN checkpoint: encoder and network come from the file."""
 
 import math
 import os

@@ -266,7 +266,7 @@ def build_skeleton_image_pipeline(c_min, c_max, input_size=DEFAULT_INPUT_SIZE, m
     ``most_relevant``: one row per class holds one object.
     """
     if object_mode != 'most_relevant':
-        raise ValueError(f"the 2D-CNN encodes one object per class: object_mode must be "
+        raise ValueError(f'the 2D-CNN encodes one object per class: object_mode must be '
                          f"'most_relevant', got {object_mode!r}")
     image = SkeletonImage(c_min, c_max, input_size, modality, num_joints, num_object_classes)
     select = SelectObjects(mode='most_relevant', score_threshold=object_score_threshold)

@@ -113,7 +113,7 @@ def memory_format(meta_or_ndim):
 
 
 def to_input(batch, device):
-    """Move a ``[N, C, T, H, W]`` (or 2D-CNN ``[N, 3, H, W]``) batch to ``device``, channels-last."""
+    """Move a ``[N, C, T, H, W]`` (2D-CNN ``[N, 3, H, W]``) batch to ``device``, channels-last."""
     import torch
     x = torch.from_numpy(np.ascontiguousarray(batch)).to(device)
     return x.contiguous(memory_format=memory_format(x.dim()))

@@ -149,7 +149,7 @@ class TrainConfig:
             if not ok:
                 raise TrainError(f'{name}={getattr(self, name)!r}: must be {why}')
         if self.model == 'cnn2d' and self.object_mode != 'most_relevant':
-            raise TrainError(f"object_mode={self.object_mode!r}: the 2D-CNN encodes one object "
+            raise TrainError(f'object_mode={self.object_mode!r}: the 2D-CNN encodes one object '
                              "per class, only 'most_relevant' exists")
 
     def to_dict(self):
@@ -226,7 +226,7 @@ class TrainBatches:
         return max(1, len(self.clips) // self.config.batch_size)
 
     def encode(self, index):
-        """Return one augmented input (``[C, T, H, W]``, 2D-CNN ``[3, H, W]``) of clip ``index``."""
+        """Return one augmented input of clip ``index`` (``[C, T, H, W]``, 2D-CNN ``[3, H, W]``)."""
         clip = self.clips[index]
         if self.crop_frames and self.rng.random() < self.config.temporal_crop_prob:
             clip = temporal_crop(clip, self.crop_frames, self.rng)
@@ -675,7 +675,7 @@ def _parser():
     p.add_argument('--out', required=False, help='run directory (checkpoints, log.jsonl)')
     p.add_argument('--model', choices=MODEL_TYPES, default='pc3d',
                    help='pc3d (PoseConv3D heatmaps, default) or cnn2d (VA-CNN skeleton image + '
-                        'ResNet-50, the paper\'s 2D-CNN)')
+                        "ResNet-50, the paper's 2D-CNN)")
     p.add_argument('--preset', choices=sorted(PRESETS), default='cpu',
                    help='input size and width: pc3d cpu = T32 48x48 base 16 (fits an hour on 2 '
                         'cores), full = the paper T48 56x56 base 32 (GPU); cnn2d cpu = 112x112 '
