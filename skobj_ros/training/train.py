@@ -226,7 +226,7 @@ class TrainBatches:
         return max(1, len(self.clips) // self.config.batch_size)
 
     def encode(self, index):
-        """Return one augmented input of clip ``index`` (``[C, T, H, W]``, 2D-CNN ``[3, H, W]``)."""
+        """Return one augmented input of clip ``index`` (2D-CNN: ``[3, H, W]``)."""
         clip = self.clips[index]
         if self.crop_frames and self.rng.random() < self.config.temporal_crop_prob:
             clip = temporal_crop(clip, self.crop_frames, self.rng)
