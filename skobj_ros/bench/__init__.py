@@ -255,7 +255,8 @@ def build_parser():
     parser.add_argument('--online-seconds', type=float, help='online stream length')
     parser.add_argument('--skip', default='',
                         help='comma list of sections to skip: '
-                             'bundled,compile,encoder,micro,images,online,bag,cnn2d')
+                             'machine,inference,bundled,compile,encoder,micro,images,online,bag,'
+                             'cnn2d')
     return parser
 
 
@@ -290,7 +291,8 @@ def main(argv=None):
             if report['native_bf16']:
                 out['peak_bf16_gflops'] = machine.peak_gflops(torch.bfloat16)
             return out
-        _section(report, 'machine', machine_section)
+        if 'machine' not in skip:
+            _section(report, 'machine', machine_section)
 
         def inference_section():
             from skobj_ros.bench.models import bench_backends, encoded_windows
@@ -300,7 +302,8 @@ def main(argv=None):
                                  engine_runs=3 if args.quick else 5, log=_log)
             out['windows_source'] = where
             return out
-        _section(report, 'inference', inference_section)
+        if 'inference' not in skip:
+            _section(report, 'inference', inference_section)
         bundled = None if args.model else _bundled()
         if bundled and 'bundled' not in skip:
             _section(report, 'bundled', lambda: _bundled_section(bundled, windows, args.quick))
