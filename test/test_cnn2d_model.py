@@ -184,3 +184,22 @@ def test_cnn2d_config_refuses_all_objects():
         TrainConfig(model='cnn2d', object_mode='all')
     assert TrainConfig(model='cnn2d').object_mode == 'most_relevant'
     assert TrainConfig().object_mode == 'all'
+
+
+def test_a_header_length_starting_with_0x80_is_not_taken_for_a_pickle(tmp_path):
+    # A safetensors file's first byte is its header length's low byte; 0x80 is also the
+    # pickle protocol marker. The safetensors framing decides, not the first byte alone.
+    path = tmp_path / 'c.safetensors'
+    make_random_checkpoint(path, class_names=list('ab'), **SMALL)
+    tensors = safetensors.torch.load_file(str(path))
+    with safetensors.safe_open(str(path), framework='pt') as f:
+        raw = json.loads(f.metadata()[METADATA_KEY])
+    for pad in range(600):
+        raw['provenance']['note'] = 'x' * pad
+        out = tmp_path / 'p.safetensors'
+        safetensors.torch.save_file(tensors, str(out),
+                                    metadata={METADATA_KEY: json.dumps(raw)})
+        if out.read_bytes()[:1] == b'\x80':
+            break
+    assert out.read_bytes()[:1] == b'\x80'
+    assert load_checkpoint(out)[1].provenance['note'] == raw['provenance']['note']

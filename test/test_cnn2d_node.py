@@ -14,7 +14,7 @@ from rclpy.parameter import Parameter
 from rosharness import (objects_msg, RELIABLE, ResultCollector, skeleton_msg, SpinThread,
                         wait_until)
 from sensor_msgs.msg import PointCloud2
-from skobj_ros.bags import infer as offline
+from skobj_ros.bags import demo_bag, infer as offline
 from skobj_ros.bags.bagio import open_bag
 from skobj_ros.core.recognizer import Recognizer, RecognizerConfig
 from skobj_ros.networks.checkpoint import load_checkpoint, make_random_checkpoint
@@ -90,7 +90,7 @@ def test_node_publishes_cnn2d_results_from_an_in_process_publisher(ros_context,
 def test_infer_bag_with_a_cnn2d_checkpoint_equals_online_replay(ros_context, tmp_path,
                                                                 cnn2d_checkpoint):
     demo = tmp_path / 'demo.mcap'
-    offline.make_demo_bag(demo, seconds=4.0, seed=1)
+    demo_bag.make_demo_bag(demo, seconds=4.0, seed=1)
     overrides = [Parameter(k, value=v) for k, v in PARAMS.items()]
     overrides += [Parameter('model_path', value=str(cnn2d_checkpoint)),
                   Parameter('use_sim_time', value=True)]

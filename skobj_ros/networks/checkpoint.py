@@ -374,7 +374,10 @@ def _parse_header(path, data):
     """
     if not data:
         raise CheckpointError(f'checkpoint file is empty: {path}')
-    if data[:1] == b'\x80':
+    # A header length whose low byte is 0x80 also starts with 0x80: safetensors framing first.
+    framed = (len(data) >= 9 and 2 <= int.from_bytes(data[:8], 'little') <= MAX_HEADER_BYTES
+              and data[8:9] == b'{')
+    if data[:1] == b'\x80' and not framed:
         raise CheckpointError(
             f'{path} is a pickle file, not safetensors; pickles can run code and will not '
             'be loaded')

@@ -60,7 +60,7 @@ def relabel_by_verb(data):
     from the splits.
     """
     from skobj_ros.datasets.verbs import verb_classes
-    from skobj_ros.training.evaluate import class_names_of
+    from skobj_ros.datasets.annotations import class_names_of
     names, mapping = verb_classes(class_names_of(data), keep_na=True)
     used = sorted({m for m in mapping if m >= 0})
     renumber = {old: new for new, old in enumerate(used)}
@@ -269,12 +269,10 @@ def main(argv=None):
             configs[model] = config_from_args(_argparse.Namespace(**values))
         data_path = args.data
         if args.labels == 'verbs':
-            import pickle
-            from skobj_ros.training.evaluate import load_dataset
+            from skobj_ros.datasets.annotations import load_annotations, save_annotations
             data_path = Path(args.out) / 'verbs.pkl'
             data_path.parent.mkdir(parents=True, exist_ok=True)
-            with open(data_path, 'wb') as f:
-                pickle.dump(relabel_by_verb(load_dataset(args.data)), f)
+            save_annotations(data_path, relabel_by_verb(load_annotations(args.data)))
         results = run_ablation(data_path, args.out, next(iter(configs.values())), rows,
                                configs=configs, progress=not args.no_progress,
                                threads=args.threads, device=args.device)
