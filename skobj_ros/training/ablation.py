@@ -135,7 +135,7 @@ def format_table(rows, markdown=False):
                  '|:-:|:-:|:-:|' + '--:|' * (len(header) - 3)]
         lines += ['| ' + ' | '.join(c) + ' |' for c in cells]
         return '\n'.join(lines)
-    widths = [max(len(h), *(len(c[i]) for c in cells)) for i, h in enumerate(header)]
+    widths = [max([len(h)] + [len(c[i]) for c in cells]) for i, h in enumerate(header)]
     align = ('^', '^', '<') + ('>',) * (len(header) - 3)
 
     def line(values):
@@ -221,7 +221,7 @@ def main(argv=None):
     p.add_argument('--out', required=True, help='directory, one run per row')
     p.add_argument('--preset', choices=sorted(PRESETS), default='cpu')
     p.add_argument('--rows', help='comma-separated subset of ' + ','.join(r[0] for r in ROWS))
-    p.add_argument('--models', default='pc3d',
+    p.add_argument('--models', '--model', dest='models', default='pc3d',
                    help='comma list of pc3d, cnn2d (default pc3d); two models give the '
                         "paper's table with a column pair each")
     p.add_argument('--labels', choices=('actions', 'verbs'), default='actions',
