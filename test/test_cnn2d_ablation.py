@@ -74,7 +74,7 @@ def test_model_flag_is_an_alias_of_models(monkeypatch, tmp_path):
     monkeypatch.setattr('skobj_ros.training.ablation.run_ablation', fake_run)
     assert main(['--data', 'x.pkl', '--out', str(tmp_path), '--model', 'cnn2d', '--rows',
                  'skeleton,both_most_relevant', '--cnn2d-size', '64']) == 0
-    assert list(seen['configs']) == ['cnn2d'] and seen['rows'] == ['skeleton',
-                                                                    'both_most_relevant']
+    assert list(seen['configs']) == ['cnn2d']
+    assert seen['rows'] == ['skeleton', 'both_most_relevant']
     assert seen['configs']['cnn2d'].size == 64
     assert seen['configs']['cnn2d'].object_mode == 'most_relevant'
