@@ -22,7 +22,7 @@ LABELS = ['action 0', 'action 1', 'action 2']
 #: Keys of the node's action_result JSON (README "Topic contract").
 RESULT_KEYS = {'schema', 'stamp', 'window_start', 'label', 'label_index', 'score', 'scores',
                'frames', 'persons', 'object_frames', 'object_mode', 'modality', 'encode_ms',
-               'inference_ms', 'latency_ms', 'model'}
+               'inference_ms', 'latency_ms', 'model', 'model_type'}
 
 
 def frame_ns(i):
