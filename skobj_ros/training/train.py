@@ -53,6 +53,7 @@ from skobj_ros.layout import COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES, OBJ
 from skobj_ros.networks.checkpoint import MODEL_TYPES
 from skobj_ros.training.evaluate import (autocast, evaluate_model, file_sha256, memory_format,
                                          PRECISIONS, resolve_device, to_input)
+from skobj_ros.training.metrics import mean_class_accuracy
 
 #: Input size and width; every other setting is shared.  ``cpu`` was picked by measuring
 #: training throughput here (README "Training"); ``full`` is the paper's network and input.
@@ -101,6 +102,7 @@ class TrainConfig:
     weight_decay: float = None  # None: DEFAULT_WEIGHT_DECAY[optimizer]
     warmup: float = 0.1
     grad_clip: float = 40.0
+    label_smoothing: float = 0.0
     dropout: float = 0.5
     precision: str = None       # None: MODEL_DEFAULTS[model]
     seed: int = 0
@@ -142,6 +144,7 @@ class TrainConfig:
             ('weight_decay', self.weight_decay is not None and self.weight_decay >= 0,
              'non-negative'),
             ('warmup', 0 < self.warmup < 1, 'in (0, 1)'),
+            ('label_smoothing', 0 <= self.label_smoothing < 1, 'in [0, 1)'),
             ('temporal_crop', self.temporal_crop >= 0, 'non-negative'),
             ('temporal_crop_prob', 0 <= self.temporal_crop_prob <= 1, 'in [0, 1]'),
         )
@@ -292,7 +295,7 @@ def make_meta(config, class_names, object_classes, provenance, c_range=None):
 
 def train_step(model, optimizer, scheduler, loss_fn, inputs, labels, device, config):
     """
-    Run one optimizer step on a numpy batch; return the loss tensor.
+    Run one optimizer step on a numpy batch; return ``(loss, logits)`` tensors.
 
     Shared by :func:`train` and :func:`benchmark`, so the benchmark times
     the step training really takes (mixed precision, gradient clipping).
@@ -307,7 +310,7 @@ def train_step(model, optimizer, scheduler, loss_fn, inputs, labels, device, con
         torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
     optimizer.step()
     scheduler.step()
-    return loss
+    return loss, logits.detach()
 
 
 def make_optimizer(model, config, total_steps):
@@ -514,7 +517,7 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
         model.load_state_dict(loaded.state_dict())
     model.to(dev).to(memory_format=memory_format(meta))
     optimizer, scheduler = make_optimizer(model, config, total_steps)
-    loss_fn = torch.nn.CrossEntropyLoss()
+    loss_fn = torch.nn.CrossEntropyLoss(label_smoothing=config.label_smoothing)
     history, best, start_epoch, step, wall_before = [], None, 0, 0, 0.0
     if state is not None:
         restore_state(state, tensors, optimizer, scheduler, rng)
@@ -548,13 +551,16 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
     for epoch in range(start_epoch, end_epoch):
         model.train()
         t_epoch = time.perf_counter()
-        losses = []
+        losses, seen_labels, seen_preds = [], [], []
         bar.start(batches.steps_per_epoch, f'epoch {epoch + 1}/{config.epochs}')
         for inputs, labels in batches.epoch():
-            loss = train_step(model, optimizer, scheduler, loss_fn, inputs, labels, dev, config)
+            loss, logits = train_step(model, optimizer, scheduler, loss_fn, inputs, labels, dev,
+                                      config)
             step += 1
             steps_session += 1
             losses.append(float(loss.detach()))
+            seen_labels.append(labels)
+            seen_preds.append(logits.detach().argmax(1).cpu().numpy())
             elapsed = time.perf_counter() - t_session
             rate = steps_session * len(labels) / max(elapsed, 1e-9)
             eta = elapsed / steps_session * (end_epoch * batches.steps_per_epoch - step)
@@ -568,6 +574,11 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
         wall = wall_before + time.perf_counter() - t_session
         row = {'epoch': epoch + 1, 'step': step, 'loss': float(np.mean(losses)),
                'lr': float(scheduler.get_last_lr()[0]),
+               # On the augmented training batches as they were trained (dropout on):
+               # cheap, and enough to see under- vs over-fitting beside the test mAcc.
+               'train_mAcc': mean_class_accuracy(np.concatenate(seen_labels),
+                                                 np.concatenate(seen_preds),
+                                                 len(class_names)),
                'mAcc': summary['mAcc'] if summary else None,
                'top1': summary['top1'] if summary else None,
                'time': round(time.perf_counter() - t_epoch, 2),
@@ -596,7 +607,8 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
             return 'n/a' if v is None else f'{100 * v:.1f}%'
         remaining = (end_epoch - epoch - 1) * (time.perf_counter() - t_epoch)
         print(f'epoch {epoch + 1}/{config.epochs} loss {row["loss"]:.4f} lr {row["lr"]:.2e} '
-              f'mAcc {pct(row["mAcc"])} top1 {pct(row["top1"])} '
+              f'train mAcc {pct(row["train_mAcc"])} mAcc {pct(row["mAcc"])} '
+              f'top1 {pct(row["top1"])} '
               f'{row["train_samples_per_s"]:.1f} samples/s, epoch {row["time"]:.0f} s, '
               f'eta {_fmt_minutes(remaining)}', file=stream, flush=True)
     wall = wall_before + time.perf_counter() - t_session
@@ -629,7 +641,7 @@ def benchmark(data_path, config, steps=5, threads=2, device='auto', stream=None)
     model = build_model(meta, dropout=config.dropout).to(dev)
     model.to(memory_format=memory_format(meta)).train()
     optimizer, scheduler = make_optimizer(model, config, 1000)
-    loss_fn = torch.nn.CrossEntropyLoss()
+    loss_fn = torch.nn.CrossEntropyLoss(label_smoothing=config.label_smoothing)
     encode_s = step_s = 0.0
     samples = 0
     epoch = batches.epoch()
@@ -695,6 +707,8 @@ def _parser():
     p.add_argument('--weight-decay', type=float)
     p.add_argument('--precision', choices=PRECISIONS,
                    help='bf16 autocast (default; 2-2.5x faster on this CPU) or fp32')
+    p.add_argument('--label-smoothing', type=float, metavar='EPS',
+                   help='cross-entropy label smoothing (default 0 = off)')
     p.add_argument('--seed', type=int)
     p.add_argument('--temporal-crop', type=float, metavar='SEC',
                    help='train on random SEC-second slices of longer clips (prob. 0.5)')
