@@ -1,0 +1,116 @@
+"""
+Training clips cut from continuous streams: the windows the online node actually sees.
+
+The isolated clips of :func:`skobj_ros.datasets.synth.generate_dataset` each
+hold one action from its start to its end, in a fresh scene. Online, the
+recognizer classifies ``window_sec`` slices of one continuous recording
+(:func:`~skobj_ros.datasets.synth.generate_stream`: one subject and camera,
+parts that stay where they were put, actions blending into each other), and
+most 2 s windows straddle an action change. This module cuts such windows
+from seeded streams, labelled with the majority label of their frames (how
+the live demo scores a window), in the same annotation layout, and appends
+them to a data set's training split. The generator itself is unchanged.
+
+``python -m skobj_ros.datasets.stream_windows --data IN.pkl --out OUT.pkl
+--windows 360 --seed 1000`` (stream seeds ``[seed, i]``; keep them apart
+from the demo's streams: seed 7 live, 0 for the demo bag).
+"""
+
+import argparse
+from pathlib import Path
+import sys
+
+import numpy as np
+
+from skobj_ros.datasets.synth import generate_stream, load_annotations, save_annotations
+
+
+def cut_windows(stream, count, window_frames, rng, name):
+    """Return ``count`` random ``window_frames``-frame windows of ``stream`` as clip dicts."""
+    total = len(stream['label'])
+    if total < window_frames:
+        return []
+    starts = np.sort(rng.integers(0, total - window_frames + 1, count))
+    out = []
+    for k, a in enumerate(starts.tolist()):
+        b = a + window_frames
+        ks = stream['keypoint_score'][:, a:b]
+        seen = ks.max(axis=(1, 2)) > 0  # the node only encodes persons it saw in the window
+        if not seen.any():
+            continue
+        labels = np.bincount(stream['label'][a:b])
+        out.append({
+            'frame_dir': f'{name}_{k:03d}_{a:05d}',
+            'label': int(np.argmax(labels)),  # majority label: ties go to the lower class index
+            'img_shape': tuple(stream['img_shape']),
+            'original_shape': tuple(stream['img_shape']),
+            'total_frames': window_frames,
+            'keypoint': np.ascontiguousarray(stream['keypoint'][seen, a:b]),
+            'keypoint_score': np.ascontiguousarray(ks[seen]),
+            'object_xy': np.ascontiguousarray(stream['object_xy'][a:b]),
+            'object_score': np.ascontiguousarray(stream['object_score'][a:b]),
+            'object_class': np.ascontiguousarray(stream['object_class'][a:b]),
+            'subject': stream['subject'],
+            'view': stream['view'],
+        })
+    return out
+
+
+def stream_windows(count, seed, window_sec=2.0, segments=None, per_stream=16):
+    """Return ``count`` windows cut from streams seeded ``[seed, 0]``, ``[seed, 1]``, ...
+
+    ``segments`` None plays the whole LACK-style program once per stream, so the
+    windows have the class mix of the demo stream (leg handling dominates).
+    """
+    windows, index = [], 0
+    while len(windows) < count:
+        ss = np.random.SeedSequence([int(seed), index])
+        stream_seed, cut_seed = ss.spawn(2)
+        stream = generate_stream(n_segments=segments,
+                                 seed=np.random.default_rng(stream_seed))
+        frames = int(round(window_sec * float(stream['fps'])))
+        take = min(per_stream, count - len(windows))
+        windows += cut_windows(stream, take, frames, np.random.default_rng(cut_seed),
+                               f'stream{int(seed)}_{index:04d}')
+        index += 1
+    return windows[:count]
+
+
+def add_stream_windows(data, count, seed, window_sec=2.0, split='train'):
+    """Append ``count`` stream windows to ``data``'s ``split`` (in place); return ``data``."""
+    windows = stream_windows(count, seed, window_sec)
+    data['annotations'] = list(data['annotations']) + windows
+    data['split'] = dict(data['split'])
+    data['split'][split] = list(data['split'].get(split, [])) + [w['frame_dir']
+                                                                  for w in windows]
+    data.setdefault('generator', {})['stream_windows'] = {
+        'count': int(count), 'seed': int(seed), 'window_sec': float(window_sec),
+        'split': split}
+    return data
+
+
+def main(argv=None):
+    """Append stream windows to an annotation pickle's training split."""
+    parser = argparse.ArgumentParser(
+        prog='python -m skobj_ros.datasets.stream_windows',
+        description='Append windows cut from synthetic continuous streams (majority label) '
+                    'to the training split of a synth annotation pickle.')
+    parser.add_argument('--data', required=True, help='input pickle (written by synth)')
+    parser.add_argument('--out', required=True, help='output pickle')
+    parser.add_argument('--windows', type=int, required=True, help='windows to add')
+    parser.add_argument('--seed', type=int, required=True, help='stream seed base')
+    parser.add_argument('--window-sec', type=float, default=2.0)
+    args = parser.parse_args(argv)
+    data = add_stream_windows(load_annotations(args.data), args.windows, args.seed,
+                              args.window_sec)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    save_annotations(args.out, data)
+    labels = [a['label'] for a in data['annotations'][-args.windows:]]
+    counts = np.bincount(labels, minlength=len(data['classes']))
+    print(' '.join(f'{c}:{n}' for c, n in zip(data['classes'], counts)))
+    print(f'wrote {args.out}: {args.windows} stream windows added to train')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
