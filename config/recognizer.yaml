@@ -21,6 +21,9 @@
     image_width: 1920
     image_height: 1080
     max_persons: 8
+    smoothing_windows: 1        # action = mean of the last k windows; 1 = raw labels
+    min_score: 0.0              # smoothed top-1 below this -> unknown_label; 0 = off
+    unknown_label: unknown
     expected_classes: []        # checkpoint must have these action classes; [] = any
     expected_object_classes: [] # checkpoint must have these object classes; [] = any
     max_stamp_ahead_sec: 60.0   # reject stamps further ahead of the node clock; 0 = off

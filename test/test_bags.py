@@ -22,7 +22,8 @@ LABELS = ['action 0', 'action 1', 'action 2']
 #: Keys of the node's action_result JSON (README "Topic contract").
 RESULT_KEYS = {'schema', 'stamp', 'window_start', 'label', 'label_index', 'score', 'scores',
                'frames', 'persons', 'object_frames', 'object_mode', 'modality', 'encode_ms',
-               'inference_ms', 'latency_ms', 'model', 'model_type'}
+               'inference_ms', 'latency_ms', 'model', 'model_type', 'smoothed_label',
+               'smoothed_score', 'smoothing_windows'}
 
 
 def frame_ns(i):
@@ -248,6 +249,9 @@ def test_infer_bag_cuts_windows_on_the_stride_grid_and_scores_ground_truth(
     assert m['top1'] == pytest.approx(np.mean(hits))
     per = {c: np.mean([h for t, h in zip(truth, hits) if t == c]) for c in set(truth)}
     assert m['mean_class_accuracy'] == pytest.approx(np.mean(list(per.values())))
+    # smoothing off (the default): what action publishes is each window's own label
+    assert m['smoothed']['top1'] == m['top1']
+    assert [r['smoothed_label'] for r in results] == [r['label'] for r in results]
 
 
 def test_infer_bag_command_writes_one_json_line_per_window(

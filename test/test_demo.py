@@ -35,7 +35,8 @@ def test_demo_runs_headless_and_the_bundled_model_beats_the_floor(small_checkpoi
         cwd=ROOT, env=dict(os.environ), stdin=subprocess.DEVNULL, capture_output=True, text=True,
         timeout=240)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    found = re.search(r'^accuracy (\d+\.\d)% over (\d+) windows$', proc.stdout, re.M)
+    found = re.search(r'^accuracy (\d+\.\d)% over (\d+) windows \(smoothed, as published on '
+                      r'action: (\d+\.\d)%\)$', proc.stdout, re.M)
     assert found, proc.stdout
     assert 'Traceback' not in proc.stderr
     if bundled:  # a random small checkpoint only has to run
@@ -52,7 +53,8 @@ def test_demo_with_masks_runs_segmenter_masks_through_mask_centers(small_checkpo
     assert proc.returncode == 0, proc.stdout + proc.stderr
     found = re.search(r'^objects in (\d+) of (\d+) windows \(masks\)$', proc.stdout, re.M)
     assert found and int(found.group(1)) > 0, proc.stdout
-    assert re.search(r'^accuracy \d+\.\d% over \d+ windows$', proc.stdout, re.M), proc.stdout
+    assert re.search(r'^accuracy \d+\.\d% over \d+ windows \(smoothed, as published on action: '
+                     r'\d+\.\d%\)$', proc.stdout, re.M), proc.stdout
 
 
 def test_demo_fails_when_the_recognizer_cannot_start(tmp_path):

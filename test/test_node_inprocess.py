@@ -113,7 +113,7 @@ def test_stream_gives_one_result_per_stride_with_valid_schema(cell):
     # One window per tick, each ending on a newer frame than the one before (none repeated).
     stamps = [r['stamp'] for r in results]
     assert stamps == sorted(set(stamps))
-    assert c.results.labels[:len(results)] == [r['label'] for r in results]
+    assert c.results.labels[:len(results)] == [r['smoothed_label'] for r in results]
     # No fresh skeletons after the stream: no more labels (no stale results).
     ticks = c.node.skipped['no_fresh_skeletons']
     assert wait_until(lambda: c.node.skipped['no_fresh_skeletons'] >= ticks + 3)
@@ -164,6 +164,34 @@ def test_runtime_parameters_are_validated(cell):
     assert node.core.object_mode == 'most_relevant'
     assert node.core.config.stride_sec == 0.25
     assert math.isclose(node.timer.timer_period_ns, 0.25e9)
+
+
+def test_action_publishes_the_smoothed_decision(cell):
+    c = cell(smoothing_windows=3)
+    _, _, n, _ = stream(c, 3.0)
+    results = settle(c, n)
+    assert len(results) >= 4  # fewer than 15 ticks when busy; the test holds for any count
+    names = c.node.core.meta.class_names
+    probs = np.array([[r['scores'][k] for k in names] for r in results])
+    for i, r in enumerate(results):
+        # raw fields stay this window's own; smoothed = mean of the last (up to) 3 windows
+        assert r['label'] == names[int(np.argmax(probs[i]))]
+        mean = probs[max(0, i - 2):i + 1].mean(axis=0)
+        assert r['smoothing_windows'] == min(3, i + 1)
+        assert r['smoothed_label'] == names[int(np.argmax(mean))]
+        assert math.isclose(r['smoothed_score'], mean.max(), rel_tol=1e-9)
+    assert c.results.labels[:len(results)] == [r['smoothed_label'] for r in results]
+    # runtime: a threshold no window reaches publishes the unknown label on action only
+    res = c.node.set_parameters([Parameter('min_score', value=1.0),
+                                 Parameter('unknown_label', value='idle')])[0]
+    assert res.successful, res.reason
+    for name, bad in (('smoothing_windows', 0), ('min_score', 1.5), ('unknown_label', ' ')):
+        res = c.node.set_parameters([Parameter(name, value=bad)])[0]
+        assert not res.successful and name in res.reason
+    _, _, m, _ = stream(c, 1.5)
+    later = settle(c, n + m)[len(results):]
+    assert later and all(r['smoothed_label'] == 'idle' and r['label'] in names for r in later)
+    assert c.results.labels[len(results):len(results) + len(later)] == ['idle'] * len(later)
 
 
 def test_no_model_refuses_to_start_with_help(ros_context, monkeypatch):

@@ -148,7 +148,7 @@ def test_record_then_replay_round_trip(ros_context, tools, tmp_path, storage, si
 
 
 PARAMS = {'stride_sec': 0.5, 'window_sec': 1.0, 'min_frames': 5, 'qos': 'reliable',
-          'num_threads': 1, 'warmup': False}
+          'num_threads': 1, 'warmup': False, 'smoothing_windows': 3}
 
 
 @pytest.fixture(scope='module')
@@ -215,6 +215,22 @@ def test_replay_with_clock_gives_the_windows_of_infer_bag(sim_cell, tools, demo,
         assert (r['label'], r['window_start'], r['frames'], r['object_frames']) == (
             o['label'], o['window_start'], o['frames'], o['object_frames'])
         assert max(abs(r['scores'][k] - o['scores'][k]) for k in o['scores']) < 1e-5
+    # Smoothing is the core's, so both smooth alike: wherever online had the same last three
+    # windows as offline, the smoothed decision agrees (and is what `action` carried).
+    offline_stamps = [o['stamp'] for o in report.results]
+    online_stamps = {r['stamp'] for r in online}
+    compared = 0
+    for r in online:
+        j = offline_stamps.index(r['stamp'])
+        if all(s in online_stamps for s in offline_stamps[max(0, j - 2):j + 1]):
+            o = report.results[j]
+            assert (r['smoothed_label'], r['smoothing_windows']) == (
+                o['smoothed_label'], o['smoothing_windows']) == (
+                o['smoothed_label'], min(3, j + 1))
+            assert abs(r['smoothed_score'] - o['smoothed_score']) < 1e-5
+            compared += 1
+    assert compared >= 3
+    assert sim_cell.results.labels[:len(online)] == [r['smoothed_label'] for r in online]
 
 
 def test_loop_jumps_the_clock_back_and_the_recognizer_keeps_going(sim_cell, tools, demo):

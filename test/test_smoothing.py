@@ -36,12 +36,16 @@ def test_mean_of_last_k_windows():
 
 
 def test_reset_stream_gap_and_backwards_restart_the_history():
-    s = LabelSmoother(NAMES, windows=4, max_gap_sec=2.0)
+    s = LabelSmoother(NAMES, windows=4)
     for t in range(3):
         s.update(onehot(0), 0.5 * (t + 1))
-    d = s.update(onehot(1), 1.5 + 2.5)          # 2.5 s after the last window: a stream gap
+    d = s.update(onehot(1), 1.5 + 2.5)          # busy-skipped ticks: still one stream
+    assert d.windows == 4
+    s.configure(max_gap_sec=2.0)
+    s.update(onehot(1), 4.5)
+    d = s.update(onehot(1), 4.5 + 2.5)          # the optional gap check restarts it
     assert (d.label, d.windows) == ('b', 1)
-    d = s.update(onehot(0), 4.5)
+    d = s.update(onehot(0), 7.5)
     assert d.windows == 2
     d = s.update(onehot(2), 1.0)                # stamps went back (bag loop)
     assert (d.label, d.windows) == ('c', 1)
@@ -76,7 +80,7 @@ def test_configure_at_runtime_keeps_old_settings_when_bad():
                                ('windows', True, 'smoothing_windows'),
                                ('min_score', 1.5, 'min_score'), ('min_score', -0.1, 'min_score'),
                                ('unknown_label', '', 'unknown_label'),
-                               ('max_gap_sec', 0, 'max_gap_sec')):
+                               ('max_gap_sec', -1.0, 'max_gap_sec')):
         with pytest.raises(ValueError, match=field):
             s.configure(**{name: value})
     assert (s.windows, s.min_score, s.unknown_label) == (1, 0.0, 'unknown')

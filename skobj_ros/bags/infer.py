@@ -176,6 +176,8 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None):
     report.seconds = time.perf_counter() - t_start
     if report.ground_truth:
         report.metrics = score_windows(report.results, report.ground_truth)
+        report.metrics['smoothed'] = score_windows(report.results, report.ground_truth,
+                                                   key='smoothed_label')
     return report
 
 
@@ -188,11 +190,16 @@ def label_at(timeline, stamps):
     return [timeline[i][1] if i >= 0 else None for i in idx.tolist()]
 
 
-def score_windows(results, timeline):
-    """Return top-1, mAcc and per-class accuracy of windows against the ground-truth timeline."""
+def score_windows(results, timeline, key='label'):
+    """
+    Return top-1, mAcc and per-class accuracy of windows against the ground-truth timeline.
+
+    ``key`` picks the decision scored: ``label`` (each window's own) or
+    ``smoothed_label`` (what ``action`` publishes; an unknown label counts as wrong).
+    """
     from skobj_ros.training.metrics import summarize
     truth = label_at(timeline, [r['stamp'] for r in results])
-    pairs = [(gt, r['label']) for gt, r in zip(truth, results) if gt is not None]
+    pairs = [(gt, r[key]) for gt, r in zip(truth, results) if gt is not None]
     names = sorted({gt for gt, _ in pairs} | {pred for _, pred in pairs})
     index = {name: i for i, name in enumerate(names)}
     summary = summarize([index[gt] for gt, _ in pairs], [index[pred] for _, pred in pairs],

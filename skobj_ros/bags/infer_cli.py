@@ -85,6 +85,10 @@ def format_summary(report):
         lines.append(f'ground truth {report.roles.ground_truth}: top-1 {100 * m["top1"]:.1f} %, '
                      f'mAcc {100 * m["mean_class_accuracy"]:.1f} % over {len(m["per_class"])} '
                      f'classes ({m["windows"]} windows)')
+        sm = m.get('smoothed')
+        if sm is not None:
+            lines.append(f'smoothed (what action publishes): top-1 {100 * sm["top1"]:.1f} %, '
+                         f'mAcc {100 * sm["mean_class_accuracy"]:.1f} %')
         known = {r['label'] for r in report.results} | set(
             report.results[0]['scores'] if report.results else ())
         unknown = sorted(set(m['per_class']) - known)

@@ -77,6 +77,13 @@ PARAMS = (
     Param('image_height', 1080, 'camera image height, pixels', bounds=(1, 100000)),
     Param('max_persons', 8, 'persons per window encoded (the most persistent tracks)',
           bounds=(1, 64)),
+    Param('smoothing_windows', 1,
+          "action publishes the mean of the last k windows' probabilities (restarted on a "
+          'window reset or a stream gap); 1 = raw labels', bounds=(1, 100)),
+    Param('min_score', 0.0,
+          'a smoothed top-1 probability below this publishes unknown_label on action; 0 = off',
+          bounds=(0.0, 1.0)),
+    Param('unknown_label', 'unknown', 'what action publishes below min_score'),
     Param('expected_classes', [],
           'action class names the checkpoint must have, in order; empty = any', read_only=True),
     Param('expected_object_classes', [],

@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from skobj_ros.core.params import default, validate
+from skobj_ros.core.smoothing import check_settings, LabelSmoother
 from skobj_ros.core.sync import Synchronizer
 from skobj_ros.core.window import frames_to_clip, SlidingWindow
 from skobj_ros.encoding import pipeline_for
@@ -45,10 +46,16 @@ class RecognizerConfig:
     image_width: int = default('image_width')
     image_height: int = default('image_height')
     max_persons: int = default('max_persons')
+    smoothing_windows: int = default('smoothing_windows')  # 1 = raw labels
+    min_score: float = default('min_score')  # 0 = no threshold
+    unknown_label: str = default('unknown_label')
 
     def validate(self):
         """Raise ValueError naming the first setting out of range (the table's ranges)."""
         validate(vars(self))
+        why = check_settings(self.smoothing_windows, self.min_score, self.unknown_label)
+        if why:
+            raise ValueError(why)
 
 
 @dataclass
@@ -77,6 +84,9 @@ class Recognizer:
         self.sync = Synchronizer(self.config.sync_slop,
                                  buffer_sec=max(10.0, 2 * self.config.window_sec))
         self._last_end = float('-inf')  # stamp of the newest frame already classified
+        self.smoother = LabelSmoother(
+            meta.class_names, windows=self.config.smoothing_windows,
+            min_score=self.config.min_score, unknown_label=self.config.unknown_label)
         self._build_pipeline()
 
     # -- configuration -------------------------------------------------------------------------
@@ -106,12 +116,17 @@ class Recognizer:
         self.config = candidate
         self.window.window_sec = candidate.window_sec + LOOKAHEAD_SEC
         self.sync.slop = candidate.sync_slop
+        self.smoother.configure(windows=candidate.smoothing_windows,
+                                min_score=candidate.min_score,
+                                unknown_label=candidate.unknown_label)
         self.pipeline = pipeline
 
     # -- input -----------------------------------------------------------------------------------
     def add_skeletons(self, skeletons):
         """Push one parsed skeleton frame; return a reset reason string or None."""
         reason = self.window.push(skeletons)
+        if reason:
+            self.smoother.reset()  # a window reset starts a new stream for the labels too
         if reason == 'backwards':
             self._last_end = float('-inf')
             newest = self.sync.newest_stamp
@@ -194,9 +209,16 @@ class Recognizer:
         return (result, imgs) if keep_input else result
 
     def make_result(self, snap, probs, encode_ms=0.0, inference_ms=0.0):
-        """Build the ``action_result`` dict (schema RESULT_SCHEMA) from class probabilities."""
+        """
+        Build the ``action_result`` dict (schema RESULT_SCHEMA) from class probabilities.
+
+        ``label``/``score``/``scores`` are this window's own; ``smoothed_*`` is the
+        decision over the last ``smoothing_windows`` windows (what ``action``
+        publishes). Call it once per window, in window order: it advances the smoother.
+        """
         names = self.meta.class_names
         best = int(np.argmax(probs))
+        smoothed = self.smoother.update(probs, snap.stamp)
         return {
             'schema': RESULT_SCHEMA,
             'stamp': snap.stamp,
@@ -205,6 +227,9 @@ class Recognizer:
             'label_index': best,
             'score': float(probs[best]),
             'scores': {name: float(p) for name, p in zip(names, probs)},
+            'smoothed_label': smoothed.label,
+            'smoothed_score': smoothed.score,
+            'smoothing_windows': smoothed.windows,
             'frames': snap.frames,
             'persons': snap.persons,
             'object_frames': snap.object_frames,

@@ -5,9 +5,12 @@ As in MMAction2's webcam demo, the decision is the mean of the class
 probabilities of the last ``k`` windows, optionally thresholded: when the
 smoothed top-1 probability is below ``min_score`` the decision is
 ``unknown_label``. The history restarts whenever the windows stop being one
-stream -- the sliding window was reset (stamps went back, a gap emptied it),
-a window ends at or before the previous one, or more than ``max_gap_sec``
-after it -- so a label never carries over a gap or a bag loop.
+stream -- the sliding window was reset (stamps went back, or an input gap
+longer than the window emptied it: the owner calls :meth:`LabelSmoother.reset`),
+or a window ends at or before the previous one -- so a label never carries
+over a gap or a bag loop. Ticks skipped while the node was busy are no gap
+in the input and do not restart it; ``max_gap_sec`` (off by default) would
+also restart it when two windows end further apart than that.
 
 No ROS here: the recognizer core owns one :class:`LabelSmoother`, so the
 node and ``infer-bag`` apply it identically (online and offline agree).
@@ -51,23 +54,28 @@ class LabelSmoother:
     """
 
     def __init__(self, class_names, windows=1, min_score=0.0, unknown_label='unknown',
-                 max_gap_sec=2.0):
+                 max_gap_sec=None):
         self.class_names = tuple(class_names)
         self._lock = threading.Lock()
         self._history = deque()
         self._last_stamp = None
+        self.max_gap_sec = None
         self.configure(windows=windows, min_score=min_score, unknown_label=unknown_label,
                        max_gap_sec=max_gap_sec)
 
     def configure(self, windows=None, min_score=None, unknown_label=None, max_gap_sec=None):
-        """Change settings (None = keep); raise ValueError and keep the old ones if bad."""
+        """
+        Change settings (None = keep); raise ValueError and keep the old ones if bad.
+
+        ``max_gap_sec`` 0 turns the gap check off.
+        """
         new = (self.windows if windows is None else windows,
                self.min_score if min_score is None else min_score,
                self.unknown_label if unknown_label is None else unknown_label)
         why = check_settings(*new)
-        gap = self.max_gap_sec if max_gap_sec is None else float(max_gap_sec)
-        if why is None and not gap > 0:
-            why = f'max_gap_sec={max_gap_sec!r}: must be > 0'
+        gap = self.max_gap_sec if max_gap_sec is None else (float(max_gap_sec) or None)
+        if why is None and gap is not None and not gap > 0:
+            why = f'max_gap_sec={max_gap_sec!r}: must be > 0 (or 0 = off)'
         if why:
             raise ValueError(why)
         with self._lock:
@@ -87,7 +95,7 @@ class LabelSmoother:
         Add one window's probabilities (ending at ``stamp``, s); return its SmoothedDecision.
 
         A window that does not follow the previous one (stamp not later, or
-        later by more than ``max_gap_sec``) restarts the history first.
+        later by more than ``max_gap_sec`` when set) restarts the history first.
         """
         probs = np.asarray(probs, np.float64).ravel()
         if probs.size != len(self.class_names):
@@ -96,7 +104,8 @@ class LabelSmoother:
         stamp = float(stamp)
         with self._lock:
             last = self._last_stamp
-            if last is not None and not (last < stamp <= last + self.max_gap_sec + 1e-9):
+            if last is not None and (stamp <= last or (
+                    self.max_gap_sec is not None and stamp > last + self.max_gap_sec + 1e-9)):
                 self._history.clear()
             self._history.append(probs)
             while len(self._history) > self.windows:

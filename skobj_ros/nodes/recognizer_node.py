@@ -378,7 +378,7 @@ class RecognizerNode(LifecycleNode):
             result['latency_ms'] = round(1e3 * (self.steady() - snap.newest_received), 3)
             if self._closing or not self.active:  # shutting down: the publishers may be gone
                 return
-            self.pub_action.publish(String(data=result['label']))
+            self.pub_action.publish(String(data=result['smoothed_label']))
             self.pub_result.publish(String(data=json.dumps(result)))
             with self.lock:
                 self.windows += 1

@@ -152,6 +152,9 @@ def main(argv=None):
     parser.add_argument('--objects', choices=OBJECT_SOURCES, default='centers',
                         help='centers: the cell publishes object centers; masks: it publishes '
                              'segmentation masks and mask_centers turns them into centers')
+    parser.add_argument('-p', dest='params', action='append', default=[],
+                        metavar='NAME:=VALUE',
+                        help='extra recognizer parameter, e.g. -p smoothing_windows:=1')
     args = parser.parse_args(argv)
     _ensure_local_dds()
 
@@ -163,7 +166,8 @@ def main(argv=None):
     rec_log = tempfile.TemporaryFile(mode='w+')
     model = ['-p', f'model_path:={args.model}'] if args.model else []
     rec = _start(['recognizer', '--ros-args', '-r', f'__ns:={ns}', *model,
-                  '-p', f'stride_sec:={args.stride}', '-p', f'window_sec:={args.window}'],
+                  '-p', f'stride_sec:={args.stride}', '-p', f'window_sec:={args.window}',
+                  *[a for p in args.params for a in ('-p', p)]],
                  stderr=rec_log)
     src = centers = None
     if args.objects == 'masks':
@@ -179,7 +183,7 @@ def main(argv=None):
                              lambda m: truth.append((time.time(), m.data)), reliable)
     node.create_subscription(String, 'action_result',
                              lambda m: results.append(json.loads(m.data)), reliable)
-    correct = shown = 0
+    correct = smoothed_correct = shown = 0
     code = 0
     print(f'skobj_ros demo: starting the recognizer and a {args.seconds:.0f} s synthetic cell '
           f'(objects from {args.objects}) ...', flush=True)
@@ -207,6 +211,7 @@ def main(argv=None):
                 gt = window_truth(truth, r['window_start'], r['stamp'])
                 ok = gt == r['label']
                 correct += ok
+                smoothed_correct += gt == r.get('smoothed_label', r['label'])
                 print(f'{r["stamp"] - t_start:6.1f}  {r["label"]:<36} {r["score"]:5.2f}   '
                       f'{gt or "?":<36} {"ok" if ok else "--"}', flush=True)
             if rec.poll() is not None:
@@ -236,7 +241,8 @@ def main(argv=None):
     if shown:
         with_objects = sum(1 for r in results[:shown] if r.get('object_frames'))
         print(f'objects in {with_objects} of {shown} windows ({args.objects})', flush=True)
-        print(f'accuracy {100.0 * correct / shown:.1f}% over {shown} windows', flush=True)
+        print(f'accuracy {100.0 * correct / shown:.1f}% over {shown} windows (smoothed, as '
+              f'published on action: {100.0 * smoothed_correct / shown:.1f}%)', flush=True)
     elif code == 0:
         print('demo: the recognizer published no result', file=sys.stderr)
         code = 1
