@@ -57,7 +57,8 @@ def cut_windows(stream, count, window_frames, rng, name):
 
 
 def stream_windows(count, seed, window_sec=2.0, segments=None, per_stream=16):
-    """Return ``count`` windows cut from streams seeded ``[seed, 0]``, ``[seed, 1]``, ...
+    """
+    Return ``count`` windows cut from streams seeded ``[seed, 0]``, ``[seed, 1]``, ...
 
     ``segments`` None plays the whole LACK-style program once per stream, so the
     windows have the class mix of the demo stream (leg handling dominates).
@@ -81,8 +82,8 @@ def add_stream_windows(data, count, seed, window_sec=2.0, split='train'):
     windows = stream_windows(count, seed, window_sec)
     data['annotations'] = list(data['annotations']) + windows
     data['split'] = dict(data['split'])
-    data['split'][split] = list(data['split'].get(split, [])) + [w['frame_dir']
-                                                                  for w in windows]
+    names = [w['frame_dir'] for w in windows]
+    data['split'][split] = list(data['split'].get(split, [])) + names
     data.setdefault('generator', {})['stream_windows'] = {
         'count': int(count), 'seed': int(seed), 'window_sec': float(window_sec),
         'split': split}
