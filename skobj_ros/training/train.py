@@ -466,7 +466,7 @@ def _fmt_minutes(seconds):
 
 
 def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=False,
-          progress=True, stop_after=None, threads=2, device='auto', stream=None):
+          progress=True, stop_after=None, threads=2, device='auto', stream=None, init=None):
     """
     Run (or resume) one training run; return its result dict.
 
@@ -515,6 +515,17 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
     if state is not None:
         loaded, _, _ = load_checkpoint(resume)
         model.load_state_dict(loaded.state_dict())
+    elif init is not None:
+        # Fine-tuning: the weights of a trained checkpoint, a fresh optimizer and schedule.
+        loaded, init_meta, _ = load_checkpoint(str(init))
+        same = {k: (getattr(init_meta, k), getattr(meta, k)) for k in (
+            'model_type', 'class_names', 'object_classes', 'modality', 'clip_len', 'heatmap_size',
+            'base_channels', 'stage_blocks')}
+        for key, (theirs, ours) in same.items():
+            if tuple(np.ravel(theirs)) != tuple(np.ravel(ours)):
+                raise TrainError(f'--init {init}: its {key} {theirs!r} differs from this '
+                                 f"run's {ours!r}")
+        model.load_state_dict(loaded.state_dict())
     model.to(dev).to(memory_format=memory_format(meta))
     optimizer, scheduler = make_optimizer(model, config, total_steps)
     loss_fn = torch.nn.CrossEntropyLoss(label_smoothing=config.label_smoothing)
@@ -542,6 +553,7 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
                 'epochs': epoch, 'epochs_planned': config.epochs, 'steps': step,
                 'metrics': metrics, 'config': config.to_dict(), 'wall_time_s': round(wall, 1),
                 'device': str(dev), 'threads': torch.get_num_threads(), 'resumed': resumed,
+                'init': None if init is None else str(init),
                 **_versions()}
 
     bar = _Progress(progress, stream)
@@ -716,6 +728,9 @@ def _parser():
     p.add_argument('--test-split')
     p.add_argument('--threads', type=int, default=2, help='torch CPU threads (default 2)')
     p.add_argument('--device', default='auto', help="'auto' (CUDA if available), 'cpu', 'cuda'")
+    p.add_argument('--init', metavar='CHECKPOINT',
+                   help='fine-tune: start from these weights (same classes, input and width) '
+                        'with a fresh optimizer and schedule')
     p.add_argument('--resume', metavar='LAST', help='continue the run of this last.safetensors '
                                                     '(its stored settings win)')
     p.add_argument('--stop-after', type=int, metavar='EPOCHS',
@@ -757,7 +772,8 @@ def main(argv=None):
                   file=sys.stderr)
         result = train(args.data, out, config, resume=args.resume, argv=argv,
                        overwrite=args.overwrite, progress=not args.no_progress,
-                       stop_after=args.stop_after, threads=args.threads, device=args.device)
+                       stop_after=args.stop_after, threads=args.threads, device=args.device,
+                       init=args.init)
     except (DataError, TrainError) as exc:
         print(f'train: {exc}', file=sys.stderr)
         return 2
