@@ -153,3 +153,20 @@ def test_presets_and_explicit_flags():
         PRESETS['cpu']['clip_len']
     with pytest.raises(TrainError, match='modality'):
         TrainConfig(modality='audio')
+
+
+def test_init_fine_tunes_from_a_checkpoint_and_checks_it_fits(tiny_run, tiny_data, tmp_path):
+    out, _ = tiny_run
+    start, _, _ = load_checkpoint(out / 'last.safetensors')
+    # a learning rate too small to move the weights: the run starts where the checkpoint ends
+    result = train(tiny_data, tmp_path / 'ft', tiny_config(epochs=1, lr=1e-12),
+                   progress=False, threads=1, device='cpu', init=out / 'last.safetensors')
+    tuned, meta, _ = load_checkpoint(result['last'])
+    assert meta.provenance['init'] == str(out / 'last.safetensors')
+    for (name, a), b in zip(start.state_dict().items(), tuned.state_dict().values()):
+        if 'running' not in name and 'num_batches' not in name:  # BatchNorm stats do move
+            assert torch.allclose(a, b, atol=1e-6), name
+    assert result['history'][0]['train_mAcc'] is not None
+    with pytest.raises(TrainError, match='heatmap_size'):
+        train(tiny_data, tmp_path / 'bad', tiny_config(size=16), progress=False, threads=1,
+              device='cpu', init=out / 'last.safetensors')
