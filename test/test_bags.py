@@ -249,9 +249,14 @@ def test_infer_bag_cuts_windows_on_the_stride_grid_and_scores_ground_truth(
     assert m['top1'] == pytest.approx(np.mean(hits))
     per = {c: np.mean([h for t, h in zip(truth, hits) if t == c]) for c in set(truth)}
     assert m['mean_class_accuracy'] == pytest.approx(np.mean(list(per.values())))
-    # smoothing off (the default): what action publishes is each window's own label
-    assert m['smoothed']['top1'] == m['top1']
-    assert [r['smoothed_label'] for r in results] == [r['label'] for r in results]
+    # what action publishes: the mean of the last 3 windows (the default), scored the same way
+    names = results[0]['scores'].keys()
+    probs = np.array([[r['scores'][k] for k in names] for r in results])
+    smoothed = [list(names)[int(np.argmax(probs[max(0, i - 2):i + 1].mean(0)))]
+                for i in range(len(results))]
+    assert [r['smoothed_label'] for r in results] == smoothed
+    assert m['smoothed']['top1'] == pytest.approx(np.mean([t == s for t, s in zip(truth,
+                                                                                   smoothed)]))
 
 
 def test_infer_bag_command_writes_one_json_line_per_window(

@@ -23,7 +23,7 @@ def plot(out, runs, points=(), title='PC3D learning curves'):
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    fig, ax = plt.subplots(figsize=(7.5, 5.6), dpi=110)
     for i, (label, rows) in enumerate(runs):
         color = f'C{i}'
         epochs = [r['epoch'] for r in rows]
@@ -39,10 +39,10 @@ def plot(out, runs, points=(), title='PC3D learning curves'):
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
     ax.set_title(title)
-    ax.legend(fontsize=7, loc='lower right')
+    ax.legend(fontsize=7, loc='upper center', bbox_to_anchor=(0.5, -0.14), ncol=2)
     fig.tight_layout()
     Path(out).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
+    fig.savefig(out, bbox_inches='tight')
     plt.close(fig)
 
 
