@@ -22,7 +22,8 @@ import sys
 
 import numpy as np
 
-from skobj_ros.datasets.synth import generate_stream, load_annotations, save_annotations
+from skobj_ros.datasets.annotations import load_annotations, save_annotations
+from skobj_ros.datasets.synth import generate_stream
 
 
 def cut_windows(stream, count, window_frames, rng, name):
