@@ -255,8 +255,8 @@ def test_infer_bag_cuts_windows_on_the_stride_grid_and_scores_ground_truth(
     smoothed = [list(names)[int(np.argmax(probs[max(0, i - 2):i + 1].mean(0)))]
                 for i in range(len(results))]
     assert [r['smoothed_label'] for r in results] == smoothed
-    assert m['smoothed']['top1'] == pytest.approx(np.mean([t == s for t, s in zip(truth,
-                                                                                   smoothed)]))
+    hits_smoothed = [t == s for t, s in zip(truth, smoothed)]
+    assert m['smoothed']['top1'] == pytest.approx(np.mean(hits_smoothed))
 
 
 def test_infer_bag_command_writes_one_json_line_per_window(
