@@ -144,7 +144,9 @@ def test_waits_unconfigured_then_each_transition_does_its_job(managed):
 
     assert lc.go(Transition.TRANSITION_ACTIVATE)
     assert lc.get() == 'active'
-    m.feed(40)
+    m.feed(40)  # a burst can fall within one tick: one window, then fresh frames for another
+    assert wait_until(lambda: len(m.results.snapshot()) >= 1)
+    m.feed(20)
     assert wait_until(lambda: len(m.results.snapshot()) >= 2)
 
     assert lc.go(Transition.TRANSITION_DEACTIVATE)
@@ -152,7 +154,7 @@ def test_waits_unconfigured_then_each_transition_does_its_job(managed):
     # The service answers once a window in flight is done: what came until now is all.
     published = len(m.results.snapshot()), len(m.results.labels)
     m.feed(60)
-    assert wait_until(lambda: m.received() == 140)
+    assert wait_until(lambda: m.received() == 160)
     # Several stride periods of fresh frames: an active node would have published by now.
     deadline = time.monotonic() + 1.0
     assert not wait_until(lambda: time.monotonic() > deadline
