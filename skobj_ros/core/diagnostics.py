@@ -18,9 +18,13 @@ totals since start are reported alongside.  Levels (see :class:`Thresholds`):
   messages in the period were rejected (a producer with a broken schema);
   WARN when at least ``reject_warn_ratio`` were, or when no skeleton message
   was accepted for ``input_timeout_sec`` (nothing to recognize).
-* ``windows``: ERROR when a window failed in the period; WARN when at least
-  ``busy_warn_ratio`` of the stride ticks were skipped because inference was
-  still busy, or when skeletons arrived but no window had ``min_frames``.
+* ``windows``: ERROR when a window failed in the period; WARN when the
+  median time per window (``window_ms_p50``, encode + classify, all cameras
+  of a tick together) exceeds the stride (the CPU cannot keep up: see
+  :class:`KeepUpCheck` for the one log line that says what to change), when
+  at least ``busy_warn_ratio`` of the stride ticks were skipped because
+  inference was still busy, or when skeletons arrived but no window had
+  ``min_frames``.
 * ``inference``: WARN when the p95 time per window exceeds the stride (the
   node cannot keep up and skips ticks).
 * ``objects``: WARN while the object stream is silent (recognition runs on
@@ -49,6 +53,57 @@ class Thresholds:
     input_timeout_sec: float = 2.0
     #: Share of stride ticks skipped as ``busy`` in the period that gives WARN.
     busy_warn_ratio: float = 0.5
+
+
+#: Samples a median needs before it may say the CPU cannot keep up (one slow warm-up
+#: window or a load spike must not).
+KEEP_UP_MIN_SAMPLES = 5
+
+
+def cannot_keep_up(window_ms_p50, stride_sec, samples):
+    """Return whether a median window time of ``window_ms_p50`` misses the stride."""
+    return (window_ms_p50 is not None and samples >= KEEP_UP_MIN_SAMPLES
+            and window_ms_p50 > 1e3 * stride_sec)
+
+
+def keep_up_advice(window_ms_p50, stride_sec, num_threads=0, cameras=1):
+    """
+    Return the one line that says the CPU cannot keep up, with the numbers and what to change.
+
+    The three ways out, in the order an operator can apply them: a longer
+    stride (the smallest one the measured time fits, with 20 % headroom),
+    a smaller model (the bundled PC3D, or the 2D-CNN model type), and more
+    torch threads if cores are free (``num_threads``, 0 = one per core).
+    """
+    need = max(stride_sec, 1.2 * window_ms_p50 / 1e3)
+    per = f' for {cameras} cameras' if cameras > 1 else ''
+    threads = f'num_threads (now {num_threads or "one per core"})'
+    return (f'the CPU cannot keep up: a window takes {window_ms_p50:.0f} ms (median){per}, '
+            f'more than the stride of {1e3 * stride_sec:.0f} ms, so ticks are skipped; '
+            f'raise stride_sec to >= {need:.2f}, use a smaller model (the bundled PC3D or the '
+            f'2D-CNN), or give inference more cores with {threads}')
+
+
+class KeepUpCheck:
+    """
+    Says once (per stride setting) that the measured window time exceeds the stride.
+
+    The node feeds it the window-time median after every window; the first
+    time the median misses the stride it returns the log line
+    (:func:`keep_up_advice`), afterwards None, until ``stride_sec`` changes.
+    """
+
+    def __init__(self):
+        self._said_for = None
+
+    def check(self, window_ms_p50, stride_sec, samples, num_threads=0, cameras=1):
+        """Return the log line the first time the CPU falls behind this stride, else None."""
+        if not cannot_keep_up(window_ms_p50, stride_sec, samples):
+            return None
+        if self._said_for == stride_sec:
+            return None
+        self._said_for = stride_sec
+        return keep_up_advice(window_ms_p50, stride_sec, num_threads, cameras)
 
 
 class RingBuffer:
@@ -216,15 +271,21 @@ class Diagnostics:
         skipped = {reason: _delta(state.skipped, before.skipped, reason)
                    for reason in state.skipped}
         ticks = ran + sum(skipped.values())
+        times = self.inference.percentiles((50.0,))
+        p50 = times and times[0]
         values = [('windows_run', _fmt(state.windows)), ('windows_hz', _fmt(ran / dt)),
                   ('stride_sec', _fmt(state.stride_sec)), ('window_sec', _fmt(state.window_sec)),
-                  ('min_frames', _fmt(state.min_frames))]
+                  ('window_ms_p50', _fmt(p50)), ('min_frames', _fmt(state.min_frames))]
         values += [(f'skipped/{reason}', _fmt(n)) for reason, n in sorted(state.skipped.items())]
         values += [(f'resets/{key}', _fmt(n)) for key, n in sorted(state.resets.items())]
         level, problems = OK, []
         if skipped.get('error', 0):
             level = ERROR
             problems.append(f'{skipped["error"]} window(s) failed (see log)')
+        if cannot_keep_up(p50, state.stride_sec, len(self.inference)):
+            level = max(level, WARN)
+            problems.append(f'CPU cannot keep up: {p50:.0f} ms per window (median) > stride '
+                            f'{1e3 * state.stride_sec:.0f} ms')
         busy = skipped.get('busy', 0)
         if ticks and busy / ticks >= t.busy_warn_ratio:
             level = max(level, WARN)
