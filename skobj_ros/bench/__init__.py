@@ -28,7 +28,13 @@ GOALS = (
     ('online', '0 dropped/rejected, >= 4.5 Hz, p95 latency <= window compute + 50 ms'),
     ('mask_centers', 'mask_centers <= 5 ms CPU per 1920x1080 class map (7 classes, '
                      '10 instances), one core'),
+    ('fp32_peak', 'fp32 plan >= 65% of the measured fp32 matmul peak (real FLOP)'),
+    ('camera_batch', 'three cameras batched >= 1.3x the windows per CPU-second of one at a time'),
 )
+
+#: Sections ``--skip`` / ``--only`` name, in the order they run.
+SECTIONS = ('machine', 'inference', 'profile', 'bundled', 'compile', 'encoder', 'micro', 'images',
+            'cnn2d', 'scaling', 'online', 'bag')
 
 
 def _log(text):
@@ -98,6 +104,10 @@ def derive(r):
     r['encoder_speedup'] = ratio('encoder_reference_ms', 'encoder_ms')
     r['bundled_fp32_speedup'] = ratio('bundled_eager_ms', 'bundled_fp32_ms')
     r['bundled_bf16_speedup'] = ratio('bundled_eager_ms', 'bundled_bf16_ms')
+    fp32_ms = r.get('fp32_ms') or r.get('profile_total_ms')  # the profile alone: its own time
+    if r.get('plan_gflop') and fp32_ms and r.get('peak_fp32_gflops'):
+        # The work the plan really does (sparse stem: its nonzero work) against the peak.
+        r['fp32_peak_fraction'] = r['plan_gflop'] / (fp32_ms / 1e3) / r['peak_fp32_gflops']
     for key in ('eager', 'fp32', 'bf16', 'dense_stem_fp32', 'dense_stem_bf16',
                 'channels_last_fp32', 'channels_last_bf16', 'compile_fp32', 'compile_bf16'):
         if f'{key}_ms' in r and 'network_gflop' in r:
@@ -118,6 +128,10 @@ def derive(r):
         goals['mask_centers'] = r['mask_centers_cpu_ms'] <= 5.0
     from skobj_ros.bench import cnn2d
     goals.update(cnn2d.goals(r))
+    if r.get('fp32_peak_fraction') is not None:
+        goals['fp32_peak'] = r['fp32_peak_fraction'] >= 0.65
+    if r.get('camera_batch_gain') is not None:
+        goals['camera_batch'] = r['camera_batch_gain'] >= 1.3
     r['goals'] = goals
     return r
 
@@ -135,11 +149,12 @@ def table(r):
     rows = [('what', 'value', 'vs baseline', 'note')]
 
     def add(what, key, unit='', digits=1, base=None, note=''):
-        if key not in r:
+        if r.get(key) is None:
             return
         rel = f'{r[base]:.2f}x' if base and r.get(base) is not None else ''
         rows.append((what, f'{_fmt(r[key], digits)} {unit}'.strip(), rel, note))
-    add('machine', 'cpu', note=f'{r.get("cores")} cores, torch {r.get("torch")}, '
+    add('machine', 'cpu', note=f'{r.get("cpu_flags")}; {r.get("cores")} cores, '
+        f'torch {r.get("torch")}, '
         f'{r.get("torch_threads")} threads, {r.get("capability")}, '
         f'native bf16 {r.get("native_bf16")}')
     add('load average (1 min) before / after', 'load_before', '', 2,
@@ -153,15 +168,21 @@ def table(r):
         note=f'{_fmt(r.get("eager_gflops"), 0)} GFLOP/s')
     add('windows: nonzero values', 'window_density', '', 4,
         note=f'{r.get("windows_source", "")}; fp32 runs {r.get("fp32_describe", "")}')
+    add('fp32 share of the peak', 'fp32_peak_fraction', '', 3,
+        note=f'{_fmt(r.get("plan_gflop"), 2)} GFLOP really done per window (sparse stem: its '
+        f'nonzero work) / (fp32 time x peak); furthest below: {r.get("profile_worst")}')
+    from skobj_ros.bench.layers import table_rows
+    rows += table_rows(r)
     add('fp32 (oneDNN plan)', 'fp32_ms', 'ms', 1, 'fp32_speedup',
         f'{_fmt(r.get("fp32_gflops"), 0)} dense-equivalent GFLOP/s; paired '
         f'{_fmt(r.get("fp32_speedup_paired"), 2)}x; vs eager max |d logits| '
-        f'{r.get("fp32_max_abs_diff_logits", 0):.1e}, |d probs| '
-        f'{r.get("fp32_max_abs_diff_probs", 0):.1e}')
+        f'{(r.get("fp32_max_abs_diff_logits") or 0):.1e}, |d probs| '
+        f'{(r.get("fp32_max_abs_diff_probs") or 0):.1e}')
     add('bf16 (oneDNN plan)', 'bf16_ms', 'ms', 1, 'bf16_speedup',
         f'{_fmt(r.get("bf16_gflops"), 0)} dense-equivalent GFLOP/s; paired '
         f'{_fmt(r.get("bf16_speedup_paired"), 2)}x; top-1 = fp32 on '
-        f'{_fmt(100 * r["bf16_top1_agreement"] if "bf16_top1_agreement" in r else None)}% of '
+        f'{_fmt(None if r.get("bf16_top1_agreement") is None else 100 * r["bf16_top1_agreement"])}'
+        f'% of '
         f'{r.get("agreement_windows")} windows')
     add('fp32, dense stem', 'dense_stem_fp32_ms', 'ms', 1, 'dense_stem_fp32_speedup',
         'dense inputs, or no sparse kernel built')
@@ -183,15 +204,15 @@ def table(r):
     add('bundled model: eager', 'bundled_eager_ms', 'ms', 1,
         note=f'{r.get("bundled_model")} ({r.get("bundled_window_shape")})')
     add('bundled model: fp32', 'bundled_fp32_ms', 'ms', 1, 'bundled_fp32_speedup',
-        f'max |d probs| {r.get("bundled_fp32_max_abs_diff_probs", 0):.1e}')
+        f'max |d probs| {(r.get("bundled_fp32_max_abs_diff_probs") or 0):.1e}')
     add('bundled model: bf16', 'bundled_bf16_ms', 'ms', 1, 'bundled_bf16_speedup',
-        f'top-1 = fp32 on {_fmt(100 * r.get("bundled_bf16_top1_agreement", float("nan")))}% '
+        f'top-1 = fp32 on {_fmt(100 * (r.get("bundled_bf16_top1_agreement") or float("nan")))}% '
         f'of {r.get("bundled_agreement_windows")} windows')
     add('encoder, per-point reference', 'encoder_reference_ms', 'ms', 1,
         note=f'{r.get("encoder_persons")} persons, {r.get("encoder_objects")} objects, '
         f'{r.get("encoder_points")} points')
     add('encoder (vectorized heatmaps)', 'encoder_ms', 'ms', 2, 'encoder_speedup',
-        f'max |diff| {r.get("encoder_max_abs_diff", 0):.1e}; whole pipeline '
+        f'max |diff| {(r.get("encoder_max_abs_diff") or 0):.1e}; whole pipeline '
         f'{_fmt(r.get("encoder_pipeline_ms"), 2)} ms')
     add('encoder, typical synth window', 'encoder_typical_ms', 'ms', 2,
         'encoder_typical_speedup', f'reference {_fmt(r.get("encoder_typical_reference_ms"))} ms')
@@ -209,15 +230,22 @@ def table(r):
     for key in ('auto', 'bf16', 'fp32', 'eager'):
         add(f'infer-bag --backend {key}', f'bag_{key}_windows_per_s', 'windows/s', 1,
             note=(f'labels = eager on {100 * r[f"bag_{key}_label_agreement"]:.1f}%'
-                  if f'bag_{key}_label_agreement' in r else ''))
+                  if r.get(f'bag_{key}_label_agreement') is not None else ''))
+    from skobj_ros.bench.scaling import table_rows as scaling_rows
+    rows += scaling_rows(r)
+    add('camera batch gain (3 cameras)', 'camera_batch_gain', 'x', 2,
+        note=f'{r.get("camera_batch_gain_model")} model, windows per CPU-second, batched / '
+        'one at a time')
     from skobj_ros.bench import cnn2d
     rows += cnn2d.rows(r)
     for key, text in GOALS + cnn2d.GOALS:
         if key in r.get('goals', {}):
             rows.append((f'GOAL {key}', 'met' if r['goals'][key] else 'MISSED', '', text))
     for key, value in r.items():
-        if key.endswith('_error'):
+        if key.endswith('_error') and value is not None:
             rows.append((f'ERROR {key[:-6]}', '', '', value))
+        elif key.endswith(('_unavailable', '_skipped')) and value is not None:
+            rows.append((f'n/a {key.rsplit("_", 1)[0]}', '', '', value))
     widths = [max(len(row[i]) for row in rows) for i in range(3)]
     lines = []
     for i, row in enumerate(rows):
@@ -254,9 +282,9 @@ def build_parser():
     parser.add_argument('--windows', type=int, help='windows for bf16/fp32 agreement')
     parser.add_argument('--online-seconds', type=float, help='online stream length')
     parser.add_argument('--skip', default='',
-                        help='comma list of sections to skip: '
-                             'machine,inference,bundled,compile,encoder,micro,images,online,bag,'
-                             'cnn2d')
+                        help='comma list of sections to skip: ' + ','.join(SECTIONS))
+    parser.add_argument('--only', default='',
+                        help='comma list of the only sections to run (the rest are skipped)')
     return parser
 
 
@@ -264,6 +292,12 @@ def main(argv=None):
     """Run the benchmark; print the table (and the JSON line); return 0."""
     args = build_parser().parse_args(argv)
     skip = {s.strip() for s in args.skip.split(',') if s.strip()}
+    only = {s.strip() for s in args.only.split(',') if s.strip()}
+    unknown = (skip | only) - set(SECTIONS)
+    if unknown:
+        raise SystemExit(f'bench: unknown section(s) {sorted(unknown)}; sections: {SECTIONS}')
+    if only:
+        skip |= set(SECTIONS) - only
     if args.quick:
         skip.add('compile')
     windows = args.windows or (40 if args.quick else 150)
@@ -291,7 +325,7 @@ def main(argv=None):
             if report['native_bf16']:
                 out['peak_bf16_gflops'] = machine.peak_gflops(torch.bfloat16)
             return out
-        if 'machine' not in skip:
+        if 'machine' not in skip or 'profile' not in skip:
             _section(report, 'machine', machine_section)
 
         def inference_section():
@@ -304,6 +338,11 @@ def main(argv=None):
             return out
         if 'inference' not in skip:
             _section(report, 'inference', inference_section)
+        if 'profile' not in skip and report.get('peak_fp32_gflops'):
+            from skobj_ros.bench.layers import bench_profile
+            _section(report, 'profile', lambda: bench_profile(
+                model, meta, report['peak_fp32_gflops'], count=3 if args.quick else 6,
+                rounds=2 if args.quick else 3, log=_log))
         bundled = None if args.model else _bundled()
         if bundled and 'bundled' not in skip:
             _section(report, 'bundled', lambda: _bundled_section(bundled, windows, args.quick))
@@ -321,6 +360,10 @@ def main(argv=None):
             from skobj_ros.bench.cnn2d import bench_cnn2d
             _section(report, 'cnn2d', lambda: bench_cnn2d(rounds=3 if args.quick else 7,
                                                           log=_log))
+        if 'scaling' not in skip:
+            from skobj_ros.bench.scaling import bench_scaling
+            _section(report, 'scaling', lambda: bench_scaling(
+                {'paper': model_path, 'bundled': bundled}, quick=args.quick, log=_log, tmp=tmp))
         if 'online' not in skip:
             from skobj_ros.bench.online import run_fresh
             _section(report, 'online', lambda: run_fresh(
@@ -338,6 +381,8 @@ def main(argv=None):
         report['load_after'] = machine.load_average()
         report['total_s'] = round(time.perf_counter() - t_start, 1)
         derive(report)
+        from skobj_ros.bench.keys import complete
+        complete(report, sorted(skip))
     print(table(report))
     print(f'(total {report["total_s"]} s; command: python -m skobj_ros bench '
           f'{" ".join(argv if argv is not None else sys.argv[1:])})')

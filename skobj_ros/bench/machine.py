@@ -21,6 +21,31 @@ def cpu_name():
     return platform.processor() or 'unknown CPU'
 
 
+#: The instruction sets that decide which backend is fast here, in the order they are reported.
+ISA_FLAGS = ('sse4_2', 'avx', 'avx2', 'fma', 'avx512f', 'avx512_vnni', 'avx512_bf16', 'amx_tile',
+             'amx_bf16')
+
+
+def cpu_flags():
+    """
+    Return the CPU's SIMD flags summary, e.g. ``avx2 fma; no avx512f avx512_bf16 amx_bf16``.
+
+    Every figure of the bench depends on them (fp32 peak, whether bf16 is
+    native), so the report names the ones present and the ones missing.
+    """
+    flags = set()
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('flags'):
+                flags = set(line.split(':', 1)[1].split())
+                break
+    except OSError:
+        return 'unknown'
+    have = [f for f in ISA_FLAGS if f in flags]
+    missing = [f for f in ISA_FLAGS if f not in flags]
+    return ' '.join(have) + (f'; no {" ".join(missing)}' if missing else '')
+
+
 def load_average():
     """Return the 1-minute load average (other jobs share these cores), or None."""
     try:
@@ -77,7 +102,8 @@ def describe():
     """Return the machine facts as a dict for the report."""
     from skobj_ros.backends import cpu_features
     features = cpu_features()
-    return {'cpu': cpu_name(), 'cores': os.cpu_count(), 'torch': torch.__version__,
+    return {'cpu': cpu_name(), 'cpu_flags': cpu_flags(), 'cores': os.cpu_count(),
+            'torch': torch.__version__,
             'torch_threads': torch.get_num_threads(), 'capability': features['capability'],
             'amx_bf16': features['amx_bf16'], 'avx512_bf16': features['avx512_bf16'],
             'native_bf16': features['native_bf16']}

@@ -1,0 +1,50 @@
+"""The bench report has every key on every CPU: missing figures are None with a reason key."""
+
+import json
+
+from skobj_ros import bench
+from skobj_ros.bench.keys import all_keys, complete
+from skobj_ros.bench.scaling import report_keys
+
+
+def avx2_report():
+    return {'cpu': 'AMD EPYC', 'capability': 'AVX2', 'native_bf16': False, 'eager_ms': 900.0,
+            'fp32_ms': 300.0, 'fp32_max_abs_diff_probs': 1e-8, 'fp32_max_abs_diff_logits': 1e-7,
+            'network_gflop': 34.6, 'plan_gflop': 23.3, 'peak_fp32_gflops': 120.0}
+
+
+def amx_report():
+    r = dict(avx2_report(), capability='AVX512', native_bf16=True, bf16_ms=60.0,
+             bf16_top1_agreement=1.0)
+    return r
+
+
+def test_every_cpu_gets_the_same_keys():
+    avx2 = complete(bench.derive(avx2_report()), skipped=['online', 'bag'])
+    amx = complete(bench.derive(amx_report()))
+    assert set(avx2) == set(amx) >= set(all_keys())
+    assert avx2['bf16_ms'] is None and avx2['bf16_speedup'] is None
+    assert avx2['bf16_unavailable'] == 'no native bf16 (AVX2)'
+    assert amx['bf16_unavailable'] is None and amx['bf16_ms'] == 60.0
+    assert avx2['online_skipped'] and amx['online_skipped'] is None
+    assert avx2['dropped'] is None
+    json.dumps(avx2)
+
+
+def test_peak_fraction_counts_the_work_the_plan_really_does():
+    r = bench.derive(avx2_report())
+    assert r['fp32_peak_fraction'] == 23.3 / 0.3 / 120.0
+    assert r['goals']['fp32_peak'] is False
+    assert 'fp32_peak_fraction' in all_keys() and 'profile_stem_ms' in all_keys()
+
+
+def test_scaling_keys_are_listed_once():
+    keys = report_keys()
+    assert len(keys) == len(set(keys))
+    assert 'camera_batch_gain' in keys and 'scaling_paper_cameras3_batched_wpcs' in keys
+    assert 'scaling_cnn2d_unavailable' in keys and 'scaling_bundled_objects70_ms' in keys
+
+
+def test_the_table_renders_a_report_full_of_none():
+    text = bench.table(complete(bench.derive(avx2_report()), skipped=['scaling']))
+    assert 'no native bf16 (AVX2)' in text and 'fp32 share of the peak' in text
