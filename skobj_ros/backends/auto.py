@@ -124,6 +124,18 @@ class AutoBackend:
             self(imgs)
         return self.current.logits(imgs)
 
+    def logits_batch(self, imgs):
+        """Return the chosen backend's logits for N windows ``[N, C, T, H, W]``."""
+        if not self._proven:
+            self(np.asarray(imgs)[0])
+        return self.current.logits_batch(imgs)
+
+    def probs_batch(self, imgs):
+        """Classify N windows at once with the chosen backend; return ``[N, K]`` probabilities."""
+        if not self._proven:
+            self(np.asarray(imgs)[0])
+        return self.current.probs_batch(imgs)
+
     def describe(self):
         """Return a one-line summary for logs, with the fallbacks taken."""
         text = f'auto -> {self.current.describe()}'

@@ -41,6 +41,9 @@ class Backend:
     engine = 'none'
     #: Largest |difference| to eager expected on softmax probabilities.
     tolerance = 0.0
+    #: Whether ``_logits`` takes a batch ``[N, C, T, H, W]`` as one forward pass (else
+    #: :meth:`logits_batch` runs its windows one at a time).
+    batched = False
 
     def __init__(self, model, input_shape=None):
         self.model = model.eval()
@@ -83,6 +86,37 @@ class Backend:
         """Classify one encoded window; return softmax probabilities as float64 numpy."""
         return softmax(self.logits(imgs))
 
+    def logits_batch(self, imgs):
+        """
+        Return the logits of N windows ``[N, C, T, H, W]`` as ``[N, K]`` float64 numpy.
+
+        Windows due at the same tick (several cameras) go through one forward
+        pass where the backend batches (``batched``): the small late layers
+        then keep every core busy. Each row equals :meth:`logits` of that
+        window up to summation order (1e-4 is the contract).
+        """
+        imgs = np.asarray(imgs)
+        if imgs.ndim != 5 or imgs.shape[0] < 1:
+            raise ValueError(f'expected windows [N, C, T, H, W], got shape {imgs.shape}')
+        self._check(imgs[0])
+        x = torch.from_numpy(np.ascontiguousarray(imgs, dtype=np.float32))
+        with self._lock, torch.inference_mode():
+            self._ensure(tuple(imgs.shape[1:]))
+            if not self.batched:
+                return np.stack([self._logits(x[i:i + 1])[0].double().numpy()
+                                 for i in range(len(x))])
+            if len(x) > 1 and tuple(imgs.shape) not in self._prepared:
+                self._prepare_batch(len(x), tuple(imgs.shape[1:]))
+                self._prepared.add(tuple(imgs.shape))
+            return self._logits(x).double().numpy()
+
+    def probs_batch(self, imgs):
+        """Classify N windows ``[N, C, T, H, W]`` at once; return ``[N, K]`` probabilities."""
+        return np.stack([softmax(row) for row in self.logits_batch(imgs)])
+
+    def _prepare_batch(self, n, shape):
+        """Prepare for batches of ``n`` windows of ``shape`` (batched backends that pack)."""
+
     def warmup(self, shape):
         """Prepare for windows of ``shape`` [C, T, H, W] and run one; return its seconds."""
         shape = tuple(int(s) for s in shape)
@@ -106,6 +140,7 @@ class EagerBackend(Backend):
 
     name = 'eager'
     engine = 'eager'
+    batched = True
 
     def _logits(self, x):
         return self.model(x)

@@ -28,6 +28,7 @@ class ChannelsLastBackend(Backend):
     """
 
     engine = 'channels_last'
+    batched = True
 
     def __init__(self, model, dtype=torch.float32, input_shape=None):
         self.dtype = dtype

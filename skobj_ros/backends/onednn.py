@@ -111,6 +111,7 @@ class OneDNNBackend(Backend):
     """
 
     engine = 'onednn'
+    batched = True
 
     def __init__(self, model, dtype=torch.float32, input_shape=None, chunk_frames=None,
                  sparse_stem=True):
@@ -191,21 +192,26 @@ class OneDNNBackend(Backend):
         return list(zip(bounds[:-1], bounds[1:]))
 
     def _prepare(self, shape):
+        self._prepare_batch(1, shape)
+
+    def _prepare_batch(self, n, shape):
+        """Pack the weights for batches of ``n`` windows of ``shape`` (oneDNN picks per size)."""
         chunks = self._chunks(shape)
         fronts = {}
         # The dense stem's chunk sizes, and the whole window for the sparse stem.
         sizes = {end - start for start, end in chunks} | ({shape[1]} if self.sparse else set())
         for frames in sizes:
-            size = [1, shape[0], frames] + list(shape[2:])
+            size = [n, shape[0], frames] + list(shape[2:])
             stem, size = self._pack(self.plan['stem'], size)
             size = _out_size(size, _pool_spec(self.plan['pool']), size[1])
             fronts[frames] = (stem, self._pack_blocks(self.plan['blocks'][:self.front], size)[0])
         # The back (from the first block that mixes frames) sees the whole window.
-        size = self._front_sizes([1] + list(shape))[-1]
+        size = self._front_sizes([n] + list(shape))[-1]
         back = self._pack_blocks(self.plan['blocks'][self.front:], size)[0]
-        self._packed[shape] = (chunks, fronts, back)
+        self._packed[(n,) + shape] = (chunks, fronts, back)
         if self.sparse is not None:
-            self._stem_out[shape] = self.sparse.new_out(*shape[1:])
+            self._stem_out[(n,) + shape] = torch.stack(
+                [self.sparse.new_out(*shape[1:]) for _ in range(n)])
 
     @staticmethod
     def _blocks(x, blocks):
@@ -227,22 +233,31 @@ class OneDNNBackend(Backend):
 
     def _front_chunks(self, x, chunks, fronts):
         """Run the stem, pool and frame-wise blocks: whole with the sparse stem, else chunked."""
-        frames = x.shape[2]
-        if self.sparse is not None and self.sparse.worth_it(x, 0, frames):
-            self.stem_counts['sparse'] += 1
-            stem = self.sparse(x, 0, frames, out=self._stem_out[tuple(x.shape[1:])])
-            return self._blocks(stem, fronts[frames][1])
-        self.stem_counts['dense'] += 1
+        frames, n = x.shape[2], x.shape[0]
+        if self.sparse is not None and all(self.sparse.worth_it(w, 0, frames) for w in x):
+            self.stem_counts['sparse'] += n
+            # [N, T, H, W, O]: each window's stem writes its own slice, together one
+            # channels-last-3d batch.
+            out = self._stem_out[tuple(x.shape)]
+            for w, o in zip(x, out):
+                self.sparse(w, 0, frames, out=o)
+            return self._blocks(out.permute(0, 4, 1, 2, 3), fronts[frames][1])
+        self.stem_counts['dense'] += n
         # dtype first (a plain vectorized pass), then the transposing copy on the smaller
-        # type; a frame range of a channels-last tensor is one dense block of memory.
+        # type; a frame range of a channels-last tensor is one dense block of memory
+        # (of a batch, one block per window: copied together).
         x = x.to(self.dtype).contiguous(memory_format=CHANNELS_LAST)
-        outs = [self._front(x[:, :, a:b], fronts[b - a]) for a, b in chunks]
+        if n > 1 and len(chunks) > 1:
+            outs = [self._front(x[:, :, a:b].contiguous(memory_format=CHANNELS_LAST),
+                                fronts[b - a]) for a, b in chunks]
+        else:
+            outs = [self._front(x[:, :, a:b], fronts[b - a]) for a, b in chunks]
         if len(outs) == 1:
             return outs[0]
         return torch.cat(outs, dim=2).contiguous(memory_format=CHANNELS_LAST)
 
     def _logits(self, x):
-        chunks, fronts, back = self._packed[tuple(x.shape[1:])]
+        chunks, fronts, back = self._packed[tuple(x.shape)]
         x = self._blocks(self._front_chunks(x, chunks, fronts), back)
         features = x.float().mean(dim=(2, 3, 4))
         return F.linear(features, self.plan['fc_weight'], self.plan['fc_bias'])

@@ -159,7 +159,7 @@ def table_rows(r):
 
 def bench_profile(model, meta, peak_gflops, count=6, rounds=3, log=print):
     """Build the fp32 oneDNN plan and profile it on ``count`` synthetic test windows."""
-    from skobj_ros.backends.onednn import make_backend
+    from skobj_ros.backends import make_backend
     from skobj_ros.bench.models import encoded_windows
     shape = (meta.in_channels, meta.clip_len, *meta.heatmap_size)
     backend = make_backend('fp32', model, shape, engine='onednn')

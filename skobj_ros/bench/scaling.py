@@ -61,7 +61,7 @@ class _Case:
     """One model's pipeline + backend, timing windows of a given kind."""
 
     def __init__(self, path):
-        from skobj_ros.backends.onednn import make_backend
+        from skobj_ros.backends import make_backend
         from skobj_ros.encoding import build_pipeline
         from skobj_ros.networks.checkpoint import load_checkpoint
         model, meta, _ = load_checkpoint(str(path))
