@@ -1,8 +1,8 @@
 """Goal 'say when the CPU cannot keep up': the windows level, its keys, and the one log line."""
 
 import pytest
-from skobj_ros.core.diagnostics import (Diagnostics, KEEP_UP_MIN_SAMPLES, KeepUpCheck,
-                                        keep_up_advice, NodeState, OK, WARN)
+from skobj_ros.core.diagnostics import (Diagnostics, keep_up_advice, KEEP_UP_MIN_SAMPLES,
+                                        KeepUpCheck, NodeState, OK, WARN)
 
 
 def windows_status(window_ms, stride_sec, samples=20):
