@@ -1,0 +1,132 @@
+"""
+Several cameras in one recognizer: one window per camera per tick, one batched forward pass.
+
+A cell often has two or three cameras looking at the same work (IKEA ASM
+records three views). Each camera keeps its own
+:class:`skobj_ros.core.recognizer.Recognizer` (synchronizer, sliding
+window, encoder) so its results are exactly what a single-camera
+recognizer would give it; the cameras share one model and backend, and the
+windows due at the same tick go through the network together
+(:func:`run_batch`), which keeps the small late layers' work per core
+larger. :class:`Fusion` then combines the cameras' latest results: the mean
+of their class probabilities over the windows that end within one stride
+of the newest, saying which cameras took part. No ROS here, so the node,
+the tests and the bench share it.
+"""
+
+import re
+import time
+
+import numpy as np
+
+#: Version of the ``action_result_fused`` JSON schema (see README, "Several cameras").
+FUSED_SCHEMA = 'skobj_ros/action_result_fused/1'
+
+_NAMESPACE = re.compile(r'^/?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$')
+
+
+def check_cameras(cameras):
+    """
+    Return the camera namespaces as a tuple; raise ValueError naming a bad one.
+
+    Each entry is a ROS namespace (``cam_top``, ``cell1/front``, or absolute
+    ``/cam_top``); the empty list is one unnamed camera (the topics of a
+    single-camera node). Duplicates are refused: two entries would read the
+    same topics.
+    """
+    cameras = tuple(str(c).strip() for c in (cameras or ()))
+    for cam in cameras:
+        if not _NAMESPACE.match(cam):
+            raise ValueError(f'cameras: {cam!r} is not a ROS namespace (letters, digits, '
+                             "'_', segments separated by '/', each starting with a letter)")
+    names = [c.strip('/') for c in cameras]
+    dup = sorted({c for c in names if names.count(c) > 1})
+    if dup:
+        raise ValueError(f'cameras: {dup} listed more than once')
+    return cameras
+
+
+def topic(camera, name):
+    """Return the topic ``name`` of ``camera`` (``<cam>/<name>``; just ``name`` for '')."""
+    return f'{camera.rstrip("/")}/{name}' if camera else name
+
+
+def run_batch(items, backend):
+    """
+    Encode and classify the windows ``items`` [(recognizer, snapshot)] in one forward pass.
+
+    Returns one result dict per item (``Recognizer.make_result``), in order.
+    Every recognizer must share ``backend`` (one model, one window shape).
+    A result's ``encode_ms`` is its own window's; ``inference_ms`` is the
+    whole batch's forward pass and ``batch`` the number of windows in it.
+    """
+    if not items:
+        return []
+    imgs, encode_ms = [], []
+    for recognizer, snap in items:
+        t0 = time.perf_counter()
+        imgs.append(recognizer.pipeline(dict(snap.clip))['imgs'])
+        encode_ms.append(1e3 * (time.perf_counter() - t0))
+    t1 = time.perf_counter()
+    if len(imgs) == 1:
+        probs = [np.asarray(backend(imgs[0]), np.float64)]
+    else:
+        probs = list(backend.probs_batch(np.stack(imgs)))
+    inference_ms = 1e3 * (time.perf_counter() - t1)
+    results = []
+    for (recognizer, snap), p, enc in zip(items, probs, encode_ms):
+        result = recognizer.make_result(snap, p, encode_ms=enc, inference_ms=inference_ms)
+        result['batch'] = len(items)
+        results.append(result)
+    return results
+
+
+class Fusion:
+    """
+    Late fusion of the cameras' results: mean probabilities over the windows of one stride.
+
+    :meth:`add` takes each camera's newest result; :meth:`fuse` averages
+    the probabilities of every camera whose newest window ends within
+    ``stride_sec`` of the newest window of all (a camera that stopped
+    sending drops out by itself), and says which cameras took part.
+    """
+
+    def __init__(self, class_names, stride_sec):
+        self.class_names = list(class_names)
+        self.stride_sec = float(stride_sec)
+        self._latest = {}
+
+    def add(self, camera, result):
+        """Remember ``camera``'s newest result (an ``action_result`` dict)."""
+        self._latest[camera] = result
+
+    def reset(self):
+        """Forget every camera's result (e.g. after a time jump)."""
+        self._latest.clear()
+
+    def fuse(self):
+        """Return the fused result dict (schema FUSED_SCHEMA), or None before any result."""
+        if not self._latest:
+            return None
+        newest = max(r['stamp'] for r in self._latest.values())
+        taking = {cam: r for cam, r in sorted(self._latest.items())
+                  if r['stamp'] >= newest - self.stride_sec - 1e-9}
+        probs = np.mean([[r['scores'][name] for name in self.class_names]
+                         for r in taking.values()], axis=0)
+        best = int(np.argmax(probs))
+        first = next(iter(taking.values()))
+        return {
+            'schema': FUSED_SCHEMA,
+            'stamp': float(newest),
+            'window_start': float(min(r['window_start'] for r in taking.values())),
+            'label': self.class_names[best],
+            'label_index': best,
+            'score': float(probs[best]),
+            'scores': {name: float(p) for name, p in zip(self.class_names, probs)},
+            'fusion': 'mean',
+            'cameras': list(taking),
+            'camera_labels': {cam: r['label'] for cam, r in taking.items()},
+            'camera_stamps': {cam: r['stamp'] for cam, r in taking.items()},
+            'left_out': sorted(set(self._latest) - set(taking)),
+            'model': first['model'],
+        }

@@ -1,0 +1,78 @@
+"""Several cameras in one recognizer (ROS-free): batched windows, per-camera equality, fusion."""
+
+import numpy as np
+import pytest
+from skobj_ros.backends.onednn import make_backend
+from skobj_ros.core.cameras import check_cameras, Fusion, FUSED_SCHEMA, run_batch, topic
+from skobj_ros.core.frames import Objects, Skeletons
+from skobj_ros.core.recognizer import Recognizer, RecognizerConfig
+from skobj_ros.networks.checkpoint import load_checkpoint
+
+
+def feed(core, rng, t0=10.0, n=40, offset=0.0):
+    """One camera's view: the same person at a per-camera place (``offset`` pixels)."""
+    for i in range(n):
+        t = t0 + i / 30
+        kp = (rng.uniform(500, 700, (1, 17, 2)) + offset).astype(np.float32)
+        core.add_skeletons(Skeletons(stamp=t, keypoints=kp,
+                                     scores=np.full((1, 17), 0.9, np.float32),
+                                     persons=np.zeros(1, np.int64), received=float(i)))
+        core.add_objects(Objects(stamp=t, xy=np.array([[600 + offset, 600]], np.float32),
+                                 scores=np.array([0.8], np.float32),
+                                 class_ids=np.array([i % 7])))
+
+
+@pytest.mark.parametrize('kind', ['eager', 'fp32'])
+def test_batched_cameras_equal_single_camera_recognizers(small_checkpoint, kind):
+    model, meta, cid = load_checkpoint(str(small_checkpoint))
+    config = RecognizerConfig(window_sec=1.0, min_frames=3)
+    shared = make_backend(kind, model)
+    cams = [Recognizer(shared, meta, cid, RecognizerConfig(**vars(config))) for _ in range(3)]
+    alone = [Recognizer(make_backend(kind, model), meta, cid, RecognizerConfig(**vars(config)))
+             for _ in range(3)]
+    for i, (a, b) in enumerate(zip(cams, alone)):
+        feed(a, np.random.default_rng(i), offset=150.0 * i)
+        feed(b, np.random.default_rng(i), offset=150.0 * i)
+    snaps = [c.snapshot()[0] for c in cams]
+    batched = run_batch(list(zip(cams, snaps)), shared)
+    single = [b.run(b.snapshot()[0]) for b in alone]
+    assert [r['batch'] for r in batched] == [3, 3, 3]
+    for got, want in zip(batched, single):
+        assert got['label'] == want['label'] and got['stamp'] == want['stamp']
+        for name in meta.class_names:
+            assert abs(got['scores'][name] - want['scores'][name]) <= 1e-4
+    # The views differ, so the cameras' probabilities do too (the batch kept them apart).
+    assert batched[0]['scores'] != batched[1]['scores']
+
+
+def test_fusion_means_the_cameras_within_one_stride():
+    names = ['a', 'b', 'c']
+    fusion = Fusion(names, stride_sec=0.5)
+    assert fusion.fuse() is None
+
+    def result(stamp, probs):
+        return {'stamp': stamp, 'window_start': stamp - 2.0, 'label': names[int(np.argmax(probs))],
+                'scores': dict(zip(names, probs)), 'model': 'm'}
+    fusion.add('top', result(10.0, [0.6, 0.3, 0.1]))
+    fusion.add('front', result(10.1, [0.2, 0.7, 0.1]))
+    fusion.add('side', result(9.0, [0.0, 0.0, 1.0]))  # older than one stride: left out
+    fused = fusion.fuse()
+    assert fused['schema'] == FUSED_SCHEMA
+    assert fused['cameras'] == ['front', 'top'] and fused['left_out'] == ['side']
+    assert fused['scores'] == pytest.approx({'a': 0.4, 'b': 0.5, 'c': 0.1})
+    assert fused['label'] == 'b' and fused['score'] == pytest.approx(0.5)
+    assert fused['stamp'] == 10.1 and fused['window_start'] == 8.0
+    assert fused['camera_labels'] == {'front': 'b', 'top': 'a'}
+    fusion.add('side', result(10.2, [0.0, 0.0, 1.0]))
+    assert fusion.fuse()['cameras'] == ['front', 'side', 'top']
+
+
+def test_camera_names_and_topics():
+    assert check_cameras([]) == ()
+    assert check_cameras(['cam_top', '/cell/front']) == ('cam_top', '/cell/front')
+    for bad in (['cam top'], ['1cam'], ['a//b'], ['top', '/top']):
+        with pytest.raises(ValueError, match='cameras'):
+            check_cameras(bad)
+    assert topic('', 'skeletons') == 'skeletons'
+    assert topic('cam_top', 'action') == 'cam_top/action'
+    assert topic('/cell/front/', 'objects') == '/cell/front/objects'
