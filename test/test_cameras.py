@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 from skobj_ros.backends.onednn import make_backend
-from skobj_ros.core.cameras import check_cameras, Fusion, FUSED_SCHEMA, run_batch, topic
+from skobj_ros.core.cameras import check_cameras, FUSED_SCHEMA, Fusion, run_batch, topic
 from skobj_ros.core.frames import Objects, Skeletons
 from skobj_ros.core.recognizer import Recognizer, RecognizerConfig
 from skobj_ros.networks.checkpoint import load_checkpoint

@@ -22,9 +22,12 @@ _BAG_KINDS = ('auto', 'bf16', 'fp32', 'eager')
 
 def _profile_keys():
     from skobj_ros.bench.layers import GROUPS
-    keys = ['profile_total_ms', 'plan_gflop', 'profile_worst', 'fp32_peak_fraction']
-    for group in GROUPS:
-        keys += [f'profile_{group}_ms', f'profile_{group}_gflop', f'profile_{group}_peak']
+    keys = ['plan_gflop', 'fp32_peak_fraction', 'fp32_peak_fraction_cpu',
+            'peak_fp32_1thread_cpu_gflops']
+    for prefix in ('profile', 'profile_cpu'):
+        keys += [f'{prefix}_total_ms', f'{prefix}_worst']
+        for group in GROUPS:
+            keys += [f'{prefix}_{group}_ms', f'{prefix}_{group}_gflop', f'{prefix}_{group}_peak']
     return tuple(keys)
 
 

@@ -43,8 +43,14 @@ def _stage_of(backend):
     return stages
 
 
-def profile_window(backend, window):
-    """Run one window through ``backend``'s plan op by op; return {group: [ms, flop]}."""
+def profile_window(backend, window, clock=time.perf_counter):
+    """
+    Run one window through ``backend``'s plan op by op; return {group: [ms, flop]}.
+
+    ``clock`` is wall time by default; ``time.thread_time`` with one torch
+    thread gives the CPU time the work itself takes, which other jobs on
+    shared cores do not inflate.
+    """
     conv = torch.ops.mkldnn._convolution_pointwise
     conv_add_relu = torch.ops.mkldnn._convolution_pointwise_.binary
     from skobj_ros.backends.onednn import _max_pool
@@ -57,10 +63,10 @@ def profile_window(backend, window):
     stem = plan['stem']
     frames = x.shape[2]
 
-    def clock(group, fn, flop=0.0):
-        t0 = time.perf_counter()
+    def timed(group, fn, flop=0.0):
+        t0 = clock()
         y = fn()
-        out[group][0] += 1e3 * (time.perf_counter() - t0)
+        out[group][0] += 1e3 * (clock() - t0)
         out[group][1] += flop
         return y
 
@@ -68,7 +74,7 @@ def profile_window(backend, window):
         if backend.sparse is not None and backend.sparse.worth_it(x, 0, frames):
             nnz = backend.sparse.count_nonzero(x, 0, frames)
             o, _, kh, kw = backend.sparse.out_channels, 0, backend.sparse.kh, backend.sparse.kw
-            y = clock('stem', lambda: backend.sparse(x, 0, frames,
+            y = timed('stem', lambda: backend.sparse(x, 0, frames,
                                                      out=backend._stem_out[(1,) + shape][0]),
                       2.0 * nnz * kh * kw * o)
             front = fronts[frames][1]
@@ -80,25 +86,25 @@ def profile_window(backend, window):
                 backend._prepare(shape)
                 chunks, fronts, back = backend._packed[(1,) + shape]
                 stem_packed = fronts[frames][0]
-            y = clock('stem', lambda: conv(xs, *stem_packed, 'relu', [], ''))
+            y = timed('stem', lambda: conv(xs, *stem_packed, 'relu', [], ''))
             out['stem'][1] += _conv_flop(stem, y)
-            y = clock('stem_pool', lambda: _max_pool(y, plan['pool']))
+            y = timed('stem_pool', lambda: _max_pool(y, plan['pool']))
             front = fronts[frames][1]
         packed = list(front) + list(back)
         for blk, stage, (c1, c2, c3, ds) in zip(plan['blocks'], _stage_of(backend), packed):
             prefix = f'stage{stage}_'
             identity = y
             if ds is not None:
-                identity = clock('downsample', lambda: conv(y, *ds, 'none', [], ''))
+                identity = timed('downsample', lambda: conv(y, *ds, 'none', [], ''))
                 out['downsample'][1] += _conv_flop(blk['downsample'], identity)
-            z = clock(prefix + _kind(blk['conv1']), lambda: conv(y, *c1, 'relu', [], ''))
+            z = timed(prefix + _kind(blk['conv1']), lambda: conv(y, *c1, 'relu', [], ''))
             out[prefix + _kind(blk['conv1'])][1] += _conv_flop(blk['conv1'], z)
-            z2 = clock(prefix + _kind(blk['conv2']), lambda: conv(z, *c2, 'relu', [], ''))
+            z2 = timed(prefix + _kind(blk['conv2']), lambda: conv(z, *c2, 'relu', [], ''))
             out[prefix + _kind(blk['conv2'])][1] += _conv_flop(blk['conv2'], z2)
-            y = clock(prefix + _kind(blk['conv3']), lambda: conv_add_relu(
+            y = timed(prefix + _kind(blk['conv3']), lambda: conv_add_relu(
                 identity, z2, *c3, 'add', 1.0, 'relu', [], ''))
             out[prefix + _kind(blk['conv3'])][1] += _conv_flop(blk['conv3'], y)
-        clock('mean_pool_fc', lambda: torch.nn.functional.linear(
+        timed('mean_pool_fc', lambda: torch.nn.functional.linear(
             y.float().mean(dim=(2, 3, 4)), plan['fc_weight'], plan['fc_bias']),
             2.0 * plan['fc_weight'].numel())
     return out
@@ -109,12 +115,12 @@ def plan_flop(backend, window):
     return sum(flop for _, flop in profile_window(backend, window).values())
 
 
-def profile(backend, windows, peak_gflops, rounds=3):
+def profile(backend, windows, peak_gflops, rounds=3, clock=time.perf_counter, prefix='profile'):
     """
-    Return the profile's report keys: per group ``profile_<group>_ms`` / ``_gflop`` / ``_peak``.
+    Return the profile's report keys: per group ``<prefix>_<group>_ms`` / ``_gflop`` / ``_peak``.
 
-    Median over ``rounds`` passes of each window. Also ``profile_total_ms``,
-    ``plan_gflop`` (mean real FLOP per window) and ``profile_worst`` (the
+    Median over ``rounds`` passes of each window. Also ``<prefix>_total_ms``,
+    ``plan_gflop`` (mean real FLOP per window) and ``<prefix>_worst`` (the
     group furthest below the peak among those taking >= 5 % of the time).
     """
     runs = {g: [] for g in GROUPS}
@@ -122,7 +128,7 @@ def profile(backend, windows, peak_gflops, rounds=3):
     profile_window(backend, windows[0])  # warm-up
     for _ in range(rounds):
         for window in windows:
-            for group, (ms, fl) in profile_window(backend, window).items():
+            for group, (ms, fl) in profile_window(backend, window, clock).items():
                 runs[group].append(ms)
                 flop[group].append(fl)
     out = {}
@@ -131,16 +137,28 @@ def profile(backend, windows, peak_gflops, rounds=3):
         ms = float(np.median(runs[group]))
         gflop = float(np.mean(flop[group])) / 1e9
         total += ms
-        out[f'profile_{group}_ms'] = ms
-        out[f'profile_{group}_gflop'] = gflop
-        out[f'profile_{group}_peak'] = (gflop / (ms / 1e3) / peak_gflops
-                                        if ms > 0 and gflop > 0 else None)
-    out['profile_total_ms'] = total
-    out['plan_gflop'] = sum(out[f'profile_{g}_gflop'] for g in GROUPS)
-    heavy = [g for g in GROUPS if out[f'profile_{g}_ms'] >= 0.05 * total
-             and out[f'profile_{g}_peak'] is not None]
-    out['profile_worst'] = min(heavy, key=lambda g: out[f'profile_{g}_peak'], default=None)
+        out[f'{prefix}_{group}_ms'] = ms
+        out[f'{prefix}_{group}_gflop'] = gflop
+        out[f'{prefix}_{group}_peak'] = (gflop / (ms / 1e3) / peak_gflops
+                                         if ms > 0 and gflop > 0 else None)
+    out[f'{prefix}_total_ms'] = total
+    out['plan_gflop'] = sum(out[f'{prefix}_{g}_gflop'] for g in GROUPS)
+    heavy = [g for g in GROUPS if out[f'{prefix}_{g}_ms'] >= 0.05 * total
+             and out[f'{prefix}_{g}_peak'] is not None]
+    out[f'{prefix}_worst'] = min(heavy, key=lambda g: out[f'{prefix}_{g}_peak'], default=None)
     return out
+
+
+def one_thread_cpu_peak(n=1024, repeats=7):
+    """Return the fp32 matmul peak of one thread in its own CPU time (GFLOP/s)."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    a @ b
+    best = float('inf')
+    for _ in range(repeats):
+        t0 = time.thread_time()
+        a @ b
+        best = min(best, time.thread_time() - t0)
+    return 2.0 * n ** 3 / max(best, 1e-9) / 1e9
 
 
 def table_rows(r):
@@ -151,9 +169,13 @@ def table_rows(r):
         if ms is None:
             continue
         peak = r.get(f'profile_{group}_peak')
-        rows.append((f'  profile {group}', f'{ms:.2f} ms', '',
-                     f'{r.get(f"profile_{group}_gflop", 0):.2f} GFLOP, '
-                     + (f'{100 * peak:.0f}% of peak' if peak is not None else 'no FLOP')))
+        cpu_ms, cpu_peak = r.get(f'profile_cpu_{group}_ms'), r.get(f'profile_cpu_{group}_peak')
+        note = (f'{r.get(f"profile_{group}_gflop") or 0:.2f} GFLOP, '
+                + (f'{100 * peak:.0f}% of peak' if peak is not None else 'no FLOP'))
+        if cpu_ms is not None:
+            note += (f'; 1 thread CPU time {cpu_ms:.2f} ms'
+                     + (f', {100 * cpu_peak:.0f}%' if cpu_peak is not None else ''))
+        rows.append((f'  profile {group}', f'{ms:.2f} ms', '', note))
     return rows
 
 
@@ -167,4 +189,23 @@ def bench_profile(model, meta, peak_gflops, count=6, rounds=3, log=print):
     out = profile(backend, windows, peak_gflops, rounds=rounds)
     log(f'  profile: {out["profile_total_ms"]:.1f} ms per window, {out["plan_gflop"]:.2f} GFLOP '
         f'really done; furthest below the peak: {out["profile_worst"]}')
+    # The same plan on one thread, timed in that thread's CPU time against the one-thread peak
+    # in CPU time: how near the peak the plan's work is, whatever else shares the cores.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        one = make_backend('fp32', model, shape, engine='onednn')
+        peak1 = one_thread_cpu_peak()
+        cpu = profile(one, windows[:max(1, count // 2)], peak1, rounds=rounds,
+                      clock=time.thread_time, prefix='profile_cpu')
+    finally:
+        torch.set_num_threads(threads)
+    cpu.pop('plan_gflop')
+    out.update(cpu)
+    out['peak_fp32_1thread_cpu_gflops'] = peak1
+    out['fp32_peak_fraction_cpu'] = (out['plan_gflop'] / (cpu['profile_cpu_total_ms'] / 1e3)
+                                     / peak1)
+    log(f'  profile on 1 thread, CPU time: {cpu["profile_cpu_total_ms"]:.1f} ms, '
+        f'{100 * out["fp32_peak_fraction_cpu"]:.0f}% of the 1-thread peak ({peak1:.0f} GFLOP/s); '
+        f'furthest below: {cpu["profile_cpu_worst"]}')
     return out
