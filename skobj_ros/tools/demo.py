@@ -12,6 +12,16 @@ Ground truth travels on ``ground_truth`` (``std_msgs/String``, the label
 name), one message right after each skeleton frame, as in the demo bag; the
 label is in force from the message's time (its arrival time here, its log
 time in a bag), which on one machine is the frame's stamp to a millisecond.
+
+``demo --cameras N`` (1-3) films the same scene (one 3D body, one set of
+parts) through the generator's top, front and side cameras: the source
+publishes ``<view>/skeletons`` and ``<view>/objects`` per camera, the
+recognizer runs with ``cameras:=[...]``, and the demo prints the fused
+result per tick and, at the end, each view's accuracy beside the fused one.
+``--offline`` runs the same stream through the same core
+(:class:`skobj_ros.core.cameras.CameraSet`) without ROS, one tick every
+stride on the stream's clock, so every tick is served whatever the CPU:
+the reproducible single-view vs fused comparison.
 """
 
 import argparse
@@ -29,6 +39,8 @@ import time
 OBJECT_SOURCES = ('centers', 'masks')
 #: Mask size / camera image size in the masks demo (quarter size: 270 x 480 maps).
 MASK_SCALE = 0.25
+#: Camera namespaces of ``demo --cameras N``: the generator's views, in this order.
+CAMERA_VIEWS = ('top', 'front', 'side')
 
 
 def _ensure_local_dds():
@@ -61,7 +73,17 @@ def source_main(argv=None):
                              'images for mask_centers')
     parser.add_argument('--mask-scale', type=float, default=MASK_SCALE,
                         help='mask size / camera image size (masks only)')
+    parser.add_argument('--cameras', type=int, default=0,
+                        help='film the scene with this many cameras (1-3: top, front, side), '
+                             'publishing <view>/skeletons and <view>/objects; 0 = one unnamed '
+                             'stream')
     args, ros_args = parser.parse_known_args(argv)
+    if not 0 <= args.cameras <= len(CAMERA_VIEWS):
+        parser.error(f'--cameras {args.cameras}: must be 0-{len(CAMERA_VIEWS)}')
+    if args.cameras:
+        if args.objects != 'centers':
+            parser.error('--cameras publishes object centers (--objects centers)')
+        return _source_cameras(args, ros_args)
 
     import numpy as np
     import rclpy
@@ -123,6 +145,106 @@ def source_main(argv=None):
     return 0
 
 
+def _source_cameras(args, ros_args):
+    """Publish the stream as seen by ``args.cameras`` cameras, frame for frame, same stamps."""
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import PointCloud2
+    from skobj_ros.datasets.stream_messages import frame_messages
+    from skobj_ros.datasets.synth import generate_stream
+    from std_msgs.msg import String
+
+    views = CAMERA_VIEWS[:args.cameras]
+    stream = generate_stream(n_segments=args.segments, seed=args.seed, views=views)
+    cams = [(f'{view}/', dict(stream['views'][view], classes=stream['classes'],
+                              label=stream['label'])) for view in views]
+    fps = float(stream['fps'])
+    n = min(len(stream['stamp']), int(args.seconds * fps))
+    rclpy.init(args=[sys.argv[0]] + ros_args)
+    node = rclpy.create_node('demo_source')
+    pubs = [(node.create_publisher(PointCloud2, f'{ns}skeletons', qos_profile_sensor_data),
+             node.create_publisher(PointCloud2, f'{ns}objects', qos_profile_sensor_data), view)
+            for ns, view in cams]
+    pub_gt = node.create_publisher(String, 'ground_truth', 100)
+    try:
+        deadline = time.monotonic() + args.wait
+        while (any(p[0].get_subscription_count() == 0 for p in pubs)
+               and time.monotonic() < deadline):
+            rclpy.spin_once(node, timeout_sec=0.05)
+        t0 = time.time()
+        for i in range(n):
+            stamp = t0 + i / fps
+            for pub_sk, pub_obj, view in pubs:  # every camera sees the same instant
+                skeletons, objects, label = frame_messages(view, i, stamp, present_only=False)
+                pub_sk.publish(skeletons)
+                pub_obj.publish(objects)
+            pub_gt.publish(label)
+            time.sleep(max(0.0, t0 + (i + 1) / fps - time.time()))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+# -- offline: the same stream and core, without ROS -------------------------------------------
+def offline_accuracy(model='', views=CAMERA_VIEWS, seconds=60.0, seed=7, stride=0.5,
+                     window=2.0, segments=24, log=print):
+    """
+    Return {view: (correct, windows)} plus 'fused', for the stream filmed by ``views``.
+
+    Messages go through the topic contract (``clouds``) into one
+    :class:`~skobj_ros.core.cameras.CameraSet`; each stride tick on the
+    stream's clock cuts every camera's window (frames up to the tick, as
+    under sim time) and classifies them in one batch.
+    """
+    from skobj_ros.bags.infer import resolve_params
+    from skobj_ros.clouds import (objects_from_cloud, objects_to_cloud, skeletons_from_cloud,
+                                  skeletons_to_cloud)
+    from skobj_ros.core.cameras import CameraSet
+    from skobj_ros.core.recognizer import build_recognizer
+    from skobj_ros.datasets.synth import generate_stream
+    stream = generate_stream(n_segments=segments, seed=seed, views=tuple(views))
+    params = resolve_params({'model_path': model, 'stride_sec': stride, 'window_sec': window,
+                             'cameras': list(views)})
+    cams = CameraSet(build_recognizer(params), views)
+    meta = cams.first.meta
+    fps = float(stream['fps'])
+    n = min(len(stream['stamp']), int(seconds * fps))
+    truth = [(i / fps, stream['classes'][int(stream['label'][i])]) for i in range(n)]
+    score = {name: [0, 0] for name in (*views, 'fused')}
+    tick = stride
+    for i in range(n):
+        stamp = i / fps
+        for view in views:
+            v = stream['views'][view]
+            valid = v['object_score'][i] > 0
+            core = cams.cores[view]
+            core.add_skeletons(skeletons_from_cloud(
+                skeletons_to_cloud(v['keypoint'][:, i], v['keypoint_score'][:, i], stamp),
+                num_joints=len(meta.joint_names)))
+            core.add_objects(objects_from_cloud(
+                objects_to_cloud(v['object_xy'][i][valid], v['object_score'][i][valid],
+                                 v['object_class'][i][valid], stamp),
+                num_classes=len(meta.object_classes)))
+        if stamp + 1.0 / fps <= tick:  # the tick's last frame is not in yet
+            continue
+        ready, _ = cams.snapshots(now=tick)
+        tick += stride
+        if not ready:
+            continue
+        out, fused = cams.run(ready)
+        for name, result in out + [('fused', fused)]:
+            gt = window_truth(truth, result['window_start'], result['stamp'])
+            score[name][0] += gt == result['label']
+            score[name][1] += 1
+    for name, (right, total) in score.items():
+        log(f'accuracy {name}{"" if name == "fused" else " camera alone"} '
+            f'{100.0 * right / max(total, 1):.1f}% over {total} windows (offline)')
+    return score
+
+
 # -- the orchestrator ---------------------------------------------------------------------------
 def _start(args, stderr=None):
     return subprocess.Popen([sys.executable, '-m', 'skobj_ros', *args], env=dict(os.environ),
@@ -155,7 +277,24 @@ def main(argv=None):
     parser.add_argument('-p', dest='params', action='append', default=[],
                         metavar='NAME:=VALUE',
                         help='extra recognizer parameter, e.g. -p smoothing_windows:=1')
+    parser.add_argument('--cameras', type=int, default=0,
+                        help='film the cell with 1-3 cameras (top, front, side) and fuse them; '
+                             '0 = one camera on the plain topics')
+    parser.add_argument('--offline', action='store_true',
+                        help='with --cameras: the same stream through the same core without '
+                             'ROS, every tick served (single-view vs fused accuracy)')
     args = parser.parse_args(argv)
+    if not 0 <= args.cameras <= len(CAMERA_VIEWS):
+        parser.error(f'--cameras {args.cameras}: must be 0-{len(CAMERA_VIEWS)}')
+    if args.cameras and args.objects != 'centers':
+        parser.error('--cameras runs with object centers (--objects centers)')
+    views = CAMERA_VIEWS[:args.cameras]
+    if args.offline:
+        if not views:
+            parser.error('--offline needs --cameras 1-3')
+        offline_accuracy(args.model, views, args.seconds, args.seed, args.stride, args.window,
+                         log=lambda text: print(text, flush=True))
+        return 0
     _ensure_local_dds()
 
     import rclpy
@@ -165,6 +304,8 @@ def main(argv=None):
     ns = '/skobj_demo'
     rec_log = tempfile.TemporaryFile(mode='w+')
     model = ['-p', f'model_path:={args.model}'] if args.model else []
+    if views:
+        model += ['-p', 'cameras:=[' + ','.join(f"'{v}'" for v in views) + ']']
     rec = _start(['recognizer', '--ros-args', '-r', f'__ns:={ns}', *model,
                   '-p', f'stride_sec:={args.stride}', '-p', f'window_sec:={args.window}',
                   *[a for p in args.params for a in ('-p', p)]],
@@ -181,15 +322,21 @@ def main(argv=None):
     truth, results = [], []
     node.create_subscription(String, 'ground_truth',
                              lambda m: truth.append((time.time(), m.data)), reliable)
-    node.create_subscription(String, 'action_result',
+    shown_topic = 'action_result_fused' if views else 'action_result'
+    node.create_subscription(String, shown_topic,
                              lambda m: results.append(json.loads(m.data)), reliable)
+    per_view = {view: [] for view in views}
+    for view in views:
+        node.create_subscription(String, f'{view}/action_result',
+                                 lambda m, v=view: per_view[v].append(json.loads(m.data)),
+                                 reliable)
     correct = smoothed_correct = shown = 0
     code = 0
     print(f'skobj_ros demo: starting the recognizer and a {args.seconds:.0f} s synthetic cell '
           f'(objects from {args.objects}) ...', flush=True)
     try:
         deadline = time.monotonic() + 120
-        while node.count_publishers(f'{ns}/action_result') == 0:
+        while node.count_publishers(f'{ns}/{shown_topic}') == 0:
             rclpy.spin_once(node, timeout_sec=0.1)
             if rec.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError('the recognizer did not start')
@@ -199,7 +346,8 @@ def main(argv=None):
                 if centers.poll() is not None or time.monotonic() > deadline:
                     raise RuntimeError('mask_centers did not start')
         src = _start(['demo-source', '--seconds', str(args.seconds), '--seed', str(args.seed),
-                      '--objects', args.objects, '--ros-args', '-r', f'__ns:={ns}'])
+                      '--objects', args.objects, '--cameras', str(len(views)),
+                      '--ros-args', '-r', f'__ns:={ns}'])
         t_start = None
         print(f'{"time":>6}  {"recognized":<36} {"score":>5}   {"ground truth":<36}', flush=True)
         while True:
@@ -212,8 +360,9 @@ def main(argv=None):
                 ok = gt == r['label']
                 correct += ok
                 smoothed_correct += gt == r.get('smoothed_label', r['label'])
+                took = f'  [{"+".join(r["cameras"])}]' if views else ''
                 print(f'{r["stamp"] - t_start:6.1f}  {r["label"]:<36} {r["score"]:5.2f}   '
-                      f'{gt or "?":<36} {"ok" if ok else "--"}', flush=True)
+                      f'{gt or "?":<36} {"ok" if ok else "--"}{took}', flush=True)
             if rec.poll() is not None:
                 raise RuntimeError(f'the recognizer exited with code {rec.returncode}')
             if src.poll() is not None:
@@ -238,7 +387,15 @@ def main(argv=None):
         rclpy.try_shutdown()
     if code == 1 and err:
         print(err.strip().splitlines()[-1], file=sys.stderr)
-    if shown:
+    for view in views:
+        got = per_view[view]
+        right = sum(window_truth(truth, r['window_start'], r['stamp']) == r['label'] for r in got)
+        if got:
+            print(f'accuracy {view} camera alone {100.0 * right / len(got):.1f}% over '
+                  f'{len(got)} windows', flush=True)
+    if shown and views:
+        print(f'fused accuracy {100.0 * correct / shown:.1f}% over {shown} windows', flush=True)
+    elif shown:
         with_objects = sum(1 for r in results[:shown] if r.get('object_frames'))
         print(f'objects in {with_objects} of {shown} windows ({args.objects})', flush=True)
         print(f'accuracy {100.0 * correct / shown:.1f}% over {shown} windows (smoothed, as '

@@ -122,7 +122,7 @@ def _update_table(world, target, ctx):
 
 
 def generate_stream(labels=None, n_segments=None, seed=0, fps=FPS, subject=None, view=None,
-                    img_shape=IMG_SHAPE, blend_s=0.5, truth=False):
+                    img_shape=IMG_SHAPE, blend_s=0.5, truth=False, views=None):
     """
     Generate a continuous recording of back-to-back actions with per-frame labels.
 
@@ -136,6 +136,12 @@ def generate_stream(labels=None, n_segments=None, seed=0, fps=FPS, subject=None,
     Returns a dict with the clip arrays over the whole stream plus ``stamp``
     (float64 seconds), ``label`` (int64 per frame), ``segments`` (list of
     ``(start, stop, label)``), ``classes`` and ``fps``.
+
+    ``views`` (e.g. ``VIEWS``) films the same scene, frame for frame, through
+    one more camera per view as well: ``out['views'][view]`` holds that
+    camera's clip arrays (its own camera pose, keypoint noise and detector
+    errors; the same body, parts and labels). The main stream is unchanged
+    by it (the extra cameras draw from their own random streams).
     """
     rng = np.random.default_rng(seed)
     if subject is None:
@@ -216,6 +222,13 @@ def generate_stream(labels=None, n_segments=None, seed=0, fps=FPS, subject=None,
     persons = [np.concatenate(joints, 0)]
     classes = [o['cls'] for o in world]
     clip, clean, det = _render(persons, full, classes, held, cam, st, img_shape, fps)
+    if views is not None:
+        clip['views'] = {}
+        for i, name in enumerate(views):
+            vrng = np.random.default_rng([int(seed), 1 + i])
+            vcam = _sample_camera(vrng, name, img_shape)
+            clip['views'][name] = _render(persons, full, classes, held, vcam, _streams(vrng),
+                                          img_shape, fps)[0]
     if truth:
         clip['truth'] = {
             'joints3d': np.stack(persons), 'keypoint': clean.astype(np.float32),
