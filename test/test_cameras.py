@@ -76,3 +76,31 @@ def test_camera_names_and_topics():
     assert topic('', 'skeletons') == 'skeletons'
     assert topic('cam_top', 'action') == 'cam_top/action'
     assert topic('/cell/front/', 'objects') == '/cell/front/objects'
+
+
+def test_camera_set_runs_one_batch_per_tick_and_fuses(small_checkpoint):
+    from skobj_ros.core.cameras import CameraSet
+    model, meta, cid = load_checkpoint(str(small_checkpoint))
+    first = Recognizer(make_backend('eager', model), meta, cid,
+                       RecognizerConfig(window_sec=1.0, min_frames=3))
+    cams = CameraSet(first, ['top', 'front', 'side'])
+    assert cams.multi and cams.names == ('top', 'front', 'side') and cams.first is first
+    for i, name in enumerate(('top', 'front')):
+        feed(cams.cores[name], np.random.default_rng(i), offset=100.0 * i)
+    ready, skipped = cams.snapshots()
+    assert [n for n, _ in ready] == ['top', 'front'] and skipped == {'side': 'no_fresh_skeletons'}
+    out, fused = cams.run(ready)
+    assert [r['camera'] for _, r in out] == ['top', 'front'] and out[0][1]['batch'] == 2
+    assert fused['cameras'] == ['front', 'top']
+    mean = np.mean([[r['scores'][c] for c in meta.class_names] for _, r in out], axis=0)
+    assert fused['score'] == pytest.approx(mean.max())
+    with pytest.raises(ValueError, match='stride_sec'):
+        cams.reconfigure(stride_sec=0.0)
+    cams.reconfigure(stride_sec=0.25)
+    assert all(c.config.stride_sec == 0.25 for c in cams.cores.values())
+    assert cams.fusion.stride_sec == 0.25
+    single = CameraSet(first)
+    assert not single.multi and single.names == ('',)
+    feed(first, np.random.default_rng(5), t0=20.0)
+    out, fused = single.run(single.snapshots()[0])
+    assert fused is None and 'camera' not in out[0][1]

@@ -130,3 +130,76 @@ class Fusion:
             'left_out': sorted(set(self._latest) - set(taking)),
             'model': first['model'],
         }
+
+
+class CameraSet:
+    """
+    The recognizers of every camera of one node, sharing one model and backend.
+
+    ``cameras`` empty is today's single stream (one recognizer, the name
+    ``''``, plain topics). Every camera gets its own
+    :class:`~skobj_ros.core.recognizer.Recognizer` (window, synchronizer,
+    encoder) built from ``first``'s backend, model meta and settings, so
+    a camera's results are what a single-camera node would publish for it.
+    """
+
+    def __init__(self, first, cameras=()):
+        from skobj_ros.core.recognizer import Recognizer, RecognizerConfig
+        self.names = check_cameras(cameras) or ('',)
+        self.cores = {self.names[0]: first}
+        for name in self.names[1:]:
+            self.cores[name] = Recognizer(first.backend, first.meta, first.checkpoint_id,
+                                          RecognizerConfig(**vars(first.config)))
+        self.fusion = Fusion(first.meta.class_names, first.config.stride_sec)
+
+    @property
+    def multi(self):
+        """Return whether there are named cameras (fused outputs, per-camera topics)."""
+        return self.names != ('',)
+
+    @property
+    def first(self):
+        """Return the first camera's recognizer (settings, meta and backend of all)."""
+        return self.cores[self.names[0]]
+
+    def reconfigure(self, **changes):
+        """Apply runtime setting changes to every camera; raise ValueError and keep the old."""
+        self.first.reconfigure(**changes)  # raises (keeping the old settings) if bad
+        for core in self.cores.values():
+            if core is not self.first:
+                core.reconfigure(**changes)
+        self.fusion.stride_sec = self.first.config.stride_sec
+
+    def reset(self):
+        """Forget every camera's buffered messages and fused results."""
+        for core in self.cores.values():
+            core.reset()
+        self.fusion.reset()
+
+    def snapshots(self, now=None):
+        """Return ``([(camera, snapshot)], {camera: skip reason})`` for one tick."""
+        ready, skipped = [], {}
+        for name, core in self.cores.items():
+            snap, why = core.snapshot(now)
+            if snap is None:
+                skipped[name] = why
+            else:
+                ready.append((name, snap))
+        return ready, skipped
+
+    def run(self, ready):
+        """
+        Classify the windows ``ready`` [(camera, snapshot)] in one batch.
+
+        Returns ``([(camera, result)], fused)``; ``fused`` is the late fusion
+        over the cameras' newest results (None with a single unnamed camera).
+        """
+        results = run_batch([(self.cores[name], snap) for name, snap in ready],
+                            self.first.backend)
+        out = list(zip([name for name, _ in ready], results))
+        if not self.multi:
+            return out, None
+        for name, result in out:
+            result['camera'] = name
+            self.fusion.add(name, result)
+        return out, self.fusion.fuse()
