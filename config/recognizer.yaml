@@ -28,4 +28,5 @@
     expected_object_classes: [] # checkpoint must have these object classes; [] = any
     max_stamp_ahead_sec: 60.0   # reject stamps further ahead of the node clock; 0 = off
     debug_image: false          # publish debug_image (bgr8) while someone subscribes
+    cameras: []                 # camera namespaces, e.g. [top, front, side]; [] = one stream
     diagnostics_period_sec: 1.0 # /diagnostics period, steady clock

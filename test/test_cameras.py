@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from skobj_ros.backends.onednn import make_backend
+from skobj_ros.backends import make_backend
 from skobj_ros.core.cameras import check_cameras, FUSED_SCHEMA, Fusion, run_batch, topic
 from skobj_ros.core.frames import Objects, Skeletons
 from skobj_ros.core.recognizer import Recognizer, RecognizerConfig
@@ -36,7 +36,6 @@ def test_batched_cameras_equal_single_camera_recognizers(small_checkpoint, kind)
     snaps = [c.snapshot()[0] for c in cams]
     batched = run_batch(list(zip(cams, snaps)), shared)
     single = [b.run(b.snapshot()[0]) for b in alone]
-    assert [r['batch'] for r in batched] == [3, 3, 3]
     for got, want in zip(batched, single):
         assert got['label'] == want['label'] and got['stamp'] == want['stamp']
         for name in meta.class_names:
@@ -89,7 +88,7 @@ def test_camera_set_runs_one_batch_per_tick_and_fuses(small_checkpoint):
         feed(cams.cores[name], np.random.default_rng(i), offset=100.0 * i)
     ready, skipped = cams.snapshots()
     assert [n for n, _ in ready] == ['top', 'front'] and skipped == {'side': 'no_fresh_skeletons'}
-    out, fused = cams.run(ready)
+    out, fused, _ = cams.run(ready)
     assert [r['camera'] for _, r in out] == ['top', 'front'] and out[0][1]['batch'] == 2
     assert fused['cameras'] == ['front', 'top']
     mean = np.mean([[r['scores'][c] for c in meta.class_names] for _, r in out], axis=0)
@@ -102,5 +101,6 @@ def test_camera_set_runs_one_batch_per_tick_and_fuses(small_checkpoint):
     single = CameraSet(first)
     assert not single.multi and single.names == ('',)
     feed(first, np.random.default_rng(5), t0=20.0)
-    out, fused = single.run(single.snapshots()[0])
+    out, fused, imgs = single.run(single.snapshots()[0], keep_input=True)
     assert fused is None and 'camera' not in out[0][1]
+    assert imgs.shape == (meta.in_channels, meta.clip_len, *meta.heatmap_size)  # debug picture

@@ -21,3 +21,16 @@ def test_views_film_the_same_scene_and_leave_the_main_stream_alone():
         assert inside[seen].mean() > 0.9, name
     top, front = multi['views']['top'], multi['views']['front']
     assert np.abs(top['keypoint'] - front['keypoint']).mean() > 20.0  # other camera poses
+
+
+def test_offline_demo_scores_each_view_and_the_fusion(small_checkpoint):
+    from skobj_ros.tools.demo import offline_accuracy
+    lines = []
+    score = offline_accuracy(str(small_checkpoint), views=('top', 'side'), seconds=3.0,
+                             stride=0.5, window=1.0, segments=2, log=lines.append)
+    assert set(score) == {'top', 'side', 'fused'}
+    ticks = score['fused'][1]
+    assert ticks >= 4  # one fused result per tick with windows
+    assert score['top'][1] == score['side'][1] == ticks  # every tick served every camera
+    assert all(0 <= right <= total for right, total in score.values())
+    assert any(line.startswith('accuracy fused') for line in lines)

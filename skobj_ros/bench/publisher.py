@@ -5,6 +5,9 @@ A separate process, so publishing never competes with the recognizer for
 the GIL. It waits until both topics are matched, publishes ``--seconds`` of
 the benchmark scene (paced by absolute deadlines, so a late frame does not
 shift the rest), and prints one JSON line: messages sent and pacing.
+With ``--cameras top,front,side`` it is several cameras at once: each
+publishes ``<cam>/skeletons`` and ``<cam>/objects`` (its own seed of the
+scene) with the same stamps, frame for frame.
 """
 
 import argparse
@@ -22,7 +25,10 @@ def main(argv=None):
     parser.add_argument('--per-class', type=int, default=10)
     parser.add_argument('--namespace', default='')
     parser.add_argument('--ready-timeout', type=float, default=30.0)
+    parser.add_argument('--cameras', default='',
+                        help='comma list of camera namespaces (default: one, plain topics)')
     args = parser.parse_args(argv)
+    cameras = [c for c in args.cameras.split(',') if c] or ['']
 
     import rclpy
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -35,11 +41,13 @@ def main(argv=None):
     # A reliable writer matches best-effort (sensor_data) readers too.
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                      reliability=ReliabilityPolicy.RELIABLE)
-    pub_sk = node.create_publisher(PointCloud2, 'skeletons', qos)
-    pub_obj = node.create_publisher(PointCloud2, 'objects', qos)
-    scene = Scene(seed=0, persons=args.persons, per_class=args.per_class)
+    pubs = [(node.create_publisher(PointCloud2, f'{cam}/skeletons' if cam else 'skeletons', qos),
+             node.create_publisher(PointCloud2, f'{cam}/objects' if cam else 'objects', qos),
+             Scene(seed=i, persons=args.persons, per_class=args.per_class))
+            for i, cam in enumerate(cameras)]
     deadline = time.monotonic() + args.ready_timeout
-    while pub_sk.get_subscription_count() < 1 or pub_obj.get_subscription_count() < 1:
+    while any(a.get_subscription_count() < 1 or b.get_subscription_count() < 1
+              for a, b, _ in pubs):
         if time.monotonic() > deadline:
             print(json.dumps({'error': 'no subscriber matched'}))
             node.destroy_node()
@@ -55,16 +63,17 @@ def main(argv=None):
         if wait > 0:
             time.sleep(wait)
         late.append(time.monotonic() - target)
-        kp, ks, xy, os_, oc = scene.frame(i / args.rate)
         stamp = time.time()
-        pub_sk.publish(skeletons_to_cloud(kp, ks, stamp))
-        pub_obj.publish(objects_to_cloud(xy, os_, oc, stamp))
+        for pub_sk, pub_obj, scene in pubs:
+            kp, ks, xy, os_, oc = scene.frame(i / args.rate)
+            pub_sk.publish(skeletons_to_cloud(kp, ks, stamp))
+            pub_obj.publish(objects_to_cloud(xy, os_, oc, stamp))
     elapsed = time.monotonic() - t0
     time.sleep(0.5)  # let the reliable writer hand its last samples over before it goes
     node.destroy_node()
     rclpy.try_shutdown()
     late_ms = 1e3 * max(late) if late else 0.0
-    print(json.dumps({'skeletons': n, 'objects': n, 'seconds': elapsed,
+    print(json.dumps({'skeletons': n * len(pubs), 'objects': n * len(pubs), 'seconds': elapsed,
                       'max_late_ms': late_ms}))
     return 0
 

@@ -51,34 +51,33 @@ def topic(camera, name):
     return f'{camera.rstrip("/")}/{name}' if camera else name
 
 
-def run_batch(items, backend):
+def run_batch(items, backend, keep_input=False):
     """
     Encode and classify the windows ``items`` [(recognizer, snapshot)] in one forward pass.
 
     Returns one result dict per item (``Recognizer.make_result``), in order.
     Every recognizer must share ``backend`` (one model, one window shape).
     A result's ``encode_ms`` is its own window's; ``inference_ms`` is the
-    whole batch's forward pass and ``batch`` the number of windows in it.
+    whole batch's forward pass. With ``keep_input`` return ``(results,
+    imgs)``: the network inputs too (the debug picture).
     """
     if not items:
-        return []
+        return ([], []) if keep_input else []
+    if len(items) == 1:  # one window: exactly what its recognizer computes alone
+        got = items[0][0].run(items[0][1], keep_input=keep_input)
+        return ([got[0]], [got[1]]) if keep_input else [got]
     imgs, encode_ms = [], []
     for recognizer, snap in items:
         t0 = time.perf_counter()
         imgs.append(recognizer.pipeline(dict(snap.clip))['imgs'])
         encode_ms.append(1e3 * (time.perf_counter() - t0))
     t1 = time.perf_counter()
-    if len(imgs) == 1:
-        probs = [np.asarray(backend(imgs[0]), np.float64)]
-    else:
-        probs = list(backend.probs_batch(np.stack(imgs)))
+    probs = list(backend.probs_batch(np.stack(imgs)))
     inference_ms = 1e3 * (time.perf_counter() - t1)
     results = []
     for (recognizer, snap), p, enc in zip(items, probs, encode_ms):
-        result = recognizer.make_result(snap, p, encode_ms=enc, inference_ms=inference_ms)
-        result['batch'] = len(items)
-        results.append(result)
-    return results
+        results.append(recognizer.make_result(snap, p, encode_ms=enc, inference_ms=inference_ms))
+    return (results, imgs) if keep_input else results
 
 
 class Fusion:
@@ -99,10 +98,6 @@ class Fusion:
     def add(self, camera, result):
         """Remember ``camera``'s newest result (an ``action_result`` dict)."""
         self._latest[camera] = result
-
-    def reset(self):
-        """Forget every camera's result (e.g. after a time jump)."""
-        self._latest.clear()
 
     def fuse(self):
         """Return the fused result dict (schema FUSED_SCHEMA), or None before any result."""
@@ -151,6 +146,27 @@ class CameraSet:
             self.cores[name] = Recognizer(first.backend, first.meta, first.checkpoint_id,
                                           RecognizerConfig(**vars(first.config)))
         self.fusion = Fusion(first.meta.class_names, first.config.stride_sec)
+        #: {camera: reason} of the cameras the last :meth:`snapshot` found no window for.
+        self.last_skipped = {}
+
+    @property
+    def config(self):
+        """Return the settings every camera shares (the first camera's)."""
+        return self.first.config
+
+    def snapshot(self, now=None):
+        """
+        Return ``(ready, None)``, or ``(None, reason)`` when no camera has a window.
+
+        The :class:`~skobj_ros.core.scheduler.Scheduler`'s view of the
+        cameras as one recognizer: ``ready`` is :meth:`snapshots`' list, the
+        reason the first camera's; :attr:`last_skipped` names the cameras
+        without a window either way.
+        """
+        ready, self.last_skipped = self.snapshots(now)
+        if ready:
+            return ready, None
+        return None, self.last_skipped[self.names[0]]
 
     @property
     def multi(self):
@@ -170,12 +186,6 @@ class CameraSet:
                 core.reconfigure(**changes)
         self.fusion.stride_sec = self.first.config.stride_sec
 
-    def reset(self):
-        """Forget every camera's buffered messages and fused results."""
-        for core in self.cores.values():
-            core.reset()
-        self.fusion.reset()
-
     def snapshots(self, now=None):
         """Return ``([(camera, snapshot)], {camera: skip reason})`` for one tick."""
         ready, skipped = [], {}
@@ -187,19 +197,25 @@ class CameraSet:
                 ready.append((name, snap))
         return ready, skipped
 
-    def run(self, ready):
+    def run(self, ready, keep_input=False):
         """
         Classify the windows ``ready`` [(camera, snapshot)] in one batch.
 
-        Returns ``([(camera, result)], fused)``; ``fused`` is the late fusion
-        over the cameras' newest results (None with a single unnamed camera).
+        Returns ``([(camera, result)], fused, imgs)``; ``fused`` is the late fusion
+        over the cameras' newest results (None with a single unnamed camera,
+        whose results are exactly a single-camera recognizer's). Named
+        cameras' results also carry ``camera`` and ``batch`` (windows in the
+        forward pass). ``imgs`` is the first window's network input with
+        ``keep_input`` (the debug picture), else None.
         """
-        results = run_batch([(self.cores[name], snap) for name, snap in ready],
-                            self.first.backend)
+        results, imgs = run_batch([(self.cores[name], snap) for name, snap in ready],
+                                  self.first.backend, keep_input=True)
         out = list(zip([name for name, _ in ready], results))
+        first = imgs[0] if keep_input and imgs else None
         if not self.multi:
-            return out, None
+            return out, None, first
         for name, result in out:
             result['camera'] = name
+            result['batch'] = len(out)
             self.fusion.add(name, result)
-        return out, self.fusion.fuse()
+        return out, self.fusion.fuse(), first

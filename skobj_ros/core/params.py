@@ -94,6 +94,11 @@ PARAMS = (
     Param('debug_image', False,
           'publish debug_image (sensor_msgs/Image, bgr8) after each window: its joint and object '
           'heatmaps as the model sees them, top-3 and frame count (only while subscribed)'),
+    Param('cameras', [],
+          'camera namespaces (e.g. [top, front, side]): per camera <cam>/skeletons and '
+          '<cam>/objects in, <cam>/action and <cam>/action_result out, the windows of one tick '
+          'in one batch, late fusion on action_fused / action_result_fused; empty = one stream '
+          'on the plain topics', read_only=True),
     Param('diagnostics_period_sec', 1.0,
           'period of /diagnostics on the steady clock (published while sim time is paused)',
           read_only=True, bounds=(0.05, 60.0)),

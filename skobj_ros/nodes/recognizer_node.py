@@ -41,8 +41,9 @@ from rclpy.task import Future
 from sensor_msgs.msg import Image, PointCloud2
 from skobj_ros.backends.onednn import retain_freed_memory
 from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
+from skobj_ros.core.cameras import CameraSet, topic
 from skobj_ros.core.debug_image import top_k, window_image
-from skobj_ros.core.diagnostics import Diagnostics, NodeState
+from skobj_ros.core.diagnostics import Diagnostics, KeepUpCheck, NodeState
 from skobj_ros.core.masks import image_msg
 from skobj_ros.core.recognizer import build_recognizer, RecognizerConfig
 from skobj_ros.core.scheduler import Scheduler
@@ -83,7 +84,7 @@ class RecognizerNode(LifecycleNode):
         self.steady = time.monotonic
         #: Done once the node has shut down (the lifecycle ``shutdown`` transition).
         self.finished = Future()
-        self.core = self.scheduler = self.timer = None
+        self.core = self.cams = self.scheduler = self.timer = None
         self.active = self._closing = self._quiet = False
         try:
             self.params = declare_all(self)
@@ -171,20 +172,42 @@ class RecognizerNode(LifecycleNode):
             except Exception as exc:  # noqa: BLE001 - one line for the user, not a traceback
                 raise StartupError(f'warm-up inference failed: {exc!r}') from None
             self.get_logger().info(f'warm-up inference {1e3 * (time.perf_counter() - t0):.0f} ms')
-        self.core, self.lock = core, threading.Lock()
-        self.scheduler = Scheduler(core, self.lock, sim_time=self.sim_time(),
-                                   early_cut=p['early_cut'])
+        try:
+            #: Every camera's recognizer (one, unnamed, without ``cameras``); self.core is the
+            #: first camera's, whose settings, model and backend they all share.
+            cams = CameraSet(core, p['cameras'])
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
+        self.core, self.cams, self.lock = core, cams, threading.Lock()
+        # Several cameras: the tick cuts every camera's window, and they go out together in
+        # one batch (no early cut of one camera's window).
+        self.scheduler = Scheduler(cams if cams.multi else core, self.lock,
+                                   sim_time=self.sim_time(),
+                                   early_cut=p['early_cut'] and not cams.multi)
+        self.keep_up = KeepUpCheck()
         self.reset_counters()
         qos_in = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p['qos_depth'],
                             reliability=(ReliabilityPolicy.BEST_EFFORT
                                          if p['qos'] == 'sensor_data'
                                          else ReliabilityPolicy.RELIABLE))
-        self.sub_skeletons = self.create_subscription(
-            PointCloud2, 'skeletons', self.on_skeletons, qos_in)
-        self.sub_objects = self.create_subscription(
-            PointCloud2, 'objects', self.on_objects, qos_in)
-        self.pub_action = self.create_lifecycle_publisher(String, 'action', RELIABLE_OUT)
-        self.pub_result = self.create_lifecycle_publisher(String, 'action_result', RELIABLE_OUT)
+        self.subscriptions_by_camera, self.publishers_by_camera = {}, {}
+        for cam in cams.names:
+            self.subscriptions_by_camera[cam] = (
+                self.create_subscription(PointCloud2, topic(cam, 'skeletons'),
+                                         lambda msg, c=cam: self.on_skeletons(msg, c), qos_in),
+                self.create_subscription(PointCloud2, topic(cam, 'objects'),
+                                         lambda msg, c=cam: self.on_objects(msg, c), qos_in))
+            self.publishers_by_camera[cam] = (
+                self.create_lifecycle_publisher(String, topic(cam, 'action'), RELIABLE_OUT),
+                self.create_lifecycle_publisher(String, topic(cam, 'action_result'),
+                                                RELIABLE_OUT))
+        self.sub_skeletons, self.sub_objects = self.subscriptions_by_camera[cams.names[0]]
+        self.pub_action, self.pub_result = self.publishers_by_camera[cams.names[0]]
+        self.pub_fused = None
+        if cams.multi:
+            self.pub_fused = (
+                self.create_lifecycle_publisher(String, 'action_fused', RELIABLE_OUT),
+                self.create_lifecycle_publisher(String, 'action_result_fused', RELIABLE_OUT))
         # A picture per window: keep only the newest (a slow viewer must not queue them).
         self.pub_debug = self.create_lifecycle_publisher(
             Image, 'debug_image', QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -200,7 +223,9 @@ class RecognizerNode(LifecycleNode):
             f'model {core.checkpoint_id} ({meta.modality}, {len(meta.class_names)} classes, '
             f'{meta.model_type} {meta.input_text}, '
             f'objects {core.object_mode}), backend {core.backend.describe()}, '
-            f'window {config.window_sec} s every {config.stride_sec} s')
+            f'window {config.window_sec} s every {config.stride_sec} s'
+            + (f', cameras {list(cams.names)} (one batch per tick, fused on action_fused)'
+               if cams.multi else ''))
 
     def stop_publishing(self):
         """Stop the stride timer and wait out a window in flight (it is not published)."""
@@ -216,14 +241,15 @@ class RecognizerNode(LifecycleNode):
         self.stop_publishing()
         if self.core is None:
             return
-        self.destroy_subscription(self.sub_skeletons)
-        self.destroy_subscription(self.sub_objects)
-        self.destroy_lifecycle_publisher(self.pub_action)
-        self.destroy_lifecycle_publisher(self.pub_result)
+        for sub in (s for pair in self.subscriptions_by_camera.values() for s in pair):
+            self.destroy_subscription(sub)
+        pubs = [p for pair in self.publishers_by_camera.values() for p in pair]
+        for pub in pubs + list(self.pub_fused or ()):
+            self.destroy_lifecycle_publisher(pub)
         self.destroy_lifecycle_publisher(self.pub_debug)
         self.destroy_publisher(self.pub_diagnostics)
         self.destroy_timer(self.diagnostics_timer)
-        self.core = self.scheduler = None
+        self.core = self.cams = self.scheduler = None
         gc.collect()
 
     def reset_counters(self):
@@ -241,16 +267,17 @@ class RecognizerNode(LifecycleNode):
         return bool(self.get_parameter('use_sim_time').value)
 
     # -- input callbacks -----------------------------------------------------------------------
-    def on_skeletons(self, msg):
+    def on_skeletons(self, msg, camera=''):
         """Parse and push one skeleton frame; bad messages are counted and dropped whole."""
         try:
+            core = self.cams.cores[camera]
             cfg = self.core.config
             frame = skeletons_from_cloud(msg, num_joints=len(self.core.meta.joint_names),
                                          image_size=(cfg.image_width, cfg.image_height),
                                          received=self.steady())
             self._check_stamp('skeletons', frame.stamp)
             with self.lock:
-                reset = self.core.add_skeletons(frame)
+                reset = core.add_skeletons(frame)
                 self.received['skeletons'] += 1
                 self._last_skeletons_received = frame.received
         except CloudError as exc:
@@ -264,16 +291,17 @@ class RecognizerNode(LifecycleNode):
         self.scheduler.frame_arrived(frame.received)
         self.cut_early()
 
-    def on_objects(self, msg):
+    def on_objects(self, msg, camera=''):
         """Parse and buffer one object message; bad messages are counted and dropped whole."""
         try:
+            core = self.cams.cores[camera]
             cfg = self.core.config
             objects = objects_from_cloud(msg, num_classes=len(self.core.meta.object_classes),
                                          image_size=(cfg.image_width, cfg.image_height),
                                          received=self.steady())
             self._check_stamp('objects', objects.stamp)
             with self.lock:
-                reset = self.core.add_objects(objects)
+                reset = core.add_objects(objects)
                 self.received['objects'] += 1
                 self._last_objects_received = objects.received
         except CloudError as exc:
@@ -341,7 +369,9 @@ class RecognizerNode(LifecycleNode):
             clock = self.get_clock().now().nanoseconds * 1e-9
             snap, why = self.scheduler.tick(clock, self.worker.idle())
             if snap is not None:
-                self.worker.submit(snap)
+                self.worker.submit(snap)  # several cameras: their windows, one batch
+                for reason in self.cams.last_skipped.values():
+                    self._skip(reason)  # cameras without a window this tick
             elif why is not None:
                 self._skip(why)
         except Exception as exc:  # noqa: BLE001 - keep recognizing after a bad window
@@ -370,26 +400,47 @@ class RecognizerNode(LifecycleNode):
         try:
             # The picture costs nothing unless asked for and looked at.
             debug = self.params['debug_image'] and self.pub_debug.get_subscription_count() > 0
+            # One camera: a Snapshot; several: [(camera, Snapshot)] of one tick.
+            ready = snap if isinstance(snap, list) else [(self.cams.names[0], snap)]
             t0 = time.perf_counter()
-            result = self.core.run(snap, keep_input=debug)
-            if debug:
-                result, imgs = result
+            out, fused, imgs = self.cams.run(ready, keep_input=debug)
             run_ms = 1e3 * (time.perf_counter() - t0)
-            result['latency_ms'] = round(1e3 * (self.steady() - snap.newest_received), 3)
             if self._closing or not self.active:  # shutting down: the publishers may be gone
                 return
-            self.pub_action.publish(String(data=result['smoothed_label']))
-            self.pub_result.publish(String(data=json.dumps(result)))
+            latency = 0.0
+            for (cam, result), (_, one) in zip(out, ready):
+                result['latency_ms'] = round(1e3 * (self.steady() - one.newest_received), 3)
+                latency = max(latency, result['latency_ms'])
+                # The first camera's are pub_action / pub_result (all of a single camera's).
+                pub_action, pub_result = ((self.pub_action, self.pub_result)
+                                          if cam == self.cams.names[0]
+                                          else self.publishers_by_camera[cam])
+                pub_action.publish(String(data=result['smoothed_label']))
+                pub_result.publish(String(data=json.dumps(result)))
+            if fused is not None:
+                fused['latency_ms'] = latency
+                self.pub_fused[0].publish(String(data=fused['label']))
+                self.pub_fused[1].publish(String(data=json.dumps(fused)))
             with self.lock:
-                self.windows += 1
-            self.diagnostics.record_window(run_ms, result['latency_ms'])
-            if debug:
-                self.publish_debug_image(result, imgs)
+                self.windows += len(out)
+            self.diagnostics.record_window(run_ms, latency)
+            self.check_keep_up()
+            if debug:  # the first window of the tick (with several cameras: the first camera's)
+                self.publish_debug_image(out[0][1], imgs)
         except Exception as exc:  # noqa: BLE001 - keep recognizing after a bad window
             if self._closing:
                 return
             self._skip('error')
             self.get_logger().error(f'inference failed: {exc!r}', throttle_duration_sec=5.0)
+
+    def check_keep_up(self):
+        """Log once (per stride) when the median window time exceeds the stride."""
+        ring = self.diagnostics.inference
+        p50 = ring.percentiles((50.0,))
+        line = self.keep_up.check(p50 and p50[0], self.core.config.stride_sec, len(ring),
+                                  self.params['num_threads'], len(self.cams.names))
+        if line:
+            self.get_logger().warning(line)
 
     def publish_debug_image(self, result, imgs):
         """Publish the window's picture, stamped with the window's end (inference thread)."""
@@ -486,7 +537,7 @@ class RecognizerNode(LifecycleNode):
         if not changes:
             return
         with self.lock:
-            self.core.reconfigure(**changes)
+            self.cams.reconfigure(**changes)
         if 'stride_sec' in changes and self.timer is not None:
             self.destroy_timer(self.timer)
             self.timer = self.create_timer(self.scheduler.tick_period(), self.on_timer)

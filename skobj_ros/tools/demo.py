@@ -234,7 +234,7 @@ def offline_accuracy(model='', views=CAMERA_VIEWS, seconds=60.0, seed=7, stride=
         tick += stride
         if not ready:
             continue
-        out, fused = cams.run(ready)
+        out, fused, _ = cams.run(ready)
         for name, result in out + [('fused', fused)]:
             gt = window_truth(truth, result['window_start'], result['stamp'])
             score[name][0] += gt == result['label']
