@@ -30,11 +30,17 @@ GOALS = (
                      '10 instances), one core'),
     ('fp32_peak', 'fp32 plan >= 65% of the measured fp32 matmul peak (real FLOP)'),
     ('camera_batch', 'three cameras batched >= 1.3x the windows per CPU-second of one at a time'),
+    ('online_cameras', 'three cameras at 30 Hz, stride 0.5 s, bundled model: 0 dropped, every '
+                       'tick served'),
 )
 
 #: Sections ``--skip`` / ``--only`` name, in the order they run.
 SECTIONS = ('machine', 'inference', 'profile', 'bundled', 'compile', 'encoder', 'micro', 'images',
-            'cnn2d', 'scaling', 'online', 'bag')
+            'cnn2d', 'scaling', 'online', 'online_cameras', 'bag')
+
+#: The several-camera online run (issue goal): three cameras at 30 Hz, stride 0.5 s.
+ONLINE_CAMERAS = ('top', 'front', 'side')
+ONLINE_CAMERAS_STRIDE = 0.5
 
 
 def _log(text):
@@ -132,6 +138,11 @@ def derive(r):
         goals['fp32_peak'] = r['fp32_peak_fraction'] >= 0.65
     if r.get('camera_batch_gain') is not None:
         goals['camera_batch'] = r['camera_batch_gain'] >= 1.3
+    if r.get('online_cameras_ticks_expected') is not None:
+        goals['online_cameras'] = (r['online_cameras_dropped'] == 0
+                                   and r['online_cameras_rejected'] == 0
+                                   and r['online_cameras_ticks_served']
+                                   >= r['online_cameras_ticks_expected'])
     r['goals'] = goals
     return r
 
@@ -227,6 +238,15 @@ def table(r):
         note=f'p50 {_fmt(r.get("latency_p50_ms"))} ms; window compute '
         f'{_fmt(r.get("online_window_ms"))} ms (encode {_fmt(r.get("online_encode_ms"))})')
     _image_rows(add, r)
+    add('online, 3 cameras: dropped / rejected', 'online_cameras_dropped', '', 0,
+        note=f'rejected {r.get("online_cameras_rejected")} of {r.get("online_cameras_sent")} '
+        f'msgs; ticks served {r.get("online_cameras_ticks_served")} of '
+        f'{r.get("online_cameras_ticks_expected")} (stride {r.get("online_cameras_stride_sec")} '
+        f's); skipped {r.get("online_cameras_skipped")}')
+    add('online, 3 cameras: batch time p50', 'online_cameras_batch_ms_p50', 'ms', 1,
+        note=f'latency p50 / p95 {_fmt(r.get("online_cameras_latency_p50_ms"))} / '
+        f'{_fmt(r.get("online_cameras_latency_p95_ms"))} ms; '
+        f'{r.get("online_cameras_backend")}')
     for key in ('auto', 'bf16', 'fp32', 'eager'):
         add(f'infer-bag --backend {key}', f'bag_{key}_windows_per_s', 'windows/s', 1,
             note=(f'labels = eager on {100 * r[f"bag_{key}_label_agreement"]:.1f}%'
@@ -244,7 +264,8 @@ def table(r):
     for key, value in r.items():
         if key.endswith('_error') and value is not None:
             rows.append((f'ERROR {key[:-6]}', '', '', value))
-        elif key.endswith(('_unavailable', '_skipped')) and value is not None:
+        elif (key.endswith(('_unavailable', '_skipped')) and value is not None
+              and not key.startswith('scaling_')):
             rows.append((f'n/a {key.rsplit("_", 1)[0]}', '', '', value))
     widths = [max(len(row[i]) for row in rows) for i in range(3)]
     lines = []
@@ -368,6 +389,11 @@ def main(argv=None):
             from skobj_ros.bench.online import run_fresh
             _section(report, 'online', lambda: run_fresh(
                 model_path, seconds=online_seconds, num_threads=args.threads))
+        if 'online_cameras' not in skip:
+            from skobj_ros.bench.online import run_fresh
+            _section(report, 'online_cameras', lambda: run_fresh(
+                bundled or model_path, seconds=online_seconds, num_threads=args.threads,
+                cameras=ONLINE_CAMERAS, stride=ONLINE_CAMERAS_STRIDE))
         if 'bag' not in skip:
             from skobj_ros.bench.bag import bench_bag
             kinds = ['auto'] if args.quick else ['auto', 'fp32', 'eager']

@@ -79,6 +79,10 @@ SECTION_KEYS = {
                'target_hz', 'latency_p50_ms', 'latency_p95_ms', 'latency_max_ms',
                'online_window_ms', 'online_inference_ms', 'online_encode_ms', 'node_startup_s',
                'publisher_max_late_ms', 'node_max_rss_mb'),
+    'online_cameras': tuple(f'online_cameras_{k}' for k in (
+        'count', 'backend', 'stride_sec', 'sent', 'dropped', 'rejected', 'skipped',
+        'ticks_expected', 'ticks_served', 'windows_per_camera', 'batch_ms_p50',
+        'latency_p50_ms', 'latency_p95_ms', 'node_max_rss_mb')),
     'bag': tuple(['bag_seconds', 'bag_frames']
                  + [f'bag_{k}_{w}' for k in _BAG_KINDS
                     for w in ('windows', 'windows_per_s', 'label_agreement')]),

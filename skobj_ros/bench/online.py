@@ -28,7 +28,7 @@ import numpy as np
 
 
 class _Collector:
-    def __init__(self, node):
+    def __init__(self, node, topic='action_result'):
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from std_msgs.msg import String
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -36,7 +36,7 @@ class _Collector:
         self.results = []
         self.arrivals = []
         self.lock = threading.Lock()
-        self.sub = node.create_subscription(String, 'action_result', self._on, qos)
+        self.sub = node.create_subscription(String, topic, self._on, qos)
 
     def _on(self, msg):
         with self.lock:
@@ -50,8 +50,14 @@ def _spin(executor, stop):
 
 
 def run_online(model_path, seconds=60.0, backend='auto', stride=0.2, rate=30.0, persons=2,
-               per_class=10, num_threads=0, log=print):
-    """Run the node for ``seconds`` of published stream; return the online figures."""
+               per_class=10, num_threads=0, log=print, cameras=()):
+    """
+    Run the node for ``seconds`` of published stream; return the online figures.
+
+    With ``cameras`` (namespaces) the publisher films the scene with each
+    and the node runs with ``cameras``; the figures then come from
+    :func:`_camera_figures`.
+    """
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -63,6 +69,8 @@ def run_online(model_path, seconds=60.0, backend='auto', stride=0.2, rate=30.0, 
     namespace = 'skobj_bench'
     params = {'model_path': str(model_path), 'backend': backend, 'stride_sec': float(stride),
               'num_threads': int(num_threads)}
+    if cameras:
+        params['cameras'] = list(cameras)
     try:
         t0 = time.perf_counter()
         node = RecognizerNode(context=context, namespace=namespace,
@@ -71,6 +79,9 @@ def run_online(model_path, seconds=60.0, backend='auto', stride=0.2, rate=30.0, 
         startup = time.perf_counter() - t0
         client = rclpy.create_node('bench_client', namespace=namespace, context=context)
         collector = _Collector(client)
+        per_camera = {cam: _Collector(client, f'{cam}/action_result') for cam in cameras}
+        if cameras:
+            collector = _Collector(client, 'action_result_fused')
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         executor.add_node(client)
@@ -83,7 +94,7 @@ def run_online(model_path, seconds=60.0, backend='auto', stride=0.2, rate=30.0, 
             publisher = subprocess.run(
                 [sys.executable, '-m', 'skobj_ros.bench.publisher', '--seconds', str(seconds),
                  '--rate', str(rate), '--persons', str(persons), '--per-class', str(per_class),
-                 '--namespace', namespace],
+                 '--namespace', namespace, '--cameras', ','.join(cameras)],
                 capture_output=True, text=True, timeout=seconds + 120)
             lines = publisher.stdout.strip().splitlines()
             sent = json.loads(lines[-1]) if lines else {'error': publisher.stderr[-500:]}
@@ -103,6 +114,9 @@ def run_online(model_path, seconds=60.0, backend='auto', stride=0.2, rate=30.0, 
         rclpy.try_shutdown(context=context)
     if 'error' in sent:
         raise RuntimeError(f'publisher failed: {sent["error"]}')
+    if cameras:
+        return _camera_figures(collector, per_camera, sent, received, rejected, skipped,
+                               backend_name, stride)
     return _figures(collector, sent, received, rejected, skipped, startup, backend_name,
                     stride)
 
@@ -134,6 +148,38 @@ def _figures(collector, sent, received, rejected, skipped, startup, backend_name
     }
 
 
+def _camera_figures(fused, per_camera, sent, received, rejected, skipped, backend_name, stride):
+    """
+    Return the several-camera figures (keys ``online_cameras_*``).
+
+    A tick is served when every camera's window of it went out: ticks
+    expected are the stream's seconds over the stride, ticks served the
+    fused results whose window every camera took part in.
+    """
+    results = fused.results
+    n = len(per_camera)
+    compute = np.array([r['inference_ms'] + r['encode_ms']
+                        for c in per_camera.values() for r in c.results if r.get('batch') == n])
+    latency = np.array([r['latency_ms'] for r in results], np.float64)
+    dropped = (sent['skeletons'] - received.get('skeletons', 0)
+               + sent['objects'] - received.get('objects', 0))
+    pct = (lambda a, q: float(np.percentile(a, q)) if a.size else None)
+    return {
+        'online_cameras_count': n, 'online_cameras_backend': backend_name,
+        'online_cameras_stride_sec': stride,
+        'online_cameras_sent': sent['skeletons'] + sent['objects'],
+        'online_cameras_dropped': int(dropped), 'online_cameras_rejected': int(rejected),
+        'online_cameras_skipped': skipped,
+        'online_cameras_ticks_expected': int(sent['seconds'] // stride),
+        'online_cameras_ticks_served': sum(len(r['cameras']) == n for r in results),
+        'online_cameras_windows_per_camera': min(len(c.results) for c in per_camera.values()),
+        'online_cameras_batch_ms_p50': pct(compute, 50),
+        'online_cameras_latency_p50_ms': pct(latency, 50),
+        'online_cameras_latency_p95_ms': pct(latency, 95),
+        'online_cameras_node_max_rss_mb': _peak_rss_mb(),
+    }
+
+
 def _peak_rss_mb():
     """
     Return this process's peak resident memory (the node's, when run by run_fresh), MB.
@@ -150,11 +196,13 @@ def _peak_rss_mb():
     return None
 
 
-def run_fresh(model_path, seconds=60.0, num_threads=0):
+def run_fresh(model_path, seconds=60.0, num_threads=0, cameras=(), stride=None):
     """Run :func:`run_online` in a fresh Python process (its log goes to our stderr)."""
+    extra = ['--cameras', ','.join(cameras)] if cameras else []
+    extra += ['--stride', str(stride)] if stride else []
     proc = subprocess.run(
         [sys.executable, '-m', 'skobj_ros.bench.online', str(model_path), '--seconds',
-         str(seconds), '--threads', str(num_threads)],
+         str(seconds), '--threads', str(num_threads), *extra],
         stdout=subprocess.PIPE, stderr=None, text=True, timeout=seconds + 300,
         env=dict(os.environ))
     lines = [line for line in proc.stdout.splitlines() if line.startswith('{')]
@@ -169,6 +217,8 @@ def main(argv=None):
     parser.add_argument('model')
     parser.add_argument('--seconds', type=float, default=60.0)
     parser.add_argument('--threads', type=int, default=0)
+    parser.add_argument('--cameras', default='', help='comma list of camera namespaces')
+    parser.add_argument('--stride', type=float, default=0.2)
     parser.add_argument('--no-retain', action='store_true',
                         help='leave malloc as it is (the recognizer main retains freed memory)')
     args = parser.parse_args(argv)
@@ -176,7 +226,8 @@ def main(argv=None):
         from skobj_ros.backends import retain_freed_memory
         retain_freed_memory()  # as the recognizer's main does
     figures = run_online(args.model, seconds=args.seconds, num_threads=args.threads,
-                         log=lambda text: print(text, file=sys.stderr, flush=True))
+                         log=lambda text: print(text, file=sys.stderr, flush=True),
+                         cameras=[c for c in args.cameras.split(',') if c], stride=args.stride)
     print(json.dumps(figures))
     return 0
 

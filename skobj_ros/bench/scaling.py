@@ -8,9 +8,12 @@ here. From the base case (2 persons, 7 objects, a 2 s window, one camera)
 one factor changes at a time: persons 1 / 2 / 4, objects 0 / 7 / 70,
 window 1 / 2 / 4 s, cameras 1 / 2 / 3. Cameras are timed two ways: their
 windows as one batched forward pass (what the node does when windows are
-due at the same tick) and one at a time; both are reported as wall ms per
-window and as windows per CPU-second (``time.process_time``, all threads),
-whose ratio at three cameras is ``camera_batch_gain``. Repeats are
+due at the same tick) and one at a time. Every case is reported as wall ms
+per window (``_ms``) and as CPU ms per window (``_cpu_ms``,
+``time.process_time``: all threads of this process), which other jobs on
+shared cores inflate far less than wall time; for cameras also as windows
+per CPU-second (``_wpcs``), whose ratio (batched / one at a time) at three
+cameras is ``camera_batch_gain``. Repeats are
 interleaved so a change of load hits every case alike, and the best of
 them is kept: other jobs on shared cores only ever slow a case down.
 """
@@ -39,9 +42,11 @@ def report_keys():
             if factor == 'cameras':
                 for n in values:
                     keys += [f'scaling_{m}_cameras{n}_{how}_{what}'
-                             for how in ('batched', 'sequential') for what in ('ms', 'wpcs')]
+                             for how in ('batched', 'sequential')
+                             for what in ('ms', 'cpu_ms', 'wpcs')]
             else:
-                keys += [f'scaling_{m}_{factor}{v}_ms' for v in values]
+                keys += [f'scaling_{m}_{factor}{v}_{what}' for v in values
+                         for what in ('ms', 'cpu_ms')]
     return tuple(keys)
 
 
@@ -124,17 +129,15 @@ def scale_model(path, repeats=3, log=print, name='model'):
             cpu[label].append(c)
     out = {'backend': case.backend.describe()}
     for label, s, batched in cases:
-        ms = 1e3 * float(np.min(wall[label]))
+        out[f'{label}_ms'] = 1e3 * float(np.min(wall[label]))
+        out[f'{label}_cpu_ms'] = 1e3 * float(np.min(cpu[label])) / s['cameras']
         if label.startswith('cameras'):
-            out[f'{label}_ms'] = ms
             out[f'{label}_wpcs'] = s['cameras'] / max(float(np.min(cpu[label])), 1e-9)
-        else:
-            out[f'{label}_ms'] = ms
     top = max(FACTORS['cameras'])
     out['camera_batch_gain'] = (out[f'cameras{top}_batched_wpcs']
                                 / out[f'cameras{top}_sequential_wpcs'])
-    log(f'  scaling {name}: ' + ', '.join(f'{k} {v:.1f}' for k, v in out.items()
-                                          if k.endswith('_ms')) +
+    log(f'  scaling {name} (CPU ms / window): ' + ', '.join(
+        f'{k[:-7]} {v:.1f}' for k, v in out.items() if k.endswith('_cpu_ms')) +
         f'; camera batch gain x{out["camera_batch_gain"]:.2f}')
     return out
 
@@ -190,12 +193,13 @@ def table_rows(r):
             continue
         for factor, values in FACTORS.items():
             if factor == 'cameras':
-                cells = [f'{n}: {r[f"scaling_{m}_cameras{n}_batched_ms"]:.1f} / '
-                         f'{r[f"scaling_{m}_cameras{n}_sequential_ms"]:.1f}' for n in values]
-                note = (f'ms/window batched / one at a time; camera_batch_gain '
+                cells = [f'{n}: {r[f"scaling_{m}_cameras{n}_batched_cpu_ms"]:.0f} / '
+                         f'{r[f"scaling_{m}_cameras{n}_sequential_cpu_ms"]:.0f}' for n in values]
+                note = (f'CPU ms / window batched / one at a time; camera_batch_gain '
                         f'{r[f"scaling_{m}_camera_batch_gain"]:.2f}x (windows per CPU-s)')
             else:
-                cells = [f'{v}: {r[f"scaling_{m}_{factor}{v}_ms"]:.1f}' for v in values]
-                note = 'ms / window'
+                cells = [f'{v}: {r[f"scaling_{m}_{factor}{v}_cpu_ms"]:.0f}' for v in values]
+                note = 'CPU ms / window (wall: ' + ', '.join(
+                    f'{r[f"scaling_{m}_{factor}{v}_ms"]:.0f}' for v in values) + ')'
             rows.append((f'scaling {m} {factor}', ', '.join(cells), '', note))
     return rows
