@@ -390,8 +390,8 @@ def main(argv=None):
             _section(report, 'online', lambda: run_fresh(
                 model_path, seconds=online_seconds, num_threads=args.threads))
         if 'online_cameras' not in skip:
-            from skobj_ros.bench.online import run_fresh
-            _section(report, 'online_cameras', lambda: run_fresh(
+            from skobj_ros.bench.online import run_fresh as run_cameras
+            _section(report, 'online_cameras', lambda: run_cameras(
                 bundled or model_path, seconds=online_seconds, num_threads=args.threads,
                 cameras=ONLINE_CAMERAS, stride=ONLINE_CAMERAS_STRIDE))
         if 'bag' not in skip:
