@@ -48,3 +48,8 @@ def test_scaling_keys_are_listed_once():
 def test_the_table_renders_a_report_full_of_none():
     text = bench.table(complete(bench.derive(avx2_report()), skipped=['scaling']))
     assert 'no native bf16 (AVX2)' in text and 'fp32 share of the peak' in text
+
+
+def test_the_table_renders_counters_that_share_a_reason_suffix():
+    r = complete(bench.derive(dict(avx2_report(), online_cameras_skipped={'busy': 3})))
+    assert 'online' in bench.table(r)

@@ -262,9 +262,9 @@ def table(r):
         if key in r.get('goals', {}):
             rows.append((f'GOAL {key}', 'met' if r['goals'][key] else 'MISSED', '', text))
     for key, value in r.items():
-        if key.endswith('_error') and value is not None:
+        if key.endswith('_error') and isinstance(value, str):
             rows.append((f'ERROR {key[:-6]}', '', '', value))
-        elif (key.endswith(('_unavailable', '_skipped')) and value is not None
+        elif (key.endswith(('_unavailable', '_skipped')) and isinstance(value, str)
               and not key.startswith('scaling_')):
             rows.append((f'n/a {key.rsplit("_", 1)[0]}', '', '', value))
     widths = [max(len(row[i]) for row in rows) for i in range(3)]
