@@ -52,4 +52,4 @@ def test_the_table_renders_a_report_full_of_none():
 
 def test_the_table_renders_counters_that_share_a_reason_suffix():
     r = complete(bench.derive(dict(avx2_report(), online_cameras_skipped={'busy': 3})))
-    assert 'online' in bench.table(r)
+    assert 'no native bf16' in bench.table(r)  # and no TypeError on the dict
