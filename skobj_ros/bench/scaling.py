@@ -67,16 +67,12 @@ class _Case:
 
     def __init__(self, path):
         from skobj_ros.backends import make_backend
-        from skobj_ros.encoding import build_pipeline
+        from skobj_ros.encoding import pipeline_for
         from skobj_ros.networks.checkpoint import load_checkpoint
         model, meta, _ = load_checkpoint(str(path))
         shape = (meta.in_channels, meta.clip_len, *meta.heatmap_size)
         self.backend = make_backend('auto', model, shape)
-        self.pipeline = build_pipeline(
-            clip_len=meta.clip_len, heatmap_size=tuple(meta.heatmap_size),
-            modality=meta.modality, object_mode=meta.object_mode,
-            object_score_threshold=meta.object_score_threshold, sigma=meta.sigma,
-            num_joints=len(meta.joint_names), num_object_classes=len(meta.object_classes))
+        self.pipeline = pipeline_for(meta)
         self.clips = {}
 
     def clips_for(self, persons, objects, window, cameras):
