@@ -89,7 +89,7 @@ def test_sparse_batch_uses_the_stem_kernel_per_window(model, sparse_windows):
 
 def test_a_batch_must_be_windows_of_the_model(model, sparse_windows):
     backend = make_backend('fp32', model, SHAPE, engine='onednn')
-    with pytest.raises(ValueError, match='N, C, T, H, W'):
+    with pytest.raises(ValueError, match='batch of windows'):
         backend.logits_batch(sparse_windows[0])
     with pytest.raises(ValueError, match='channels'):
         backend.logits_batch(sparse_windows[:, :3])

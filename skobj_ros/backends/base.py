@@ -96,9 +96,12 @@ class Backend:
         window up to summation order (1e-4 is the contract).
         """
         imgs = np.asarray(imgs)
-        if imgs.ndim != 5 or imgs.shape[0] < 1:
-            raise ValueError(f'expected windows [N, C, T, H, W], got shape {imgs.shape}')
-        self._check(imgs[0])
+        if imgs.ndim < 2 or imgs.shape[0] < 1:
+            raise ValueError(f'expected a batch of windows [N, ...], got shape {imgs.shape}')
+        try:
+            self._check(imgs[0])
+        except ValueError as exc:
+            raise ValueError(f'expected a batch of windows [N, ...]: {exc}') from None
         x = torch.from_numpy(np.ascontiguousarray(imgs, dtype=np.float32))
         with self._lock, torch.inference_mode():
             self._ensure(tuple(imgs.shape[1:]))

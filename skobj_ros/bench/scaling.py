@@ -70,8 +70,8 @@ class _Case:
         from skobj_ros.encoding import pipeline_for
         from skobj_ros.networks.checkpoint import load_checkpoint
         model, meta, _ = load_checkpoint(str(path))
-        shape = (meta.in_channels, meta.clip_len, *meta.heatmap_size)
-        self.backend = make_backend('auto', model, shape)
+        # Prepared at the first window (the warm-up): PC3D and the 2D-CNN take other shapes.
+        self.backend = make_backend('auto', model)
         self.pipeline = pipeline_for(meta)
         self.clips = {}
 
