@@ -409,7 +409,10 @@ def main(argv=None):
         derive(report)
         from skobj_ros.bench.keys import complete
         complete(report, sorted(skip))
-    print(table(report))
+    try:
+        print(table(report))
+    except Exception as exc:  # noqa: BLE001 - the figures (JSON line) must not be lost
+        print(f'bench: the table failed ({type(exc).__name__}: {exc}); the JSON has every figure')
     print(f'(total {report["total_s"]} s; command: python -m skobj_ros bench '
           f'{" ".join(argv if argv is not None else sys.argv[1:])})')
     if args.json:

@@ -122,7 +122,7 @@ def rows(r):
     def ms(key):
         value = r.get(key)
         return '-' if value is None else f'{value:.1f} ms'
-    if 'cnn2d_eager_ms' not in r:
+    if r.get('cnn2d_eager_ms') is None or r.get('cnn2d_fp32_speedup') is None:
         return []
     out = [
         ('2D-CNN eager (ResNet-50)', ms('cnn2d_eager_ms'), '',
@@ -131,16 +131,16 @@ def rows(r):
         ('2D-CNN fp32 (oneDNN plan)', ms('cnn2d_fp32_ms'),
          f'{r["cnn2d_fp32_speedup"]:.2f}x',
          f'{r.get("cnn2d_fp32_describe")}; |d probs| '
-         f'{r.get("cnn2d_fp32_max_abs_diff_probs", 0):.1e}'),
+         f'{r.get("cnn2d_fp32_max_abs_diff_probs") or 0:.1e}'),
     ]
-    if 'cnn2d_channels_last_fp32_ms' in r:
+    if r.get('cnn2d_channels_last_fp32_ms') is not None:
         out.append(('2D-CNN fp32 channels-last eager', ms('cnn2d_channels_last_fp32_ms'),
                     f'{r["cnn2d_eager_ms"] / r["cnn2d_channels_last_fp32_ms"]:.2f}x',
                     'fallback engine'))
     if r.get('cnn2d_bf16_ms') is not None:
         out.append(('2D-CNN bf16', ms('cnn2d_bf16_ms'),
                     f'{r["cnn2d_eager_ms"] / r["cnn2d_bf16_ms"]:.2f}x',
-                    f'|d probs| {r.get("cnn2d_bf16_max_abs_diff_probs", 0):.1e}'))
+                    f'|d probs| {r.get("cnn2d_bf16_max_abs_diff_probs") or 0:.1e}'))
     else:
         out.append(('2D-CNN bf16', 'null', '', r.get('cnn2d_bf16_reason', '')))
     out += [
