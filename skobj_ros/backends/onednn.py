@@ -14,8 +14,6 @@ first stage) runs in chunks of frames that fit the L2 caches (see
 
 import numpy as np
 from skobj_ros.backends.base import Backend, BackendUnavailable, CHANNELS_LAST
-# Re-exported for nodes/recognizer_node.py until it imports from skobj_ros.backends.
-from skobj_ros.backends.cpu import retain_freed_memory  # noqa: F401
 from skobj_ros.backends.fold import _out_size, plan_of
 from skobj_ros.backends.sparse_stem import SparseStem
 import torch

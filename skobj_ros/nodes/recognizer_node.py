@@ -39,12 +39,12 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from sensor_msgs.msg import Image, PointCloud2
-from skobj_ros.backends.onednn import retain_freed_memory
 from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
 from skobj_ros.core.cameras import CameraSet, topic
 from skobj_ros.core.debug_image import top_k, window_image
 from skobj_ros.core.diagnostics import Diagnostics, KeepUpCheck, NodeState
 from skobj_ros.core.masks import image_msg
+from skobj_ros.core.memory import retain_freed_memory
 from skobj_ros.core.recognizer import build_recognizer, RecognizerConfig
 from skobj_ros.core.scheduler import Scheduler
 from skobj_ros.core.worker import InferenceWorker
