@@ -69,8 +69,8 @@ def bench_images(runs=200):
     import torch
     from skobj_ros.core.debug_image import window_image
     from skobj_ros.core.masks import decode_image, find_instances, MaskSettings
-    from skobj_ros.core.memory import retain_freed_memory
-    retain_freed_memory()  # as mask_centers' main does
+    # No retain_freed_memory() here (mask_centers' main calls it): it would change how every
+    # later section of this process allocates, eager baselines included.
     threads = cv2.getNumThreads(), torch.get_num_threads()
     cv2.setNumThreads(1)
     torch.set_num_threads(1)
