@@ -16,10 +16,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, PointCloud2
@@ -31,6 +28,7 @@ from skobj_ros.core.params import check_value, Param
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
 from skobj_ros.nodes.params import declare_all, read_all
+from skobj_ros.nodes.runner import run_node
 
 PARAMS = (
     Param('qos', 'reliable',
@@ -247,30 +245,7 @@ def main(args=None):
     from skobj_ros.core.memory import retain_freed_memory
     retain_freed_memory()  # full-HD temporaries are reused, not refaulted (see the function)
     cv2.setNumThreads(1)  # per-mask work is small: threads cost more than they bring here
-    try:
-        rclpy.init(args=args)
-    except RCLError as exc:
-        print(f'mask_centers: cannot start: bad --ros-args: {str(exc).split(", at ")[0]}',
-              file=sys.stderr)
-        return 2
-    executor = SingleThreadedExecutor()
-    try:
-        node = MaskCentersNode()
-    except ValueError as exc:
-        print(f'mask_centers: cannot start: {exc}', file=sys.stderr)
-        executor.shutdown(timeout_sec=1.0)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('mask_centers', MaskCentersNode, args)
 
 
 if __name__ == '__main__':

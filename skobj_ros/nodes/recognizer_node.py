@@ -30,10 +30,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -50,6 +47,7 @@ from skobj_ros.core.scheduler import Scheduler
 from skobj_ros.core.worker import InferenceWorker
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
 from skobj_ros.nodes.params import check_value, declare_all, fixed_now, read_all
+from skobj_ros.nodes.runner import run_node
 from std_msgs.msg import String
 
 #: Parameters that map one-to-one onto RecognizerConfig fields.
@@ -555,41 +553,7 @@ def _with_param_hint(text):
 def main(args=None):
     """Run the node until Ctrl-C / SIGTERM / shutdown; exit 2 with one line if it cannot start."""
     retain_freed_memory()  # this process is the node's own (see the function)
-    try:
-        rclpy.init(args=args)
-    except RCLError as exc:  # malformed --ros-args: rcl's own message, without a traceback
-        print(f'recognizer: cannot start: bad --ros-args: {str(exc).split(", at ")[0]}',
-              file=sys.stderr)
-        return 2
-    # Made before the node, whose last start-up line tells users (and tests) it is up: a
-    # signal right after that line must not land inside the executor's constructor.
-    executor = SingleThreadedExecutor()
-    try:
-        node = RecognizerNode()
-    except StartupError as exc:
-        print(f'recognizer: cannot start: {exc}', file=sys.stderr)
-        executor.shutdown(timeout_sec=1.0)
-        rclpy.try_shutdown()
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        executor.shutdown(timeout_sec=1.0)
-        rclpy.try_shutdown()  # Ctrl-C / SIGTERM while loading: stop quietly
-        return 0
-    except Exception:
-        if rclpy.ok():
-            raise  # a bug: keep the traceback
-        # SIGINT/SIGTERM during start-up shut the context down under the constructor.
-        return 0
-    try:
-        executor.add_node(node)
-        executor.spin_until_future_complete(node.finished)  # the shutdown transition ends it
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('recognizer', RecognizerNode, args, startup_errors=(StartupError,))
 
 
 if __name__ == '__main__':

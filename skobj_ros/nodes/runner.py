@@ -1,0 +1,63 @@
+"""
+How a node process starts and stops, written once for the recognizer and mask_centers.
+
+A user starting a node gets either a running node or one line and exit 2 (bad
+``--ros-args``, a bad model or parameter), never a traceback; Ctrl-C or
+SIGTERM at any moment, start-up included, ends the process quietly with 0.
+The executor is made before the node: the node's last start-up line tells
+users (and tests) that it is up, and a signal right after that line must not
+land inside the executor's constructor.
+"""
+
+import sys
+
+import rclpy
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+
+def run_node(prog, make_node, args=None, startup_errors=(ValueError,)):
+    """
+    Build the node with ``make_node()`` and spin it; return the process exit code.
+
+    A node with a ``finished`` future (the lifecycle recognizer: its shutdown
+    transition completes it) is spun until that future is done, any other
+    until the context shuts down.
+    """
+    try:
+        rclpy.init(args=args)
+    except RCLError as exc:  # malformed --ros-args: rcl's own message, without a traceback
+        print(f'{prog}: cannot start: bad --ros-args: {str(exc).split(", at ")[0]}',
+              file=sys.stderr)
+        return 2
+    executor = SingleThreadedExecutor()
+    try:
+        node = make_node()
+    except startup_errors as exc:
+        print(f'{prog}: cannot start: {exc}', file=sys.stderr)
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown()
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown()  # Ctrl-C / SIGTERM while loading: stop quietly
+        return 0
+    except Exception:
+        if rclpy.ok():
+            raise  # a bug: keep the traceback
+        # SIGINT/SIGTERM during start-up shut the context down under the constructor.
+        return 0
+    try:
+        executor.add_node(node)
+        finished = getattr(node, 'finished', None)
+        if finished is None:
+            executor.spin()
+        else:
+            executor.spin_until_future_complete(finished)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
