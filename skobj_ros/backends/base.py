@@ -29,6 +29,25 @@ def softmax(logits):
     return e / e.sum()
 
 
+def onednn_precision(dtype):
+    """
+    Check that torch's fused oneDNN convolution ops exist; return (name, tolerance) of ``dtype``.
+
+    Both oneDNN plans (PC3D's and the 2D-CNN's) are built from these private
+    ops, so a torch build without them must refuse the plan with a reason (the
+    auto backend then falls back), not fail on the first window.
+    """
+    if not torch.backends.mkldnn.is_available():
+        raise BackendUnavailable('this torch build has no oneDNN')
+    ops = torch.ops.mkldnn
+    if not (hasattr(ops, '_convolution_pointwise') and hasattr(ops, '_convolution_pointwise_')
+            and hasattr(ops, '_reorder_convolution_weight')):
+        raise BackendUnavailable('this torch build lacks the oneDNN fused convolution ops')
+    if dtype == torch.bfloat16:
+        return 'bf16', 2e-2
+    return 'fp32', 1e-4
+
+
 class Backend:
     """
     Base of all backends: shape checks, a lock, warm-up and start-up timing.

@@ -27,7 +27,7 @@ import copy
 
 import numpy as np
 from skobj_ros.backends.auto import AutoBackend
-from skobj_ros.backends.base import Backend, BackendUnavailable, EagerBackend
+from skobj_ros.backends.base import Backend, BackendUnavailable, EagerBackend, onednn_precision
 from skobj_ros.backends.cpu import cpu_features
 from skobj_ros.backends.fold import fold_conv_bn
 from skobj_ros.errors import one_line
@@ -139,15 +139,8 @@ class OneDNNCNN2D(_ImageInput, Backend):
     engine = 'onednn'
 
     def __init__(self, model, dtype=torch.float32, input_shape=None):
-        if not torch.backends.mkldnn.is_available():
-            raise BackendUnavailable('this torch build has no oneDNN')
-        ops = torch.ops.mkldnn
-        if not (hasattr(ops, '_convolution_pointwise') and hasattr(ops, '_convolution_pointwise_')
-                and hasattr(ops, '_reorder_convolution_weight')):
-            raise BackendUnavailable('this torch build lacks the oneDNN fused convolution ops')
+        self.name, self.tolerance = onednn_precision(dtype)
         self.dtype = dtype
-        self.name = 'bf16' if dtype == torch.bfloat16 else 'fp32'
-        self.tolerance = 2e-2 if dtype == torch.bfloat16 else 1e-4
         self.plan = plan_of(model)
         self._packed = {}
         super().__init__(model, input_shape)

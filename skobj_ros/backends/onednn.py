@@ -13,7 +13,7 @@ first stage) runs in chunks of frames that fit the L2 caches (see
 """
 
 import numpy as np
-from skobj_ros.backends.base import Backend, BackendUnavailable, CHANNELS_LAST
+from skobj_ros.backends.base import Backend, CHANNELS_LAST, onednn_precision
 from skobj_ros.backends.fold import _out_size, plan_of
 from skobj_ros.backends.sparse_stem import SparseStem
 import torch
@@ -113,15 +113,8 @@ class OneDNNBackend(Backend):
 
     def __init__(self, model, dtype=torch.float32, input_shape=None, chunk_frames=None,
                  sparse_stem=True):
-        if not torch.backends.mkldnn.is_available():
-            raise BackendUnavailable('this torch build has no oneDNN')
-        ops = torch.ops.mkldnn
-        if not (hasattr(ops, '_convolution_pointwise') and hasattr(ops, '_convolution_pointwise_')
-                and hasattr(ops, '_reorder_convolution_weight')):
-            raise BackendUnavailable('this torch build lacks the oneDNN fused convolution ops')
+        self.name, self.tolerance = onednn_precision(dtype)
         self.dtype = dtype
-        self.name = 'bf16' if dtype == torch.bfloat16 else 'fp32'
-        self.tolerance = 2e-2 if dtype == torch.bfloat16 else 1e-4
         self.plan = plan_of(model)
         self.chunk_frames = chunk_frames
         #: The sparse stem kernel (None: dense stem only); ``stem_note`` says why not.
