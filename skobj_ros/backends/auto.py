@@ -166,21 +166,37 @@ def make_backend(kind, model, input_shape=None, engine=None):
     features = cpu_features()
     if kind == 'eager':
         return EagerBackend(model, input_shape)
-    if kind == 'bf16' and not features['native_bf16']:
-        raise BackendUnavailable(
-            f'backend=bf16: this CPU has no native bf16 (AMX or AVX512-BF16; torch sees '
-            f'{features["capability"]}), where bf16 is slower than fp32; use fp32 or auto')
+    if kind == 'bf16':
+        refuse_emulated_bf16(features)
     if kind in ('fp32', 'bf16'):
         return _build(kind, model, engine, input_shape)[0]
 
+    engines = dict.fromkeys(([engine] if engine else []) + ['onednn', 'channels_last'])
+    return auto_chain(model, engines, _ENGINE_CLASSES, EagerBackend, input_shape, features)
+
+
+def refuse_emulated_bf16(features):
+    """Raise BackendUnavailable where bf16 would be emulated (slower than fp32)."""
+    if not features['native_bf16']:
+        raise BackendUnavailable(
+            f'backend=bf16: this CPU has no native bf16 (AMX or AVX512-BF16; torch sees '
+            f'{features["capability"]}), where bf16 is slower than fp32; use fp32 or auto')
+
+
+def auto_chain(model, engines, engine_classes, eager_class, input_shape, features):
+    """
+    Return the AutoBackend trying bf16 (where native), then fp32, per engine, then eager.
+
+    One fallback order for every network family: PC3D and the 2D-CNN pass
+    their own engine classes and eager reference.
+    """
     builders = []
-    kinds = (['bf16'] if features['native_bf16'] else []) + ['fp32']
-    for candidate in kinds:
+    for candidate in (['bf16'] if features['native_bf16'] else []) + ['fp32']:
         dtype = torch.bfloat16 if candidate == 'bf16' else torch.float32
-        for name in dict.fromkeys(([engine] if engine else []) + ['onednn', 'channels_last']):
+        for name in engines:
             builders.append((f'{candidate}/{name}',
-                             _partial(_ENGINE_CLASSES[name], model, dtype)))
-    builders.append(('eager', _partial(EagerBackend, model)))
+                             _partial(engine_classes[name], model, dtype)))
+    builders.append(('eager', _partial(eager_class, model)))
     auto = AutoBackend(builders, input_shape)
     if not features['native_bf16']:
         auto.notes.insert(0, f'bf16: no native bf16 on this CPU ({features["capability"]})')

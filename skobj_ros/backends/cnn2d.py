@@ -26,7 +26,7 @@ The same names and interface as PC3D's backends (``eager``, ``fp32``,
 import copy
 
 import numpy as np
-from skobj_ros.backends.auto import AutoBackend
+from skobj_ros.backends.auto import auto_chain, refuse_emulated_bf16
 from skobj_ros.backends.base import Backend, BackendUnavailable, EagerBackend, onednn_precision
 from skobj_ros.backends.cpu import cpu_features
 from skobj_ros.backends.fold import fold_conv_bn
@@ -245,10 +245,8 @@ def make_cnn2d_backend(kind, model, input_shape=None, engine=None):
     features = cpu_features()
     if kind == 'eager':
         return EagerCNN2D(model, input_shape)
-    if kind == 'bf16' and not features['native_bf16']:
-        raise BackendUnavailable(
-            f'backend=bf16: this CPU has no native bf16 (AMX or AVX512-BF16; torch sees '
-            f'{features["capability"]}), where bf16 is slower than fp32; use fp32 or auto')
+    if kind == 'bf16':
+        refuse_emulated_bf16(features)
     engines = [engine] if engine else list(ENGINES)
     if kind in ('fp32', 'bf16'):
         dtype = torch.bfloat16 if kind == 'bf16' else torch.float32
@@ -260,17 +258,4 @@ def make_cnn2d_backend(kind, model, input_shape=None, engine=None):
                 notes.append(f'{kind}/{name}: {one_line(exc)}')
         raise BackendUnavailable(f'no engine could build the {kind} backend: '
                                  + '; '.join(notes))
-    builders = []
-    for candidate in (['bf16'] if features['native_bf16'] else []) + ['fp32']:
-        dtype = torch.bfloat16 if candidate == 'bf16' else torch.float32
-        for name in engines:
-            builders.append((f'{candidate}/{name}', _partial(_ENGINE_CLASSES[name], model, dtype)))
-    builders.append(('eager', _partial(EagerCNN2D, model)))
-    auto = AutoBackend(builders, input_shape)
-    if not features['native_bf16']:
-        auto.notes.insert(0, f'bf16: no native bf16 on this CPU ({features["capability"]})')
-    return auto
-
-
-def _partial(cls, *args):
-    return lambda: cls(*args)
+    return auto_chain(model, engines, _ENGINE_CLASSES, EagerCNN2D, input_shape, features)
