@@ -28,7 +28,7 @@ from skobj_ros.core.params import check_value, Param
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
 from skobj_ros.nodes.params import declare_all, read_all
-from skobj_ros.nodes.runner import run_node
+from skobj_ros.nodes.runner import reject_input, run_node
 
 PARAMS = (
     Param('qos', 'reliable',
@@ -182,15 +182,7 @@ class MaskCentersNode(Node):
                 self._reject('masks', exc, reason='internal')
 
     def _reject(self, topic, exc, reason=None):
-        reason = reason or getattr(exc, 'reason', 'invalid')
-        with self.lock:
-            self.rejected[(topic, reason)] += 1
-        if reason == 'internal':
-            self.get_logger().error(f'{topic} message dropped on an internal error: {exc!r}',
-                                    throttle_duration_sec=5.0)
-        else:
-            self.get_logger().warning(f'rejected {topic} message: {exc}',
-                                      throttle_duration_sec=5.0)
+        reject_input(self, topic, exc, reason)
 
     # -- diagnostics -----------------------------------------------------------------------------
     def node_state(self):

@@ -47,7 +47,7 @@ from skobj_ros.core.scheduler import Scheduler
 from skobj_ros.core.worker import InferenceWorker
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
 from skobj_ros.nodes.params import check_value, declare_all, fixed_now, read_all
-from skobj_ros.nodes.runner import run_node
+from skobj_ros.nodes.runner import reject_input, run_node
 from std_msgs.msg import String
 
 #: Parameters that map one-to-one onto RecognizerConfig fields.
@@ -345,15 +345,7 @@ class RecognizerNode(LifecycleNode):
             self.get_logger().debug(f'{topic} window reset ({reason})')
 
     def _reject(self, topic, exc, reason=None):
-        reason = reason or getattr(exc, 'reason', 'invalid')
-        with self.lock:
-            self.rejected[(topic, reason)] += 1
-        if reason == 'internal':
-            self.get_logger().error(f'{topic} message dropped on an internal error: {exc!r}',
-                                    throttle_duration_sec=5.0)
-        else:
-            self.get_logger().warning(f'rejected {topic} message: {exc}',
-                                      throttle_duration_sec=5.0)
+        reject_input(self, topic, exc, reason)
 
     def _skip(self, reason):
         with self.lock:

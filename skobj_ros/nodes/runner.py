@@ -1,5 +1,5 @@
 """
-How a node process starts and stops, written once for the recognizer and mask_centers.
+How a node process starts and stops, and drops bad input: once for the recognizer and mask_centers.
 
 A user starting a node gets either a running node or one line and exit 2 (bad
 ``--ros-args``, a bad model or parameter), never a traceback; Ctrl-C or
@@ -61,3 +61,21 @@ def run_node(prog, make_node, args=None, startup_errors=(ValueError,)):
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def reject_input(node, topic, exc, reason=None):
+    """
+    Count one dropped input message on ``node.rejected`` and warn, throttled.
+
+    The reason is the exception's own code (a CloudError's or an image
+    error's ``reason``) unless given; 'internal' means a bug met a message,
+    which is logged as an error with the exception's repr.
+    """
+    reason = reason or getattr(exc, 'reason', 'invalid')
+    with node.lock:
+        node.rejected[(topic, reason)] += 1
+    if reason == 'internal':
+        node.get_logger().error(f'{topic} message dropped on an internal error: {exc!r}',
+                                throttle_duration_sec=5.0)
+    else:
+        node.get_logger().warning(f'rejected {topic} message: {exc}', throttle_duration_sec=5.0)
