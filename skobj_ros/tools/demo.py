@@ -117,7 +117,9 @@ def source_main(argv=None):
     pub_gt = node.create_publisher(String, 'ground_truth', 100)
     try:
         deadline = time.monotonic() + args.wait
-        while (pub_sk.get_subscription_count() == 0
+        # The scorer's ground_truth subscription too: labels published before it matched
+        # would be lost, and the first windows scored against no truth.
+        while (pub_sk.get_subscription_count() == 0 or pub_gt.get_subscription_count() == 0
                or (masks and pub_mask.get_subscription_count() == 0)) \
                 and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.05)
@@ -168,8 +170,8 @@ def _source_cameras(args, ros_args):
     pub_gt = node.create_publisher(String, 'ground_truth', 100)
     try:
         deadline = time.monotonic() + args.wait
-        while (any(p[0].get_subscription_count() == 0 for p in pubs)
-               and time.monotonic() < deadline):
+        while ((any(p[0].get_subscription_count() == 0 for p in pubs)
+                or pub_gt.get_subscription_count() == 0) and time.monotonic() < deadline):
             rclpy.spin_once(node, timeout_sec=0.05)
         t0 = time.time()
         for i in range(n):
