@@ -53,3 +53,15 @@ def test_the_table_renders_a_report_full_of_none():
 def test_the_table_renders_counters_that_share_a_reason_suffix():
     r = complete(bench.derive(dict(avx2_report(), online_cameras_skipped={'busy': 3})))
     assert 'no native bf16' in bench.table(r)  # and no TypeError on the dict
+
+
+def test_cnn2d_share_of_the_peak_and_the_speed_up_the_peak_allows():
+    r = bench.derive(dict(avx2_report(), cnn2d_gflop=8.2, cnn2d_eager_ms=80.0,
+                          cnn2d_fp32_ms=50.0, cnn2d_fp32_max_abs_diff_probs=1e-8,
+                          cnn2d_fp32_speedup=1.6))
+    assert abs(r['cnn2d_fp32_peak_fraction'] - 8.2 / 0.05 / 120.0) < 1e-12
+    # at the peak the fp32 plan could be at most eager / floor faster than eager
+    assert abs(r['cnn2d_fp32_speedup_ceiling'] - 80.0 / (1e3 * 8.2 / 120.0)) < 1e-12
+    assert r['goals']['cnn2d_fp32'] is False
+    assert {'cnn2d_fp32_peak_fraction', 'cnn2d_fp32_speedup_ceiling'} <= set(all_keys())
+    assert 'share of the fp32 matmul peak' in bench.table(complete(r))

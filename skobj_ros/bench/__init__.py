@@ -133,6 +133,7 @@ def derive(r):
     if 'mask_centers_cpu_ms' in r:
         goals['mask_centers'] = r['mask_centers_cpu_ms'] <= 5.0
     from skobj_ros.bench import cnn2d
+    cnn2d.derive(r)
     goals.update(cnn2d.goals(r))
     if r.get('fp32_peak_fraction') is not None:
         goals['fp32_peak'] = r['fp32_peak_fraction'] >= 0.65

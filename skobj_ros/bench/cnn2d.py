@@ -33,6 +33,7 @@ def _median_ms(times):
 def bench_cnn2d(rounds=5, seconds=2.0, log=print):
     """Return the ``cnn2d_*`` figures (see module doc); ``rounds`` windows per candidate."""
     from skobj_ros.backends import BackendUnavailable, make_backend
+    from skobj_ros.bench.machine import network_gflop
     from skobj_ros.bench.scene import Scene
     from skobj_ros.encoding import pipeline_for
     from skobj_ros.networks.checkpoint import load_checkpoint, make_random_checkpoint
@@ -50,6 +51,7 @@ def bench_cnn2d(rounds=5, seconds=2.0, log=print):
     heatmaps = pc3d_encode(dict(clip))['imgs']
     out['cnn2d_input_shape'] = 'x'.join(str(s) for s in image.shape)
     out['cnn2d_parameters'] = sum(p.numel() for p in cnn.parameters())
+    out['cnn2d_gflop'] = network_gflop(cnn, image.shape)
 
     backends = {'eager': make_backend('eager', cnn, input_shape=image.shape),
                 'fp32': make_backend('fp32', cnn, input_shape=image.shape)}
@@ -106,6 +108,28 @@ def bench_cnn2d(rounds=5, seconds=2.0, log=print):
     return out
 
 
+def derive(r):
+    """
+    Add the 2D-CNN's share of the fp32 matmul peak and the speed-up the peak allows (in place).
+
+    The fp32 goal is a ratio to eager; when eager itself runs near the peak,
+    ``cnn2d_fp32_speedup_ceiling`` (eager time / the dense floor at the
+    measured peak) says how far any fp32 plan could go on this CPU.
+    """
+    peak, gflop = r.get('peak_fp32_gflops'), r.get('cnn2d_gflop')
+    if not peak or not gflop:
+        return r
+    floor_ms = 1e3 * gflop / peak
+    r['cnn2d_fp32_floor_ms'] = floor_ms
+    if r.get('cnn2d_fp32_ms'):
+        r['cnn2d_fp32_gflops'] = gflop / (r['cnn2d_fp32_ms'] / 1e3)
+        r['cnn2d_fp32_peak_fraction'] = r['cnn2d_fp32_gflops'] / peak
+    if r.get('cnn2d_eager_ms'):
+        r['cnn2d_eager_gflops'] = gflop / (r['cnn2d_eager_ms'] / 1e3)
+        r['cnn2d_fp32_speedup_ceiling'] = r['cnn2d_eager_ms'] / floor_ms
+    return r
+
+
 def goals(r):
     """Return ``{goal key: met}`` for the ``cnn2d_*`` figures present in the report ``r``."""
     met = {}
@@ -133,6 +157,13 @@ def rows(r):
          f'{r.get("cnn2d_fp32_describe")}; |d probs| '
          f'{r.get("cnn2d_fp32_max_abs_diff_probs") or 0:.1e}'),
     ]
+    if r.get('cnn2d_fp32_peak_fraction') is not None:
+        out.append(('2D-CNN fp32 share of the fp32 matmul peak',
+                    f'{r["cnn2d_fp32_peak_fraction"]:.2f}',
+                    f'ceiling {r["cnn2d_fp32_speedup_ceiling"]:.2f}x',
+                    f'{r["cnn2d_gflop"]:.1f} GFLOP; floor {r["cnn2d_fp32_floor_ms"]:.1f} ms at '
+                    f'{r["peak_fp32_gflops"]:.0f} GFLOP/s; eager at '
+                    f'{r["cnn2d_eager_gflops"] / r["peak_fp32_gflops"]:.2f} of the peak'))
     if r.get('cnn2d_channels_last_fp32_ms') is not None:
         out.append(('2D-CNN fp32 channels-last eager', ms('cnn2d_channels_last_fp32_ms'),
                     f'{r["cnn2d_eager_ms"] / r["cnn2d_channels_last_fp32_ms"]:.2f}x',
@@ -142,12 +173,13 @@ def rows(r):
                     f'{r["cnn2d_eager_ms"] / r["cnn2d_bf16_ms"]:.2f}x',
                     f'|d probs| {r.get("cnn2d_bf16_max_abs_diff_probs") or 0:.1e}'))
     else:
-        out.append(('2D-CNN bf16', 'null', '', r.get('cnn2d_bf16_reason', '')))
+        out.append(('2D-CNN bf16', 'null', '', r.get('cnn2d_bf16_reason') or ''))
     out += [
         ('2D-CNN encoder (skeleton image)', ms('cnn2d_encoder_ms'), '',
          'main person, most relevant objects, OpenCV resize'),
         ('2D-CNN window (encode + classify)', ms('cnn2d_window_ms'),
-         f'{r["cnn2d_window_fraction"]:.3f} of PC3D',
+         '-' if r.get('cnn2d_window_fraction') is None
+         else f'{r["cnn2d_window_fraction"]:.3f} of PC3D',
          f'{r.get("cnn2d_window_backend")}; paper-size PC3D window '
          f'{ms("cnn2d_pc3d_window_ms")} (encode {ms("cnn2d_pc3d_encoder_ms")}, '
          f'{r.get("cnn2d_pc3d_backend")})'),

@@ -71,7 +71,9 @@ SECTION_KEYS = {
     'cnn2d': tuple(f'cnn2d_{k}' for k in (
         'window_frames', 'input_shape', 'parameters', 'channels_last_fp32_reason', 'bf16_reason',
         'fp32_describe', 'pc3d_backend', 'encoder_ms', 'pc3d_encoder_ms', 'pc3d_classify_ms',
-        'window_backend', 'window_ms', 'pc3d_window_ms', 'fp32_speedup', 'window_fraction'))
+        'window_backend', 'window_ms', 'pc3d_window_ms', 'fp32_speedup', 'window_fraction',
+        'gflop', 'fp32_floor_ms', 'fp32_gflops', 'eager_gflops', 'fp32_peak_fraction',
+        'fp32_speedup_ceiling'))
     + tuple(f'cnn2d_{b}_{w}' for b in ('eager', 'fp32', 'channels_last_fp32', 'bf16')
             for w in ('ms', 'max_abs_diff_probs')),
     'online': ('online_backend', 'sent_skeletons', 'sent_objects', 'received_skeletons',

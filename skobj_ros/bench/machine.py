@@ -83,12 +83,12 @@ def network_gflop(model, shape):
     macs = []
 
     def hook(module, inputs, output):
-        if isinstance(module, nn.Conv3d):
+        if isinstance(module, (nn.Conv2d, nn.Conv3d)):
             macs.append(output.numel() * module.weight[0].numel())
         elif isinstance(module, nn.Linear):
             macs.append(output.numel() * module.in_features)
     handles = [m.register_forward_hook(hook) for m in model.modules()
-               if isinstance(m, (nn.Conv3d, nn.Linear))]
+               if isinstance(m, (nn.Conv2d, nn.Conv3d, nn.Linear))]
     try:
         with torch.inference_mode():
             model(torch.zeros((1,) + tuple(shape)))
