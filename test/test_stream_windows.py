@@ -40,3 +40,14 @@ def test_learning_curve_png(tmp_path):
     out = tmp_path / 'curve.png'
     assert curve_main([str(out), f'run={log}', '--point', 'held-out=3:0.3']) == 0
     assert out.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_stream_windows_cli_can_build_a_stream_validation_split(tmp_path):
+    from skobj_ros.datasets.annotations import load_annotations, save_annotations
+    from skobj_ros.datasets.stream_windows import main
+    src, out = tmp_path / 'empty.pkl', tmp_path / 'val.pkl'
+    save_annotations(src, generate_dataset(0, 0, seed=3, n_subjects=(1, 1)))
+    assert main(['--data', str(src), '--out', str(out), '--windows', '4', '--seed', '9',
+                 '--split', 'test']) == 0
+    data = load_annotations(out)
+    assert len(data['split']['test']) == 4 and not data['split'].get('train')

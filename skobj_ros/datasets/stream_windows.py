@@ -96,21 +96,24 @@ def main(argv=None):
     parser = argparse.ArgumentParser(
         prog='python -m skobj_ros.datasets.stream_windows',
         description='Append windows cut from synthetic continuous streams (majority label) '
-                    'to the training split of a synth annotation pickle.')
+                    'to a split of a synth annotation pickle.')
     parser.add_argument('--data', required=True, help='input pickle (written by synth)')
     parser.add_argument('--out', required=True, help='output pickle')
     parser.add_argument('--windows', type=int, required=True, help='windows to add')
     parser.add_argument('--seed', type=int, required=True, help='stream seed base')
     parser.add_argument('--window-sec', type=float, default=2.0)
+    parser.add_argument('--split', default='train',
+                        help='split the windows join (test: a stream validation set for '
+                             'evaluate)')
     args = parser.parse_args(argv)
     data = add_stream_windows(load_annotations(args.data), args.windows, args.seed,
-                              args.window_sec)
+                              args.window_sec, args.split)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     save_annotations(args.out, data)
     labels = [a['label'] for a in data['annotations'][-args.windows:]]
     counts = np.bincount(labels, minlength=len(data['classes']))
     print(' '.join(f'{c}:{n}' for c, n in zip(data['classes'], counts)))
-    print(f'wrote {args.out}: {args.windows} stream windows added to train')
+    print(f'wrote {args.out}: {args.windows} stream windows added to {args.split}')
     return 0
 
 

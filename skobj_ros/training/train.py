@@ -55,10 +55,11 @@ from skobj_ros.training.evaluate import (autocast, evaluate_model, file_sha256, 
                                          PRECISIONS, resolve_device, to_input)
 from skobj_ros.training.metrics import mean_class_accuracy
 
-#: Input size and width; every other setting is shared.  ``cpu`` was picked by measuring
-#: training throughput here (README "Training"); ``full`` is the paper's network and input.
+#: Input size and width; every other setting is shared.  ``cpu`` is the default model's: on a
+#: 2-core CPU more clips and epochs at 16x24x24 beat fewer at 32x48x48 (10x the cost per
+#: sample; README "Training"); ``full`` is the paper's network and input.
 PRESETS = {
-    'cpu': {'clip_len': 32, 'size': 48, 'base_channels': 16},
+    'cpu': {'clip_len': 16, 'size': 24, 'base_channels': 16, 'batch_size': 16},
     'full': {'clip_len': 48, 'size': 56, 'base_channels': 32},
 }
 #: The 2D-CNN's presets: ``size`` is the input image.  ``cpu`` (a quarter-width ResNet-50 on
@@ -96,7 +97,7 @@ class TrainConfig:
     base_channels: int = PRESETS['cpu']['base_channels']
     stage_blocks: tuple = None  # None: MODEL_DEFAULTS[model]
     epochs: int = 12
-    batch_size: int = 8
+    batch_size: int = PRESETS['cpu']['batch_size']
     optimizer: str = 'adamw'
     lr: float = None            # None: DEFAULT_LR[optimizer]
     weight_decay: float = None  # None: DEFAULT_WEIGHT_DECAY[optimizer]
@@ -701,9 +702,10 @@ def _parser():
                    help='pc3d (PoseConv3D heatmaps, default) or cnn2d (VA-CNN skeleton image + '
                         "ResNet-50, the paper's 2D-CNN)")
     p.add_argument('--preset', choices=sorted(PRESETS), default='cpu',
-                   help='input size and width: pc3d cpu = T32 48x48 base 16 (fits an hour on 2 '
-                        'cores), full = the paper T48 56x56 base 32 (GPU); cnn2d cpu = 112x112 '
-                        'base 16, full = ResNet-50 at 224x224')
+                   help='input size and width: pc3d cpu = T16 24x24 base 16 batch 16 (the '
+                        'default model: ~50 samples/s on 2 cores), full = the paper T48 56x56 '
+                        'base 32 (GPU); cnn2d cpu = 112x112 base 16, full = ResNet-50 at '
+                        '224x224')
     p.add_argument('--modality', choices=MODALITIES)
     p.add_argument('--object-mode', choices=OBJECT_MODES)
     p.add_argument('--clip-len', type=int, help='frames per clip (preset)')
