@@ -77,7 +77,7 @@ PARAMS = (
     Param('image_height', 1080, 'camera image height, pixels', bounds=(1, 100000)),
     Param('max_persons', 8, 'persons per window encoded (the most persistent tracks)',
           bounds=(1, 64)),
-    Param('smoothing_windows', 3,
+    Param('smoothing_windows', 2,
           "action publishes the mean of the last k windows' probabilities (restarted on a "
           'window reset or a stream gap); 1 = raw labels', bounds=(1, 100)),
     Param('min_score', 0.0,
