@@ -65,3 +65,10 @@ def test_cnn2d_share_of_the_peak_and_the_speed_up_the_peak_allows():
     assert r['goals']['cnn2d_fp32'] is False
     assert {'cnn2d_fp32_peak_fraction', 'cnn2d_fp32_speedup_ceiling'} <= set(all_keys())
     assert 'share of the fp32 matmul peak' in bench.table(complete(r))
+
+
+def test_scaling_repeats_follow_the_time_budget():
+    from skobj_ros.bench.scaling import repeats_for
+    assert repeats_for(0.010, 21, 20.0) == 30  # a 10 ms window: as many rounds as allowed
+    assert repeats_for(0.300, 21, 20.0) == 3   # a 300 ms one: the floor
+    assert repeats_for(0.050, 21, 20.0) == 19

@@ -16,6 +16,9 @@ per CPU-second (``_wpcs``), whose ratio (batched / one at a time) at three
 cameras is ``camera_batch_gain``. Repeats are
 interleaved so a change of load hits every case alike, and the best of
 them is kept: other jobs on shared cores only ever slow a case down.
+The number of repeats follows a time budget per model (:func:`repeats_for`):
+a 10 ms window timed twice is noise (one camera "batched" and "one at a
+time", the same code, differed by 45 % in a quick run), a 300 ms one is not.
 """
 
 import os
@@ -36,7 +39,7 @@ def report_keys():
     """Return every key :func:`bench_scaling` reports (see :mod:`skobj_ros.bench.keys`)."""
     keys = ['camera_batch_gain', 'camera_batch_gain_model']
     for m in MODELS:
-        keys += [f'scaling_{m}_backend', f'scaling_{m}_unavailable',
+        keys += [f'scaling_{m}_backend', f'scaling_{m}_repeats', f'scaling_{m}_unavailable',
                  f'scaling_{m}_camera_batch_gain']
         for factor, values in FACTORS.items():
             if factor == 'cameras':
@@ -108,13 +111,26 @@ def _cases():
     return cases
 
 
-def scale_model(path, repeats=3, log=print, name='model'):
-    """Return the scaling keys (without the ``scaling_<model>_`` prefix) for one checkpoint."""
+def repeats_for(window_s, windows_per_round, budget_s, low=3, high=30):
+    """Return how many interleaved rounds of ``windows_per_round`` windows fit ``budget_s``."""
+    rounds = budget_s / max(window_s * windows_per_round, 1e-9)
+    return int(min(high, max(low, rounds)))
+
+
+def scale_model(path, repeats=None, log=print, name='model', budget_s=20.0):
+    """
+    Return the scaling keys (without the ``scaling_<model>_`` prefix) for one checkpoint.
+
+    ``repeats`` None: as many rounds as :func:`repeats_for` fits in ``budget_s``.
+    """
     case = _Case(path)
     cases = _cases()
     wall = {c[0]: [] for c in cases}
     cpu = {c[0]: [] for c in cases}
     case.run(case.clips_for(**BASE), False)  # warm-up
+    if repeats is None:
+        window_s = min(case.run(case.clips_for(**BASE), False)[0] for _ in range(2))
+        repeats = repeats_for(window_s, sum(s['cameras'] for _, s, _ in cases), budget_s)
     for _ in range(repeats):
         for label, s, batched in cases:
             clips = case.clips_for(s['persons'], s['objects'], s['window'], s['cameras'])
@@ -123,7 +139,7 @@ def scale_model(path, repeats=3, log=print, name='model'):
             w, c = case.run(clips, batched)
             wall[label].append(w / len(clips))
             cpu[label].append(c)
-    out = {'backend': case.backend.describe()}
+    out = {'backend': case.backend.describe(), 'repeats': repeats}
     for label, s, batched in cases:
         out[f'{label}_ms'] = 1e3 * float(np.min(wall[label]))
         out[f'{label}_cpu_ms'] = 1e3 * float(np.min(cpu[label])) / s['cameras']
@@ -168,7 +184,7 @@ def bench_scaling(paths, quick=False, log=print, tmp=None):
             if not paths.get(name):
                 out.setdefault(f'scaling_{name}_unavailable', 'no such model here')
                 continue
-            got = scale_model(paths[name], repeats=2 if quick else 3, log=log, name=name)
+            got = scale_model(paths[name], log=log, name=name, budget_s=8.0 if quick else 20.0)
             out.update({f'scaling_{name}_{k}': v for k, v in got.items()})
     for name in ('bundled', 'paper', 'cnn2d'):  # the node's default model first
         if out.get(f'scaling_{name}_camera_batch_gain') is not None:
