@@ -32,5 +32,6 @@ def test_default_model_beats_chance_by_a_wide_margin():
     summary = evaluate_model(model, meta, clips, torch.device('cpu'), 'auto')
     chance = 1.0 / len(synth.ACTIONS)
     assert summary['classes_present'] == len(synth.ACTIONS)
-    assert summary['top1'] > 5 * chance, summary['top1']
+    # 94-96 % on 450-clip held-out sets (README "The default model"); 30 clips here
+    assert summary['top1'] >= 0.7 > 10 * chance, summary['top1']
     assert np.isfinite(summary['mAcc'])

@@ -21,9 +21,10 @@ def test_window_truth_is_the_majority_label_inside_the_window():
     assert window_truth(truth, 5.0, 6.0) is None
 
 
-#: The bundled model scored 46.7 % and 47.2 % (45 and 53 windows, 30 s) and 40.0 % (15 windows,
-#: 20 s, a loaded machine skipping busy ticks) on the demo's default seed; chance is about 3 %.
-ACCURACY_FLOOR = 25.0
+#: The bundled model (pc3d_synth-4cabed202cd6) scored 79.7 % and 76.7 % over the first 30 s of two
+#: 60 s runs (59 and 60 windows) on the demo's default seed; chance is about 7 %. The floor leaves
+#: room for a loaded CI machine (busy ticks skipped, windows cut short) but fails a broken model.
+ACCURACY_FLOOR = 50.0
 
 
 def test_demo_runs_headless_and_the_bundled_model_beats_the_floor(small_checkpoint):
