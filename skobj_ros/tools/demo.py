@@ -57,6 +57,21 @@ def window_truth(truth, start, end):
 
 
 # -- the source process -----------------------------------------------------------------------
+def _wait_for_subscribers(node, publishers, seconds):
+    """
+    Spin until every publisher has a subscriber, or ``seconds`` pass.
+
+    The scorer's ``ground_truth`` belongs in the list: labels published
+    before it matched would be lost and the first windows scored against
+    no truth.
+    """
+    import rclpy
+    deadline = time.monotonic() + seconds
+    while (any(p.get_subscription_count() == 0 for p in publishers)
+           and time.monotonic() < deadline):
+        rclpy.spin_once(node, timeout_sec=0.05)
+
+
 def source_main(argv=None):
     """Run ``demo-source``: publish a synthetic assembly stream in real time."""
     parser = argparse.ArgumentParser(
@@ -116,13 +131,7 @@ def source_main(argv=None):
         pub_obj = node.create_publisher(PointCloud2, 'objects', qos_profile_sensor_data)
     pub_gt = node.create_publisher(String, 'ground_truth', 100)
     try:
-        deadline = time.monotonic() + args.wait
-        # The scorer's ground_truth subscription too: labels published before it matched
-        # would be lost, and the first windows scored against no truth.
-        while (pub_sk.get_subscription_count() == 0 or pub_gt.get_subscription_count() == 0
-               or (masks and pub_mask.get_subscription_count() == 0)) \
-                and time.monotonic() < deadline:
-            rclpy.spin_once(node, timeout_sec=0.05)
+        _wait_for_subscribers(node, [pub_sk, pub_gt] + ([pub_mask] if masks else []), args.wait)
         t0 = time.time()
         for i in range(n):
             stamp = t0 + i / fps
@@ -169,10 +178,7 @@ def _source_cameras(args, ros_args):
             for ns, view in cams]
     pub_gt = node.create_publisher(String, 'ground_truth', 100)
     try:
-        deadline = time.monotonic() + args.wait
-        while ((any(p[0].get_subscription_count() == 0 for p in pubs)
-                or pub_gt.get_subscription_count() == 0) and time.monotonic() < deadline):
-            rclpy.spin_once(node, timeout_sec=0.05)
+        _wait_for_subscribers(node, [p[0] for p in pubs] + [pub_gt], args.wait)
         t0 = time.time()
         for i in range(n):
             stamp = t0 + i / fps
