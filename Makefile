@@ -4,7 +4,7 @@ PYTHON3 ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.skobj_ros-installed
-# DDS stays on this machine; logs go to a temp dir (see README "Networking").
+# DDS stays on this machine; logs go to a temp dir (see README "Development").
 ROS_ENV := ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
 	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( $$$$ % 90 + 5 ))} \
 	ROS_LOG_DIR=$${ROS_LOG_DIR:-$$(mktemp -d)}

@@ -1,4 +1,4 @@
-# Parameters of the skobj_ros mask_centers node (defaults; see README "Objects from masks").
+# Parameters of the skobj_ros mask_centers node (defaults; see docs/masks.md).
 # Use: ros2 run skobj_ros mask_centers --ros-args --params-file config/mask_centers.yaml
 mask_centers:
   ros__parameters:

@@ -14,8 +14,8 @@ os.environ.pop('ROS_LOCALHOST_ONLY', None)
 os.environ['ROS_DOMAIN_ID'] = str(5 + os.getpid() % 90)
 os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='skobj_ros_test_log_')
 
-# A Fast DDS participant teardown can hang holding the GIL (README "Development"): dump the
-# stacks and exit instead of hanging CI forever.
+# A Fast DDS participant teardown can hang holding the GIL (docs/architecture.md, "Tests"):
+# dump the stacks and exit instead of hanging CI forever.
 faulthandler.dump_traceback_later(float(os.environ.get('SKOBJ_TEST_HANG_S', '840')), exit=True)
 
 

@@ -4,7 +4,7 @@ Shared helpers for tests that run real rclpy nodes.
 One rclpy context per test session (creating and destroying contexts in a
 domain while another process does the same can hang Fast DDS), executors
 stopped with a flag + ``spin_once`` loop and joined before the context shuts
-down (README "Development", rclpy pitfalls).
+down (docs/architecture.md, "Tests").
 """
 
 import json

@@ -10,7 +10,7 @@ import torch
 
 MODEL = find_share_file('models/cnn2d_synth.safetensors')
 pytestmark = pytest.mark.skipif(
-    MODEL is None, reason='models/cnn2d_synth.safetensors is absent (README "The 2D-CNN")')
+    MODEL is None, reason='models/cnn2d_synth.safetensors is absent (docs/cnn2d.md)')
 
 #: A seed no training set of the README uses, so subjects and clips are unseen.
 HELD_OUT_SEED = 988

@@ -10,8 +10,8 @@ import torch
 
 MODEL = default_model_path()
 pytestmark = pytest.mark.skipif(
-    MODEL is None, reason='models/pc3d_synth.safetensors is absent (train it: README "Default '
-                          'model")')
+    MODEL is None, reason='models/pc3d_synth.safetensors is absent (train it: '
+                          'docs/training.md)')
 
 #: A seed no training set of the README uses, so subjects and clips are unseen.
 HELD_OUT_SEED = 987
@@ -32,6 +32,6 @@ def test_default_model_beats_chance_by_a_wide_margin():
     summary = evaluate_model(model, meta, clips, torch.device('cpu'), 'auto')
     chance = 1.0 / len(synth.ACTIONS)
     assert summary['classes_present'] == len(synth.ACTIONS)
-    # 94-96 % on 450-clip held-out sets (README "The default model"); 30 clips here
+    # 94-96 % on 450-clip held-out sets (docs/training.md); 30 clips here
     assert summary['top1'] >= 0.7 > 10 * chance, summary['top1']
     assert np.isfinite(summary['mAcc'])

@@ -5,7 +5,7 @@ Most tests call the node's callbacks and its stride-timer callback directly
 (the code path the executor runs) with a fake steady clock, so time-based
 behaviour is checked without waiting for it.  Start-up refusals run the
 real ``main`` in-process and, for a few, as OS processes; the soak's message
-count is ``SKOBJ_SOAK_MESSAGES`` (CI default 20000; the README reports a
+count is ``SKOBJ_SOAK_MESSAGES`` (CI default 20000; docs/performance.md reports a
 100000-message run).
 """
 

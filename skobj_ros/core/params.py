@@ -7,8 +7,9 @@ defaults and validation, ``infer-bag -p NAME:=VALUE`` (:func:`resolve`) and
 the test that keeps ``config/recognizer.yaml`` in step. No ROS here, so the
 offline tools and the core use it without rclpy.
 
-To add a parameter, add one ``Param(...)`` line below, its line in
-``config/recognizer.yaml`` and its row in the README's Parameters table. The
+To add a parameter, add one ``Param(...)`` line below and its line in
+``config/recognizer.yaml``, then run ``python -m skobj_ros.tools.params_doc
+--write`` for the README's table (``test/test_docs.py`` checks it). The
 type is the default's (bool, int, float, str, or a list = string array);
 ``read_only`` parameters are read by the lifecycle ``configure`` transition
 (they pick the model, threads and QoS) and may change only while the node is

@@ -466,8 +466,7 @@ def build_parser():
         description='Import the IKEA ASM release: one trimmed clip per action segment and view '
                     '(Keypoint R-CNN skeleton of the active person + centers of mass of the '
                     'part masks) as an annotation pickle for train/evaluate/ablation, or one '
-                    'scan as a bag (--bag) for infer-bag and replay. See README "IKEA ASM (real '
-                    'data)".')
+                    'scan as a bag (--bag) for infer-bag and replay. See docs/ikea-asm.md.')
     p.add_argument('root', help='the release folder (holds indexing_files/, gt_segments.json)')
     p.add_argument('--out', help='annotation pickle to write')
     p.add_argument('--views', nargs='+', default=list(rel.VIEWS), metavar='VIEW',

@@ -3,8 +3,8 @@ Readers for the files of the IKEA ASM release, checked as they are read.
 
 IKEA ASM cannot be downloaded here, so every layout fact below comes from the
 release's documentation and the official code (IkeaASM/IKEA_ASM_Dataset);
-the README section "IKEA ASM (real data)" names the file and function each
-one was taken from.  Every reader raises :class:`ReleaseError` with one line
+docs/ikea-asm.md names the file and function each one was taken from.
+Every reader raises :class:`ReleaseError` with one line
 naming the file and what is wrong, so the importer can stop before it writes
 anything.
 
@@ -36,7 +36,7 @@ VIEWS = ('dev1', 'dev2', 'dev3')
 TOP_VIEW = 'dev3'
 #: Kinect V2 color frames, (height, width).
 IMG_SHAPE = (1080, 1920)
-#: Frame rate of the release's videos (see the README on how it was found).
+#: Frame rate of the release's videos (docs/ikea-asm.md says how it was found).
 FPS = 25.0
 #: Pose folder under ``<view>/predictions/pose2d/`` read by the official pose loader.
 POSE_SUBDIR = 'keypoint_rcnn'
