@@ -52,14 +52,25 @@ COCO17_LIMBS = (
     (5, 7), (6, 8), (7, 9), (8, 10), (1, 2), (0, 1), (0, 2), (1, 3), (2, 4), (3, 5), (4, 6),
 )
 
-#: The paper's colours of the seven object classes (RGB, its Fig. of object centers), in
-#: ``IKEA_OBJECT_CLASSES`` order. OpenCV draws BGR: reverse each triple.
+#: Side of each of :data:`COCO17_LIMBS` as MMPose's COCO palette colours it: the arms and
+#: legs ``left`` / ``right``, the head and torso links ``middle``.
+COCO17_LIMB_SIDES = (
+    'left', 'left', 'right', 'right', 'middle', 'middle', 'middle', 'middle',
+    'left', 'right', 'left', 'right', 'middle', 'middle', 'middle', 'middle', 'middle',
+    'middle', 'middle',
+)
+
+#: Colours of the seven object classes in pictures (RGB, ``IKEA_OBJECT_CLASSES`` order;
+#: OpenCV draws BGR: reverse each triple). The paper's figure uses dark purples that vanish
+#: on a dark canvas; these keep its yellow and cyan, lighten its purple, blue and red, and
+#: differ from the limb colours. Each has a WCAG contrast of at least 4.5 against the render
+#: canvas and a CIELAB distance of at least 35 from every other.
 OBJECT_CLASS_COLORS_RGB = (
-    (70, 0, 129),     # table_top
-    (0, 120, 220),    # leg
-    (220, 100, 255),  # shelf
-    (255, 231, 6),    # side_panel
-    (130, 0, 89),     # front_panel
-    (64, 221, 251),   # bottom_panel
-    (255, 5, 5),      # rear_panel
+    (205, 170, 255),  # table_top: lilac
+    (40, 140, 255),   # leg: azure
+    (255, 90, 230),   # shelf: magenta
+    (255, 231, 6),    # side_panel: yellow
+    (170, 255, 150),  # front_panel: pale green
+    (64, 221, 251),   # bottom_panel: cyan
+    (255, 60, 60),    # rear_panel: red
 )

@@ -66,3 +66,61 @@ def test_render_rejects_bad_output_and_bags(demo_bag, tmp_path, capsys):
     assert render.main([str(demo_bag), '--out', str(tmp_path / 'x.avi'), '--no-recognize',
                         '--quiet']) == 0
     assert len(frames_of(tmp_path / 'x.avi')) == 100
+
+
+def _skeleton_with_arms_apart():
+    """One person, arms held out sideways: the left forearm right of the body, as seen."""
+    from skobj_ros.core.frames import Skeletons
+    kp = np.full((1, 17, 2), 960.0, np.float32)
+    kp[0, 5], kp[0, 7], kp[0, 9] = (1100, 400), (1300, 400), (1500, 400)   # left arm
+    kp[0, 6], kp[0, 8], kp[0, 10] = (820, 400), (620, 400), (420, 400)     # right arm
+    kp[0, 11], kp[0, 12] = (1060, 800), (860, 800)                         # hips
+    return Skeletons(stamp=0.0, keypoints=kp, scores=np.ones((1, 17), np.float32),
+                     persons=np.zeros(1, np.int64))
+
+
+def test_render_draws_left_and_right_limbs_in_two_colours():
+    canvas = render.Canvas((1920, 1080), 960)
+    img = canvas.draw(_skeleton_with_arms_apart(), None)
+    left = tuple(int(v) for v in img[200, 700])    # left forearm midpoint (1400, 400) / 2
+    right = tuple(int(v) for v in img[200, 260])   # right forearm midpoint (520, 400) / 2
+    torso = tuple(int(v) for v in img[200, 480])   # shoulder line midpoint (960, 400) / 2
+    assert left == render.LIMB_COLORS['left'] and right == render.LIMB_COLORS['right']
+    assert left != right and torso == render.LIMB_COLORS['middle']
+    assert len({left, right, torso}) == 3
+
+
+def _contrast(rgb_a, rgb_b):
+    """WCAG 2 contrast ratio of two sRGB colours."""
+    def lum(rgb):
+        c = np.asarray(rgb, np.float64) / 255.0
+        c = np.where(c <= 0.03928, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+        return 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
+    hi, lo = sorted((lum(rgb_a), lum(rgb_b)), reverse=True)
+    return (hi + 0.05) / (lo + 0.05)
+
+
+def test_every_object_class_stands_out_on_the_canvas_and_from_the_limbs():
+    background_rgb = render.BACKGROUND[::-1]
+    limbs_rgb = {c[::-1] for c in render.LIMB_COLORS.values()}
+    for rgb in OBJECT_CLASS_COLORS_RGB:
+        assert _contrast(rgb, background_rgb) >= 4.5, rgb
+        assert tuple(rgb) not in limbs_rgb
+    assert len(set(OBJECT_CLASS_COLORS_RGB)) == len(OBJECT_CLASS_COLORS_RGB)
+
+
+def test_render_size_gives_that_frame_size(demo_bag, tmp_path, capsys):
+    out = tmp_path / 'sized.avi'
+    assert render.main([str(demo_bag), '--out', str(out), '--size', '320x240', '--no-recognize',
+                        '--quiet']) == 0
+    assert '320x240' in capsys.readouterr().out
+    frames = frames_of(out)
+    assert len(frames) == 100 and frames[0].shape == (240, 320, 3)
+    # the 16:9 image is fitted and centred: darker bars above and below it
+    canvas = render.Canvas((1920, 1080), size=(320, 240))
+    img = canvas.draw(None, None)
+    assert tuple(img[2, 160]) == render.LETTERBOX and tuple(img[120, 160]) == render.BACKGROUND
+    for bad, why in (('321x240', 'even'), ('320', 'WIDTHxHEIGHT'), ('8x8', 'must be in')):
+        assert render.main([str(demo_bag), '--out', str(out), '--size', bad, '--no-recognize',
+                            '--quiet']) == 2
+        assert why in capsys.readouterr().err

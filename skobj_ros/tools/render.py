@@ -4,9 +4,12 @@
 What a recording holds and what the recognizer made of it, for a person to
 watch.
 
-One video frame per skeleton message: the skeletons (COCO limbs) and the
-object centers (the paper's colour per class) of that frame, drawn on a
-dark canvas of the camera image's size scaled to ``--width``; the label and
+One video frame per skeleton message: the skeletons (COCO limbs, left and
+right arms and legs in two colours as MMPose draws them, so a person can
+tell which hand holds a part) and the object centers (one colour per
+class, every one legible on the canvas) of that frame, drawn on a dark
+canvas of the camera image's size scaled to ``--width`` (or fitted into
+``--size WxH``, centred); the label and
 score of the newest window the recognizer had classified by then, and the
 ground-truth label when the bag has one. The labels come from
 :func:`skobj_ros.bags.infer.infer_bag`, the same code path as ``infer-bag``
@@ -18,13 +21,15 @@ did.
 import argparse
 import bisect
 from pathlib import Path
+import re
 import sys
 
 import cv2
 import numpy as np
 
 from skobj_ros.bags.bagio import BagError, open_bag
-from skobj_ros.layout import COCO17_LIMBS, IKEA_OBJECT_CLASSES, OBJECT_CLASS_COLORS_RGB
+from skobj_ros.layout import (COCO17_LIMB_SIDES, COCO17_LIMBS, IKEA_OBJECT_CLASSES,
+                              OBJECT_CLASS_COLORS_RGB)
 
 #: Codec per container: the ones opencv-python-headless writes here without extra libraries.
 FOURCC = {'.mp4': 'mp4v', '.avi': 'MJPG', '.mkv': 'MJPG'}
@@ -32,35 +37,64 @@ FOURCC = {'.mp4': 'mp4v', '.avi': 'MJPG', '.mkv': 'MJPG'}
 #: Objects are drawn with a frame when stamped this close to it (seconds).
 OBJECT_SLOP_SEC = 0.05
 
-_BG = (32, 32, 32)
+#: Canvas colour (BGR); ``layout.OBJECT_CLASS_COLORS_RGB`` is chosen to stand out on it.
+BACKGROUND = (32, 32, 32)
+
+#: Outside the camera image when ``--size`` has another aspect: darker, so its edge shows.
+LETTERBOX = (12, 12, 12)
+
+#: Limb colours (BGR) per side, MMPose's COCO palette for the arms and legs: left green,
+#: right orange; the head and torso light grey (MMPose's blue would match the leg class).
+LIMB_COLORS = {'left': (0, 255, 0), 'right': (0, 128, 255), 'middle': (200, 200, 200)}
+
+#: Joint dot colours (BGR) per person of a frame, so two people stay apart.
 _PERSON = ((255, 255, 255), (160, 220, 160), (160, 160, 240), (240, 200, 120))
 
 
 def class_color_bgr(class_id):
-    """Return the paper's colour of an object class as an OpenCV BGR triple."""
+    """Return the picture colour of an object class as an OpenCV BGR triple."""
     r, g, b = OBJECT_CLASS_COLORS_RGB[int(class_id) % len(OBJECT_CLASS_COLORS_RGB)]
     return int(b), int(g), int(r)
 
 
 class Canvas:
-    """Draws one frame: skeletons, objects, labels, legend, at ``scale`` of the image size."""
+    """
+    Draws one frame: skeletons, objects, labels, legend, at ``scale`` of the image size.
 
-    def __init__(self, image_size, width, class_names=IKEA_OBJECT_CLASSES):
-        self.scale = width / float(image_size[0])
-        # Even sizes: most codecs need them.
-        self.size = (int(round(width)) // 2 * 2,
-                     max(2, int(round(image_size[1] * self.scale)) // 2 * 2))
+    ``width`` scales the camera image to that width (the height follows its
+    aspect); ``size`` (width, height) instead gives the frame size exactly,
+    the image fitted into it and centred.
+    """
+
+    def __init__(self, image_size, width=None, class_names=IKEA_OBJECT_CLASSES, size=None):
+        if size is not None:
+            self.size = (int(size[0]), int(size[1]))
+            self.scale = min(self.size[0] / float(image_size[0]),
+                             self.size[1] / float(image_size[1]))
+        else:
+            self.scale = width / float(image_size[0])
+            # Even sizes: most codecs need them.
+            self.size = (int(round(width)) // 2 * 2,
+                         max(2, int(round(image_size[1] * self.scale)) // 2 * 2))
+        self.offset = np.array([(self.size[0] - image_size[0] * self.scale) / 2,
+                                (self.size[1] - image_size[1] * self.scale) / 2])
+        self._image_box = (*self._pt((0, 0)), *self._pt(image_size))
         self.class_names = class_names
+        width = self.size[0]
         self.font = max(0.35, 0.5 * width / 960)
         self.thick = max(1, int(round(width / 640)))
 
     def _pt(self, xy):
-        return np.round(np.asarray(xy, np.float64) * self.scale).astype(np.int32)
+        return np.round(np.asarray(xy, np.float64) * self.scale + self.offset).astype(np.int32)
 
     def draw(self, skeletons=None, objects=None, lines=(), progress=None):
         """Return a BGR frame of the given Skeletons / Objects and text lines."""
         w, h = self.size
-        img = np.full((h, w, 3), _BG, np.uint8)
+        img = np.full((h, w, 3), BACKGROUND, np.uint8)
+        if self.offset.any():
+            x0, y0, x1, y1 = self._image_box
+            img[:] = LETTERBOX
+            img[y0:y1, x0:x1] = BACKGROUND
         if objects is not None and len(objects.xy):
             pts = self._pt(objects.xy)
             radius = max(3, int(round(10 * self.scale * 2)))
@@ -75,10 +109,12 @@ class Canvas:
                 kp, sc = self._pt(skeletons.keypoints[m]), skeletons.scores[m]
                 color = _PERSON[m % len(_PERSON)]
                 seen = sc > 0
-                segs = [np.stack([kp[a], kp[b]]) for a, b in COCO17_LIMBS
-                        if a < len(kp) and b < len(kp) and seen[a] and seen[b]]
-                if segs:
-                    cv2.polylines(img, segs, False, color, self.thick, cv2.LINE_AA)
+                for side, limb_color in LIMB_COLORS.items():
+                    segs = [np.stack([kp[a], kp[b]])
+                            for (a, b), s in zip(COCO17_LIMBS, COCO17_LIMB_SIDES)
+                            if s == side and a < len(kp) and b < len(kp) and seen[a] and seen[b]]
+                    if segs:
+                        cv2.polylines(img, segs, False, limb_color, self.thick + 1, cv2.LINE_AA)
                 for (x, y) in kp[seen]:
                     cv2.circle(img, (int(x), int(y)), self.thick + 1, color, -1, cv2.LINE_AA)
         y = int(28 * self.font / 0.5)
@@ -122,9 +158,13 @@ def _fps(stamps):
     return float(np.clip(1.0 / np.median(gaps), 1.0, 120.0)) if gaps.size else 25.0
 
 
-def render(bag, out, width=960, params=None, roles=None, recognize=True, progress=True):
+def render(bag, out, width=960, params=None, roles=None, recognize=True, progress=True,
+           size=None):
     """
     Write the video of an open bag; return a summary dict (frames, windows, fps, size).
+
+    ``size`` (width, height) gives the frame size exactly (the image fitted
+    and centred); without it the frame is ``width`` wide, at the image's aspect.
 
     ``params`` are recognizer parameters (see infer-bag); with ``recognize``
     the recognizer runs over the bag first through infer-bag's code path.
@@ -158,7 +198,7 @@ def render(bag, out, width=960, params=None, roles=None, recognize=True, progres
     object_stamps = [o.stamp for o in objects]
     result_stamps = [r['stamp'] for r in results]
     fps = _fps([f.stamp for f in frames])
-    canvas = Canvas(image, width)
+    canvas = Canvas(image, width, size=size)
     writer = _writer(out, fps, canvas.size)
     truth = label_at(timeline, [f.stamp for f in frames]) if timeline else [None] * len(frames)
     t0 = frames[0].stamp
@@ -186,6 +226,19 @@ def render(bag, out, width=960, params=None, roles=None, recognize=True, progres
             'size': canvas.size}
 
 
+def parse_size(text):
+    """Return ``(width, height)`` of a ``WxH`` frame size; ValueError naming what is wrong."""
+    match = re.fullmatch(r'\s*(\d+)\s*[xX]\s*(\d+)\s*', text)
+    if match is None:
+        raise ValueError(f'--size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x720')
+    w, h = int(match.group(1)), int(match.group(2))
+    if not (16 <= w <= 7680 and 16 <= h <= 4320):
+        raise ValueError(f'--size {text}: width must be in [16, 7680], height in [16, 4320]')
+    if w % 2 or h % 2:
+        raise ValueError(f'--size {text}: width and height must be even (video codecs need it)')
+    return w, h
+
+
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros render``."""
     parser = argparse.ArgumentParser(
@@ -195,7 +248,13 @@ def build_parser():
                     'code path) and the ground truth when the bag has one.')
     parser.add_argument('bag', help='rosbag2 folder, or an .mcap / .db3 file')
     parser.add_argument('--out', required=True, help='video file: .mp4 (mp4v) or .avi (MJPG)')
-    parser.add_argument('--width', type=int, default=960, help='video width in pixels')
+    frame = parser.add_mutually_exclusive_group()
+    frame.add_argument('--width', type=int, default=960,
+                       help="video width in pixels, the height at the camera image's aspect "
+                            '(default %(default)s)')
+    frame.add_argument('--size', metavar='WxH',
+                       help='video frame size, e.g. 1280x720: the camera image fitted and '
+                            'centred; both even (video codecs need it)')
     parser.add_argument('--model', help='checkpoint (default: the bundled model)')
     parser.add_argument('--backend', help='inference backend (as the node parameter)')
     parser.add_argument('--skeletons', help='skeleton topic (default: ends in "skeletons")')
@@ -217,6 +276,11 @@ def main(argv=None):
         print(f'render: --width {args.width}: must be in [16, 7680]', file=sys.stderr)
         return 2
     try:
+        size = None if args.size is None else parse_size(args.size)
+    except ValueError as exc:
+        print(f'render: {exc}', file=sys.stderr)
+        return 2
+    try:
         overrides = parse_assignments(args.params)
         if args.model:
             overrides['model_path'] = args.model
@@ -225,7 +289,8 @@ def main(argv=None):
         with open_bag(args.bag) as bag:
             roles = bag.pick_roles(args.skeletons, args.objects, args.ground_truth)
             summary = render(bag, args.out, width=args.width, params=overrides, roles=roles,
-                             recognize=not args.no_recognize, progress=not args.quiet)
+                             recognize=not args.no_recognize, progress=not args.quiet,
+                             size=size)
     except (BagError, ValueError) as exc:
         print(f'render: {exc}', file=sys.stderr)
         return 2
