@@ -5,6 +5,7 @@ import threading
 
 import numpy as np
 import pytest
+from skobj_ros import families
 from skobj_ros.backends import auto as backend_factory, onednn
 from skobj_ros.backends import BACKENDS, BackendUnavailable, cpu_features, make_backend
 from skobj_ros.encoding import build_pipeline
@@ -138,8 +139,7 @@ def test_a_new_window_shape_is_prepared_on_first_use(model):
 def test_build_failure_falls_back_to_the_next_engine(model, monkeypatch, windows, reference):
     def broken(*args, **kwargs):
         raise BackendUnavailable('oneDNN ops missing')
-    monkeypatch.setattr(backend_factory, '_ENGINE_CLASSES',
-                        dict(backend_factory._ENGINE_CLASSES, onednn=broken))
+    monkeypatch.setitem(families.get('pc3d').engines, 'onednn', broken)
     backend = make_backend('fp32', model, SHAPE)
     assert backend.engine == 'channels_last'
     np.testing.assert_allclose(backend.logits(windows[0]), reference[0], atol=1e-4)

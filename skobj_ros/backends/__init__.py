@@ -34,7 +34,10 @@ Where: :mod:`~skobj_ros.backends.base` (the interface, eager),
 :mod:`~skobj_ros.backends.onednn` (the oneDNN engine),
 :mod:`~skobj_ros.backends.sparse_stem` (the sparse stem kernel),
 :mod:`~skobj_ros.backends.engines` (channels-last and compiled fallbacks),
-:mod:`~skobj_ros.backends.auto` (names, the factory, the fallback chain).
+:mod:`~skobj_ros.backends.cnn2d` (the 2D-CNN's engines),
+:mod:`~skobj_ros.backends.auto` (names, the one engine loop, the fallback chain).
+Which engines a network gets, in ``auto``'s order, is its model family's
+(:mod:`skobj_ros.families`).
 
 Why not ``torch.compile`` (``engine='compile'``, kept for the benchmark):
 with inductor, freezing and channels-last it runs at the same speed (its

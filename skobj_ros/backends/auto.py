@@ -1,41 +1,28 @@
-"""Pick and build a backend by name: ``make_backend`` and the ``auto`` fallback chain."""
+"""
+Pick and build a backend by name: ``make_backend``, the one engine loop and the ``auto`` chain.
+
+Which engines a network gets, in which order, and its eager reference are
+its family's (:mod:`skobj_ros.families`); this module only walks them, the
+same way for every family.
+"""
 
 import os
 import threading
 
 import numpy as np
-from skobj_ros.backends.base import BackendUnavailable, EagerBackend
+from skobj_ros import families
+from skobj_ros.backends.base import BackendUnavailable, PRECISION_DTYPE
 from skobj_ros.backends.cpu import cpu_features
-from skobj_ros.backends.engines import ChannelsLastBackend, CompiledBackend
-from skobj_ros.backends.onednn import OneDNNBackend
 from skobj_ros.errors import one_line
-import torch
 
 BACKENDS = ('auto', 'eager', 'fp32', 'bf16')
 
-#: Ways to run the fp32 / bf16 backends; ``None`` picks the first that builds.
+#: Ways to run the fp32 / bf16 backends; a family offers some of them
+#: (``Family.engines``); ``None`` picks the first of the family's that builds.
 ENGINES = ('onednn', 'channels_last', 'compile')
 
 #: Environment override of the engine (benchmarks, debugging).
 ENGINE_ENV = 'SKOBJ_ROS_ENGINE'
-
-_ENGINE_CLASSES = {'onednn': OneDNNBackend, 'channels_last': ChannelsLastBackend,
-                   'compile': CompiledBackend}
-
-
-# --------------------------------------------------------------------------- factory
-
-def _build(kind, model, engine, input_shape):
-    """Build ``kind`` ('fp32'/'bf16') with the first engine that works; return (backend, notes)."""
-    dtype = torch.bfloat16 if kind == 'bf16' else torch.float32
-    engines = [engine] if engine else ['onednn', 'channels_last']
-    notes = []
-    for name in engines:
-        try:
-            return _ENGINE_CLASSES[name](model, dtype, input_shape=input_shape), notes
-        except Exception as exc:  # noqa: BLE001 - try the next engine, say why
-            notes.append(f'{kind}/{name}: {one_line(exc)}')
-    raise BackendUnavailable(f'no engine could build the {kind} backend: ' + '; '.join(notes))
 
 
 class AutoBackend:
@@ -146,33 +133,46 @@ def make_backend(kind, model, input_shape=None, engine=None):
     """
     Return the backend called ``kind``; ``auto`` picks the fastest that works here.
 
-    ``input_shape`` ([C, T, H, W], e.g. ``(meta.in_channels, meta.clip_len,
-    *meta.heatmap_size)``) prepares and runs one window now, so start-up
-    cost is paid here and reported in ``backend.startup_s``; without it the
-    first call pays it (the node's warm-up window). ``engine`` (or the
-    ``SKOBJ_ROS_ENGINE`` environment variable) forces one of :data:`ENGINES`
-    for fp32 / bf16. Every backend has ``name`` (``eager``, ``fp32`` or
-    ``bf16``: what ``auto`` chose), ``engine`` and ``describe()``.
+    ``input_shape`` (one window, e.g. ``meta.input_shape``) prepares and
+    runs one window now, so start-up cost is paid here and reported in
+    ``backend.startup_s``; without it the first call pays it (the node's
+    warm-up window). ``engine`` (or the ``SKOBJ_ROS_ENGINE`` environment
+    variable) forces one of the model family's engines for fp32 / bf16.
+    Every backend has ``name`` (``eager``, ``fp32`` or ``bf16``: what
+    ``auto`` chose), ``engine`` and ``describe()``.  A backend that cannot
+    run here (no such engine for this family, no native bf16, no engine
+    builds) raises :class:`BackendUnavailable`.
     """
     if kind not in BACKENDS:
         raise ValueError(f'backend={kind!r}: must be one of {BACKENDS}')
     engine = engine or os.environ.get(ENGINE_ENV) or None
     if engine is not None and engine not in ENGINES:
-        raise ValueError(f'engine={engine!r}: must be one of {ENGINES}')
-    from skobj_ros.networks.cnn2d import CNN2D
-    if isinstance(model, CNN2D):  # one skeleton image per window: the 2D-CNN's own backends
-        from skobj_ros.backends.cnn2d import make_cnn2d_backend
-        return make_cnn2d_backend(kind, model, input_shape, engine)
+        raise BackendUnavailable(f'engine={engine!r}: must be one of {ENGINES}')
+    family = families.of_network(model)
+    if engine is not None and engine not in family.engines:
+        raise BackendUnavailable(f'engine={engine!r} is not offered for the {family.title} '
+                                 f'(one of {tuple(family.engines)})')
     features = cpu_features()
     if kind == 'eager':
-        return EagerBackend(model, input_shape)
+        return family.eager(model, input_shape)
     if kind == 'bf16':
         refuse_emulated_bf16(features)
-    if kind in ('fp32', 'bf16'):
-        return _build(kind, model, engine, input_shape)[0]
+    if kind in PRECISION_DTYPE:
+        return _build(kind, family, model, [engine] if engine else family.auto_engines,
+                      input_shape)
+    engines = dict.fromkeys(([engine] if engine else []) + list(family.auto_engines))
+    return auto_chain(family, model, engines, input_shape, features)
 
-    engines = dict.fromkeys(([engine] if engine else []) + ['onednn', 'channels_last'])
-    return auto_chain(model, engines, _ENGINE_CLASSES, EagerBackend, input_shape, features)
+
+def _build(kind, family, model, engines, input_shape):
+    """Build precision ``kind`` with the first of ``engines`` that works."""
+    notes = []
+    for name in engines:
+        try:
+            return family.engines[name](model, PRECISION_DTYPE[kind], input_shape=input_shape)
+        except Exception as exc:  # noqa: BLE001 - try the next engine, say why
+            notes.append(f'{kind}/{name}: {one_line(exc)}')
+    raise BackendUnavailable(f'no engine could build the {kind} backend: ' + '; '.join(notes))
 
 
 def refuse_emulated_bf16(features):
@@ -183,22 +183,24 @@ def refuse_emulated_bf16(features):
             f'{features["capability"]}), where bf16 is slower than fp32; use fp32 or auto')
 
 
-def auto_chain(model, engines, engine_classes, eager_class, input_shape, features):
+def auto_chain(family, model, engines, input_shape, features):
     """
-    Return the AutoBackend trying bf16 (where native), then fp32, per engine, then eager.
+    Return the AutoBackend trying each precision and engine of a family, then eager.
 
-    One fallback order for every network family: PC3D and the 2D-CNN pass
-    their own engine classes and eager reference.
+    One fallback order for every network family: the family's precisions in
+    order (bf16 only where the CPU has it natively), each with ``engines`` in
+    order, then the family's eager reference.
     """
     builders = []
-    for candidate in (['bf16'] if features['native_bf16'] else []) + ['fp32']:
-        dtype = torch.bfloat16 if candidate == 'bf16' else torch.float32
+    for candidate in family.precisions:
+        if candidate == 'bf16' and not features['native_bf16']:
+            continue
         for name in engines:
             builders.append((f'{candidate}/{name}',
-                             _partial(engine_classes[name], model, dtype)))
-    builders.append(('eager', _partial(eager_class, model)))
+                             _partial(family.engines[name], model, PRECISION_DTYPE[candidate])))
+    builders.append(('eager', _partial(family.eager, model)))
     auto = AutoBackend(builders, input_shape)
-    if not features['native_bf16']:
+    if not features['native_bf16'] and 'bf16' in family.precisions:
         auto.notes.insert(0, f'bf16: no native bf16 on this CPU ({features["capability"]})')
     return auto
 

@@ -18,8 +18,20 @@ import torch
 CHANNELS_LAST = torch.channels_last_3d
 
 
+#: Every engine's precisions: dtype -> (name, largest |difference| to eager expected on
+#: softmax probabilities).  The one place a precision's name and tolerance are written.
+DTYPE_PRECISION = {torch.float32: ('fp32', 1e-4), torch.bfloat16: ('bf16', 2e-2)}
+#: Precision name -> dtype (``'fp32'`` -> ``torch.float32``).
+PRECISION_DTYPE = {name: dtype for dtype, (name, _) in DTYPE_PRECISION.items()}
+
+
 class BackendUnavailable(ValueError):
     """A backend cannot run on this machine or model; ``str(e)`` says why in one line."""
+
+
+def precision_of(dtype):
+    """Return ``(name, tolerance)`` of an engine running in ``dtype``."""
+    return DTYPE_PRECISION[dtype]
 
 
 def softmax(logits):
@@ -43,9 +55,7 @@ def onednn_precision(dtype):
     if not (hasattr(ops, '_convolution_pointwise') and hasattr(ops, '_convolution_pointwise_')
             and hasattr(ops, '_reorder_convolution_weight')):
         raise BackendUnavailable('this torch build lacks the oneDNN fused convolution ops')
-    if dtype == torch.bfloat16:
-        return 'bf16', 2e-2
-    return 'fp32', 1e-4
+    return precision_of(dtype)
 
 
 class Backend:

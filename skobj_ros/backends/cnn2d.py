@@ -2,8 +2,10 @@
 Inference backends of the 2D-CNN: ``backend(image [3, H, W]) -> probabilities``.
 
 The same names and interface as PC3D's backends (``eager``, ``fp32``,
-``bf16``, ``auto``; :func:`skobj_ros.backends.make_backend` hands a
-2D-CNN here), on one skeleton image instead of a heatmap volume:
+``bf16``, ``auto``), on one skeleton image instead of a heatmap volume.
+These are the engine classes; which of them a 2D-CNN gets, in which order,
+is the family's (:mod:`skobj_ros.families.cnn2d`), and the one engine loop
+that builds them is :func:`skobj_ros.backends.make_backend`:
 
 ``eager``
     The ResNet-50 module as written, fp32: the numerical reference.
@@ -26,20 +28,15 @@ The same names and interface as PC3D's backends (``eager``, ``fp32``,
 import copy
 
 import numpy as np
-from skobj_ros.backends.auto import auto_chain, refuse_emulated_bf16
-from skobj_ros.backends.base import Backend, BackendUnavailable, EagerBackend, onednn_precision
-from skobj_ros.backends.cpu import cpu_features
+from skobj_ros.backends.base import (Backend, BackendUnavailable, EagerBackend, onednn_precision,
+                                     precision_of)
 from skobj_ros.backends.fold import fold_conv_bn
-from skobj_ros.errors import one_line
 from skobj_ros.networks.cnn2d import Bottleneck, CNN2D
 import torch
 from torch import nn
 import torch.nn.functional as F
 
 _CL = torch.channels_last
-
-#: Engines of the fp32 / bf16 2D-CNN backends, fastest first.
-ENGINES = ('onednn', 'channels_last')
 
 
 class _ImageInput:
@@ -215,8 +212,7 @@ class ChannelsLastCNN2D(_ImageInput, Backend):
 
     def __init__(self, model, dtype=torch.float32, input_shape=None):
         self.dtype = dtype
-        self.name = 'bf16' if dtype == torch.bfloat16 else 'fp32'
-        self.tolerance = 2e-2 if dtype == torch.bfloat16 else 1e-4
+        self.name, self.tolerance = precision_of(dtype)
         folded = folded_module(model)
         self.fc = folded.fc.float()
         folded.fc = nn.Identity()
@@ -226,36 +222,3 @@ class ChannelsLastCNN2D(_ImageInput, Backend):
     def _logits(self, x):
         features = self.body(x.to(self.dtype).contiguous(memory_format=_CL))
         return self.fc(features.float())
-
-
-_ENGINE_CLASSES = {'onednn': OneDNNCNN2D, 'channels_last': ChannelsLastCNN2D}
-
-
-def make_cnn2d_backend(kind, model, input_shape=None, engine=None):
-    """
-    Return the 2D-CNN backend ``kind`` (``auto``, ``eager``, ``fp32``, ``bf16``).
-
-    Same contract as :func:`skobj_ros.backends.make_backend` (which
-    calls this for a 2D-CNN): ``input_shape`` ``[3, H, W]`` prepares and runs
-    one image now; ``engine`` forces one of :data:`ENGINES` for fp32 / bf16.
-    """
-    if engine is not None and engine not in ENGINES:
-        raise BackendUnavailable(f'engine={engine!r} is not offered for the 2D-CNN '
-                                 f'(one of {ENGINES})')
-    features = cpu_features()
-    if kind == 'eager':
-        return EagerCNN2D(model, input_shape)
-    if kind == 'bf16':
-        refuse_emulated_bf16(features)
-    engines = [engine] if engine else list(ENGINES)
-    if kind in ('fp32', 'bf16'):
-        dtype = torch.bfloat16 if kind == 'bf16' else torch.float32
-        notes = []
-        for name in engines:
-            try:
-                return _ENGINE_CLASSES[name](model, dtype, input_shape=input_shape)
-            except Exception as exc:  # noqa: BLE001 - try the next engine, say why
-                notes.append(f'{kind}/{name}: {one_line(exc)}')
-        raise BackendUnavailable(f'no engine could build the {kind} backend: '
-                                 + '; '.join(notes))
-    return auto_chain(model, engines, _ENGINE_CLASSES, EagerCNN2D, input_shape, features)

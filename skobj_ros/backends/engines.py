@@ -14,7 +14,7 @@ PyTorch) is the fallback that needs only stock ops.
 import copy
 import os
 
-from skobj_ros.backends.base import Backend, BackendUnavailable, CHANNELS_LAST
+from skobj_ros.backends.base import Backend, BackendUnavailable, CHANNELS_LAST, precision_of
 from skobj_ros.backends.fold import folded_module
 import torch
 
@@ -32,8 +32,7 @@ class ChannelsLastBackend(Backend):
 
     def __init__(self, model, dtype=torch.float32, input_shape=None):
         self.dtype = dtype
-        self.name = 'bf16' if dtype == torch.bfloat16 else 'fp32'
-        self.tolerance = 2e-2 if dtype == torch.bfloat16 else 1e-4
+        self.name, self.tolerance = precision_of(dtype)
         folded = folded_module(model)
         self.backbone = folded.backbone.to(dtype)
         self.fc = folded.cls_head.fc_cls.float()
@@ -71,8 +70,7 @@ class CompiledBackend(Backend):
         inductor_config.freezing = True
         inductor_config.fx_graph_cache = True
         self.dtype = dtype
-        self.name = 'bf16' if dtype == torch.bfloat16 else 'fp32'
-        self.tolerance = 2e-2 if dtype == torch.bfloat16 else 1e-4
+        self.name, self.tolerance = precision_of(dtype)
         net = copy.deepcopy(model).eval().to(memory_format=CHANNELS_LAST)
         self._compiled = torch.compile(net, backend='inductor', dynamic=False)
         super().__init__(model, input_shape)

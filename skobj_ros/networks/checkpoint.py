@@ -23,32 +23,23 @@ from pathlib import Path
 import tempfile
 
 import safetensors.torch
-from skobj_ros.layout import (COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES, num_channels,
-                              OBJECT_MODES)
-from skobj_ros.networks.cnn2d import CNN2D
-from skobj_ros.networks.pc3d import PC3D
+from skobj_ros import families
+from skobj_ros.layout import COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES, OBJECT_MODES
+from skobj_ros.networks.metafields import (CheckpointError, choice_field, fail, float_field,
+                                           int_field, ints_field, is_int, names_field)
 import torch
 from torch import nn
 
 #: Version of the metadata layout; bumped when a field changes meaning.  Schema 2 added
 #: the model type and the 2D-CNN's encoding settings; schema-1 files are PC3D.
 SCHEMA_VERSION = 2
-#: The two classifiers of the paper: PoseConv3D's SlowOnly (heatmaps) and VA-CNN's ResNet-50.
-MODEL_TYPES = ('pc3d', 'cnn2d')
-#: Fields schema 2 added, with the value a schema-1 (PC3D) file implies.
-_SCHEMA_2_FIELDS = {'model_type': 'pc3d', 'c_min': None, 'c_max': None, 'input_size': None}
-#: Settings only one model type uses; the other must leave them None.
-_PC3D_ONLY = ('clip_len', 'heatmap_size', 'sigma')
-_CNN2D_ONLY = ('c_min', 'c_max', 'input_size')
-#: Per model type: defaults of the fields left None.
-_DEFAULTS = {
-    'pc3d': {'clip_len': 48, 'heatmap_size': (56, 56), 'sigma': 0.6, 'base_channels': 32,
-             'stage_blocks': (4, 6, 3), 'object_mode': 'all'},
-    'cnn2d': {'input_size': (224, 224), 'base_channels': 64, 'stage_blocks': (3, 4, 6, 3),
-              'object_mode': 'most_relevant'},
-}
-#: Image channels of the 2D-CNN input (R = x, G = y, B = 0).
-CNN2D_CHANNELS = 3
+#: The model families (:mod:`skobj_ros.families`): PoseConv3D's SlowOnly (heatmaps) and
+#: VA-CNN's ResNet-50, the two classifiers of the paper.
+MODEL_TYPES = families.NAMES
+#: Fields schema 2 added, with the value a schema-1 file (written before the 2D-CNN
+#: existed, so a PC3D one) implies.
+_SCHEMA_2_FIELDS = {'model_type': families.pc3d.FAMILY.name, 'c_min': None, 'c_max': None,
+                    'input_size': None}
 #: Header-metadata key holding the ModelMeta JSON.
 METADATA_KEY = 'skobj_ros'
 SUFFIX = '.safetensors'
@@ -58,66 +49,13 @@ PICKLE_SUFFIXES = ('.pt', '.pth', '.pkl', '.pickle', '.ckpt')
 MAX_HEADER_BYTES = 100_000_000
 
 
-class CheckpointError(ValueError):
-    """A checkpoint cannot be used; ``str(e)`` is one line meant for users."""
-
-
-def _fail(name, value, requirement):
-    raise CheckpointError(f'metadata field {name!r} must be {requirement}, got {value!r}')
-
-
-def _is_int(value):
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _int_field(name, value, low, high):
-    if not _is_int(value) or not low <= value <= high:
-        _fail(name, value, f'an integer in [{low}, {high}]')
-    return value
-
-
-def _float_field(name, value, low, high, low_open=False):
-    ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
-          and math.isfinite(value) and low <= value <= high
-          and not (low_open and value == low))
-    if not ok:
-        bracket = '(' if low_open else '['
-        _fail(name, value, f'a number in {bracket}{low}, {high}]')
-    return float(value)
-
-
-def _choice_field(name, value, choices):
-    if value not in choices:
-        _fail(name, value, f'one of {choices}')
-    return value
-
-
-def _names_field(name, value, allow_empty):
-    ok = (isinstance(value, (list, tuple))
-          and all(isinstance(v, str) and v.strip() for v in value)
-          and len(set(value)) == len(value)
-          and (allow_empty or len(value) > 0))
-    if not ok:
-        _fail(name, value, 'a list of unique non-empty strings'
-              + ('' if allow_empty else ' (at least one)'))
-    return tuple(value)
-
-
 def _check_schema(value):
-    if not _is_int(value) or value < 1:
-        _fail('schema', value, 'a positive integer')
+    if not is_int(value) or value < 1:
+        fail('schema', value, 'a positive integer')
     if value > SCHEMA_VERSION:
         raise CheckpointError(
             f'metadata schema {value} is newer than this skobj_ros reads '
             f'({SCHEMA_VERSION}); update skobj_ros')
-
-
-def _ints_field(name, value, length, low, high):
-    ok = (isinstance(value, (list, tuple)) and len(value) == length
-          and all(_is_int(v) and low <= v <= high for v in value))
-    if not ok:
-        _fail(name, value, f'{length} integers in [{low}, {high}]')
-    return tuple(value)
 
 
 @dataclass(frozen=True)
@@ -155,7 +93,7 @@ class ModelMeta:
     in_channels: int = None
     provenance: dict = field(default_factory=dict)
     schema: int = SCHEMA_VERSION
-    model_type: str = 'pc3d'
+    model_type: str = families.DEFAULT
     c_min: float = None
     c_max: float = None
     input_size: tuple = None
@@ -165,54 +103,45 @@ class ModelMeta:
             object.__setattr__(self, name, value)
 
         _check_schema(self.schema)
-        kind = _choice_field('model_type', self.model_type, MODEL_TYPES)
-        other = _CNN2D_ONLY if kind == 'pc3d' else _PC3D_ONLY
-        for name in other:
+        family = families.get(choice_field('model_type', self.model_type, MODEL_TYPES))
+        for name in families.foreign_settings(family.name):
             if getattr(self, name) is not None:
-                _fail(name, getattr(self, name), f'None for model_type {kind!r} (a setting of '
-                      f'the other model type)')
-        for name, value in _DEFAULTS[kind].items():
+                fail(name, getattr(self, name), f'None for model_type {family.name!r} (a '
+                     f'setting of the other model type)')
+        for name, value in family.defaults.items():
             if getattr(self, name) is None:
                 put(name, value)
-        put('class_names', _names_field('class_names', self.class_names, False))
-        put('modality', _choice_field('modality', self.modality, MODALITIES))
-        put('joint_names', _names_field('joint_names', self.joint_names,
-                                        self.modality == 'objects'))
-        put('object_classes', _names_field('object_classes', self.object_classes,
-                                           self.modality == 'skeleton'))
-        if kind == 'pc3d':
-            _int_field('clip_len', self.clip_len, 1, 1024)
-            put('heatmap_size', _ints_field('heatmap_size', self.heatmap_size, 2, 8, 1024))
-            put('sigma', _float_field('sigma', self.sigma, 0.0, 100.0, low_open=True))
-            _choice_field('object_mode', self.object_mode, OBJECT_MODES)
-        else:
-            put('input_size', _ints_field('input_size', self.input_size, 2, 16, 4096))
-            put('c_min', _float_field('c_min', self.c_min, -1e9, 1e9))
-            put('c_max', _float_field('c_max', self.c_max, -1e9, 1e9))
-            if not self.c_max > self.c_min:
-                _fail('c_max', self.c_max, f'greater than c_min ({self.c_min})')
-            _choice_field('object_mode', self.object_mode, ('most_relevant',))
-        put('object_score_threshold', _float_field(
+        put('class_names', names_field('class_names', self.class_names, False))
+        put('modality', choice_field('modality', self.modality, MODALITIES))
+        put('joint_names', names_field('joint_names', self.joint_names,
+                                       self.modality == 'objects'))
+        put('object_classes', names_field('object_classes', self.object_classes,
+                                          self.modality == 'skeleton'))
+        family.check_settings(self, put)
+        put('object_score_threshold', float_field(
             'object_score_threshold', self.object_score_threshold, 0.0, 1.0))
-        _int_field('base_channels', self.base_channels, 1, 1024)
-        blocks = len(_DEFAULTS[kind]['stage_blocks'])
-        put('stage_blocks', _ints_field('stage_blocks', self.stage_blocks, blocks, 1, 64))
-        derived = num_channels(self.modality, len(self.joint_names), len(self.object_classes))
-        if kind == 'cnn2d':
-            derived = CNN2D_CHANNELS
+        int_field('base_channels', self.base_channels, 1, 1024)
+        blocks = len(family.defaults['stage_blocks'])
+        put('stage_blocks', ints_field('stage_blocks', self.stage_blocks, blocks, 1, 64))
+        derived = family.in_channels(self)
         if self.in_channels is None:
             put('in_channels', derived)
-        elif not _is_int(self.in_channels) or self.in_channels != derived:
-            _fail('in_channels', self.in_channels,
-                  f'{derived} ({self.modality!r} with {len(self.joint_names)} joints and '
-                  f'{len(self.object_classes)} object classes)')
+        elif not is_int(self.in_channels) or self.in_channels != derived:
+            fail('in_channels', self.in_channels,
+                 f'{derived} ({self.modality!r} with {len(self.joint_names)} joints and '
+                 f'{len(self.object_classes)} object classes)')
         if not isinstance(self.provenance, dict):
-            _fail('provenance', self.provenance, 'a JSON object')
+            fail('provenance', self.provenance, 'a JSON object')
         try:
             # A JSON round trip normalizes tuples to lists, so a loaded meta equals the saved one.
             put('provenance', json.loads(json.dumps(self.provenance)))
         except (TypeError, ValueError) as e:
             raise CheckpointError(f"metadata field 'provenance' is not JSON-serializable: {e}")
+
+    @property
+    def family(self):
+        """Return the :class:`~skobj_ros.families.Family` this checkpoint belongs to."""
+        return families.get(self.model_type)
 
     @property
     def num_classes(self):
@@ -222,16 +151,12 @@ class ModelMeta:
     @property
     def input_text(self):
         """Return the network input in words, for logs (``clip 48x56x56`` / ``image 224x224``)."""
-        if self.model_type == 'cnn2d':
-            return f'skeleton image {self.input_size[0]}x{self.input_size[1]}'
-        return f'clip {self.clip_len}x{self.heatmap_size[0]}x{self.heatmap_size[1]}'
+        return self.family.input_text(self)
 
     @property
     def input_shape(self):
         """Return the shape of one encoded window, ``[C, T, H, W]`` or ``[3, H, W]``."""
-        if self.model_type == 'cnn2d':
-            return (self.in_channels, *self.input_size)
-        return (self.in_channels, self.clip_len, *self.heatmap_size)
+        return self.family.input_shape(self)
 
     def to_dict(self):
         """Return a JSON-ready dict (lists, not tuples) of every field."""
@@ -262,11 +187,7 @@ class ModelMeta:
 
 def build_model(meta, dropout=0.5):
     """Return a freshly initialized network (PC3D or 2D-CNN) of the size ``meta`` describes."""
-    if meta.model_type == 'cnn2d':
-        return CNN2D(meta.num_classes, in_channels=meta.in_channels,
-                     base_channels=meta.base_channels, stage_blocks=meta.stage_blocks)
-    return PC3D(meta.in_channels, meta.num_classes, base_channels=meta.base_channels,
-                stage_blocks=meta.stage_blocks, dropout=dropout)
+    return meta.family.build_network(meta, dropout)
 
 
 def _tensor_spec(meta):
@@ -406,7 +327,7 @@ def _parse_header(path, data):
     ends = [entry['data_offsets'][1] for key, entry in header.items()
             if key != '__metadata__' and isinstance(entry, dict)
             and isinstance(entry.get('data_offsets'), list) and len(entry['data_offsets']) == 2
-            and _is_int(entry['data_offsets'][1])]
+            and is_int(entry['data_offsets'][1])]
     if ends and max(ends) > payload:
         raise CheckpointError(
             f'checkpoint file is truncated (tensor data needs {max(ends)} bytes, '
@@ -547,7 +468,7 @@ def make_random_checkpoint(path, seed=0, class_names=None, clip_len=None, heatma
                            modality='both', object_mode=None, base_channels=None,
                            stage_blocks=None, joint_names=COCO17_JOINTS,
                            object_classes=IKEA_OBJECT_CLASSES, sigma=None,
-                           object_score_threshold=0.1, model_type='pc3d', c_min=None,
+                           object_score_threshold=0.1, model_type=families.DEFAULT, c_min=None,
                            c_max=None, input_size=None):
     """
     Write an untrained checkpoint with seeded weights; return ``(meta, checkpoint_id)``.
@@ -556,13 +477,14 @@ def make_random_checkpoint(path, seed=0, class_names=None, clip_len=None, heatma
     so the same arguments give a byte-identical file (and the same id).
     ``class_names`` defaults to 33 placeholders, IKEA ASM's number of actions.
     Settings left None take the model type's defaults (:class:`ModelMeta`); a
-    2D-CNN's coordinate range defaults to a 1920-pixel-wide image (0, 1920).
+    family's bring-up values fill settings without a default (a 2D-CNN's
+    coordinate range: a 1920-pixel-wide image, (0, 1920)).
     """
     if class_names is None:
         class_names = [f'class_{i:02d}' for i in range(33)]
-    if model_type == 'cnn2d':
-        c_min = 0.0 if c_min is None else c_min
-        c_max = 1920.0 if c_max is None else c_max
+    bringup = families.get(model_type).bringup  # e.g. the 2D-CNN's coordinate range
+    c_min = bringup.get('c_min') if c_min is None else c_min
+    c_max = bringup.get('c_max') if c_max is None else c_max
     meta = ModelMeta(
         class_names=class_names, joint_names=joint_names, object_classes=object_classes,
         modality=modality, clip_len=clip_len, heatmap_size=heatmap_size, sigma=sigma,
@@ -585,7 +507,7 @@ def main(argv=None):
         description='Write a PC3D or 2D-CNN checkpoint with deterministic random weights '
                     '(bring-up and tests; it recognizes nothing).')
     parser.add_argument('path', help='output .safetensors file')
-    parser.add_argument('--model', choices=MODEL_TYPES, default='pc3d',
+    parser.add_argument('--model', choices=MODEL_TYPES, default=families.DEFAULT,
                         help='pc3d (heatmap volumes, SlowOnly) or cnn2d (skeleton image, '
                              'ResNet-50)')
     parser.add_argument('--seed', type=int, default=0)
@@ -600,19 +522,19 @@ def main(argv=None):
                         help='pc3d: all (default) or most_relevant; cnn2d: most_relevant')
     parser.add_argument('--base-channels', type=int, help='width (pc3d 32, cnn2d 64)')
     args = parser.parse_args(argv)
-    size = None if args.size is None else (args.size, args.size)
-    cnn2d = args.model == 'cnn2d'
+    family = families.get(args.model)
+    settings = {'clip_len': args.clip_len, 'c_min': args.c_min, 'c_max': args.c_max}
     try:
-        if cnn2d and args.clip_len is not None:
-            raise CheckpointError('--clip-len is a pc3d setting (the 2D-CNN takes whole windows)')
-        if not cnn2d and (args.c_min is not None or args.c_max is not None):
-            raise CheckpointError('--c-min / --c-max are cnn2d settings')
+        for other in families.FAMILIES.values():
+            for name, why in other.cli_only.items():
+                if other is not family and settings.get(name) is not None:
+                    raise CheckpointError(why)
+        if args.size is not None:
+            settings[family.size_field] = (args.size, args.size)
         meta, cid = make_random_checkpoint(
             args.path, seed=args.seed, class_names=[f'class_{i:02d}' for i in range(args.classes)],
-            clip_len=args.clip_len, heatmap_size=None if cnn2d else size,
-            input_size=size if cnn2d else None, modality=args.modality,
-            object_mode=args.object_mode, base_channels=args.base_channels,
-            model_type=args.model, c_min=args.c_min, c_max=args.c_max)
+            modality=args.modality, object_mode=args.object_mode,
+            base_channels=args.base_channels, model_type=args.model, **settings)
     except CheckpointError as exc:
         print(f'make-checkpoint: {exc}', file=sys.stderr)
         return 2

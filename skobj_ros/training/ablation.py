@@ -28,6 +28,7 @@ import math
 from pathlib import Path
 import sys
 
+from skobj_ros import families
 from skobj_ros.datasets.annotations import DataError
 
 #: (key, modality, object mode) in the paper's row order.
@@ -40,14 +41,13 @@ ROWS = (
 )
 COLUMNS = ('skeleton', 'object', 'used objects', 'mAcc', 'top1')
 #: Column titles of the models, in the paper's order (2D-CNN first).
-MODEL_TITLES = {'cnn2d': '2D-CNN', 'pc3d': 'PC3D'}
+MODEL_TITLES = {family.name: family.title for family in families.by_paper_column()}
 
 
 def rows_of(model):
-    """Return the rows a model can run: the 2D-CNN has no "all objects" rows."""
-    if model == 'cnn2d':
-        return tuple(r for r in ROWS if r[1] == 'skeleton' or r[2] == 'most_relevant')
-    return ROWS
+    """Return the rows a model can run: those of its object modes (the 2D-CNN has no "all")."""
+    modes = families.get(model).object_modes
+    return tuple(r for r in ROWS if r[1] == 'skeleton' or r[2] in modes)
 
 
 def relabel_by_verb(data):
@@ -92,11 +92,11 @@ def _cells(row, mark):
 
 def _merged(rows):
     """Return one-model rows unchanged, else (header, cells) with a column pair per model."""
-    models = [m for m in MODEL_TITLES if any(r.get('model', 'pc3d') == m for r in rows)]
+    models = [m for m in MODEL_TITLES if any(r.get('model', families.DEFAULT) == m for r in rows)]
     if len(models) < 2:
         return COLUMNS, None, models
     header = COLUMNS[:3] + tuple(f'{MODEL_TITLES[m]} {c}' for m in models for c in COLUMNS[3:])
-    by_key = {(r.get('model', 'pc3d'), r['row']): r for r in rows}
+    by_key = {(r.get('model', families.DEFAULT), r['row']): r for r in rows}
     merged = []
     for key, modality, object_mode in ROWS:
         found = [by_key.get((m, key)) for m in models]
@@ -177,10 +177,11 @@ def run_ablation(data_path, out_dir, base_config, rows=None, train_fn=None, stre
               for row in rows_of(model) if rows is None or row[0] in rows]
     results = []
     for model, model_config, (key, modality, object_mode) in wanted:
-        if model == 'cnn2d':
-            object_mode = 'most_relevant'  # its only mode (no object row: unused)
+        modes = families.get(model).object_modes
+        if object_mode not in modes:
+            object_mode = modes[0]  # the skeleton row: no object is encoded, any mode does
         config = replace(model_config, modality=modality, object_mode=object_mode)
-        run_dir = out_dir / key if model == 'pc3d' else out_dir / model / key
+        run_dir = out_dir / key if model == families.DEFAULT else out_dir / model / key
         done = _finished(run_dir, config)
         if done is None:
             print(f'ablation: training {key} ({modality}, {object_mode}) -> {run_dir}',
@@ -207,7 +208,6 @@ def run_ablation(data_path, out_dir, base_config, rows=None, train_fn=None, stre
 def main(argv=None):
     """Run ``python -m skobj_ros ablation``."""
     import argparse as _argparse
-    from skobj_ros.networks.checkpoint import MODEL_TYPES
     from skobj_ros.training.train import config_from_args, PRESETS, TrainError
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(
@@ -221,16 +221,19 @@ def main(argv=None):
     p.add_argument('--out', required=True, help='directory, one run per row')
     p.add_argument('--preset', choices=sorted(PRESETS), default='cpu')
     p.add_argument('--rows', help='comma-separated subset of ' + ','.join(r[0] for r in ROWS))
-    p.add_argument('--models', '--model', dest='models', default='pc3d',
+    p.add_argument('--models', '--model', dest='models', default=families.DEFAULT,
                    help='comma list of pc3d, cnn2d (default pc3d); two models give the '
                         "paper's table with a column pair each")
     p.add_argument('--labels', choices=('actions', 'verbs'), default='actions',
                    help="verbs: map each class to its verb first (the paper's only-verbs study)")
-    for flag, kind in (('--cnn2d-size', int), ('--cnn2d-base-channels', int),
-                       ('--cnn2d-batch-size', int), ('--cnn2d-lr', float),
-                       ('--cnn2d-epochs', int)):
-        p.add_argument(flag, type=kind, help='2D-CNN runs only (default: its preset; the '
-                                             'shared flag when only cnn2d is listed)')
+    others = [name for name in families.NAMES if name != families.DEFAULT]
+    for name in others:
+        title = families.get(name).title
+        for flag, kind in (('size', int), ('base-channels', int), ('batch-size', int),
+                           ('lr', float), ('epochs', int)):
+            p.add_argument(f'--{name}-{flag}', type=kind,
+                           help=f'{title} runs only (default: its preset; the shared flag when '
+                                f'only {name} is listed)')
     for flag, kind in (('--epochs', int), ('--batch-size', int), ('--lr', float),
                        ('--clip-len', int), ('--size', int), ('--base-channels', int),
                        ('--seed', int), ('--temporal-crop', float), ('--weight-decay', float)):
@@ -248,22 +251,22 @@ def main(argv=None):
         print(f'ablation: unknown row {unknown[0]!r}', file=sys.stderr)
         return 2
     models = [m.strip() for m in args.models.split(',') if m.strip()]
-    bad = [m for m in models if m not in MODEL_TYPES]
+    bad = [m for m in models if m not in families.NAMES]
     if bad or not models:
         print(f'ablation: unknown model {bad[0] if bad else args.models!r} (one of '
-              f'{", ".join(MODEL_TYPES)})', file=sys.stderr)
+              f'{", ".join(families.NAMES)})', file=sys.stderr)
         return 2
     try:
         configs = {}
         for model in sorted(models, key=list(MODEL_TITLES).index):
             values = vars(args).copy()
-            if model == 'cnn2d' and len(models) > 1:  # size and width flags are PC3D's then
+            if model in others and len(models) > 1:  # size and width flags are PC3D's then
                 for name in ('clip_len', 'size', 'base_channels', 'batch_size', 'lr', 'epochs'):
                     values[name] = None
-            if model == 'cnn2d':
+            if model in others:
                 for name in ('size', 'base_channels', 'batch_size', 'lr', 'epochs'):
-                    if values[f'cnn2d_{name}'] is not None:
-                        values[name] = values[f'cnn2d_{name}']
+                    if values[f'{model}_{name}'] is not None:
+                        values[name] = values[f'{model}_{name}']
                 values['epochs'] = values['epochs'] or args.epochs
             values['model'] = model
             configs[model] = config_from_args(_argparse.Namespace(**values))

@@ -108,7 +108,7 @@ def memory_format(meta_or_ndim):
     """Return the channels-last format of a model's input: 3d for PC3D, 2d for the 2D-CNN."""
     import torch
     ndim = meta_or_ndim if isinstance(meta_or_ndim, int) else \
-        (4 if meta_or_ndim.model_type == 'cnn2d' else 5)
+        meta_or_ndim.family.window_ndim + 1
     return torch.channels_last if ndim == 4 else torch.channels_last_3d
 
 

@@ -47,33 +47,17 @@ import sys
 import time
 
 import numpy as np
+from skobj_ros import families
 from skobj_ros.datasets.annotations import (check_modality, class_names_of, DataError,
                                             load_annotations, split_clips)
 from skobj_ros.layout import COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES, OBJECT_MODES
-from skobj_ros.networks.checkpoint import MODEL_TYPES
 from skobj_ros.training.evaluate import (autocast, evaluate_model, file_sha256, memory_format,
                                          PRECISIONS, resolve_device, to_input)
 from skobj_ros.training.metrics import mean_class_accuracy
 
-#: Input size and width; every other setting is shared.  ``cpu`` is the default model's: on a
-#: 2-core CPU more clips and epochs at 16x24x24 beat fewer at 32x48x48 (10x the cost per
-#: sample; README "Training"); ``full`` is the paper's network and input.
-PRESETS = {
-    'cpu': {'clip_len': 16, 'size': 24, 'base_channels': 16, 'batch_size': 16},
-    'full': {'clip_len': 48, 'size': 56, 'base_channels': 32},
-}
-#: The 2D-CNN's presets: ``size`` is the input image.  ``cpu`` (a quarter-width ResNet-50 on
-#: 112x112 images, batch 16) trains at ~70 samples/s on one core here; ``full`` is ResNet-50
-#: at 224x224, VA-CNN's network.
-CNN2D_PRESETS = {
-    'cpu': {'size': 112, 'base_channels': 16, 'batch_size': 16},
-    'full': {'size': 224, 'base_channels': 64, 'batch_size': 32},
-}
-#: Per model: blocks per stage and training precision when not given (bf16 autocast is
-#: 2-2.5x faster for PC3D here but ~10x slower for 2D convolutions without native bf16).
-MODEL_DEFAULTS = {'pc3d': {'stage_blocks': (4, 6, 3), 'precision': 'bf16'},
-                  'cnn2d': {'stage_blocks': (3, 4, 6, 3), 'precision': 'fp32',
-                            'object_mode': 'most_relevant'}}
+#: Input size and width per preset, of the default family (the other families' are in
+#: :mod:`skobj_ros.families`, ``Family.train_presets``, with their per-family defaults).
+PRESETS = families.get(families.DEFAULT).train_presets
 OPTIMIZERS = ('adamw', 'sgd')
 #: Max learning rate of the OneCycle schedule per optimizer (batch 8).
 DEFAULT_LR = {'adamw': 1e-3, 'sgd': 0.05}
@@ -91,11 +75,11 @@ class TrainConfig:
     """Everything that decides what a run computes (stored with every checkpoint)."""
 
     modality: str = 'both'
-    object_mode: str = None    # None: 'all' (pc3d), 'most_relevant' (cnn2d)
+    object_mode: str = None    # None: the family's (Family.train_defaults)
     clip_len: int = PRESETS['cpu']['clip_len']
     size: int = PRESETS['cpu']['size']
     base_channels: int = PRESETS['cpu']['base_channels']
-    stage_blocks: tuple = None  # None: MODEL_DEFAULTS[model]
+    stage_blocks: tuple = None  # None: the family's
     epochs: int = 12
     batch_size: int = PRESETS['cpu']['batch_size']
     optimizer: str = 'adamw'
@@ -105,7 +89,7 @@ class TrainConfig:
     grad_clip: float = 40.0
     label_smoothing: float = 0.0
     dropout: float = 0.5
-    precision: str = None       # None: MODEL_DEFAULTS[model]
+    precision: str = None       # None: the family's
     seed: int = 0
     temporal_crop: float = 0.0  # seconds; 0 = whole clips
     temporal_crop_prob: float = 0.5
@@ -114,14 +98,15 @@ class TrainConfig:
     train_split: str = 'train'
     test_split: str = 'test'
     eval_batch_size: int = 16
-    model: str = 'pc3d'
+    model: str = families.DEFAULT
 
     def __post_init__(self):
-        if self.model not in MODEL_TYPES:
-            raise TrainError(f'model={self.model!r}: must be one of {MODEL_TYPES}')
-        defaults = MODEL_DEFAULTS[self.model]
+        if self.model not in families.NAMES:
+            raise TrainError(f'model={self.model!r}: must be one of {families.NAMES}')
+        family = families.get(self.model)
+        defaults = family.train_defaults
         if self.object_mode is None:
-            self.object_mode = defaults.get('object_mode', 'all')
+            self.object_mode = defaults['object_mode']
         if self.stage_blocks is None:
             self.stage_blocks = defaults['stage_blocks']
         if self.precision is None:
@@ -152,9 +137,8 @@ class TrainConfig:
         for name, ok, why in checks:
             if not ok:
                 raise TrainError(f'{name}={getattr(self, name)!r}: must be {why}')
-        if self.model == 'cnn2d' and self.object_mode != 'most_relevant':
-            raise TrainError(f'object_mode={self.object_mode!r}: the 2D-CNN encodes one object '
-                             "per class, only 'most_relevant' exists")
+        if self.object_mode not in family.object_modes:
+            raise TrainError(f'object_mode={self.object_mode!r}: {family.object_mode_note}')
 
     def to_dict(self):
         """Return a JSON-ready dict."""
@@ -207,20 +191,12 @@ class TrainBatches:
     smaller than one batch.
     """
 
-    def __init__(self, clips, config, rng, num_object_classes, meta=None):
-        from skobj_ros.encoding import build_pipeline
+    def __init__(self, clips, config, rng, meta):
+        from skobj_ros.encoding import pipeline_for
         self.clips = clips
         self.config = config
         self.rng = rng
-        if config.model == 'cnn2d':
-            from skobj_ros.encoding import pipeline_for
-            self.pipeline = pipeline_for(meta, train=True, rng=rng)
-        else:
-            self.pipeline = build_pipeline(
-                clip_len=config.clip_len, heatmap_size=config.size, modality=config.modality,
-                object_mode=config.object_mode,
-                object_score_threshold=config.object_score_threshold, sigma=config.sigma,
-                train=True, rng=rng, num_object_classes=num_object_classes)
+        self.pipeline = pipeline_for(meta, train=True, rng=rng)
         self.crop_frames = int(round(config.temporal_crop * FPS))
         self.labels = np.array([int(c['label']) for c in clips], np.int64)
 
@@ -266,32 +242,22 @@ def load_splits(data_path, config):
 
 # --------------------------------------------------------------------------- model + optimizer
 
-def coordinate_range_of(train_clips, config):
-    """Return the 2D-CNN's ``(c_min, c_max)`` over the training clips (None for PC3D)."""
-    if config.model != 'cnn2d':
-        return None
-    from skobj_ros.encoding import coordinate_range
-    return coordinate_range(train_clips)
+def make_meta(config, class_names, object_classes, provenance, fitted=None):
+    """
+    Return the checkpoint metadata of a model trained with ``config``.
 
-
-def make_meta(config, class_names, object_classes, provenance, c_range=None):
-    """Return the checkpoint metadata of a model trained with ``config``."""
+    ``fitted`` holds the metadata fields the family fits on the training split
+    (``Family.fit_input``: the 2D-CNN's coordinate range; none for PC3D).
+    """
     from skobj_ros.networks.checkpoint import ModelMeta
-    if config.model == 'cnn2d':
-        return ModelMeta(
-            class_names=tuple(class_names), joint_names=COCO17_JOINTS,
-            object_classes=tuple(object_classes), modality=config.modality,
-            object_mode=config.object_mode, object_score_threshold=config.object_score_threshold,
-            base_channels=config.base_channels, stage_blocks=config.stage_blocks,
-            model_type='cnn2d', c_min=c_range[0], c_max=c_range[1],
-            input_size=(config.size, config.size), provenance=provenance)
+    family = families.get(config.model)
     return ModelMeta(
         class_names=tuple(class_names), joint_names=COCO17_JOINTS,
         object_classes=tuple(object_classes), modality=config.modality,
-        clip_len=config.clip_len, heatmap_size=(config.size, config.size), sigma=config.sigma,
         object_mode=config.object_mode, object_score_threshold=config.object_score_threshold,
         base_channels=config.base_channels, stage_blocks=config.stage_blocks,
-        provenance=provenance)
+        model_type=family.name, provenance=provenance,
+        **family.settings_of(config), **(fitted or {}))
 
 
 def train_step(model, optimizer, scheduler, loss_fn, inputs, labels, device, config):
@@ -507,9 +473,9 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
     rng = np.random.Generator(np.random.PCG64(config.seed))
     class_names = class_names_of(data)
     object_classes = tuple(data.get('object_classes') or IKEA_OBJECT_CLASSES)
-    c_range = coordinate_range_of(train_clips, config)
-    meta = make_meta(config, class_names, object_classes, {}, c_range)
-    batches = TrainBatches(train_clips, config, rng, len(object_classes), meta)
+    fitted = families.get(config.model).fit_input(train_clips)
+    meta = make_meta(config, class_names, object_classes, {}, fitted)
+    batches = TrainBatches(train_clips, config, rng, meta)
     total_steps = config.epochs * batches.steps_per_epoch
 
     model = build_model(meta, dropout=config.dropout)
@@ -600,7 +566,7 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
         history.append(row)
         metrics = {k: row[k] for k in ('epoch', 'mAcc', 'top1', 'loss')}
         save_checkpoint(last_path, model, make_meta(
-            config, class_names, object_classes, provenance(metrics, epoch + 1, wall), c_range))
+            config, class_names, object_classes, provenance(metrics, epoch + 1, wall), fitted))
         improved = summary is not None and (best is None or (summary['mAcc'] or 0) >
                                             (best['mAcc'] or 0))
         if improved or (summary is None and best is None):
@@ -608,7 +574,7 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
         if improved or summary is None:
             save_checkpoint(best_path, model, make_meta(
                 config, class_names, object_classes, provenance(metrics, epoch + 1, wall),
-                c_range))
+                fitted))
         save_state(out_dir / 'last', optimizer, scheduler, rng, {
             'epoch': epoch + 1, 'step': step, 'wall_time_s': wall, 'history': history,
             'best': best, 'config': config.to_dict(), 'dataset': dataset_info,
@@ -649,8 +615,8 @@ def benchmark(data_path, config, steps=5, threads=2, device='auto', stream=None)
     rng = np.random.Generator(np.random.PCG64(config.seed))
     object_classes = tuple(data.get('object_classes') or IKEA_OBJECT_CLASSES)
     meta = make_meta(config, class_names_of(data), object_classes, {},
-                     coordinate_range_of(train_clips, config))
-    batches = TrainBatches(train_clips, config, rng, len(object_classes), meta)
+                     families.get(config.model).fit_input(train_clips))
+    batches = TrainBatches(train_clips, config, rng, meta)
     model = build_model(meta, dropout=config.dropout).to(dev)
     model.to(memory_format=memory_format(meta)).train()
     optimizer, scheduler = make_optimizer(model, config, 1000)
@@ -698,7 +664,7 @@ def _parser():
                     'log and exact resume.')
     p.add_argument('--data', required=True, help='annotation pickle (trusted files only)')
     p.add_argument('--out', required=False, help='run directory (checkpoints, log.jsonl)')
-    p.add_argument('--model', choices=MODEL_TYPES, default='pc3d',
+    p.add_argument('--model', choices=families.NAMES, default=families.DEFAULT,
                    help='pc3d (PoseConv3D heatmaps, default) or cnn2d (VA-CNN skeleton image + '
                         "ResNet-50, the paper's 2D-CNN)")
     p.add_argument('--preset', choices=sorted(PRESETS), default='cpu',
@@ -746,8 +712,8 @@ def _parser():
 
 def config_from_args(args):
     """Return the TrainConfig of parsed arguments: preset values, then explicit flags."""
-    model = getattr(args, 'model', None) or 'pc3d'
-    values = dict((CNN2D_PRESETS if model == 'cnn2d' else PRESETS)[args.preset])
+    model = getattr(args, 'model', None) or families.DEFAULT
+    values = dict(families.get(model).train_presets[args.preset])
     values['model'] = model
     for f in fields(TrainConfig):
         given = getattr(args, f.name, None)
