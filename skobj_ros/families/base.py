@@ -4,7 +4,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Family:
     """
     One classifier of the paper with everything that differs between them.
