@@ -257,6 +257,17 @@ def test_infer_bag_cuts_windows_on_the_stride_grid_and_scores_ground_truth(
     assert [r['smoothed_label'] for r in results] == smoothed
     hits_smoothed = [t == s for t, s in zip(truth, smoothed)]
     assert m['smoothed']['top1'] == pytest.approx(np.mean(hits_smoothed))
+    # the stream scores, raw and smoothed, against the same truth as segments: 1 s per label
+    from skobj_ros.training.metrics import SEGMENT_KEYS, segment_metrics
+    assert set(SEGMENT_KEYS) | {f'smoothed_{k}' for k in SEGMENT_KEYS} <= set(m)
+    assert m['window_top1'] == pytest.approx(m['top1'])
+    assert m['smoothed_window_top1'] == pytest.approx(m['smoothed']['top1'])
+    segments = [(stamps[j], stamps[j] + 1.0, LABELS[(j // 25) % 3]) for j in range(0, n, 25)]
+    expect = segment_metrics(segments, [(r['stamp'], s) for r, s in zip(results, smoothed)],
+                             step=0.5)
+    assert {k: m[f'smoothed_{k}'] for k in SEGMENT_KEYS} == pytest.approx(expect)
+    # a new label every second: two boundaries inside the scored span (first window to end)
+    assert m['truth_switches_per_min'] * m['span_s'] / 60 == pytest.approx(2.0)
 
 
 def test_infer_bag_command_writes_one_json_line_per_window(
@@ -264,9 +275,10 @@ def test_infer_bag_command_writes_one_json_line_per_window(
     write_stream(tmp_path / 'b', seconds=2.0, storage='sqlite3')
     (tmp_path / 'p.yaml').write_text('/**:\n  ros__parameters:\n    window_sec: 1.0\n'
                                      '    min_frames: 5\n')
-    out = tmp_path / 'r.jsonl'
+    out, scores = tmp_path / 'r.jsonl', tmp_path / 'm.json'
     code = infer_cli.main([str(tmp_path / 'b'), '--model', str(labelled_checkpoint), '--out',
                            str(out), '--params-file', str(tmp_path / 'p.yaml'),
+                           '--metrics-json', str(scores),
                            '-p', 'stride_sec:=1', '-p', 'num_threads:=1'])
     assert code == 0
     lines = [json.loads(x) for x in out.read_text().splitlines()]
@@ -275,6 +287,9 @@ def test_infer_bag_command_writes_one_json_line_per_window(
     assert [x['stamp'] - T0_NS * 1e-9 for x in lines] == pytest.approx([1.0, 1.96], abs=1e-6)
     printed = capsys.readouterr().out
     assert '2 windows' in printed and 'top-1' in printed and 'mAcc' in printed
+    assert 'smoothed stream: F1@10/25/50' in printed
+    m = json.loads(scores.read_text())
+    assert m['scored_windows'] == 2 and 0 <= m['smoothed_f1_25'] <= 1
     assert infer_cli.main([str(tmp_path / 'b'), '--model', str(labelled_checkpoint),
                            '-p', 'bogus:=1']) == 2
     assert 'unknown recognizer parameter' in capsys.readouterr().err

@@ -23,6 +23,16 @@ def test_windows_are_slices_of_the_stream_with_their_majority_label():
         assert (w['keypoint_score'].max(axis=(1, 2)) > 0).all()
 
 
+def test_end_labelled_windows_carry_the_action_at_their_last_frame():
+    stream = generate_stream(n_segments=4, seed=6)
+    windows = cut_windows(stream, 12, 50, np.random.default_rng(1), 's', label='end')
+    ends = [int(w['frame_dir'].rsplit('_', 1)[1]) + 49 for w in windows]
+    assert [w['label'] for w in windows] == [int(stream['label'][e]) for e in ends]
+    # some windows end in a new action that most of their frames do not show
+    assert any(w['label'] != np.bincount(stream['label'][e - 49:e + 1]).argmax()
+               for w, e in zip(windows, ends))
+
+
 def test_add_stream_windows_extends_only_the_train_split():
     data = generate_dataset(4, 2, seed=3, n_subjects=(2, 1))
     test_before = list(data['split']['test'])

@@ -26,6 +26,14 @@ stamp).  The label in force at time ``t`` is the last one logged at or
 before ``t``; a window is scored against the label in force at its end
 stamp.  top-1 is the fraction of windows whose label matches, mAcc the mean
 over ground-truth classes of the per-class fraction.
+
+The same truth, as segments (:func:`~skobj_ros.training.metrics.segments_from_timeline`),
+scores the stream as action-segmentation work does: segmental F1@{10,25,50},
+edit, delay to each new action, missed actions and switches per minute, for
+the raw and the smoothed decisions (:func:`stream_scores`; the keys are those
+of :func:`skobj_ros.training.metrics.stream_metrics`, merged into
+``InferReport.metrics``).  Any other truth source plugs in as a list of
+``(start_s, end_s, label)`` segments.
 """
 
 from collections import Counter
@@ -178,7 +186,22 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None):
         report.metrics = score_windows(report.results, report.ground_truth)
         report.metrics['smoothed'] = score_windows(report.results, report.ground_truth,
                                                    key='smoothed_label')
+        from skobj_ros.training.metrics import segments_from_timeline
+        report.metrics.update(stream_scores(
+            report.results, segments_from_timeline(report.ground_truth), stride))
     return report
+
+
+def stream_scores(results, segments, step=None):
+    """
+    Return the segment metrics of ``results`` (raw ``label``, ``smoothed_`` twins) vs ``segments``.
+
+    ``segments``: truth ``[(start_s, end_s, label)]`` in the stamps' clock;
+    ``step``: how long the last window's decision holds (the stride).
+    """
+    from skobj_ros.training.metrics import stream_metrics
+    return stream_metrics(segments, [(r['stamp'], r['label']) for r in results],
+                          [(r['stamp'], r['smoothed_label']) for r in results], step)
 
 
 def label_at(timeline, stamps):

@@ -28,6 +28,9 @@ def build_parser():
     parser.add_argument('--params-file', help='ROS 2 params file (as the node takes)')
     parser.add_argument('-p', dest='params', action='append', default=[], metavar='NAME:=VALUE',
                         help='recognizer parameter (repeatable), e.g. -p stride_sec:=0.25')
+    parser.add_argument('--metrics-json', metavar='FILE',
+                        help='with ground truth: write the scores (top-1, mAcc, segment '
+                             'metrics raw and smoothed_) to FILE as one JSON object')
     parser.add_argument('--lag', type=float, default=CLOCK_LAG_SEC,
                         help='delivery lead of replay --clock, bag seconds (match the replay)')
     return parser
@@ -65,6 +68,10 @@ def main(argv=None):
         return 2
     summary = sys.stdout if args.out else sys.stderr
     print(format_summary(report), file=summary)
+    if args.metrics_json:
+        with open(args.metrics_json, 'w') as f:
+            json.dump(report.metrics, f, indent=1)
+            f.write('\n')
     return 0
 
 
@@ -89,6 +96,9 @@ def format_summary(report):
         if sm is not None:
             lines.append(f'smoothed (what action publishes): top-1 {100 * sm["top1"]:.1f} %, '
                          f'mAcc {100 * sm["mean_class_accuracy"]:.1f} %')
+        if m.get('segments') is not None:
+            lines.append(format_stream_line(m, ''))
+            lines.append(format_stream_line(m, 'smoothed_'))
         known = {r['label'] for r in report.results} | set(
             report.results[0]['scores'] if report.results else ())
         unknown = sorted(set(m['per_class']) - known)
@@ -96,3 +106,16 @@ def format_summary(report):
             lines.append(f'note: {len(unknown)} ground-truth labels are not classes of this '
                          f'model (e.g. {unknown[0]!r})')
     return '\n'.join(lines)
+
+
+def format_stream_line(m, prefix):
+    """Return one line of the segment metrics in ``m`` (``prefix`` '' raw, 'smoothed_')."""
+    def num(key, fmt='.2f', unit=''):
+        v = m.get(prefix + key)
+        return 'n/a' if v is None else f'{v:{fmt}}{unit}'
+    return (f'{"smoothed" if prefix else "raw"} stream: F1@10/25/50 {num("f1_10")}/'
+            f'{num("f1_25")}/{num("f1_50")}, edit {num("edit")}, delay median '
+            f'{num("delay_median_s", unit=" s")} p90 {num("delay_p90_s", unit=" s")}, missed '
+            f'{m.get(prefix + "missed_segments")} of {m.get(prefix + "segments")} segments, '
+            f'switches {num("switches_per_min", ".1f")}/min (truth '
+            f'{num("truth_switches_per_min", ".1f")})')

@@ -7,12 +7,18 @@ recognizer classifies ``window_sec`` slices of one continuous recording
 (:func:`~skobj_ros.datasets.synth.generate_stream`: one subject and camera,
 parts that stay where they were put, actions blending into each other), and
 most 2 s windows straddle an action change. This module cuts such windows
-from seeded streams, labelled with the majority label of their frames (how
-the live demo scores a window), in the same annotation layout, and appends
-them to a data set's training split. The generator itself is unchanged.
+from seeded streams, in the same annotation layout, and appends them to a
+data set's training split. The generator itself is unchanged.
+
+Each window is labelled one of two ways (``label``): ``majority``, the
+label of most of its frames (how the live demo scores a window), or
+``end``, the action in force at its last frame -- what the node is scored
+against on the stream, and what it must say to report a new action early.
+Window ends fall uniformly over the stream, so ``end`` windows hold every
+phase of an action (its first 0.25 s as often as the stream has them).
 
 ``python -m skobj_ros.datasets.stream_windows --data IN.pkl --out OUT.pkl
---windows 360 --seed 1000`` (stream seeds ``[seed, i]``; keep them apart
+--windows 360 --seed 1000 [--label end]`` (stream seeds ``[seed, i]``; keep them apart
 from the demo's streams: seed 7 live, 0 for the demo bag).
 """
 
@@ -26,8 +32,14 @@ from skobj_ros.datasets.annotations import load_annotations, save_annotations
 from skobj_ros.datasets.synth import generate_stream
 
 
-def cut_windows(stream, count, window_frames, rng, name):
+#: How a window is labelled: most of its frames, or the action at its last frame.
+LABELS = ('majority', 'end')
+
+
+def cut_windows(stream, count, window_frames, rng, name, label='majority'):
     """Return ``count`` random ``window_frames``-frame windows of ``stream`` as clip dicts."""
+    if label not in LABELS:
+        raise ValueError(f'label={label!r}: must be one of {", ".join(LABELS)}')
     total = len(stream['label'])
     if total < window_frames:
         return []
@@ -39,10 +51,13 @@ def cut_windows(stream, count, window_frames, rng, name):
         seen = ks.max(axis=(1, 2)) > 0  # the node only encodes persons it saw in the window
         if not seen.any():
             continue
-        labels = np.bincount(stream['label'][a:b])
+        if label == 'end':
+            value = int(stream['label'][b - 1])
+        else:  # majority label: ties go to the lower class index
+            value = int(np.argmax(np.bincount(stream['label'][a:b])))
         out.append({
             'frame_dir': f'{name}_{k:03d}_{a:05d}',
-            'label': int(np.argmax(labels)),  # majority label: ties go to the lower class index
+            'label': value,
             'img_shape': tuple(stream['img_shape']),
             'original_shape': tuple(stream['img_shape']),
             'total_frames': window_frames,
@@ -57,7 +72,7 @@ def cut_windows(stream, count, window_frames, rng, name):
     return out
 
 
-def stream_windows(count, seed, window_sec=2.0, segments=None, per_stream=16):
+def stream_windows(count, seed, window_sec=2.0, segments=None, per_stream=16, label='majority'):
     """
     Return ``count`` windows cut from streams seeded ``[seed, 0]``, ``[seed, 1]``, ...
 
@@ -73,21 +88,21 @@ def stream_windows(count, seed, window_sec=2.0, segments=None, per_stream=16):
         frames = int(round(window_sec * float(stream['fps'])))
         take = min(per_stream, count - len(windows))
         windows += cut_windows(stream, take, frames, np.random.default_rng(cut_seed),
-                               f'stream{int(seed)}_{index:04d}')
+                               f'stream{int(seed)}_{index:04d}', label=label)
         index += 1
     return windows[:count]
 
 
-def add_stream_windows(data, count, seed, window_sec=2.0, split='train'):
+def add_stream_windows(data, count, seed, window_sec=2.0, split='train', label='majority'):
     """Append ``count`` stream windows to ``data``'s ``split`` (in place); return ``data``."""
-    windows = stream_windows(count, seed, window_sec)
+    windows = stream_windows(count, seed, window_sec, label=label)
     data['annotations'] = list(data['annotations']) + windows
     data['split'] = dict(data['split'])
     names = [w['frame_dir'] for w in windows]
     data['split'][split] = list(data['split'].get(split, [])) + names
     data.setdefault('generator', {})['stream_windows'] = {
         'count': int(count), 'seed': int(seed), 'window_sec': float(window_sec),
-        'split': split}
+        'split': split, 'label': label}
     return data
 
 
@@ -95,19 +110,21 @@ def main(argv=None):
     """Append stream windows to an annotation pickle's training split."""
     parser = argparse.ArgumentParser(
         prog='python -m skobj_ros.datasets.stream_windows',
-        description='Append windows cut from synthetic continuous streams (majority label) '
-                    'to a split of a synth annotation pickle.')
+        description='Append windows cut from synthetic continuous streams (labelled by their '
+                    'majority or their last frame) to a split of a synth annotation pickle.')
     parser.add_argument('--data', required=True, help='input pickle (written by synth)')
     parser.add_argument('--out', required=True, help='output pickle')
     parser.add_argument('--windows', type=int, required=True, help='windows to add')
     parser.add_argument('--seed', type=int, required=True, help='stream seed base')
     parser.add_argument('--window-sec', type=float, default=2.0)
+    parser.add_argument('--label', choices=LABELS, default='majority',
+                        help='window label: its majority (default) or the action at its end')
     parser.add_argument('--split', default='train',
                         help='split the windows join (test: a stream validation set for '
                              'evaluate)')
     args = parser.parse_args(argv)
     data = add_stream_windows(load_annotations(args.data), args.windows, args.seed,
-                              args.window_sec, args.split)
+                              args.window_sec, args.split, args.label)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     save_annotations(args.out, data)
     labels = [a['label'] for a in data['annotations'][-args.windows:]]

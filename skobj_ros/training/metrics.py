@@ -112,3 +112,231 @@ def format_summary(summary, title=''):
         lines.append(f'absent from this split, excluded from mAcc: '
                      f'{", ".join(summary["absent_classes"])}')
     return '\n'.join(lines)
+
+
+# -- the stream: segments, as action-segmentation work scores them ------------------------------
+#
+# A stream is scored on its time axis.  The truth is a list of segments ``(start_s, end_s,
+# label)`` (end exclusive; adjacent segments of one label are one action, as frame-wise labels
+# make them).  The decisions are ``(stamp_s, label)``: each one is what the user sees from its
+# stamp until the next decision (the last one holds for one median step).  Both are clipped to
+# the span where both exist, then:
+#
+# * ``window_top1``: the fraction of decisions (``scored_windows`` of them) equal to the truth
+#   at their stamp; ``frame_accuracy``: the fraction of the span's time where the decision in
+#   force is right.
+# * ``f1_10/25/50`` (MS-TCN, ASFormer): each predicted segment (a run of one decision label)
+#   is a true positive when its IoU with the best-overlapping truth segment of the same label
+#   reaches the threshold and that truth segment is not matched yet, else a false positive;
+#   unmatched truth segments are false negatives.  ``edit``: 1 - the Levenshtein distance
+#   between the predicted and the true segment label sequences / the longer one's length.
+#   All in [0, 1].  Pooled over streams, F1 sums the counts (as MS-TCN's eval does) and edit is
+#   the mean over streams.
+# * ``delay_median_s`` / ``delay_p90_s``: for every truth segment that starts inside the span,
+#   the time from its start to the first decision inside it that names it; a segment that no
+#   decision names before it ends is one of the ``missed_segments`` (of ``segments``).
+# * ``switches_per_min``: decision label changes per minute of span; ``truth_switches_per_min``:
+#   the truth's boundaries per minute of the same span.
+
+#: Segment IoU thresholds of F1@k (k in %), as MS-TCN reports them.
+F1_OVERLAPS = (10, 25, 50)
+#: Keys of :func:`segment_metrics` (each with a ``smoothed_`` twin in :func:`stream_metrics`).
+SEGMENT_KEYS = ('scored_windows', 'window_top1', 'frame_accuracy',
+                *(f'f1_{k}' for k in F1_OVERLAPS), 'edit', 'delay_median_s', 'delay_p90_s',
+                'segments', 'missed_segments',
+                'switches_per_min', 'truth_switches_per_min', 'span_s')
+_EPS = 1e-9
+
+
+def merge_segments(segments):
+    """
+    Return ``segments`` sorted, with touching same-label pieces joined: ``[(start, end, label)]``.
+
+    Raises ValueError naming the segment when its end is not after its start
+    or when it overlaps the one before.
+    """
+    out = []
+    for start, end, label in sorted((float(a), float(b), lab) for a, b, lab in segments):
+        if not end > start:
+            raise ValueError(f'segment ({start}, {end}, {label!r}): end must be after start')
+        if out and start < out[-1][1] - _EPS:
+            raise ValueError(f'segment ({start}, {end}, {label!r}) overlaps '
+                             f'({out[-1][0]}, {out[-1][1]}, {out[-1][2]!r})')
+        if out and out[-1][2] == label and start <= out[-1][1] + _EPS:
+            out[-1] = (out[-1][0], end, label)
+        else:
+            out.append((start, end, label))
+    return out
+
+
+def segments_from_timeline(timeline, end=None):
+    """
+    Return truth segments from ``[(stamp_s, label)]`` points, each in force until the next.
+
+    The last point holds until ``end`` (default: one median step after it),
+    so per-frame labels (the demo bag's ``ground_truth`` topic) become segments.
+    """
+    points = sorted((float(t), lab) for t, lab in timeline)
+    if not points:
+        return []
+    stamps = np.array([t for t, _ in points])
+    step = float(np.median(np.diff(stamps))) if len(stamps) > 1 else 0.0
+    last = stamps[-1] + step if end is None else float(end)
+    bounds = stamps[1:].tolist() + [last]
+    return merge_segments((t, b, lab) for (t, lab), b in zip(points, bounds) if b > t)
+
+
+def _clip(segments, lo, hi):
+    return [(max(a, lo), min(b, hi), lab) for a, b, lab in segments if min(b, hi) > max(a, lo)]
+
+
+def segment_hits(pred, truth, overlap):
+    """Return ``(tp, fp, fn)`` of ``pred`` vs ``truth`` segments at IoU ``overlap`` (MS-TCN)."""
+    hits = np.zeros(len(truth), bool)
+    t_start = np.array([a for a, _, _ in truth], np.float64)
+    t_end = np.array([b for _, b, _ in truth], np.float64)
+    tp = fp = 0
+    for a, b, lab in pred:
+        same = np.array([x == lab for _, _, x in truth], bool)
+        if not same.any():
+            fp += 1
+            continue
+        inter = np.clip(np.minimum(b, t_end) - np.maximum(a, t_start), 0.0, None)
+        union = np.maximum(b, t_end) - np.minimum(a, t_start)
+        iou = np.where(same, inter / union, 0.0)
+        best = int(np.argmax(iou))
+        if iou[best] >= overlap and not hits[best]:
+            tp += 1
+            hits[best] = True
+        else:
+            fp += 1
+    return tp, fp, len(truth) - int(hits.sum())
+
+
+def f1_from_hits(tp, fp, fn):
+    """Return F1 from segment counts (0 when nothing was predicted or nothing matched)."""
+    precision = tp / (tp + fp) if tp + fp else 0.0
+    recall = tp / (tp + fn) if tp + fn else 0.0
+    return 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+
+
+def edit_score(pred_labels, truth_labels):
+    """Return 1 - the Levenshtein distance of two label sequences / the longer one's length."""
+    m, n = len(pred_labels), len(truth_labels)
+    if max(m, n) == 0:
+        return 1.0
+    row = list(range(n + 1))
+    for i in range(1, m + 1):
+        prev, row = row, [i] + [0] * n
+        for j in range(1, n + 1):
+            row[j] = min(prev[j] + 1, row[j - 1] + 1,
+                         prev[j - 1] + (pred_labels[i - 1] != truth_labels[j - 1]))
+    return 1.0 - row[n] / max(m, n)
+
+
+def stream_counts(truth, decisions, step=None):
+    """
+    Return the countable evidence of one stream: what :func:`pool_counts` sums over streams.
+
+    ``truth`` ``[(start_s, end_s, label)]``, ``decisions`` ``[(stamp_s, label)]``;
+    ``step`` is how long the last decision holds (default: the median gap
+    between decisions).
+    """
+    truth = merge_segments(truth)
+    decisions = sorted((float(t), lab) for t, lab in decisions)
+    counts = {'windows': 0, 'correct': 0, 'agree_s': 0.0, 'span_s': 0.0, 'edits': [],
+              'delays': [], 'segments': 0, 'missed': 0, 'changes': 0, 'truth_changes': 0,
+              **{f'hits_{k}': (0, 0, 0) for k in F1_OVERLAPS}}
+    if not truth or not decisions:
+        return counts
+    stamps = np.array([t for t, _ in decisions])
+    labels = [lab for _, lab in decisions]
+    if step is None:
+        step = float(np.median(np.diff(stamps))) if len(stamps) > 1 else 0.0
+    lo, hi = max(truth[0][0], stamps[0]), min(truth[-1][1], stamps[-1] + step)
+    if not hi > lo:
+        return counts
+    truth_in = _clip(truth, lo, hi)
+    bounds = np.append(stamps[1:], stamps[-1] + step)
+    pred_in = merge_segments(_clip([(a, b, lab) for a, b, lab in zip(stamps, bounds, labels)
+                                    if b > a], lo, hi))
+    in_span = [(s, lab) for s, lab in decisions if lo - _EPS <= s < hi]
+    t_start = np.array([a for a, _, _ in truth])
+    idx = np.searchsorted(t_start, np.array([s for s, _ in in_span]) + _EPS, side='right') - 1
+    at_stamp = [truth[i][2] if i >= 0 and s < truth[i][1] else None
+                for i, (s, _) in zip(idx.tolist(), in_span)]
+    scored = [(gt, lab) for gt, (_, lab) in zip(at_stamp, in_span) if gt is not None]
+    # time where the two piecewise-constant labelings agree
+    cuts = np.unique([lo, hi] + [x for a, b, _ in truth_in + pred_in for x in (a, b)])
+    mids = 0.5 * (cuts[:-1] + cuts[1:])
+
+    def at(segs):
+        starts = np.array([a for a, _, _ in segs])
+        k = np.searchsorted(starts, mids, side='right') - 1
+        return [segs[i][2] if i >= 0 and m < segs[i][1] else None for i, m in zip(k, mids)]
+    agree = sum(b - a for a, b, t, p in zip(cuts[:-1], cuts[1:], at(truth_in), at(pred_in))
+                if t is not None and t == p)
+    for start, end, label in truth:
+        if not lo - _EPS <= start < hi:
+            continue  # in progress before the first decision: no start to be late for
+        counts['segments'] += 1
+        named = [s for s, lab in decisions if start - _EPS <= s < end and lab == label]
+        if named:
+            counts['delays'].append(named[0] - start)
+        else:
+            counts['missed'] += 1
+    counts.update(
+        windows=len(scored), correct=sum(gt == lab for gt, lab in scored), agree_s=agree,
+        span_s=hi - lo,
+        edits=[edit_score([lab for _, _, lab in pred_in], [lab for _, _, lab in truth_in])],
+        changes=sum(a[1] != b[1] for a, b in zip(in_span, in_span[1:])),
+        truth_changes=len(truth_in) - 1,
+        **{f'hits_{k}': segment_hits(pred_in, truth_in, k / 100.0) for k in F1_OVERLAPS})
+    return counts
+
+
+def pool_counts(counts):
+    """Return the :data:`SEGMENT_KEYS` figures of one or more streams' :func:`stream_counts`."""
+    counts = list(counts)
+
+    def total(key):
+        return sum(c[key] for c in counts)
+    windows, span = total('windows'), total('span_s')
+    delays = [d for c in counts for d in c['delays']]
+    edits = [e for c in counts for e in c['edits']]
+    minutes = span / 60.0
+    out = {
+        'scored_windows': windows,
+        'window_top1': total('correct') / windows if windows else None,
+        'frame_accuracy': total('agree_s') / span if span else None,
+        'edit': float(np.mean(edits)) if edits else None,
+        'delay_median_s': float(np.median(delays)) if delays else None,
+        'delay_p90_s': float(np.percentile(delays, 90)) if delays else None,
+        'segments': total('segments'),
+        'missed_segments': total('missed'),
+        'switches_per_min': total('changes') / minutes if minutes else None,
+        'truth_switches_per_min': total('truth_changes') / minutes if minutes else None,
+        'span_s': span,
+    }
+    for k in F1_OVERLAPS:
+        hits = [sum(c[f'hits_{k}'][i] for c in counts) for i in range(3)]
+        out[f'f1_{k}'] = f1_from_hits(*hits) if span else None
+    return {key: out[key] for key in SEGMENT_KEYS}
+
+
+def segment_metrics(truth, decisions, step=None):
+    """Return the :data:`SEGMENT_KEYS` figures of one stream (see the comment above them)."""
+    return pool_counts([stream_counts(truth, decisions, step)])
+
+
+def stream_metrics(truth, raw, smoothed=None, step=None):
+    """
+    Return :func:`segment_metrics` of ``raw`` plus ``smoothed_`` twins of ``smoothed``.
+
+    ``raw`` / ``smoothed``: ``[(stamp_s, label)]`` -- each window's own label
+    and the published (smoothed) one.  Flat and JSON-ready.
+    """
+    out = segment_metrics(truth, raw, step)
+    if smoothed is not None:
+        out.update({f'smoothed_{k}': v for k, v in segment_metrics(truth, smoothed, step).items()})
+    return out
