@@ -22,6 +22,7 @@
     image_height: 1080
     max_persons: 8
     smoothing_windows: 2        # action = mean of the last k windows; 1 = raw labels
+    smoothing_mode: mean        # mean | agree (switch when the newest k windows agree)
     min_score: 0.0              # smoothed top-1 below this -> unknown_label; 0 = off
     unknown_label: unknown
     expected_classes: []        # checkpoint must have these action classes; [] = any

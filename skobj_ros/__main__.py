@@ -35,6 +35,8 @@ COMMANDS = {
                'replay a bag (--rate, --loop, --clock for use_sim_time)'),
     'infer-bag': ('skobj_ros.bags.infer_cli', 'main',
                   'recognize a bag offline (JSON lines; top-1/mAcc with ground truth)'),
+    'stream-report': ('skobj_ros.tools.stream_report', 'main',
+                      'stream scores per bag and pooled: top-1, segment F1, delay, switches'),
     'make-demo-bag': ('skobj_ros.bags.demo_bag', 'main',
                       'write the synthetic demo bag (skeletons, objects, ground truth)'),
     'bench': ('skobj_ros.bench', 'main',

@@ -180,6 +180,10 @@ def test_action_publishes_the_smoothed_decision(cell):
         assert r['smoothing_windows'] == min(3, i + 1)
         assert r['smoothed_label'] == names[int(np.argmax(mean))]
         assert math.isclose(r['smoothed_score'], mean.max(), rel_tol=1e-9)
+        # the estimated start of the published action: a window stamp, never in the future
+        assert r['action_started'] in [x['stamp'] for x in results[:i + 1]]
+        if i and r['smoothed_label'] == results[i - 1]['smoothed_label']:
+            assert r['action_started'] == results[i - 1]['action_started']
     assert c.results.labels[:len(results)] == [r['smoothed_label'] for r in results]
     # runtime: a threshold no window reaches publishes the unknown label on action only
     res = c.node.set_parameters([Parameter('min_score', value=1.0),

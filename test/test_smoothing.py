@@ -91,3 +91,26 @@ def test_check_settings_and_shape_errors():
     assert 'smoothing_windows' in check_settings(0, 0.0, 'unknown')
     with pytest.raises(ValueError, match='3 classes'):
         LabelSmoother(NAMES).update(np.ones(4) / 4, 1.0)
+
+
+def test_agree_holds_through_a_flicker_and_switches_when_the_newest_k_agree():
+    s = LabelSmoother(NAMES, windows=2, mode='agree')
+    own = [0, 0, 1, 0, 2, 2, 2, 1, 1]
+    got = [s.update(onehot(i), 0.5 * (t + 1)) for t, i in enumerate(own)]
+    assert [d.label for d in got] == ['a', 'a', 'a', 'a', 'a', 'c', 'c', 'c', 'b']
+    # the published score is the held class's mean over the last k windows
+    assert got[4].score == pytest.approx((0.8 + 0.1) / 2)
+    # action_started: the first window of the run that named the new decision
+    assert [d.started for d in got] == [0.5] * 5 + [2.5] * 3 + [4.0]
+    with pytest.raises(ValueError, match='smoothing_mode'):
+        s.configure(mode='median')
+
+
+def test_action_started_for_the_mean_and_after_a_reset():
+    s = LabelSmoother(NAMES, windows=2)
+    got = [s.update(onehot(i), float(t)) for t, i in enumerate([0, 0, 1, 1, 1])]
+    # b outweighs a in the mean at t=3; its run of own labels began at t=2
+    assert [d.label for d in got] == ['a', 'a', 'a', 'b', 'b']
+    assert [d.started for d in got] == [0.0, 0.0, 0.0, 2.0, 2.0]
+    s.reset()
+    assert s.update(onehot(1), 10.0).started == 10.0

@@ -48,28 +48,48 @@ def write_stream_bag(out, stream, frames, fps, objects=True, start_ns=DEMO_START
     return frames
 
 
-def make_demo_bag(out, seconds=60.0, seed=0):
+def demo_stream(seconds=60.0, seed=0, views=None):
     """
-    Write the demo bag from the synthetic stream; return ``(frames, labels used)``.
+    Return ``(stream, frames)``: the demo's synthetic stream, at least ``seconds`` long.
 
-    One skeleton cloud, one object cloud (empty when nothing is detected: a
-    detector publishes every frame) and one ground-truth label per frame, all
-    stamped and logged at the frame's time, so replay and infer-bag line
-    up.  MCAP with zstd chunks; 60 s is about 1 MB.
+    ``views`` (e.g. ``VIEWS``) also films it through those cameras, as
+    ``demo --cameras`` does (:func:`~skobj_ros.datasets.synth.generate_stream`).
     """
     from skobj_ros.datasets.synth import generate_stream
     if not 0 < seconds <= 3600:
         raise ValueError(f'seconds must be in (0, 3600], got {seconds}')
     segments = max(2, int(seconds / 2) + 2)
     while True:
-        stream = generate_stream(n_segments=segments, seed=seed)
-        fps = float(stream['fps'])
-        n = int(round(seconds * fps))
+        stream = generate_stream(n_segments=segments, seed=seed, views=views)
+        n = int(round(seconds * float(stream['fps'])))
         if stream['keypoint'].shape[1] >= n:
-            break
+            return stream, n
         segments *= 2
+
+
+def view_stream(stream, view):
+    """Return camera ``view`` of a multi-view stream in the layout of a single-view one."""
+    return dict(stream['views'][view], classes=stream['classes'], label=stream['label'])
+
+
+def make_demo_bag(out, seconds=60.0, seed=0, view=None):
+    """
+    Write the demo bag from the synthetic stream; return ``(frames, labels used)``.
+
+    One skeleton cloud, one object cloud (empty when nothing is detected: a
+    detector publishes every frame) and one ground-truth label per frame, all
+    stamped and logged at the frame's time, so replay and infer-bag line
+    up.  MCAP with zstd chunks; 60 s is about 1 MB.  ``view`` (top, front,
+    side) writes what that camera of ``demo --cameras 3`` sees of the same
+    scene instead of the stream's own camera.
+    """
+    from skobj_ros.datasets.synth import VIEWS
+    if view is not None and view not in VIEWS:
+        raise ValueError(f'view {view!r}: must be one of {", ".join(VIEWS)}')
+    stream, n = demo_stream(seconds, seed, VIEWS if view else None)
     names = stream['classes']
-    write_stream_bag(out, stream, n, fps)
+    write_stream_bag(out, view_stream(stream, view) if view else stream, n,
+                     float(stream['fps']))
     used = sorted({names[int(x)] for x in stream['label'][:n]})
     return n, used
 
@@ -83,9 +103,12 @@ def main(argv=None):
     parser.add_argument('out', help='output: a file ending in .mcap, or a new folder')
     parser.add_argument('--seconds', type=float, default=60.0)
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--view', choices=('top', 'front', 'side'),
+                        help="write this camera of demo --cameras 3 (default: the stream's own)")
     args = parser.parse_args(argv)
     try:
-        frames, used = make_demo_bag(args.out, seconds=args.seconds, seed=args.seed)
+        frames, used = make_demo_bag(args.out, seconds=args.seconds, seed=args.seed,
+                                     view=args.view)
     except (BagError, ValueError) as exc:
         print(f'make-demo-bag: {exc}', file=sys.stderr)
         return 2

@@ -80,6 +80,10 @@ PARAMS = (
     Param('smoothing_windows', 2,
           "action publishes the mean of the last k windows' probabilities (restarted on a "
           'window reset or a stream gap); 1 = raw labels', bounds=(1, 100)),
+    Param('smoothing_mode', 'mean',
+          "mean: action is the argmax of the last k windows' mean probabilities; agree: it holds "
+          'until the newest k windows all name one new class, then switches at once',
+          choices=('mean', 'agree')),
     Param('min_score', 0.0,
           'a smoothed top-1 probability below this publishes unknown_label on action; 0 = off',
           bounds=(0.0, 1.0)),

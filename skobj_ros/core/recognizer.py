@@ -47,13 +47,15 @@ class RecognizerConfig:
     image_height: int = default('image_height')
     max_persons: int = default('max_persons')
     smoothing_windows: int = default('smoothing_windows')  # 1 = raw labels
+    smoothing_mode: str = default('smoothing_mode')  # mean | agree (core/smoothing.py)
     min_score: float = default('min_score')  # 0 = no threshold
     unknown_label: str = default('unknown_label')
 
     def validate(self):
         """Raise ValueError naming the first setting out of range (the table's ranges)."""
         validate(vars(self))
-        why = check_settings(self.smoothing_windows, self.min_score, self.unknown_label)
+        why = check_settings(self.smoothing_windows, self.min_score, self.unknown_label,
+                             self.smoothing_mode)
         if why:
             raise ValueError(why)
 
@@ -86,7 +88,8 @@ class Recognizer:
         self._last_end = float('-inf')  # stamp of the newest frame already classified
         self.smoother = LabelSmoother(
             meta.class_names, windows=self.config.smoothing_windows,
-            min_score=self.config.min_score, unknown_label=self.config.unknown_label)
+            min_score=self.config.min_score, unknown_label=self.config.unknown_label,
+            mode=self.config.smoothing_mode)
         self._build_pipeline()
 
     # -- configuration -------------------------------------------------------------------------
@@ -118,7 +121,8 @@ class Recognizer:
         self.sync.slop = candidate.sync_slop
         self.smoother.configure(windows=candidate.smoothing_windows,
                                 min_score=candidate.min_score,
-                                unknown_label=candidate.unknown_label)
+                                unknown_label=candidate.unknown_label,
+                                mode=candidate.smoothing_mode)
         self.pipeline = pipeline
 
     # -- input -----------------------------------------------------------------------------------
@@ -214,7 +218,9 @@ class Recognizer:
 
         ``label``/``score``/``scores`` are this window's own; ``smoothed_*`` is the
         decision over the last ``smoothing_windows`` windows (what ``action``
-        publishes). Call it once per window, in window order: it advances the smoother.
+        publishes) and ``action_started`` the stamp at which that decision's action is
+        estimated to have begun (:mod:`skobj_ros.core.smoothing`). Call it once per
+        window, in window order: it advances the smoother.
         """
         names = self.meta.class_names
         best = int(np.argmax(probs))
@@ -230,6 +236,7 @@ class Recognizer:
             'smoothed_label': smoothed.label,
             'smoothed_score': smoothed.score,
             'smoothing_windows': smoothed.windows,
+            'action_started': smoothed.started,
             'frames': snap.frames,
             'persons': snap.persons,
             'object_frames': snap.object_frames,

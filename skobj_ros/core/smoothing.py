@@ -1,11 +1,26 @@
 """
 Smoothed labels: what a cobot acts on should not flicker from one window to the next.
 
-As in MMAction2's webcam demo, the decision is the mean of the class
-probabilities of the last ``k`` windows, optionally thresholded: when the
-smoothed top-1 probability is below ``min_score`` the decision is
-``unknown_label``. The history restarts whenever the windows stop being one
-stream -- the sliding window was reset (stamps went back, or an input gap
+Two rules over the last ``k`` windows (``smoothing_mode``):
+
+* ``mean``: as in MMAction2's webcam demo, the decision is the argmax of the
+  mean of their class probabilities -- every change waits for the new class
+  to outweigh the old one in the mean (about k/2 windows);
+* ``agree``: change-aware -- the decision holds while the windows do not
+  agree on a new class, and switches as soon as the newest ``k`` windows'
+  own labels all name the same new class (k = 1 is the raw label).  A one-window
+  flicker never goes out, a real change costs k - 1 strides.
+
+The published score is the decision's mean probability over those windows;
+when it is below ``min_score`` the decision is ``unknown_label``.
+
+``action_started`` (:attr:`SmoothedDecision.started`) estimates when the
+current decision's action began, from the window history: the end stamp of
+the earliest window of the unbroken run of windows whose own label is the
+new decision, counted back from the window where the decision changed (the
+first window of the stream when it never changed).
+
+The history restarts whenever the windows stop being one stream -- the sliding window was reset (stamps went back, or an input gap
 longer than the window emptied it: the owner calls :meth:`LabelSmoother.reset`),
 or a window ends at or before the previous one -- so a label never carries
 over a gap or a bag loop. Ticks skipped while the node was busy are no gap
@@ -31,12 +46,21 @@ class SmoothedDecision:
     label_index: int      # argmax of the mean probabilities (also when ``label`` is unknown)
     score: float          # the mean probability of that class
     windows: int          # windows averaged (fewer than k right after a reset)
+    started: float = None  # estimated stamp at which the decided action began
 
 
-def check_settings(windows, min_score, unknown_label):
+#: Decision rules over the last k windows (see the module docstring).
+MODES = ('mean', 'agree')
+#: Windows of label history kept to date an action's start (older runs are cut there).
+_RUN_HISTORY = 256
+
+
+def check_settings(windows, min_score, unknown_label, mode='mean'):
     """Return None if the settings are usable, else a one-line reason naming the field."""
     if isinstance(windows, bool) or not isinstance(windows, (int, np.integer)) or windows < 1:
         return f'smoothing_windows={windows!r}: must be an integer >= 1 (1 = no smoothing)'
+    if mode not in MODES:
+        return f'smoothing_mode={mode!r}: must be one of {", ".join(MODES)}'
     if not 0.0 <= float(min_score) <= 1.0:
         return f'min_score={min_score!r}: must be in [0, 1] (0 = no threshold)'
     if not isinstance(unknown_label, str) or not unknown_label.strip():
@@ -54,16 +78,22 @@ class LabelSmoother:
     """
 
     def __init__(self, class_names, windows=1, min_score=0.0, unknown_label='unknown',
-                 max_gap_sec=None):
+                 max_gap_sec=None, mode='mean'):
         self.class_names = tuple(class_names)
         self._lock = threading.Lock()
         self._history = deque()
+        self._raw = deque(maxlen=_RUN_HISTORY)  # (stamp, own argmax) of recent windows
+        self._held = None  # the decided class index
+        self._label = None  # the decided label (a class name or the unknown label)
+        self._started = None
         self._last_stamp = None
         self.max_gap_sec = None
+        self.mode = 'mean'
         self.configure(windows=windows, min_score=min_score, unknown_label=unknown_label,
-                       max_gap_sec=max_gap_sec)
+                       max_gap_sec=max_gap_sec, mode=mode)
 
-    def configure(self, windows=None, min_score=None, unknown_label=None, max_gap_sec=None):
+    def configure(self, windows=None, min_score=None, unknown_label=None, max_gap_sec=None,
+                  mode=None):
         """
         Change settings (None = keep); raise ValueError and keep the old ones if bad.
 
@@ -71,7 +101,8 @@ class LabelSmoother:
         """
         new = (self.windows if windows is None else windows,
                self.min_score if min_score is None else min_score,
-               self.unknown_label if unknown_label is None else unknown_label)
+               self.unknown_label if unknown_label is None else unknown_label,
+               self.mode if mode is None else mode)
         why = check_settings(*new)
         gap = self.max_gap_sec if max_gap_sec is None else (float(max_gap_sec) or None)
         if why is None and gap is not None and not gap > 0:
@@ -80,6 +111,7 @@ class LabelSmoother:
             raise ValueError(why)
         with self._lock:
             self.windows, self.min_score, self.unknown_label = int(new[0]), float(new[1]), new[2]
+            self.mode = new[3]
             self.max_gap_sec = gap
             while len(self._history) > self.windows:  # a smaller k applies at once
                 self._history.popleft()
@@ -87,8 +119,13 @@ class LabelSmoother:
     def reset(self):
         """Forget the history: the next window starts a new stream."""
         with self._lock:
-            self._history.clear()
-            self._last_stamp = None
+            self._forget()
+
+    def _forget(self):
+        self._history.clear()
+        self._raw.clear()
+        self._held = self._label = self._started = None
+        self._last_stamp = None
 
     def update(self, probs, stamp):
         """
@@ -106,16 +143,34 @@ class LabelSmoother:
             last = self._last_stamp
             if last is not None and (stamp <= last or (
                     self.max_gap_sec is not None and stamp > last + self.max_gap_sec + 1e-9)):
-                self._history.clear()
+                self._forget()
             self._history.append(probs)
             while len(self._history) > self.windows:
                 self._history.popleft()
+            self._raw.append((stamp, int(np.argmax(probs))))
             self._last_stamp = stamp
             mean = np.mean(self._history, axis=0)
             count = len(self._history)
-            threshold = self.min_score
-            unknown = self.unknown_label
-        best = int(np.argmax(mean))
-        score = float(mean[best])
-        label = self.class_names[best] if score >= threshold else unknown
-        return SmoothedDecision(label=label, label_index=best, score=score, windows=count)
+            if self.mode == 'agree':
+                own = {c for _, c in list(self._raw)[-count:]}
+                if self._held is None or (len(own) == 1 and self._held not in own):
+                    self._held = own.pop() if len(own) == 1 else int(np.argmax(mean))
+                best = self._held
+            else:
+                best = int(np.argmax(mean))
+            score = float(mean[best])
+            label = self.class_names[best] if score >= self.min_score else self.unknown_label
+            if label != self._label:
+                self._label, self._started = label, self._run_start(best, stamp)
+            started = self._started
+        return SmoothedDecision(label=label, label_index=best, score=score, windows=count,
+                                started=started)
+
+    def _run_start(self, index, stamp):
+        """Return the end stamp of the earliest window of the run naming ``index`` up to now."""
+        start = stamp
+        for s, c in reversed(self._raw):
+            if c != index:
+                break
+            start = s
+        return start

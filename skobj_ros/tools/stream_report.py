@@ -1,0 +1,163 @@
+"""
+``python -m skobj_ros stream-report``: how right and how early the recognizer is on streams.
+
+Trimmed-clip accuracy says little about what a user of the node sees: a label
+every stride while actions follow each other every few seconds.  This runs
+``infer-bag``'s core over labelled bags and prints, per bag and pooled over
+all of them, the stream scores of :mod:`skobj_ros.training.metrics` for the
+raw and the smoothed (published) decisions: window top-1, segmental
+F1@{10,25,50}, edit, delay from a true action start to the first window that
+publishes it (median, p90), missed actions and switches per minute against
+the truth's.
+
+Without BAG arguments it scores a fixed set of demo bags it writes itself:
+:data:`DEFAULT_SEEDS` scenes (seeds the repository uses nowhere else: not
+the demo's 0 and 7, not a training seed) each filmed by the top, front and
+side cameras of ``demo --cameras 3``, :data:`DEFAULT_SECONDS` each.
+``--bag-dir DIR`` keeps them there and reuses them on the next run.
+"""
+
+import argparse
+import json
+from pathlib import Path
+import sys
+import tempfile
+
+from skobj_ros.bags.bagio import BagError, CLOCK_LAG_SEC, open_bag
+
+#: The default report's scenes and length: unseen by every bundled model's training.
+DEFAULT_SEEDS = (3101, 3102, 3103)
+DEFAULT_SECONDS = 60.0
+#: Columns of the text table: (title, key, format); smoothed keys carry the prefix.
+COLUMNS = (('top-1 raw', 'window_top1', '{:.1%}'), ('top-1', 'smoothed_window_top1', '{:.1%}'),
+           ('F1@10', 'smoothed_f1_10', '{:.2f}'), ('F1@25', 'smoothed_f1_25', '{:.2f}'),
+           ('F1@50', 'smoothed_f1_50', '{:.2f}'), ('edit', 'smoothed_edit', '{:.2f}'),
+           ('delay', 'smoothed_delay_median_s', '{:.2f} s'),
+           ('p90', 'smoothed_delay_p90_s', '{:.2f} s'),
+           ('missed', 'smoothed_missed_segments', '{}'),
+           ('switch/min', 'smoothed_switches_per_min', '{:.1f}'),
+           ('truth/min', 'smoothed_truth_switches_per_min', '{:.1f}'))
+
+
+def default_bags(bag_dir, seeds=DEFAULT_SEEDS, seconds=DEFAULT_SECONDS, views=None):
+    """Write (or reuse) one demo bag per scene seed and camera view; return their paths."""
+    from skobj_ros.bags.demo_bag import demo_stream, view_stream, write_stream_bag
+    from skobj_ros.datasets.synth import VIEWS
+    views = tuple(views or VIEWS)
+    paths = []
+    for seed in seeds:
+        todo = {v: Path(bag_dir) / f'stream_s{seed}_{v}_{seconds:g}s.mcap' for v in views}
+        missing = [v for v, p in todo.items() if not p.exists()]
+        if missing:
+            stream, n = demo_stream(seconds, seed, VIEWS)
+            for v in missing:
+                write_stream_bag(todo[v], view_stream(stream, v), n, float(stream['fps']))
+        paths += list(todo.values())
+    return paths
+
+
+def score_bag(path, params, lag=CLOCK_LAG_SEC):
+    """
+    Run a fresh recognizer over one bag; return ``(metrics, counts, results)``.
+
+    ``counts`` are the raw and smoothed :func:`~skobj_ros.training.metrics.stream_counts`
+    that pooling sums; ValueError when the bag has no ground truth.
+    """
+    from skobj_ros.bags.infer import build_recognizer, infer_bag
+    from skobj_ros.training.metrics import segments_from_timeline, stream_counts
+    with open_bag(path) as bag:
+        report = infer_bag(bag, build_recognizer(params), lag=lag)
+    if not report.ground_truth:
+        raise ValueError(f'{path}: no ground-truth topic to score against')
+    truth = segments_from_timeline(report.ground_truth)
+    step = float(params['stride_sec'])
+    counts = {prefix: stream_counts(truth, [(r['stamp'], r[key]) for r in report.results], step)
+              for prefix, key in (('', 'label'), ('smoothed_', 'smoothed_label'))}
+    metrics = {k: v for k, v in report.metrics.items()
+               if k not in ('windows', 'top1', 'mean_class_accuracy', 'per_class', 'smoothed')}
+    return metrics, counts, report.results
+
+
+def pool(counts_per_bag):
+    """Return the pooled raw and ``smoothed_`` figures of several bags' counts."""
+    from skobj_ros.training.metrics import pool_counts
+    out = {}
+    for prefix in ('', 'smoothed_'):
+        out.update({prefix + k: v for k, v in pool_counts(c[prefix]
+                                                          for c in counts_per_bag).items()})
+    return out
+
+
+def format_table(rows):
+    """Return the per-bag and pooled table, smoothed figures unless named raw."""
+    def cell(m, key, fmt):
+        v = m.get(key)
+        return 'n/a' if v is None else fmt.format(v)
+    names = [name for name, _ in rows]
+    width = max(len(n) for n in names)
+    lines = [f'{"bag":<{width}}  ' + '  '.join(f'{t:>10}' for t, _, _ in COLUMNS)]
+    for name, m in rows:
+        line = '  '.join(f'{cell(m, k, f):>10}' for _, k, f in COLUMNS)
+        lines.append(f'{name:<{width}}  {line}')
+    return '\n'.join(lines)
+
+
+def main(argv=None):
+    """Run ``python -m skobj_ros stream-report [BAG...]``; exit 2 with one line on bad input."""
+    parser = argparse.ArgumentParser(
+        prog='python -m skobj_ros stream-report',
+        description='Score the recognizer on labelled streams: window top-1, segmental F1, '
+                    'edit, delay to a new action, missed actions and switches per minute, per '
+                    'bag and pooled (raw and smoothed). Without BAG: demo bags of '
+                    f'{len(DEFAULT_SEEDS)} unseen scenes x top/front/side cameras.')
+    parser.add_argument('bags', nargs='*', metavar='BAG', help='bags with a ground-truth topic')
+    parser.add_argument('--model', help='checkpoint (.safetensors); default: the bundled model')
+    parser.add_argument('--params-file', help='ROS 2 params file (as the node takes)')
+    parser.add_argument('-p', dest='params', action='append', default=[], metavar='NAME:=VALUE',
+                        help='recognizer parameter (repeatable), e.g. -p stride_sec:=0.25')
+    parser.add_argument('--seeds', type=int, nargs='+', default=list(DEFAULT_SEEDS),
+                        help='scene seeds of the default bags')
+    parser.add_argument('--seconds', type=float, default=DEFAULT_SECONDS,
+                        help='length of each default bag')
+    parser.add_argument('--views', nargs='+', choices=('top', 'front', 'side'),
+                        help='camera views of the default bags (default: all three)')
+    parser.add_argument('--bag-dir', help='write the default bags here and reuse them '
+                                          '(default: a temporary folder)')
+    parser.add_argument('--results', metavar='DIR',
+                        help="write each bag's window results (JSON lines) here")
+    parser.add_argument('--json', action='store_true', help='print one JSON object')
+    args = parser.parse_args(argv)
+    from skobj_ros.bags.infer import parse_assignments, read_params_file, resolve_params
+    from skobj_ros.networks.checkpoint import CheckpointError
+    try:
+        overrides = read_params_file(args.params_file) if args.params_file else {}
+        overrides.update(parse_assignments(args.params))
+        if args.model:
+            overrides['model_path'] = args.model
+        params = resolve_params(overrides)
+        with tempfile.TemporaryDirectory() as tmp:
+            bags = args.bags or default_bags(args.bag_dir or tmp, args.seeds, args.seconds,
+                                             args.views)
+            per_bag, counts = [], []
+            for path in bags:
+                metrics, c, results = score_bag(path, params)
+                per_bag.append({'bag': Path(path).name, **metrics})
+                counts.append(c)
+                if args.results:
+                    Path(args.results).mkdir(parents=True, exist_ok=True)
+                    with open(Path(args.results) / f'{Path(path).stem}.jsonl', 'w') as f:
+                        f.writelines(json.dumps(r) + '\n' for r in results)
+                if not args.json:
+                    print(f'scored {Path(path).name}', file=sys.stderr)
+    except (BagError, CheckpointError, ValueError, OSError) as exc:
+        print(f'stream-report: {exc}', file=sys.stderr)
+        return 2
+    pooled = pool(counts)
+    settings = {k: params[k] for k in ('model_path', 'window_sec', 'stride_sec',
+                                       'smoothing_windows', 'min_score')}
+    if args.json:
+        print(json.dumps({'settings': settings, 'bags': per_bag, 'pooled': pooled}))
+        return 0
+    print(', '.join(f'{k} {v!r}' for k, v in settings.items()))
+    print(format_table([(b['bag'], b) for b in per_bag] + [('pooled', pooled)]))
+    return 0
