@@ -14,7 +14,7 @@ import time
 import numpy as np
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from skobj_ros.clouds import objects_to_cloud, skeletons_to_cloud
+from skobj_ros.messages.clouds import objects_to_cloud, skeletons_to_cloud
 from std_msgs.msg import String
 
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,

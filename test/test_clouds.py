@@ -6,8 +6,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from skobj_ros.clouds import (CloudError, objects_from_cloud, objects_to_cloud, REASONS,
-                              sec_to_stamp, skeletons_from_cloud, skeletons_to_cloud, stamp_to_sec)
+from skobj_ros.messages.clouds import (objects_from_cloud, objects_to_cloud, REASONS,
+                                       skeletons_from_cloud, skeletons_to_cloud)
+from skobj_ros.messages.errors import CloudError
+from skobj_ros.messages.stamps import sec_to_stamp, stamp_to_sec
 
 CODES = {'i1': 1, 'u1': 2, 'i2': 3, 'u2': 4, 'i4': 5, 'u4': 6, 'f4': 7, 'f8': 8}
 

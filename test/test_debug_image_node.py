@@ -10,7 +10,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosharness import objects_msg, RELIABLE, ResultCollector, skeleton_msg, SpinThread, wait_until
 from sensor_msgs.msg import Image, PointCloud2
-from skobj_ros.core.masks import decode_image, PICTURE_ENCODINGS
+from skobj_ros.messages.images import decode_image, PICTURE_ENCODINGS
 from skobj_ros.nodes.recognizer_node import RecognizerNode
 
 pytestmark = pytest.mark.ros

@@ -16,8 +16,9 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosharness import RELIABLE, SpinThread, wait_until
 from sensor_msgs.msg import Image, PointCloud2
-from skobj_ros.clouds import objects_from_cloud
-from skobj_ros.core.masks import find_instances, image_msg, MaskSettings
+from skobj_ros.core.masks import find_instances, MaskSettings
+from skobj_ros.messages.clouds import objects_from_cloud
+from skobj_ros.messages.images import image_msg
 from skobj_ros.nodes.mask_centers_node import MaskCentersNode
 
 pytestmark = pytest.mark.ros
@@ -281,7 +282,7 @@ import numpy as np
 import rclpy
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
-from skobj_ros.core.masks import image_msg
+from skobj_ros.messages.images import image_msg
 n, reliable = int(sys.argv[1]), sys.argv[2] == 'reliable'
 rclpy.init(args=sys.argv)
 node = rclpy.create_node('big_mask_publisher')

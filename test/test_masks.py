@@ -5,9 +5,10 @@ from types import SimpleNamespace
 import cv2
 import numpy as np
 import pytest
-from skobj_ros.core.masks import (center_of_mass, decode_image, decode_scores, find_instances,
-                                  image_msg, image_stamp, ImageError, mask_to_instances,
+from skobj_ros.core.masks import (center_of_mass, find_instances, mask_to_instances,
                                   MaskSettings, ScorePairer)
+from skobj_ros.messages.errors import ImageError
+from skobj_ros.messages.images import decode_image, decode_scores, image_msg, image_stamp
 
 H, W = 240, 320
 

@@ -27,7 +27,7 @@ import pytest
 from rclpy.parameter import Parameter
 from rosharness import skeleton_msg, SpinThread, wait_until
 import safetensors.torch
-from skobj_ros.clouds import _LAYOUT_CACHE, objects_to_cloud, REASONS
+from skobj_ros.messages.clouds import _LAYOUT_CACHE, objects_to_cloud, REASONS
 from skobj_ros.networks.checkpoint import METADATA_KEY, read_checkpoint_meta
 from skobj_ros.nodes import recognizer_node
 from skobj_ros.nodes.recognizer_node import RecognizerNode

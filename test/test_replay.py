@@ -18,7 +18,7 @@ from rosharness import (objects_msg, RELIABLE, ResultCollector, skeleton_msg, Sp
 from sensor_msgs.msg import PointCloud2
 from skobj_ros.bags import demo_bag, infer as offline
 from skobj_ros.bags.bagio import open_bag
-from skobj_ros.clouds import skeletons_from_cloud
+from skobj_ros.messages.clouds import skeletons_from_cloud
 from skobj_ros.nodes.recognizer_node import RecognizerNode
 from skobj_ros.nodes.replayer_node import ReplayerNode
 

@@ -13,7 +13,7 @@ bag carries no definition is ROS 2 Jazzy's layout for that type name used.
 A bag written by another tool or another ROS distribution therefore decodes
 the way its writer meant, ROS 1 style names (``sensor_msgs/PointCloud2``)
 included, and the decoded objects have the attributes that
-:mod:`skobj_ros.clouds` reads.
+:mod:`skobj_ros.messages.clouds` reads.
 
 Failures are :class:`BagError` with one line naming the path and the
 problem (missing, not a bag, corrupt or truncated, wrong type for a role, no
@@ -30,6 +30,7 @@ from rosbags.interfaces import (MessageDefinitionFormat, Qos, QosDurability, Qos
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer
 from rosbags.typesys import get_types_from_idl, get_types_from_msg, get_typestore, Stores
 from skobj_ros.errors import one_line
+from skobj_ros.messages.qos import DEFAULT_QOS, member, QosSpec, spec_of
 
 #: Bag seconds by which ``replay --clock`` publishes messages ahead of its clock (the
 #: replayer and ``infer-bag`` must agree on it to cut the same windows).
@@ -57,20 +58,6 @@ _SEPARATOR = '=' * 80 + '\n'
 
 class BagError(RuntimeError):
     """A bag cannot be used as asked; ``str(e)`` is one line meant for users."""
-
-
-@dataclass(frozen=True)
-class QosSpec:
-    """The QoS settings of a topic that matter for matching publishers and subscribers."""
-
-    reliability: str = 'reliable'      # 'reliable' | 'best_effort'
-    durability: str = 'volatile'       # 'volatile' | 'transient_local'
-    history: str = 'keep_last'         # 'keep_last' | 'keep_all'
-    depth: int = 100
-
-
-#: What a replay uses for a topic whose bag recorded no QoS (rosbag2's default is the same).
-DEFAULT_QOS = QosSpec()
 
 
 @dataclass(frozen=True)
@@ -122,26 +109,13 @@ def jazzy_typestore():
     return _JAZZY
 
 
-def _qos_spec(qos):
-    """Return a rosbags Qos as a QosSpec (unknown enum values become the defaults)."""
-    reliability = ('best_effort' if qos.reliability == QosReliability.BEST_EFFORT
-                   else 'reliable')
-    durability = ('transient_local' if qos.durability == QosDurability.TRANSIENT_LOCAL
-                  else 'volatile')
-    history = 'keep_all' if qos.history == QosHistory.KEEP_ALL else 'keep_last'
-    return QosSpec(reliability, durability, history, int(qos.depth))
-
-
 def rosbags_qos(spec):
     """Return a QosSpec as the rosbags Qos written into metadata (durations unset)."""
     zero = QosTime(0, 0)
     return Qos(
-        history=QosHistory.KEEP_ALL if spec.history == 'keep_all' else QosHistory.KEEP_LAST,
-        depth=int(spec.depth),
-        reliability=(QosReliability.BEST_EFFORT if spec.reliability == 'best_effort'
-                     else QosReliability.RELIABLE),
-        durability=(QosDurability.TRANSIENT_LOCAL if spec.durability == 'transient_local'
-                    else QosDurability.VOLATILE),
+        history=member(QosHistory, spec, 'history'), depth=int(spec.depth),
+        reliability=member(QosReliability, spec, 'reliability'),
+        durability=member(QosDurability, spec, 'durability'),
         deadline=zero, lifespan=zero, liveliness=QosLiveliness.AUTOMATIC,
         liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)
 
@@ -237,7 +211,7 @@ class Bag:
             self._connections.setdefault(conn.topic, []).append(conn)
         for name, conns in sorted(self._connections.items()):
             first = conns[0]
-            qos = tuple(_qos_spec(q) for c in conns
+            qos = tuple(spec_of(q) for c in conns
                         for q in getattr(c.ext, 'offered_qos_profiles', []) or [])
             topics[name] = Topic(
                 name=name, msgtype=normalize_type(first.msgtype),

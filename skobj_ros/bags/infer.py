@@ -115,7 +115,8 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None):
     called for each window as it is produced (to stream JSON lines out).
     Each result's ``latency_ms`` is its compute time (encode + inference).
     """
-    from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
+    from skobj_ros.messages.clouds import objects_from_cloud, skeletons_from_cloud
+    from skobj_ros.messages.errors import CloudError
     roles = roles or bag.pick_roles()
     report = InferReport(roles=roles)
     cfg = recognizer.config

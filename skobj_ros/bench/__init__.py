@@ -20,6 +20,8 @@ import sys
 import tempfile
 import time
 
+from skobj_ros.errors import one_line
+
 #: The issue's goals: (key, description).
 GOALS = (
     ('fp32', 'fp32 >= 3x eager, |probs - eager| and |logits - eager| <= 1e-4'),
@@ -76,7 +78,7 @@ def _section(report, name, fn):
     try:
         report.update(fn())
     except Exception as exc:  # noqa: BLE001 - one broken section must not hide the others
-        report[f'{name}_error'] = f'{type(exc).__name__}: {exc}'.splitlines()[0]
+        report[f'{name}_error'] = one_line(exc)
         _log(f'[bench] {name} failed: {report[f"{name}_error"]}')
     report[f'{name}_section_s'] = round(time.perf_counter() - t0, 1)
 

@@ -13,6 +13,8 @@ import os
 import sys
 import time
 
+from skobj_ros.errors import one_line
+
 
 def main(argv=None):
     """Compile fp32 (and bf16 where native) for the model's window; print start-up and speed."""
@@ -46,7 +48,7 @@ def main(argv=None):
             out[f'compile_{kind}_ms'] = 1e3 * float(np.median(times))
             out[f'compile_{kind}_max_abs_diff_logits'] = float(np.abs(logits - reference).max())
         except Exception as exc:  # noqa: BLE001 - reported, the benchmark goes on
-            out[f'compile_{kind}_error'] = f'{type(exc).__name__}: {exc}'.splitlines()[0]
+            out[f'compile_{kind}_error'] = one_line(exc)
     print(json.dumps(out))
     return 0
 

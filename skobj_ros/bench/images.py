@@ -68,7 +68,8 @@ def bench_images(runs=200):
     import cv2
     import torch
     from skobj_ros.core.debug_image import window_image
-    from skobj_ros.core.masks import decode_image, find_instances, MaskSettings
+    from skobj_ros.core.masks import find_instances, MaskSettings
+    from skobj_ros.messages.images import decode_image
     # No retain_freed_memory() here (mask_centers' main calls it): it would change how every
     # later section of this process allocates, eager baselines included.
     threads = cv2.getNumThreads(), torch.get_num_threads()

@@ -43,7 +43,7 @@ print(applied, sorted(faults)[3])
 
 def cloud_parse_us(runs=50, calls=20):
     """Return the median microseconds to parse a 2-person skeleton cloud."""
-    from skobj_ros.clouds import skeletons_from_cloud, skeletons_to_cloud
+    from skobj_ros.messages.clouds import skeletons_from_cloud, skeletons_to_cloud
     rng = np.random.default_rng(0)
     msg = skeletons_to_cloud(rng.uniform(0, 480, (2, 17, 2)), rng.uniform(0, 1, (2, 17)), 5.25)
     skeletons_from_cloud(msg, image_size=(640, 480))

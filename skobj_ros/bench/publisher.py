@@ -34,15 +34,16 @@ def main(argv=None):
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import PointCloud2
     from skobj_ros.bench.scene import Scene
-    from skobj_ros.clouds import objects_to_cloud, skeletons_to_cloud
+    from skobj_ros.messages.clouds import objects_to_cloud, skeletons_to_cloud
+    from skobj_ros.messages.topics import camera_topics
 
     rclpy.init()
     node = rclpy.create_node('bench_publisher', namespace=args.namespace or None)
     # A reliable writer matches best-effort (sensor_data) readers too.
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                      reliability=ReliabilityPolicy.RELIABLE)
-    pubs = [(node.create_publisher(PointCloud2, f'{cam}/skeletons' if cam else 'skeletons', qos),
-             node.create_publisher(PointCloud2, f'{cam}/objects' if cam else 'objects', qos),
+    pubs = [(node.create_publisher(PointCloud2, camera_topics(cam).skeletons, qos),
+             node.create_publisher(PointCloud2, camera_topics(cam).objects, qos),
              Scene(seed=i, persons=args.persons, per_class=args.per_class))
             for i, cam in enumerate(cameras)]
     deadline = time.monotonic() + args.ready_timeout

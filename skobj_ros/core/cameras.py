@@ -46,11 +46,6 @@ def check_cameras(cameras):
     return cameras
 
 
-def topic(camera, name):
-    """Return the topic ``name`` of ``camera`` (``<cam>/<name>``; just ``name`` for '')."""
-    return f'{camera.rstrip("/")}/{name}' if camera else name
-
-
 def run_batch(items, backend, keep_input=False):
     """
     Encode and classify the windows ``items`` [(recognizer, snapshot)] in one forward pass.

@@ -5,7 +5,7 @@ The paper's objects are a segmenter's masks reduced to one point each, the
 mask's center of mass.  This module decodes ``sensor_msgs/Image`` masks (any
 object with the message's attributes: rclpy messages and ``rosbags``-decoded
 ones both work), splits them into instances and returns one center, score
-and class id per instance, ready for :func:`skobj_ros.clouds.objects_to_cloud`.
+and class id per instance, ready for :func:`skobj_ros.messages.clouds.objects_to_cloud`.
 
 Two encoding families (see README, "Objects from masks"):
 
@@ -31,8 +31,9 @@ cluster of overlapping boxes (interleaved shapes, a part inside another's
 hole) goes through ``cv2.connectedComponentsWithStats`` on the cluster's box.
 The full-frame connected-components pass this avoids costs 4-18 ms alone.
 
-A message that cannot be read is rejected whole with a :class:`ImageError`
-naming the field, the value and a reason code from :data:`REASONS`.
+Decoding the messages (encodings, step, byte order, the score image's
+range) is :mod:`skobj_ros.messages.images`; a message that cannot be read is
+rejected whole with its :class:`~skobj_ros.messages.errors.ImageError`.
 """
 
 from dataclasses import dataclass, field
@@ -40,120 +41,12 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from skobj_ros.clouds import CloudError, stamp_to_sec
-
-#: Stable short codes in :attr:`ImageError.reason`, for counting rejections.
-REASONS = (
-    'encoding',    # not one of the accepted encodings for this topic
-    'size',        # zero (or negative) width or height, or a size the pair disagrees on
-    'step',        # step smaller than width x bytes per pixel
-    'truncated',   # data shorter than step x height
-    'layout',      # data longer than step x height, or not a byte buffer
-    'not_finite',  # NaN or inf in a score image
-    'score_range',  # a score pixel outside [0, 1]
-    'stamp',       # negative sec or nanosec outside [0, 1e9)
-)
-
-#: Class-map encodings: encoding -> (numpy dtype, channels).
-CLASS_MAP_ENCODINGS = {'mono8': ('u1', 1), '8UC1': ('u1', 1),
-                       'mono16': ('u2', 1), '16UC1': ('u2', 1)}
-#: Class + instance map encodings.
-INSTANCE_MAP_ENCODINGS = {'8UC2': ('u1', 2), '16UC2': ('u2', 2)}
-MASK_ENCODINGS = {**CLASS_MAP_ENCODINGS, **INSTANCE_MAP_ENCODINGS}
-#: The score image's one encoding: mean of an instance's pixels = its score.
-SCORE_ENCODINGS = {'32FC1': ('f4', 1)}
-#: Pictures for people (the recognizer's debug image).
-PICTURE_ENCODINGS = {'bgr8': ('u1', 3)}
+from skobj_ros.messages.errors import ImageError
+from skobj_ros.messages.images import decode_image, decode_scores
 
 #: More overlapping component boxes than this in one class: one labelling pass on their
 #: union instead of grouping them pairwise (salt noise would make the grouping quadratic).
 _MAX_GROUPED = 64
-
-
-class ImageError(ValueError):
-    """
-    An image that cannot be used; the message must be dropped whole.
-
-    ``field`` names the message field at fault, ``value`` the offending value
-    and ``reason`` one of :data:`REASONS`, so a node counts rejections by
-    cause and warns with something the segmenter's author can act on.
-    """
-
-    def __init__(self, kind, field, value, reason, detail):
-        self.kind = kind
-        self.field = field
-        self.value = value
-        self.reason = reason
-        shown = value if isinstance(value, str) else repr(value)
-        super().__init__(f'{kind}: field {field!r} = {shown}: {detail}')
-
-
-def image_stamp(msg, kind='masks'):
-    """Return an Image's header stamp as float seconds, as an ImageError when unusable."""
-    try:
-        return stamp_to_sec(msg.header.stamp, kind)
-    except CloudError as exc:
-        raise ImageError(kind, exc.field, exc.value, 'stamp', str(exc).rsplit(': ', 1)[-1]) \
-            from None
-
-
-def decode_image(msg, encodings=MASK_ENCODINGS, kind='masks'):
-    """
-    Return an Image's pixels as a numpy array ``[H, W]`` or ``[H, W, C]`` in native byte order.
-
-    ``step`` may exceed the row (padding is skipped); big-endian 16/32-bit
-    images are byte-swapped, not rejected.  The array shares the message's
-    buffer when rows are unpadded and the byte order is native.
-    """
-    encoding = str(msg.encoding)
-    if encoding not in encodings:
-        raise ImageError(kind, 'encoding', encoding, 'encoding',
-                         f'must be one of {", ".join(encodings)}')
-    code, channels = encodings[encoding]
-    height, width, step = int(msg.height), int(msg.width), int(msg.step)
-    if height <= 0 or width <= 0:
-        name = 'height' if height <= 0 else 'width'
-        raise ImageError(kind, name, height if height <= 0 else width, 'size', 'must be > 0')
-    dtype = np.dtype(code).newbyteorder('>' if msg.is_bigendian else '<')
-    row = width * channels * dtype.itemsize
-    if step < row:
-        raise ImageError(kind, 'step', step, 'step',
-                         f'smaller than width x bytes per pixel = {row}')
-    data = msg.data
-    try:
-        buf = (np.ascontiguousarray(data).reshape(-1).view(np.uint8)
-               if isinstance(data, np.ndarray) else np.frombuffer(data, dtype=np.uint8))
-    except (TypeError, ValueError) as exc:
-        raise ImageError(kind, 'data', type(data).__name__, 'layout',
-                         f'not a byte buffer ({exc})') from None
-    need = step * height
-    if buf.size < need:
-        raise ImageError(kind, 'data', f'{buf.size} bytes', 'truncated',
-                         f'step x height needs {need}')
-    if buf.size > need:
-        raise ImageError(kind, 'data', f'{buf.size} bytes', 'layout',
-                         f'longer than step x height = {need}')
-    rows = buf.reshape(height, step)
-    if step != row:
-        rows = np.ascontiguousarray(rows[:, :row])
-    pixels = rows.view(dtype).reshape((height, width, channels) if channels > 1
-                                      else (height, width))
-    if not dtype.isnative:
-        pixels = pixels.astype(dtype.newbyteorder('='))
-    return pixels
-
-
-def decode_scores(msg, kind='mask_scores'):
-    """Return a ``32FC1`` score image as float32 ``[H, W]``; NaN or values off [0, 1] reject it."""
-    scores = decode_image(msg, SCORE_ENCODINGS, kind)
-    ok, where = cv2.checkRange(scores, quiet=True, minVal=0.0, maxVal=1.0 + 1e-6)
-    if not ok:
-        x, y = int(where[0]), int(where[1])
-        value = float(scores[y, x])
-        reason = 'not_finite' if not np.isfinite(value) else 'score_range'
-        raise ImageError(kind, 'data', f'{value!r} at (x={x}, y={y})', reason,
-                         'score pixels must be finite and in [0, 1]')
-    return scores
 
 
 # -- centers of mass ------------------------------------------------------------------------------
@@ -353,7 +246,7 @@ def _find(pixels, scores, class_ids, num_classes, dropped):
 
 def find_instances(pixels, settings, scores=None):
     """
-    Return the :class:`Instances` of a decoded mask (see :func:`decode_image`).
+    Return the :class:`Instances` of a decoded mask (see ``messages.images.decode_image``).
 
     ``pixels`` is ``[H, W]`` (class map) or ``[H, W, 2]`` (class + instance
     map); ``scores`` an optional float32 ``[H, W]`` score image of the same
@@ -459,33 +352,3 @@ class ScorePairer:
     def waiting(self):
         """Return how many masks wait for their score image."""
         return len(self._masks)
-
-
-def image_msg(pixels, encoding, stamp, frame_id='camera'):
-    """
-    Return a sensor_msgs/Image of a numpy array (segmenter side, debug pictures, tests).
-
-    ``pixels`` is ``[H, W]`` or ``[H, W, C]`` of the encoding's dtype;
-    ``stamp`` float seconds or a builtin_interfaces/Time. Little-endian,
-    unpadded rows. sensor_msgs is imported here only, so the decoding side
-    stays ROS-free.
-    """
-    from sensor_msgs.msg import Image
-    from skobj_ros.clouds import sec_to_stamp
-    from std_msgs.msg import Header
-    table = {**MASK_ENCODINGS, **SCORE_ENCODINGS, **PICTURE_ENCODINGS}
-    if encoding not in table:
-        raise ValueError(f'encoding must be one of {", ".join(table)}, got {encoding!r}')
-    code, channels = table[encoding]
-    pixels = np.ascontiguousarray(pixels, dtype=np.dtype(code).newbyteorder('<'))
-    if pixels.shape[2:] != ((channels,) if channels > 1 else ()):
-        raise ValueError(f'{encoding} needs {channels} channel(s), got shape {pixels.shape}')
-    msg = Image()
-    msg.header = Header(stamp=stamp if hasattr(stamp, 'sec') else sec_to_stamp(float(stamp)),
-                        frame_id=frame_id)
-    msg.height, msg.width = int(pixels.shape[0]), int(pixels.shape[1])
-    msg.encoding = encoding
-    msg.is_bigendian = False
-    msg.step = int(pixels.strides[0])
-    msg.data = pixels.tobytes()
-    return msg

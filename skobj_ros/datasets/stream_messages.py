@@ -3,7 +3,7 @@ One frame of a synthetic stream as the messages a camera pipeline would publish.
 
 The live demo source and the demo bag writer both turn
 :func:`skobj_ros.datasets.synth.generate_stream` output into messages
-here, so both speak the topic contract (:mod:`skobj_ros.clouds`) the same way.
+here, so both speak the topic contract (:mod:`skobj_ros.messages.clouds`) the same way.
 """
 
 import numpy as np
@@ -20,7 +20,7 @@ def frame_messages(stream, index, stamp, present_only=True):
     persons with no joint seen in this frame (keeping their ids), as a pose
     estimator would; with False every person slot is sent.
     """
-    from skobj_ros.clouds import objects_to_cloud, skeletons_to_cloud
+    from skobj_ros.messages.clouds import objects_to_cloud, skeletons_to_cloud
     from std_msgs.msg import String
     kp, ks = stream['keypoint'][:, index], stream['keypoint_score'][:, index]
     if present_only:

@@ -23,6 +23,7 @@ from pathlib import Path
 import tempfile
 
 import safetensors.torch
+from skobj_ros.errors import one_line
 from skobj_ros.layout import (COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES, num_channels,
                               OBJECT_MODES)
 from skobj_ros.networks.cnn2d import CNN2D
@@ -483,8 +484,7 @@ def load_checkpoint(path, expect=None):
     try:
         tensors = safetensors.torch.load(data)
     except Exception as e:  # safetensors raises its own error types; users get one line.
-        detail = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise CheckpointError(f'{path}: unreadable safetensors data ({detail})') from None
+        raise CheckpointError(f'{path}: unreadable safetensors data ({one_line(e)})') from None
     _check_tensors(tensors, meta, str(path))
     model = build_model(meta)
     try:

@@ -3,7 +3,7 @@ The ``mask_centers`` node: a segmenter's masks in, the recognizer's object cloud
 
 ``masks`` (sensor_msgs/Image: a class map or a class + instance map) and
 the optional ``mask_scores`` (32FC1) become ``objects`` (PointCloud2, the
-topic contract of :mod:`skobj_ros.clouds`), one point per instance at its
+topic contract of :mod:`skobj_ros.messages.clouds`), one point per instance at its
 center of mass.  The work is :mod:`skobj_ros.core.masks`; this module wires
 topics, parameters and ``/diagnostics`` to it.  See README, "Objects from
 masks" for the contract, the parameters and what QoS large images need.
@@ -20,12 +20,15 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, PointCloud2
-from skobj_ros.clouds import objects_to_cloud
 from skobj_ros.core.diagnostics import CentersDiagnostics, CentersState
-from skobj_ros.core.masks import (decode_image, decode_scores, find_instances, image_stamp,
-                                  ImageError, MaskSettings, ScorePairer)
+from skobj_ros.core.masks import find_instances, MaskSettings, ScorePairer
 from skobj_ros.core.params import check_value, Param
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
+from skobj_ros.messages import topics
+from skobj_ros.messages.clouds import objects_to_cloud
+from skobj_ros.messages.errors import ImageError
+from skobj_ros.messages.images import decode_image, decode_scores, image_stamp
+from skobj_ros.messages.qos import input_profile
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
 from skobj_ros.nodes.params import declare_all, read_all
 from skobj_ros.nodes.runner import reject_input, run_node
@@ -81,17 +84,15 @@ class MaskCentersNode(Node):
         self.diagnostics = CentersDiagnostics(self.get_fully_qualified_name().lstrip('/'),
                                               now=self.steady())
 
-        reliability = (ReliabilityPolicy.RELIABLE if p['qos'] == 'reliable'
-                       else ReliabilityPolicy.BEST_EFFORT)
-        qos_in = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p['qos_depth'],
-                            reliability=reliability)
-        self.sub_masks = self.create_subscription(Image, 'masks', self.on_mask, qos_in)
-        self.sub_scores = self.create_subscription(Image, 'mask_scores', self.on_scores, qos_in)
+        qos_in = input_profile(p['qos'], p['qos_depth'])
+        self.sub_masks = self.create_subscription(Image, topics.MASKS, self.on_mask, qos_in)
+        self.sub_scores = self.create_subscription(Image, topics.MASK_SCORES, self.on_scores,
+                                                   qos_in)
         self.pub_objects = self.create_publisher(
-            PointCloud2, 'objects', QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                                               reliability=ReliabilityPolicy.RELIABLE))
+            PointCloud2, topics.OBJECTS, QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                                                    reliability=ReliabilityPolicy.RELIABLE))
         self.pub_diagnostics = self.create_publisher(
-            DiagnosticArray, '/diagnostics',
+            DiagnosticArray, topics.DIAGNOSTICS,
             QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE))
         self.add_on_set_parameters_callback(self.on_set_parameters)

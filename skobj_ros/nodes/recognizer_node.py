@@ -36,15 +36,18 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from sensor_msgs.msg import Image, PointCloud2
-from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
-from skobj_ros.core.cameras import CameraSet, topic
+from skobj_ros.core.cameras import CameraSet
 from skobj_ros.core.debug_image import top_k, window_image
 from skobj_ros.core.diagnostics import Diagnostics, KeepUpCheck, NodeState
-from skobj_ros.core.masks import image_msg
 from skobj_ros.core.memory import retain_freed_memory
 from skobj_ros.core.recognizer import build_recognizer, RecognizerConfig
 from skobj_ros.core.scheduler import Scheduler
 from skobj_ros.core.worker import InferenceWorker
+from skobj_ros.messages import topics
+from skobj_ros.messages.clouds import objects_from_cloud, skeletons_from_cloud
+from skobj_ros.messages.errors import CloudError
+from skobj_ros.messages.images import image_msg
+from skobj_ros.messages.qos import input_profile
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
 from skobj_ros.nodes.params import check_value, declare_all, fixed_now, read_all
 from skobj_ros.nodes.runner import reject_input, run_node
@@ -184,33 +187,31 @@ class RecognizerNode(LifecycleNode):
                                    early_cut=p['early_cut'] and not cams.multi)
         self.keep_up = KeepUpCheck()
         self.reset_counters()
-        qos_in = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p['qos_depth'],
-                            reliability=(ReliabilityPolicy.BEST_EFFORT
-                                         if p['qos'] == 'sensor_data'
-                                         else ReliabilityPolicy.RELIABLE))
+        qos_in = input_profile(p['qos'], p['qos_depth'])
         self.subscriptions_by_camera, self.publishers_by_camera = {}, {}
         for cam in cams.names:
+            names = topics.camera_topics(cam)
             self.subscriptions_by_camera[cam] = (
-                self.create_subscription(PointCloud2, topic(cam, 'skeletons'),
+                self.create_subscription(PointCloud2, names.skeletons,
                                          lambda msg, c=cam: self.on_skeletons(msg, c), qos_in),
-                self.create_subscription(PointCloud2, topic(cam, 'objects'),
+                self.create_subscription(PointCloud2, names.objects,
                                          lambda msg, c=cam: self.on_objects(msg, c), qos_in))
             self.publishers_by_camera[cam] = (
-                self.create_lifecycle_publisher(String, topic(cam, 'action'), RELIABLE_OUT),
-                self.create_lifecycle_publisher(String, topic(cam, 'action_result'),
-                                                RELIABLE_OUT))
+                self.create_lifecycle_publisher(String, names.action, RELIABLE_OUT),
+                self.create_lifecycle_publisher(String, names.action_result, RELIABLE_OUT))
         self.sub_skeletons, self.sub_objects = self.subscriptions_by_camera[cams.names[0]]
         self.pub_action, self.pub_result = self.publishers_by_camera[cams.names[0]]
         self.pub_fused = None
         if cams.multi:
             self.pub_fused = (
-                self.create_lifecycle_publisher(String, 'action_fused', RELIABLE_OUT),
-                self.create_lifecycle_publisher(String, 'action_result_fused', RELIABLE_OUT))
+                self.create_lifecycle_publisher(String, topics.ACTION_FUSED, RELIABLE_OUT),
+                self.create_lifecycle_publisher(String, topics.ACTION_RESULT_FUSED,
+                                                RELIABLE_OUT))
         # A picture per window: keep only the newest (a slow viewer must not queue them).
         self.pub_debug = self.create_lifecycle_publisher(
-            Image, 'debug_image', QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                                             reliability=ReliabilityPolicy.RELIABLE))
-        self.pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics',
+            Image, topics.DEBUG_IMAGE, QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                                  reliability=ReliabilityPolicy.RELIABLE))
+        self.pub_diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                      RELIABLE_OUT)
         # Steady clock: the report keeps coming while sim time is paused or jumps.
         self.diagnostics_timer = self.create_timer(

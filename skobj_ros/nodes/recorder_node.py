@@ -22,34 +22,22 @@ import time
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from skobj_ros.bags.bagio import BagError, BagWriter, jazzy_typestore, normalize_type, QosSpec
+from skobj_ros.bags.bagio import BagError, BagWriter, jazzy_typestore, normalize_type
+from skobj_ros.messages.qos import QosSpec, rclpy_profile, spec_of
 from skobj_ros.nodes.replayer_node import message_class
 
 #: Seconds between looks at the ROS graph for topics not subscribed yet.
 DISCOVERY_PERIOD_SEC = 0.1
 
 
-def qos_spec(profile):
-    """Return an rclpy QoSProfile as a QosSpec."""
-    return QosSpec(
-        reliability=('best_effort' if profile.reliability == ReliabilityPolicy.BEST_EFFORT
-                     else 'reliable'),
-        durability=('transient_local' if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                    else 'volatile'),
-        history='keep_all' if profile.history == HistoryPolicy.KEEP_ALL else 'keep_last',
-        depth=int(profile.depth))
-
-
 def subscription_qos(offered):
     """Return a subscription QoS that matches every offered profile (deep, to absorb bursts)."""
     reliable = bool(offered) and all(q.reliability == 'reliable' for q in offered)
     latched = bool(offered) and all(q.durability == 'transient_local' for q in offered)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=1000,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+    return rclpy_profile(QosSpec(reliability='reliable' if reliable else 'best_effort',
+                                 durability='transient_local' if latched else 'volatile',
+                                 history='keep_last', depth=1000))
 
 
 class RecorderNode(Node):
@@ -80,7 +68,7 @@ class RecorderNode(Node):
                 self.skipped[topic] = f'{typename} is not a ROS 2 Jazzy type'
                 self.get_logger().error(f'not recording {topic}: {self.skipped[topic]}')
                 continue
-            offered = [qos_spec(info.qos_profile)
+            offered = [spec_of(info.qos_profile)
                        for info in self.get_publishers_info_by_topic(topic)]
             if not offered:
                 continue  # the publisher left again

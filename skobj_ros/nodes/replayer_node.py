@@ -27,10 +27,11 @@ from builtin_interfaces.msg import Time
 import rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from skobj_ros.bags.bagio import BagError, CLOCK_LAG_SEC, open_bag, playback_qos
+from skobj_ros.messages.qos import rclpy_profile
 
 
 def message_class(typename):
@@ -129,17 +130,6 @@ def play(bag, publish, topics=None, rate=1.0, loop=False, clock=None, clock_hz=1
     return passes
 
 
-def qos_profile(spec):
-    """Return the rclpy QoSProfile of a QosSpec."""
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_ALL if spec.history == 'keep_all' else HistoryPolicy.KEEP_LAST,
-        depth=max(1, int(spec.depth)),
-        reliability=(ReliabilityPolicy.BEST_EFFORT if spec.reliability == 'best_effort'
-                     else ReliabilityPolicy.RELIABLE),
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.durability == 'transient_local'
-                    else DurabilityPolicy.VOLATILE))
-
-
 class ReplayerNode(Node):
     """Publishers for a bag's topics (recorded names unless remapped) and ``/clock``."""
 
@@ -154,7 +144,7 @@ class ReplayerNode(Node):
             cls = message_class(info.msgtype)
             name = remap.get(topic, topic)
             self.publishers_by_topic[topic] = self.create_publisher(
-                cls, name, qos_profile(playback_qos(info)))
+                cls, name, rclpy_profile(playback_qos(info)))
             if not bag.layout_is_jazzy(topic):
                 self._convert[topic] = cls
         self.clock_publisher = None

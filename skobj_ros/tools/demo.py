@@ -118,7 +118,7 @@ def source_main(argv=None):
     if masks:
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import Image
-        from skobj_ros.core.masks import image_msg
+        from skobj_ros.messages.images import image_msg
         from skobj_ros.datasets.mask_render import render_masks
         # Reliable and shallow, as mask_centers subscribes (large images: README, QoS).
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2,
@@ -163,19 +163,20 @@ def _source_cameras(args, ros_args):
     from sensor_msgs.msg import PointCloud2
     from skobj_ros.datasets.stream_messages import frame_messages
     from skobj_ros.datasets.synth import generate_stream
+    from skobj_ros.messages.topics import camera_topics
     from std_msgs.msg import String
 
     views = CAMERA_VIEWS[:args.cameras]
     stream = generate_stream(n_segments=args.segments, seed=args.seed, views=views)
-    cams = [(f'{view}/', dict(stream['views'][view], classes=stream['classes'],
-                              label=stream['label'])) for view in views]
+    cams = [(camera_topics(view), dict(stream['views'][view], classes=stream['classes'],
+                                       label=stream['label'])) for view in views]
     fps = float(stream['fps'])
     n = min(len(stream['stamp']), int(args.seconds * fps))
     rclpy.init(args=[sys.argv[0]] + ros_args)
     node = rclpy.create_node('demo_source')
-    pubs = [(node.create_publisher(PointCloud2, f'{ns}skeletons', qos_profile_sensor_data),
-             node.create_publisher(PointCloud2, f'{ns}objects', qos_profile_sensor_data), view)
-            for ns, view in cams]
+    pubs = [(node.create_publisher(PointCloud2, names.skeletons, qos_profile_sensor_data),
+             node.create_publisher(PointCloud2, names.objects, qos_profile_sensor_data), view)
+            for names, view in cams]
     pub_gt = node.create_publisher(String, 'ground_truth', 100)
     try:
         _wait_for_subscribers(node, [p[0] for p in pubs] + [pub_gt], args.wait)
@@ -208,11 +209,11 @@ def offline_accuracy(model='', views=CAMERA_VIEWS, seconds=60.0, seed=7, stride=
     under sim time) and classifies them in one batch.
     """
     from skobj_ros.bags.infer import resolve_params
-    from skobj_ros.clouds import (objects_from_cloud, objects_to_cloud, skeletons_from_cloud,
-                                  skeletons_to_cloud)
     from skobj_ros.core.cameras import CameraSet
     from skobj_ros.core.recognizer import build_recognizer
     from skobj_ros.datasets.synth import generate_stream
+    from skobj_ros.messages.clouds import (objects_from_cloud, objects_to_cloud,
+                                           skeletons_from_cloud, skeletons_to_cloud)
     stream = generate_stream(n_segments=segments, seed=seed, views=tuple(views))
     params = resolve_params({'model_path': model, 'stride_sec': stride, 'window_sec': window,
                              'cameras': list(views)})

@@ -131,7 +131,8 @@ def render(bag, out, width=960, params=None, roles=None, recognize=True, progres
     """
     from tqdm import tqdm
     from skobj_ros.bags.infer import (build_recognizer, infer_bag, label_at, resolve_params)
-    from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
+    from skobj_ros.messages.clouds import objects_from_cloud, skeletons_from_cloud
+    from skobj_ros.messages.errors import CloudError
     params = resolve_params(params or {})
     roles = roles or bag.pick_roles()
     results, timeline = [], []

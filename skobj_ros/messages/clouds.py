@@ -28,11 +28,11 @@ Decisions worth knowing:
   ignored like every other extra field.
 """
 
-import math
-
 import numpy as np
 
 from skobj_ros.core.frames import Objects, Skeletons
+from skobj_ros.messages.errors import CloudError
+from skobj_ros.messages.stamps import sec_to_stamp, stamp_to_sec
 
 #: Stable short codes in :attr:`CloudError.reason`, for counting rejections.
 REASONS = (
@@ -67,57 +67,6 @@ _OBJECT_FIELDS = (('x', 'float'), ('y', 'float'), ('score', 'float'),
 # layout, so the checks and the dtype construction run once per stream.
 _LAYOUT_CACHE = {}
 _LAYOUT_CACHE_MAX = 64
-
-
-class CloudError(ValueError):
-    """
-    A cloud that breaks the topic contract; the message must be dropped whole.
-
-    ``field`` names the message field or point field at fault, ``value`` is
-    the offending value and ``reason`` one of :data:`REASONS`, so a node can
-    count rejections by cause and log something a producer's author can act on.
-    """
-
-    def __init__(self, kind, field, value, reason, detail, point=None):
-        self.kind = kind
-        self.field = field
-        self.value = value
-        self.reason = reason
-        self.point = point
-        where = '' if point is None else f' at point {point}'
-        shown = value if isinstance(value, str) else repr(value)
-        super().__init__(f'{kind}: field {field!r} = {shown}{where}: {detail}')
-
-
-def stamp_to_sec(stamp, kind='stamp'):
-    """
-    Return a builtin_interfaces/Time as float seconds, rejecting unrepresentable stamps.
-
-    Negative seconds and nanoseconds outside [0, 1e9) are what an
-    uninitialised or mis-converted stamp looks like, and would put the frame
-    at a nonsense place on the time axis.
-    """
-    sec, nanosec = stamp.sec, stamp.nanosec
-    if isinstance(sec, float) and not math.isfinite(sec):
-        raise CloudError(kind, 'header.stamp.sec', sec, 'stamp', 'not finite')
-    if sec < 0:
-        raise CloudError(kind, 'header.stamp.sec', sec, 'stamp', 'negative')
-    if not 0 <= nanosec < 1_000_000_000:
-        raise CloudError(kind, 'header.stamp.nanosec', nanosec, 'stamp',
-                         'outside [0, 1e9)')
-    return int(sec) + int(nanosec) * 1e-9
-
-
-def sec_to_stamp(t):
-    """Return float seconds as a builtin_interfaces/Time (nanosecond rounding)."""
-    from builtin_interfaces.msg import Time
-    if not math.isfinite(t) or t < 0:
-        raise ValueError(f'stamp must be finite and >= 0, got {t!r}')
-    sec = math.floor(t)
-    nanosec = int(round((t - sec) * 1e9))
-    if nanosec >= 1_000_000_000:
-        sec, nanosec = sec + 1, nanosec - 1_000_000_000
-    return Time(sec=int(sec), nanosec=nanosec)
 
 
 def _data_bytes(kind, data):
