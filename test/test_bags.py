@@ -10,8 +10,9 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import PointCloud2
 from skobj_ros.bags import demo_bag, infer as offline, infer_cli
 from skobj_ros.bags.bagio import (BagError, BagWriter, CLOCK_LAG_SEC, jazzy_typestore, open_bag,
-                                  playback_qos, POINTCLOUD2, QosSpec, STRING)
+                                  playback_qos, POINTCLOUD2, STRING)
 from skobj_ros.messages.clouds import objects_to_cloud, skeletons_from_cloud, skeletons_to_cloud
+from skobj_ros.messages.qos import QosSpec
 from skobj_ros.nodes import replayer_node
 from std_msgs.msg import String
 
