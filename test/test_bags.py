@@ -277,7 +277,10 @@ def test_infer_bag_command_writes_one_json_line_per_window(
     assert '2 windows' in printed and 'top-1' in printed and 'mAcc' in printed
     assert infer_cli.main([str(tmp_path / 'b'), '--model', str(labelled_checkpoint),
                            '-p', 'bogus:=1']) == 2
-    assert 'unknown recognizer parameter' in capsys.readouterr().err
+    assert "unknown parameter 'bogus'" in capsys.readouterr().err
+    assert infer_cli.main([str(tmp_path / 'b'), '-p', 'window_secs:=3.0']) == 2
+    err = capsys.readouterr().err
+    assert "unknown parameter 'window_secs' (did you mean 'window_sec'?)" in err
 
 
 def test_make_demo_bag_has_skeletons_objects_and_ground_truth_on_one_clock(tmp_path):

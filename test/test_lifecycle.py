@@ -56,6 +56,23 @@ class LifecycleClient:
         request = ChangeState.Request(transition=Transition(id=transition_id))
         return self._call(self.change, request).success
 
+    def go_many(self, requests, chunk=8):
+        """
+        Send ``requests`` (ids or labels) a few at a time; return their ``success`` answers.
+
+        A chunk at a time: a burst larger than the service queue could lose
+        requests in DDS, which would say nothing about the node.
+        """
+        answers = []
+        for i in range(0, len(requests), chunk):
+            futures = [self.change.call_async(ChangeState.Request(transition=(
+                Transition(label=r) if isinstance(r, str) else Transition(id=r))))
+                for r in requests[i:i + chunk]]
+            assert wait_until(lambda: all(f.done() for f in futures), timeout=60), \
+                [r for r, f in zip(requests[i:i + chunk], futures) if not f.done()]
+            answers += [f.result().success for f in futures]
+        return answers
+
     def get(self):
         """Return the label of the current state."""
         return self._call(self.state, GetState.Request()).current_state.label
@@ -236,3 +253,143 @@ def test_process_with_a_bad_model_keeps_running_unconfigured_until_shut_down(ros
     assert 'Traceback' not in err
     failed = [line for line in err.splitlines() if 'configure failed' in line]
     assert len(failed) == 1 and 'bad.safetensors' in failed[0], err
+
+
+#: What each resting state offers (rcl's lifecycle state machine).
+VALID = {'unconfigured': {1: 'configure', 5: 'shutdown'},
+         'inactive': {2: 'cleanup', 3: 'activate', 6: 'shutdown'},
+         'active': {4: 'deactivate', 7: 'shutdown'}}
+LABELS = ['configure', 'cleanup', 'activate', 'deactivate', 'create', 'destroy', 'bogus',
+          'unconfigured_shutdown', 'transition_success', 'transition_error']
+
+
+def invalid_requests(state):
+    """Every transition id 0-255 and a set of labels that ``state`` does not offer."""
+    return ([i for i in range(256) if i not in VALID[state]]
+            + [label for label in LABELS if label not in VALID[state].values()])
+
+
+def sweep(lc, state):
+    """Send every request ``state`` rejects; assert each is answered false and nothing moved."""
+    requests = invalid_requests(state)
+    answers = lc.go_many(requests)
+    assert not any(answers), [r for r, a in zip(requests, answers) if a]
+    assert lc.get() == state
+    return len(requests)
+
+
+def test_every_invalid_transition_in_every_state_is_answered_and_changes_nothing(managed):
+    m = managed()
+    lc = m.lifecycle
+    waiting = [t for level, t in m.log.lines if 'waiting unconfigured' in t]
+    assert waiting == []  # the recorder replaced the logger after the constructor's line
+    rejected = 0
+    for state, step in (('unconfigured', Transition.TRANSITION_CONFIGURE),
+                        ('inactive', Transition.TRANSITION_ACTIVATE), ('active', None)):
+        rejected += sweep(lc, state)
+        # One WARN line per rejected request, naming the request and the state.
+        warnings = [t for level, t in m.log.lines if level == 'warning' and 'rejected' in t]
+        assert len(warnings) == rejected, warnings[-3:]
+        assert f"state '{state}'" in warnings[-1]
+        if step is not None:
+            assert lc.go(step)
+    # Still active and still publishing after 270 bad requests.
+    assert wait_until(lambda: m.results.matched() and m.pub_sk.get_subscription_count() == 1)
+    m.feed(40)
+    assert wait_until(lambda: len(m.results.snapshot()) >= 1)
+    assert not m.node.finished.done()
+
+
+def test_a_request_while_a_transition_runs_is_answered_false(managed):
+    m = managed()
+    seen = []
+    configure = m.node.configure
+
+    def configure_and_meanwhile_ask():  # a second client's requests arrive mid-transition
+        for transition in (Transition(id=Transition.TRANSITION_ACTIVATE), Transition(id=99),
+                           Transition(label='shutdown')):
+            response = m.node.on_change_state_request(
+                ChangeState.Request(transition=transition), ChangeState.Response())
+            seen.append((response.success, m.node.lifecycle_state()))
+        configure()
+    m.node.configure = configure_and_meanwhile_ask
+    assert m.lifecycle.go(Transition.TRANSITION_CONFIGURE)
+    assert seen == [(False, 'configuring')] * 3
+    assert m.lifecycle.get() == 'inactive' and not m.node.finished.done()
+    busy = [t for level, t in m.log.lines if 'a transition is running' in t]
+    assert len(busy) == 3
+
+
+def test_shutdown_by_label_works_from_every_state(managed):
+    for start, steps in (('unconfigured', []), ('inactive', [1]), ('active', [1, 3])):
+        m = managed()
+        for step in steps:
+            assert m.lifecycle.go(step)
+        assert m.lifecycle.get() == start
+        assert m.lifecycle.go_many(['shutdown']) == [True]
+        assert m.lifecycle.get() == 'finalized' and m.node.finished.done()
+        assert m.lifecycle.go_many([1, 'shutdown', 'configure']) == [False] * 3
+
+
+def _start_process(ns, small_checkpoint, *params, stderr=subprocess.PIPE):
+    cmd = [sys.executable, '-m', 'skobj_ros', 'recognizer', '--ros-args', '-r', f'__ns:={ns}',
+           '-p', f'model_path:={small_checkpoint}', '-p', 'warmup:=false', '-p', 'qos:=reliable',
+           '-p', 'stride_sec:=0.1', '-p', 'window_sec:=1.0', '-p', 'min_frames:=5', *params]
+    return subprocess.Popen(cmd, cwd=ROOT, env=dict(os.environ), stdin=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=stderr, text=True)
+
+
+@pytest.mark.parametrize('started', ['unconfigured', 'active'])
+def test_process_survives_every_invalid_request_and_exits_0_on_shutdown(
+        ros_context, small_checkpoint, started, tmp_path):
+    ns = f'/lc_sweep_{started}'
+    # Its log goes to a file: hundreds of WARN lines would fill a pipe nobody reads yet.
+    log = tmp_path / 'stderr.txt'
+    with open(log, 'w') as stderr:
+        proc = _start_process(ns, small_checkpoint, '-p', f'autostart:={started == "active"}',
+                              stderr=stderr)
+    client = rclpy.create_node(f'lc_sweep_{started}_client', namespace=ns, context=ros_context)
+    results = ResultCollector(client)
+    pub_sk = client.create_publisher(PointCloud2, 'skeletons', RELIABLE)
+    pub_obj = client.create_publisher(PointCloud2, 'objects', RELIABLE)
+    spin = SpinThread(client)
+    try:
+        lc = LifecycleClient(client, f'{ns}/recognizer')
+        rejected = 0
+        if started == 'unconfigured':
+            rejected += sweep(lc, 'unconfigured')
+            assert proc.poll() is None
+            assert lc.go(Transition.TRANSITION_CONFIGURE)
+            rejected += sweep(lc, 'inactive')
+            assert proc.poll() is None
+            shutdown = Transition(id=Transition.TRANSITION_INACTIVE_SHUTDOWN)
+        else:
+            rejected += sweep(lc, 'active')
+            # still recognizing: a window comes out after the sweep
+            assert wait_until(lambda: results.matched()
+                              and pub_sk.get_subscription_count() == 1, timeout=30)
+            rng, t0 = np.random.default_rng(0), time.time()
+            for i in range(40):
+                pub_sk.publish(skeleton_msg(t0 + i / 30, rng=rng))
+                pub_obj.publish(objects_msg(t0 + i / 30, rng=rng))
+            assert wait_until(lambda: len(results.snapshot()) >= 1, timeout=20)
+            shutdown = Transition(label='shutdown')
+        future = lc.change.call_async(ChangeState.Request(transition=shutdown))
+        assert wait_until(future.done, timeout=30) and future.result().success
+        proc.communicate(timeout=20)
+    finally:
+        spin.stop()
+        client.destroy_node()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    err = log.read_text()
+    assert proc.returncode == 0, err
+    assert 'Traceback' not in err and 'RCLError' not in err
+    assert 'No transition matching' not in err  # checked before rcl is asked
+    lines = [line for line in err.splitlines() if 'change_state' in line and 'rejected' in line]
+    assert len(lines) == rejected, err[-2000:]
+    waiting = [line for line in err.splitlines() if 'waiting unconfigured' in line]
+    assert len(waiting) == (started == 'unconfigured'), err[-2000:]
+    if waiting:
+        assert f'call {ns}/recognizer/change_state configure' in waiting[0]

@@ -57,7 +57,8 @@ def test_offline_tools_resolve_parameters_with_the_node_wording():
     values = resolve_params({'stride_sec': 1, 'expected_classes': None, 'use_sim_time': True})
     assert values['stride_sec'] == 1.0 and isinstance(values['stride_sec'], float)
     assert values['expected_classes'] == [] and 'use_sim_time' not in values
-    with pytest.raises(ValueError, match="unknown recognizer parameter 'stride'"):
+    with pytest.raises(ValueError,
+                       match=r"unknown parameter 'stride' \(did you mean 'stride_sec'\?\)"):
         resolve({'stride': 0.5})
     with pytest.raises(ValueError, match=r'max_persons=0: must be in \[1, 64\]'):
         resolve({'max_persons': 0})

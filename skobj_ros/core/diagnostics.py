@@ -408,3 +408,20 @@ class CentersDiagnostics:
                        f'({state.budget_ms:.1f} ms): masks queue')
         self._before, self._before_time = state, float(now)
         return [inputs, Status(level, f'{self.prefix}: objects', message, values)]
+
+
+def parameters_status(prefix, unknown):
+    """
+    Return the ``<node>: parameters`` status: WARN while start-up overrides named no parameter.
+
+    ``unknown`` is the node's list of lines from start-up (one per override
+    it does not declare, with the nearest declared name); they stay in the
+    report so a typo in a launch file is seen where the node's health is.
+    """
+    if not unknown:
+        return Status(OK, f'{prefix}: parameters', 'every override names a parameter',
+                      [('unknown', '')])
+    names = [line.split("'")[1] for line in unknown]
+    return Status(WARN, f'{prefix}: parameters',
+                  f'{len(unknown)} override(s) ignored: ' + '; '.join(unknown),
+                  [('unknown', ','.join(names))])

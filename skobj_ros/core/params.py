@@ -1,7 +1,9 @@
 """
-The recognizer's one parameter table: name, default (and so type), range or choices, docs.
+The nodes' parameter tables: name, default (and so type), range or choices, docs.
 
-Everything else derives from :data:`PARAMS`: the node's rcl descriptors
+One table per node: :data:`PARAMS` is the recognizer's,
+:data:`MASK_CENTERS_PARAMS` mask_centers' (:data:`TABLES` names both).
+Everything else derives from them: the node's rcl descriptors
 (``nodes/params.py``), :class:`~skobj_ros.core.recognizer.RecognizerConfig`'s
 defaults and validation, ``infer-bag -p NAME:=VALUE`` (:func:`resolve`) and
 the test that keeps ``config/recognizer.yaml`` in step. No ROS here, so the
@@ -16,6 +18,7 @@ unconfigured; the others may change at any time.
 """
 
 from dataclasses import dataclass
+import difflib
 
 from skobj_ros.layout import OBJECT_MODES
 
@@ -107,6 +110,51 @@ PARAMS = (
 PARAMS_BY_NAME = {p.name: p for p in PARAMS}
 
 
+#: mask_centers' table (see skobj_ros/nodes/mask_centers_node.py for what it wires).
+MASK_CENTERS_PARAMS = (
+    Param('qos', 'reliable',
+          'input QoS of masks and mask_scores: reliable (delivers full-HD masks with Fast DDS '
+          'defaults) or sensor_data (best effort: see README for the transport it needs)',
+          read_only=True, choices=('reliable', 'sensor_data')),
+    Param('qos_depth', 2, 'input queue depth (masks kept while one is processed)',
+          read_only=True, bounds=(1, 100)),
+    Param('object_classes', [],
+          'class names in class_id order (pixel value = class_id + 1); empty = the 7 IKEA ASM '
+          'classes', read_only=True),
+    Param('keep_classes', [], 'class names to publish; empty = every class'),
+    Param('min_area', 50, 'instances with fewer mask pixels are dropped', bounds=(0, 10 ** 8)),
+    Param('default_score', 1.0, 'score of every instance when no mask_scores image pairs',
+          bounds=(0.0, 1.0)),
+    Param('output_width', 0, "width of the skeleton image centers are given in; 0 = the mask's",
+          bounds=(0, 100000)),
+    Param('output_height', 0, "height of the skeleton image; 0 = the mask's",
+          bounds=(0, 100000)),
+    Param('max_objects', 256, 'most instances per cloud (highest score, then largest, first)',
+          bounds=(1, 100000)),
+    Param('score_timeout_sec', 0.2,
+          'a mask waits this long for the mask_scores image of its stamp (while a score '
+          'publisher exists), then goes out with default_score', bounds=(0.0, 10.0)),
+    Param('diagnostics_period_sec', 1.0, 'period of /diagnostics on the steady clock',
+          read_only=True, bounds=(0.05, 60.0)),
+)
+MASK_CENTERS_PARAMS_BY_NAME = {p.name: p for p in MASK_CENTERS_PARAMS}
+
+#: Node name -> its table (the ``--help`` of each node lists it).
+TABLES = {'recognizer': PARAMS, 'mask_centers': MASK_CENTERS_PARAMS}
+
+
+def unknown_parameter(name, known):
+    """
+    Return the one line that names an undeclared parameter and the nearest declared one.
+
+    The node's WARN, its ``/diagnostics`` entry and ``infer-bag -p``'s refusal
+    all use this text, so a typo reads the same wherever it is made.
+    """
+    near = difflib.get_close_matches(name, list(known), n=1, cutoff=0.6)
+    hint = f"did you mean '{near[0]}'?" if near else 'not a parameter of this node'
+    return f"unknown parameter '{name}' ({hint})"
+
+
 def default(name):
     """Return the default of parameter ``name`` (a fresh list for string arrays)."""
     value = PARAMS_BY_NAME[name].default
@@ -175,7 +223,7 @@ def resolve(overrides=None, ignore=('use_sim_time',)):
             continue
         param = PARAMS_BY_NAME.get(name)
         if param is None:
-            raise ValueError(f'unknown recognizer parameter {name!r}')
+            raise ValueError(unknown_parameter(name, PARAMS_BY_NAME))
         if value is None and param.kind in (list, str):
             value = param.kind()
         value = coerce(name, value)

@@ -21,42 +21,16 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, PointCloud2
 from skobj_ros.clouds import objects_to_cloud
-from skobj_ros.core.diagnostics import CentersDiagnostics, CentersState
+from skobj_ros.core.diagnostics import CentersDiagnostics, CentersState, parameters_status
 from skobj_ros.core.masks import (decode_image, decode_scores, find_instances, image_stamp,
                                   ImageError, MaskSettings, ScorePairer)
-from skobj_ros.core.params import check_value, Param
+from skobj_ros.core.params import check_value, MASK_CENTERS_PARAMS, MASK_CENTERS_PARAMS_BY_NAME
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
 from skobj_ros.nodes.params import declare_all, read_all
 from skobj_ros.nodes.runner import reject_input, run_node
 
-PARAMS = (
-    Param('qos', 'reliable',
-          'input QoS of masks and mask_scores: reliable (delivers full-HD masks with Fast DDS '
-          'defaults) or sensor_data (best effort: see README for the transport it needs)',
-          read_only=True, choices=('reliable', 'sensor_data')),
-    Param('qos_depth', 2, 'input queue depth (masks kept while one is processed)',
-          read_only=True, bounds=(1, 100)),
-    Param('object_classes', [],
-          'class names in class_id order (pixel value = class_id + 1); empty = the 7 IKEA ASM '
-          'classes', read_only=True),
-    Param('keep_classes', [], 'class names to publish; empty = every class'),
-    Param('min_area', 50, 'instances with fewer mask pixels are dropped', bounds=(0, 10 ** 8)),
-    Param('default_score', 1.0, 'score of every instance when no mask_scores image pairs',
-          bounds=(0.0, 1.0)),
-    Param('output_width', 0, "width of the skeleton image centers are given in; 0 = the mask's",
-          bounds=(0, 100000)),
-    Param('output_height', 0, "height of the skeleton image; 0 = the mask's",
-          bounds=(0, 100000)),
-    Param('max_objects', 256, 'most instances per cloud (highest score, then largest, first)',
-          bounds=(1, 100000)),
-    Param('score_timeout_sec', 0.2,
-          'a mask waits this long for the mask_scores image of its stamp (while a score '
-          'publisher exists), then goes out with default_score', bounds=(0.0, 10.0)),
-    Param('diagnostics_period_sec', 1.0, 'period of /diagnostics on the steady clock',
-          read_only=True, bounds=(0.05, 60.0)),
-)
-PARAMS_BY_NAME = {p.name: p for p in PARAMS}
+PARAMS, PARAMS_BY_NAME = MASK_CENTERS_PARAMS, MASK_CENTERS_PARAMS_BY_NAME
 
 
 class MaskCentersNode(Node):
@@ -199,6 +173,7 @@ class MaskCentersNode(Node):
         """Publish the health report on /diagnostics; never raises."""
         try:
             statuses = self.diagnostics.report(self.steady(), self.node_state())
+            statuses.append(parameters_status(self.diagnostics.prefix, self.unknown_parameters))
             self.pub_diagnostics.publish(to_diagnostic_array(
                 statuses, self.get_clock().now().to_msg(), self.get_fully_qualified_name()))
         except Exception as exc:  # noqa: BLE001 - a timer must never raise

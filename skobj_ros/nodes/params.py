@@ -9,7 +9,8 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType)
 from rclpy.exceptions import ParameterException
 from rclpy.parameter import Parameter
-from skobj_ros.core.params import check_value, PARAMS, PARAMS_BY_NAME  # noqa: F401 - re-exported
+from skobj_ros.core.params import (check_value, PARAMS,  # noqa: F401 - re-exported
+                                   PARAMS_BY_NAME, unknown_parameter)
 
 _KINDS = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
           float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
@@ -71,15 +72,45 @@ def declare_all(node, params=PARAMS):
     Declare every parameter of the table on ``node``; return their values by name.
 
     ``params`` defaults to the recognizer's table; other nodes pass theirs.
-    Raises ValueError with rclpy's reason when an override has the wrong type
-    or is out of range (rclpy checks the descriptors).
+    Raises ValueError naming the parameter, its value and what it must be
+    when an override has the wrong type, is out of range (rclpy checks the
+    descriptors) or is not one of the declared choices (rcl descriptors carry
+    no choices: the table is checked here). Overrides the node does not
+    declare are warned about, one line each (:func:`unknown_overrides`), and
+    kept on ``node.unknown_parameters`` for its ``/diagnostics``.
     """
     try:
         for param in params:
             node.declare_parameter(param.name, declared_default(param), descriptor(param))
     except ParameterException as exc:
         raise ValueError(f'bad parameter: {exc}') from None
-    return read_all(node, params)
+    values = read_all(node, params)
+    table = {p.name: p for p in params}
+    for name, value in values.items():
+        reason = check_value(name, value, table)
+        if reason:
+            raise ValueError(f'bad parameter {reason}')
+    node.unknown_parameters = unknown_overrides(node)
+    for line in node.unknown_parameters:
+        node.get_logger().warning(line)
+    return values
+
+
+def unknown_overrides(node):
+    """
+    Return one line per parameter override (``-p``, params file, ``/**``) ``node`` never declared.
+
+    rclpy keeps such overrides without a word (a shared params file is normal
+    in ROS, so the node still starts); a typo like ``window_secs`` would
+    otherwise leave the default in force silently. Call after declaring.
+    rclpy has no public accessor for the overrides: ``_parameter_overrides``
+    holds them (command line, params files and the constructor's) since
+    Foxy.
+    """
+    overrides = getattr(node, '_parameter_overrides', None) or {}
+    declared = node.list_parameters([], 0).names
+    return [unknown_parameter(name, declared)
+            for name in sorted(overrides) if not node.has_parameter(name)]
 
 
 def read_all(node, params=PARAMS):

@@ -16,8 +16,10 @@ windows took 1-7 s under it).
 Lifecycle (README, "Lifecycle"): ``configure`` reads the parameters, loads
 and checks the model and warms up; ``activate`` starts the stride timer and
 the result publishers; ``deactivate`` stops both; ``cleanup`` frees the
-model; ``shutdown`` works from every state. ``autostart`` (default true) runs
-configure + activate at start.
+model; ``shutdown`` works from every state. A request the current state
+does not offer is answered ``success: false`` with one log line and changes
+nothing (:class:`~skobj_ros.nodes.lifecycle.GuardedLifecycleNode`).
+``autostart`` (default true) runs configure + activate at start.
 """
 
 from collections import Counter
@@ -31,7 +33,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
@@ -39,13 +41,14 @@ from sensor_msgs.msg import Image, PointCloud2
 from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
 from skobj_ros.core.cameras import CameraSet, topic
 from skobj_ros.core.debug_image import top_k, window_image
-from skobj_ros.core.diagnostics import Diagnostics, KeepUpCheck, NodeState
+from skobj_ros.core.diagnostics import Diagnostics, KeepUpCheck, NodeState, parameters_status
 from skobj_ros.core.masks import image_msg
 from skobj_ros.core.memory import retain_freed_memory
 from skobj_ros.core.recognizer import build_recognizer, RecognizerConfig
 from skobj_ros.core.scheduler import Scheduler
 from skobj_ros.core.worker import InferenceWorker
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
+from skobj_ros.nodes.lifecycle import GuardedLifecycleNode
 from skobj_ros.nodes.params import check_value, declare_all, fixed_now, read_all
 from skobj_ros.nodes.runner import reject_input, run_node
 from std_msgs.msg import String
@@ -73,7 +76,7 @@ class StartupError(RuntimeError):
     """The node cannot start (or configure); the message is one line for the user."""
 
 
-class RecognizerNode(LifecycleNode):
+class RecognizerNode(GuardedLifecycleNode):
     """Online action recognition for one camera: see README, "Topic contract"."""
 
     def __init__(self, **kwargs):
@@ -94,6 +97,9 @@ class RecognizerNode(LifecycleNode):
         self.add_post_set_parameters_callback(self.after_set_parameters)
         if self.params['autostart']:
             self.autostart()
+        else:
+            self.get_logger().info(f'waiting unconfigured: call '
+                                   f'{self.get_fully_qualified_name()}/change_state configure')
 
     def autostart(self):
         """Configure and activate now; on failure destroy the node and raise StartupError."""
@@ -491,6 +497,7 @@ class RecognizerNode(LifecycleNode):
         try:
             self._check_object_stream()
             statuses = self.diagnostics.report(self.steady(), self.node_state())
+            statuses.append(parameters_status(self.diagnostics.prefix, self.unknown_parameters))
             self.pub_diagnostics.publish(to_diagnostic_array(
                 statuses, self.get_clock().now().to_msg(), self.get_fully_qualified_name()))
         except Exception as exc:  # noqa: BLE001 - a timer must never raise
