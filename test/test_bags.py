@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import PointCloud2
-from skobj_ros.bags import demo_bag, infer as offline, infer_cli
+from skobj_ros.bags import demo_bag, infer as offline, infer_cli, playback
 from skobj_ros.bags.bagio import (BagError, BagWriter, CLOCK_LAG_SEC, jazzy_typestore, open_bag,
                                   playback_qos, POINTCLOUD2, STRING)
 from skobj_ros.messages.clouds import objects_to_cloud, skeletons_from_cloud, skeletons_to_cloud
@@ -146,8 +146,8 @@ def test_bare_mcap_from_another_tool_is_decoded_by_its_own_layout(tmp_path):
     np.testing.assert_array_equal(frame.keypoints, body(0))
     assert (decoded[1][1].data, decoded[1][1].seq) == ('abc', 7)
     # A replay republishes it as the installed type, matched field by field.
-    assert replayer_node.to_rclpy(decoded[1][1], String) == String(data='abc')
-    assert replayer_node.to_rclpy(decoded[0][1], PointCloud2) == sk
+    assert playback.to_rclpy(decoded[1][1], String) == String(data='abc')
+    assert playback.to_rclpy(decoded[0][1], PointCloud2) == sk
 
 
 def _bad_bag(tmp_path, case):
@@ -330,7 +330,7 @@ def test_play_keeps_relative_timing_and_publishes_before_the_clock(tmp_path):
     fake = FakeTime()
     events = []
     with open_bag(tmp_path / 'b.mcap') as bag:
-        passes = replayer_node.play(
+        passes = playback.play(
             bag, lambda m: events.append(('msg', fake.t, m.log_ns)), rate=2.0, loop=False,
             clock=lambda ns: events.append(('clock', fake.t, ns)), stop=fake, now=fake.now)
     assert passes == 1
@@ -363,8 +363,8 @@ def test_play_loop_restarts_and_the_clock_jumps_back(tmp_path):
         if len(clocks) > 150:
             fake.stopped.set()
     with open_bag(tmp_path / 'b.mcap') as bag:
-        passes = replayer_node.play(bag, lambda m: None, loop=True, clock=clock, stop=fake,
-                                    now=fake.now)
+        passes = playback.play(bag, lambda m: None, loop=True, clock=clock, stop=fake,
+                               now=fake.now)
     assert passes >= 3
     jumps = [i for i in range(1, len(clocks)) if clocks[i] < clocks[i - 1]]
     assert len(jumps) == passes - 1

@@ -71,7 +71,7 @@ def test_node_publishes_cnn2d_results_from_an_in_process_publisher(ros_context,
             pub_sk.publish(skeleton_msg(stamp, persons=2, rng=rng))
             pub_obj.publish(objects_msg(stamp, rng=rng))
             time.sleep(max(0.0, t0 + (i + 1) / 30.0 - time.time()))  # pace like a camera
-        assert wait_until(lambda: node.received['skeletons'] == frames
+        assert wait_until(lambda: node.inputs.received['skeletons'] == frames
                           and len(results.results) >= 4)
         got = results.snapshot()
     finally:
@@ -109,7 +109,7 @@ def test_infer_bag_with_a_cnn2d_checkpoint_equals_online_replay(ros_context, tmp
             text=True, timeout=120)
         assert play.returncode == 0, play.stderr
         assert wait_until(lambda: node.worker.idle()
-                          and len(results.snapshot()) == node.windows)
+                          and len(results.snapshot()) == node.inputs.windows)
         online = results.snapshot()
     finally:
         spin.stop()

@@ -82,7 +82,7 @@ def test_debug_image_arrives_with_size_and_encoding_and_costs_nothing_when_off(c
     client.create_subscription(Image, 'debug_image', pictures, qos)
     # off (the default): windows go out, no picture is drawn
     assert feed(pub_sk, pub_obj, results, 3)
-    assert pictures.count() == 0 and node.debug_images == 0
+    assert pictures.count() == 0 and node.inputs.debug_images == 0
     # on at runtime, with a subscriber: one picture per window
     assert node.set_parameters([Parameter('debug_image', value=True)])[0].successful
     assert feed(pub_sk, pub_obj, results, 3)
@@ -98,4 +98,4 @@ def test_debug_image_arrives_with_size_and_encoding_and_costs_nothing_when_off(c
 def test_no_picture_is_drawn_without_a_subscriber(cell):
     node, client, pub_sk, pub_obj, results = cell(debug_image=True)
     assert feed(pub_sk, pub_obj, results, 3)
-    assert node.debug_images == 0
+    assert node.inputs.debug_images == 0

@@ -9,8 +9,8 @@ import pytest
 import rclpy
 from rclpy.parameter import Parameter
 from rosharness import objects_msg, RELIABLE, skeleton_msg, SpinThread, wait_until
-from skobj_ros.core.diagnostics import (Diagnostics, ERROR, NodeState, OK, RingBuffer, Thresholds,
-                                        WARN)
+from skobj_ros.core.diagnostics import Diagnostics, ERROR, OK, RingBuffer, Thresholds, WARN
+from skobj_ros.core.inputs import NodeState
 from skobj_ros.messages.clouds import objects_to_cloud
 from skobj_ros.nodes.recognizer_node import RecognizerNode
 

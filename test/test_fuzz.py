@@ -421,20 +421,20 @@ class Checker:
 
     def totals(self, topic):
         node = self.node
-        return (node.received[topic],
-                sum(n for (t, _), n in node.rejected.items() if t == topic))
+        return (node.inputs.received[topic],
+                sum(n for (t, _), n in node.inputs.rejected.items() if t == topic))
 
     def deliver(self, r):
         node = self.node
         msg, expect = build(r, self.stamps)
         before = self.buffers()
         got, bad = self.totals(r.topic)
-        reasons = Counter(node.rejected)
+        reasons = Counter(node.inputs.rejected)
         (node.on_skeletons if r.topic == 'skeletons' else node.on_objects)(msg)
         got2, bad2 = self.totals(r.topic)
         assert (got2 - got, bad2 - bad) in ((1, 0), (0, 1)), r
         accepted = got2 > got
-        new_reasons = [k for k in node.rejected if node.rejected[k] != reasons[k]]
+        new_reasons = [k for k in node.inputs.rejected if node.inputs.rejected[k] != reasons[k]]
         assert all(reason != 'internal' for _, reason in new_reasons), (r, new_reasons)
         if expect.accept is not None:
             assert accepted == expect.accept, (r, new_reasons)
@@ -532,9 +532,9 @@ def test_fuzzed_messages_are_rejected_whole_and_good_ones_all_counted(fuzz_node)
         assert stats[(topic, 'chaos', 'rejected')] > 200
         assert stats[(topic, 'good', 'rejected')] == stats[(topic, 'edge', 'rejected')] == 0
         assert stats[(topic, 'bad', 'accepted')] == 0
-    reasons = {reason for (_, reason) in fuzz_node.rejected}
+    reasons = {reason for (_, reason) in fuzz_node.inputs.rejected}
     assert reasons >= set(DEFECTS.values()) and 'internal' not in reasons
-    assert checker.windows > 500 and fuzz_node.windows >= 5
+    assert checker.windows > 500 and fuzz_node.inputs.windows >= 5
 
 
 def test_huge_point_step_is_a_layout_rejection(fuzz_node):
@@ -545,9 +545,9 @@ def test_huge_point_step_is_a_layout_rejection(fuzz_node):
     msg.row_step = 0
     msg.width = msg.height = 0
     msg.data = b''
-    before = fuzz_node.rejected[('skeletons', 'layout')]
+    before = fuzz_node.inputs.rejected[('skeletons', 'layout')]
     fuzz_node.on_skeletons(msg)
-    assert fuzz_node.rejected[('skeletons', 'layout')] == before + 1
+    assert fuzz_node.inputs.rejected[('skeletons', 'layout')] == before + 1
 
 
 def test_a_fuzzed_sample_over_dds_is_counted_the_same(ros_context, small_checkpoint):
@@ -581,11 +581,13 @@ def test_a_fuzzed_sample_over_dds_is_counted_the_same(ros_context, small_checkpo
             pubs[topic].publish(msg)
             sent += 1
 
+        inputs = node.inputs
+
         def counted():
-            return sum(node.received.values()) + sum(node.rejected.values()) == sent
-        assert wait_until(counted, timeout=30), (dict(node.received), dict(node.rejected))
-        got = Counter({(t, 'accepted'): n for t, n in node.received.items()})
-        got.update(node.rejected)
+            return sum(inputs.received.values()) + sum(inputs.rejected.values()) == sent
+        assert wait_until(counted, timeout=30), (dict(inputs.received), dict(inputs.rejected))
+        got = Counter({(t, 'accepted'): n for t, n in inputs.received.items()})
+        got.update(inputs.rejected)
         assert got == expected
         snap, _ = node.core.snapshot()
         if snap is not None:

@@ -2,7 +2,8 @@
 
 import pytest
 from skobj_ros.core.diagnostics import (Diagnostics, keep_up_advice, KEEP_UP_MIN_SAMPLES,
-                                        KeepUpCheck, NodeState, OK, WARN)
+                                        KeepUpCheck, OK, WARN)
+from skobj_ros.core.inputs import NodeState
 
 
 def windows_status(window_ms, stride_sec, samples=20):

@@ -106,7 +106,7 @@ class Managed:
             self.stamp += 1 / 30
 
     def received(self):
-        return self.node.node_state().received.get('skeletons', 0)
+        return self.node.inputs.received.get('skeletons', 0)
 
     def close(self):
         self.spin.stop()
@@ -161,7 +161,7 @@ def test_waits_unconfigured_then_each_transition_does_its_job(managed):
                           and (len(m.results.snapshot()), len(m.results.labels)) != published,
                           timeout=1.5)
     assert (len(m.results.snapshot()), len(m.results.labels)) == published
-    assert m.node.node_state().windows == published[0]
+    assert m.node.inputs.windows == published[0]
 
     assert lc.go(Transition.TRANSITION_ACTIVATE)  # back on: results again
     m.feed(40)

@@ -64,9 +64,9 @@ def test_cameras_equal_single_camera_nodes_and_fuse(ros_context, small_checkpoin
                 rng = np.random.default_rng(seed)
                 pubs[(ns, 'skeletons')].publish(skeleton_msg(stamp, center=center, rng=rng))
                 pubs[(ns, 'objects')].publish(objects_msg(stamp, rng=np.random.default_rng(seed)))
-        assert wait_until(lambda: multi.received['skeletons'] == 120
-                          and single.received['skeletons'] == 60
-                          and multi.received['objects'] == 120, timeout=30)
+        assert wait_until(lambda: multi.inputs.received['skeletons'] == 120
+                          and single.inputs.received['skeletons'] == 60
+                          and multi.inputs.received['objects'] == 120, timeout=30)
         for k, t in enumerate((2.0, 2.5, 3.0)):
             msg = Clock()
             msg.clock.sec, msg.clock.nanosec = int(t), int(round((t % 1) * 1e9))
@@ -87,7 +87,7 @@ def test_cameras_equal_single_camera_nodes_and_fuse(ros_context, small_checkpoin
         assert f['cameras'] == ['cam_a', 'cam_b'] and f['stamp'] == max(a['stamp'], b['stamp'])
         for name in f['scores']:
             assert f['scores'][name] == pytest.approx((a['scores'][name] + b['scores'][name]) / 2)
-        assert multi.windows == 2 * len(fused.snapshot())
+        assert multi.inputs.windows == 2 * len(fused.snapshot())
         assert fused.labels == [r['label'] for r in fused.snapshot()]
     finally:
         spin.stop()
@@ -119,7 +119,7 @@ def test_node_says_once_when_the_cpu_cannot_keep_up(ros_context, small_checkpoin
         for part in ('430 ms', '200 ms', 'stride_sec', 'num_threads (now 1)'):
             assert part in lines[0]
         status = {s.name.split(': ')[1]: s
-                  for s in slow.diagnostics.report(slow.steady(), slow.node_state())}['windows']
+                  for s in slow.health_report()}['windows']
         assert status.level == 1 and 'cannot keep up' in status.message
         assert dict(status.values)['window_ms_p50'] == '430.000'
         assert dict(status.values)['stride_sec'] == '0.200'

@@ -37,8 +37,8 @@ class Cell:
         # nothing after that).
         assert wait_until(lambda: self.pub_sk.get_subscription_count() == 1
                           and self.pub_obj.get_subscription_count() == 1
-                          and self.node.sub_skeletons.get_publisher_count() == 1
-                          and self.node.sub_objects.get_publisher_count() == 1
+                          and self.node.subscriptions_by_camera[''][0].get_publisher_count() == 1
+                          and self.node.subscriptions_by_camera[''][1].get_publisher_count() == 1
                           and self.results.matched())
 
     def close(self):
@@ -84,12 +84,12 @@ def stream(cell, seconds, fps=30.0, objects=True, bad_every=0):
 
 def settle(c, received):
     """Wait until ``received`` skeleton frames are in and every window of them is published."""
-    assert wait_until(lambda: c.node.received['skeletons'] == received)
+    assert wait_until(lambda: c.node.inputs.received['skeletons'] == received)
     # Once every frame is in and one tick found nothing new, the last window has been cut.
-    ticks = c.node.skipped['no_fresh_skeletons']
-    assert wait_until(lambda: c.node.skipped['no_fresh_skeletons'] > ticks)
+    ticks = c.node.inputs.skipped['no_fresh_skeletons']
+    assert wait_until(lambda: c.node.inputs.skipped['no_fresh_skeletons'] > ticks)
     assert wait_until(lambda: c.node.worker.idle()
-                      and len(c.results.snapshot()) == c.node.windows)
+                      and len(c.results.snapshot()) == c.node.inputs.windows)
     return c.results.snapshot()
 
 
@@ -115,9 +115,9 @@ def test_stream_gives_one_result_per_stride_with_valid_schema(cell):
     assert stamps == sorted(set(stamps))
     assert c.results.labels[:len(results)] == [r['smoothed_label'] for r in results]
     # No fresh skeletons after the stream: no more labels (no stale results).
-    ticks = c.node.skipped['no_fresh_skeletons']
-    assert wait_until(lambda: c.node.skipped['no_fresh_skeletons'] >= ticks + 3)
-    assert len(c.results.snapshot()) == len(results) == c.node.windows
+    ticks = c.node.inputs.skipped['no_fresh_skeletons']
+    assert wait_until(lambda: c.node.inputs.skipped['no_fresh_skeletons'] >= ticks + 3)
+    assert len(c.results.snapshot()) == len(results) == c.node.inputs.windows
 
 
 def test_silent_object_stream_degrades_to_skeleton_only_and_recovers(cell):
@@ -125,22 +125,22 @@ def test_silent_object_stream_degrades_to_skeleton_only_and_recovers(cell):
     _, _, n, _ = stream(c, 1.2, objects=False)
     results = settle(c, n)
     assert results and all(r['object_frames'] == 0 for r in results)
-    assert c.node.node_state().objects_silent  # what /diagnostics reports
+    assert c.node.inputs.objects_silent  # what /diagnostics reports
     before = len(results)
     stream(c, 1.2, objects=True)
     assert wait_until(lambda: any(r['object_frames'] > 0
                                   for r in c.results.snapshot()[before:]))
-    assert not c.node.node_state().objects_silent
+    assert not c.node.inputs.objects_silent
 
 
 def test_malformed_messages_are_rejected_while_good_ones_flow(cell):
     c = cell()
     first, last, n, bad = stream(c, 2.0, bad_every=4)
-    assert wait_until(lambda: c.node.received['skeletons'] == n
-                      and sum(c.node.rejected.values()) == 2 * bad)
-    assert c.node.rejected[('skeletons', 'truncated')] == bad
-    assert c.node.rejected[('objects', 'index_range')] == bad
-    assert c.node.received['objects'] == n
+    assert wait_until(lambda: c.node.inputs.received['skeletons'] == n
+                      and sum(c.node.inputs.rejected.values()) == 2 * bad)
+    assert c.node.inputs.rejected[('skeletons', 'truncated')] == bad
+    assert c.node.inputs.rejected[('objects', 'index_range')] == bad
+    assert c.node.inputs.received['objects'] == n
     results = settle(c, n)
     assert results
     for r in results:

@@ -101,8 +101,7 @@ def make_node(ros_context, small_checkpoint, request):
         node.steady = node.clock
         node.log = LogRecorder()
         node.get_logger = lambda: node.log
-        node.pub_result = Sink()
-        node.pub_action = Sink()
+        node.publishers_by_camera[''] = (Sink(), Sink())  # (action, action_result)
         return node
     yield make
     for node in made:
@@ -116,7 +115,7 @@ def tick(node):
 
 
 def results(node):
-    return [json.loads(m.data) for m in node.pub_result.messages]
+    return [json.loads(m.data) for m in node.publishers_by_camera[''][1].messages]
 
 
 def skeletons(stamp, x):
@@ -161,8 +160,8 @@ def test_stamps_going_back_reset_the_window_once_and_log_it(make_node, objects_f
         feed(node, 1000 + i / 30, 1300.0, 1310.0, objects_first)
         if i == 9:
             assert len(node.core.window) == 10  # only the new pass
-    assert node.resets['skeletons/backwards'] == 1
-    assert node.resets['objects/backwards'] == (1 if objects_first else 0)
+    assert node.inputs.resets['skeletons/backwards'] == 1
+    assert node.inputs.resets['objects/backwards'] == (1 if objects_first else 0)
     logged = node.log.having('info', 'stamps went back')
     assert len(logged) == 1 + objects_first
     assert sum('window reset' in line for line in logged) == 1
@@ -179,16 +178,16 @@ def test_gap_longer_than_the_window_empties_it(make_node):
     for i in range(30):
         feed(node, 2000 + i / 30, 300.0)
     tick(node)
-    assert node.windows == 1
+    assert node.inputs.windows == 1
     for i in range(6):  # the detector comes back 9 s later
         feed(node, 2010 + i / 30, 1300.0)
         if i == 0:
             assert len(node.core.window) == 1
-            assert node.resets['skeletons/gap'] == 1
+            assert node.inputs.resets['skeletons/gap'] == 1
             tick(node)  # one fresh frame only: no window of old ones
-            assert node.skipped['too_few_frames'] == 1 and node.windows == 1
+            assert node.inputs.skipped['too_few_frames'] == 1 and node.inputs.windows == 1
     tick(node)
-    assert node.windows == 2
+    assert node.inputs.windows == 2
     last = results(node)[-1]
     assert last['window_start'] >= 2010 and last['frames'] == 6
 
@@ -199,15 +198,15 @@ def test_no_label_without_fresh_skeletons(make_node):
         feed(node, 3000 + i / 30, 300.0, 310.0)
         if i % 6 == 5:
             tick(node)
-    published = len(node.pub_action.messages)
-    assert published == node.windows >= 8
+    published = len(node.publishers_by_camera[''][0].messages)
+    assert published == node.inputs.windows >= 8
     for i in range(60, 120):  # skeleton detector stops, objects keep coming
         node.on_objects(objects(3000 + i / 30, 310.0))
         node.clock.t += 1 / 30
         if i % 6 == 5:
             tick(node)
-    assert len(node.pub_action.messages) == published == node.windows
-    assert node.skipped['no_fresh_skeletons'] == 10
+    assert len(node.publishers_by_camera[''][0].messages) == published == node.inputs.windows
+    assert node.inputs.skipped['no_fresh_skeletons'] == 10
 
 
 def test_stamps_far_ahead_of_the_clock_are_rejected_and_zero_is_a_time(make_node):
@@ -218,12 +217,13 @@ def test_stamps_far_ahead_of_the_clock_are_rejected_and_zero_is_a_time(make_node
     held = node.core.window.frames()
     node.on_skeletons(skeletons(now + 3600, 300.0))  # a producer with a broken clock
     node.on_objects(objects(now + 3600, 310.0))
-    assert node.rejected[('skeletons', 'stamp')] == 1
-    assert node.rejected[('objects', 'stamp')] == 1
+    assert node.inputs.rejected[('skeletons', 'stamp')] == 1
+    assert node.inputs.rejected[('objects', 'stamp')] == 1
     assert node.core.window.frames() == held and len(node.core.sync) == 0
     assert any('ahead of the node clock' in t for _, t in node.log.lines)
     node.on_skeletons(skeletons(0.0, 300.0))  # stamp zero is a time (sim time starts there)
-    assert node.received['skeletons'] == 11 and node.resets['skeletons/backwards'] == 1
+    assert node.inputs.received['skeletons'] == 11
+    assert node.inputs.resets['skeletons/backwards'] == 1
 
 
 # --- silent object stream -------------------------------------------------------------------
@@ -249,10 +249,10 @@ def test_silent_object_stream_warns_once_per_episode_and_recovers(make_node):
     assert results(node)[-1]['object_frames'] > 0
     run(2.0, False)  # objects stop: skeleton-only recognition goes on
     warnings = node.log.having('warning', 'object stream silent')
-    assert len(warnings) == 1 and node.object_silent_episodes == 1
+    assert len(warnings) == 1 and node.inputs.silent_episodes == 1
     silent = results(node)[-3:]
     assert all(r['object_frames'] == 0 for r in silent)
-    assert node.windows == len(results(node)) >= 13
+    assert node.inputs.windows == len(results(node)) >= 13
     run(1 / 30, False)  # one frame newer than the last window
     snap, _, _ = window_xs(node)
     assert object_channels(node, snap) == 0.0
@@ -266,7 +266,7 @@ def test_silent_object_stream_warns_once_per_episode_and_recovers(make_node):
 
     run(1.5, False)  # a second episode warns again, once
     assert len(node.log.having('warning', 'object stream silent')) == 2
-    assert node.object_silent_episodes == 2
+    assert node.inputs.silent_episodes == 2
 
 
 def test_a_window_goes_out_when_its_last_frame_is_in_not_at_the_next_tick(make_node):
@@ -276,28 +276,29 @@ def test_a_window_goes_out_when_its_last_frame_is_in_not_at_the_next_tick(make_n
     stamp = 100.0
     for i in range(10):  # the next tick is further away than the next frame: nothing yet
         feed(node, stamp + i / 30, 300.0, 310.0)
-    assert node.windows == 0 and not node.scheduler.early_pending
+    assert node.inputs.windows == 0 and not node.scheduler.early_pending
     until_tick['s'] = 0.01  # now the tick comes before the next frame would
     node.clock.t += 1 / 30
     node.on_skeletons(skeletons(stamp + 10 / 30, 300.0))
     assert not node.scheduler.early_pending  # its objects are not in yet: the window waits
     node.on_objects(objects(stamp + 10 / 30, 310.0))
-    assert wait_until(node.worker.idle) and node.windows == 1
+    assert wait_until(node.worker.idle) and node.inputs.windows == 1
     r = results(node)[-1]
     assert r['stamp'] == pytest.approx(stamp + 10 / 30) and r['object_frames'] == r['frames']
     node.on_timer()  # the tick whose window that was: passes, counts nothing
-    assert node.windows == 1 and not node.skipped and not node.scheduler.early_pending
+    assert node.inputs.windows == 1 and not node.inputs.skipped
+    assert not node.scheduler.early_pending
     until_tick['s'] = -0.05  # an overdue tick is about to run: it cuts, as without early cuts
     feed(node, stamp + 11 / 30, 300.0, 310.0)
     assert not node.scheduler.early_pending
     tick(node)
-    assert node.windows == 2
+    assert node.inputs.windows == 2
     node.set_parameters([Parameter('early_cut', value=False)])  # off: the tick cuts
     until_tick['s'] = 0.01
     feed(node, stamp + 12 / 30, 300.0, 310.0)
-    assert not node.scheduler.early_pending and node.windows == 2
+    assert not node.scheduler.early_pending and node.inputs.windows == 2
     tick(node)
-    assert node.windows == 3
+    assert node.inputs.windows == 3
 
 
 # --- runtime parameters ---------------------------------------------------------------------
@@ -329,7 +330,7 @@ def test_rejected_runtime_parameters_keep_the_old_value_and_say_why(make_node):
     # An accepted change takes effect at once.
     assert node.set_parameters([Parameter('max_stamp_ahead_sec', value=5.0)])[0].successful
     node.on_skeletons(skeletons(time.time() + 10, 300.0))
-    assert node.rejected[('skeletons', 'stamp')] == 1
+    assert node.inputs.rejected[('skeletons', 'stamp')] == 1
 
 
 # --- model files ----------------------------------------------------------------------------
@@ -568,22 +569,23 @@ def test_soak_keeps_memory_and_every_queue_bounded(ros_context, small_checkpoint
         report = {'messages': n, 'warmup': warmup, 'seconds': round(elapsed, 2),
                   'messages_per_s': round(rate), 'rss_after_warmup_mb': round(rss[0] / 2**20, 1),
                   'rss_end_mb': round(rss[1] / 2**20, 1), 'growth_pct': round(100 * growth, 2),
-                  'windows': node.windows, 'skipped': dict(node.skipped),
+                  'windows': node.inputs.windows, 'skipped': dict(node.inputs.skipped),
                   'window_frames': len(node.core.window), 'sync_messages': len(node.core.sync)}
         print('soak', json.dumps(report))
         assert growth < 0.05, report
-        assert node.received['skeletons'] == expect['skeletons']
-        assert node.received['objects'] == expect['objects']
-        assert sum(node.rejected.values()) == expect['bad']
-        assert not any(reason == 'internal' for _, reason in node.rejected)
-        assert node.windows >= 5  # inference really ran during the soak
+        assert node.inputs.received['skeletons'] == expect['skeletons']
+        assert node.inputs.received['objects'] == expect['objects']
+        assert sum(node.inputs.rejected.values()) == expect['bad']
+        assert not any(reason == 'internal' for _, reason in node.inputs.rejected)
+        assert node.inputs.windows >= 5  # inference really ran during the soak
         # Every buffer sits at (not beyond) its bound.
         assert len(node.core.window) == node.core.window.max_frames == 512
         assert len(node.core.sync) == node.core.sync.max_messages == 2048
         assert node.worker.capacity == 1
         assert len(node.diagnostics.inference) <= node.diagnostics.inference.size == 200
         assert len(_LAYOUT_CACHE) <= 64
-        assert len(node.rejected) <= 2 * (len(REASONS) + 1)
-        assert node.sub_skeletons.qos_profile.depth == node.sub_objects.qos_profile.depth == 100
+        assert len(node.inputs.rejected) <= 2 * (len(REASONS) + 1)
+        skeletons, objects = node.subscriptions_by_camera['']
+        assert skeletons.qos_profile.depth == objects.qos_profile.depth == 100
     finally:
         node.destroy_node()

@@ -175,7 +175,7 @@ class SimCell:
     def settled(self):
         """Return the results once every window cut has been published and received."""
         assert wait_until(lambda: self.node.worker.idle()
-                          and len(self.results.snapshot()) == self.node.windows)
+                          and len(self.results.snapshot()) == self.node.inputs.windows)
         return self.results.snapshot()
 
     def close(self):
@@ -260,4 +260,4 @@ def test_loop_jumps_the_clock_back_and_the_recognizer_keeps_going(sim_cell, tool
         assert (a['label'], a['frames'], a['window_start']) == (
             b['label'], b['frames'], b['window_start'])
         assert max(abs(a['scores'][k] - b['scores'][k]) for k in a['scores']) < 1e-5
-    assert sim_cell.node.skipped['error'] == 0
+    assert sim_cell.node.inputs.skipped['error'] == 0

@@ -28,7 +28,6 @@ stamp.  top-1 is the fraction of windows whose label matches, mAcc the mean
 over ground-truth classes of the per-class fraction.
 """
 
-from collections import Counter
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
@@ -43,17 +42,39 @@ _EPS = 1e-6
 
 @dataclass
 class InferReport:
-    """What one pass over a bag produced, for printing and tests."""
+    """
+    What one pass over a bag produced, for printing and tests.
+
+    ``inputs`` is the :class:`~skobj_ros.core.inputs.InputMonitor` the
+    messages went through, the node's own counters: ``rejected`` and
+    ``skipped`` are its, ``messages`` adds the ground-truth messages.
+    """
 
     results: list = field(default_factory=list)
     roles: object = None
-    messages: Counter = field(default_factory=Counter)
-    rejected: Counter = field(default_factory=Counter)
-    skipped: Counter = field(default_factory=Counter)
+    inputs: object = None
     ticks: int = 0
     seconds: float = 0.0
     ground_truth: list = field(default_factory=list)  # (log time s, label) in log order
     metrics: dict = None
+
+    @property
+    def rejected(self):
+        """Return (role, reason) -> messages dropped."""
+        return self.inputs.rejected
+
+    @property
+    def skipped(self):
+        """Return reason -> ticks without a window."""
+        return self.inputs.skipped
+
+    @property
+    def messages(self):
+        """Return role -> messages read (accepted or not; ground truth too)."""
+        seen = self.inputs.messages()
+        if self.ground_truth:
+            seen['ground_truth'] = len(self.ground_truth)
+        return seen
 
 
 # -- parameters -----------------------------------------------------------------------------------
@@ -115,14 +136,11 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None):
     called for each window as it is produced (to stream JSON lines out).
     Each result's ``latency_ms`` is its compute time (encode + inference).
     """
-    from skobj_ros.messages.clouds import objects_from_cloud, skeletons_from_cloud
-    from skobj_ros.messages.errors import CloudError
+    from skobj_ros.core.inputs import InputMonitor
     roles = roles or bag.pick_roles()
-    report = InferReport(roles=roles)
-    cfg = recognizer.config
-    stride = cfg.stride_sec
-    num_joints = len(recognizer.meta.joint_names)
-    num_classes = len(recognizer.meta.object_classes)
+    inputs = InputMonitor({'': recognizer})
+    report = InferReport(roles=roles, inputs=inputs)
+    stride = recognizer.config.stride_sec
     topics = [t for t in (roles.skeletons, roles.objects, roles.ground_truth) if t]
     t_start = time.perf_counter()
     next_k = None
@@ -133,11 +151,12 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None):
         report.ticks += 1
         snap, why = recognizer.snapshot(now)
         if snap is None:
-            report.skipped[why] += 1
+            inputs.skip(why)
             return
         t0 = time.perf_counter()
         result = recognizer.run(snap)
         result['latency_ms'] = round((time.perf_counter() - t0) * 1e3, 3)
+        inputs.count_windows()
         report.results.append(result)
         if on_result is not None:
             on_result(result)
@@ -152,23 +171,12 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None):
             next_k += 1
         role = ('skeletons' if message.topic == roles.skeletons else
                 'objects' if message.topic == roles.objects else 'ground_truth')
-        report.messages[role] += 1
         if role == 'ground_truth':
             report.ground_truth.append((log_t, str(msg.data)))
             continue
-        try:
-            if role == 'skeletons':
-                frame = skeletons_from_cloud(msg, num_joints=num_joints,
-                                             image_size=(cfg.image_width, cfg.image_height),
-                                             received=time.monotonic())
-                newest = max(newest, frame.stamp)
-                recognizer.add_skeletons(frame)
-            else:
-                recognizer.add_objects(objects_from_cloud(
-                    msg, num_classes=num_classes, image_size=(cfg.image_width, cfg.image_height),
-                    received=time.monotonic()))
-        except CloudError as exc:
-            report.rejected[(role, exc.reason)] += 1
+        got = inputs.receive(role, msg, received=time.monotonic())
+        if got.accepted and role == 'skeletons':
+            newest = max(newest, got.frame.stamp)
     if next_k is not None:
         # Flush: tick until the grid passes the newest frame (online, the clock stops earlier).
         while next_k * stride < max(newest, (bag.end_ns or 0) * 1e-9) + stride - 1e-9:

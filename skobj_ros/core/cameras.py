@@ -192,6 +192,39 @@ class CameraSet:
                 ready.append((name, snap))
         return ready, skipped
 
+    def run_tick(self, snap, keep_input=False, clock=time.monotonic):
+        """
+        Classify one tick's windows; return ``(out, fused, imgs, run_ms, latency_ms)``.
+
+        ``snap`` is one camera's Snapshot or a tick's ``[(camera, snapshot)]``
+        (see :meth:`run`).  Each result's ``latency_ms`` is the time from its
+        newest frame's arrival to now on ``clock`` (the clock arrivals are
+        stamped with), the fused result's and ``latency_ms`` the largest;
+        ``run_ms`` is the time the batch took (encode + classify).
+        """
+        ready = snap if isinstance(snap, list) else [(self.names[0], snap)]
+        t0 = time.perf_counter()
+        out, fused, imgs = self.run(ready, keep_input=keep_input)
+        run_ms = 1e3 * (time.perf_counter() - t0)
+        latency = 0.0
+        for (_, result), (_, one) in zip(out, ready):
+            result['latency_ms'] = round(1e3 * (clock() - one.newest_received), 3)
+            latency = max(latency, result['latency_ms'])
+        if fused is not None:
+            fused['latency_ms'] = latency
+        return out, fused, imgs, run_ms, latency
+
+    def describe(self):
+        """Return the one start-up line: model, backend, window and cameras."""
+        core = self.first
+        meta, config = core.meta, core.config
+        return (f'model {core.checkpoint_id} ({meta.modality}, {len(meta.class_names)} classes, '
+                f'{meta.model_type} {meta.input_text}, '
+                f'objects {core.object_mode}), backend {core.backend.describe()}, '
+                f'window {config.window_sec} s every {config.stride_sec} s'
+                + (f', cameras {list(self.names)} (one batch per tick, fused on action_fused)'
+                   if self.multi else ''))
+
     def run(self, ready, keep_input=False):
         """
         Classify the windows ``ready`` [(camera, snapshot)] in one batch.
@@ -214,3 +247,32 @@ class CameraSet:
             result['batch'] = len(out)
             self.fusion.add(name, result)
         return out, self.fusion.fuse(), first
+
+
+def build_cameras(params, no_model, call=None):
+    """
+    Return ``(cameras, warmup_ms)``: the :class:`CameraSet` the node's parameters describe.
+
+    ``call(fn)`` runs the model work where torch must run (the node's
+    inference thread; default: here).  Every failure is a ValueError of one
+    line; a checkpoint expectation the model contradicts names the
+    parameter that set it.  With ``warmup`` one inference runs first and
+    ``warmup_ms`` is its time, else None.
+    """
+    from skobj_ros.core.recognizer import build_recognizer, EXPECT_PARAMS
+    call = call or (lambda fn: fn())
+    try:
+        core = call(lambda: build_recognizer(params, no_model=no_model))
+    except ValueError as exc:  # CheckpointError is a ValueError
+        field = getattr(exc, 'field', None)  # the checkpoint field an expectation contradicts
+        hint = f' by parameter {EXPECT_PARAMS[field]}' if field in EXPECT_PARAMS else ''
+        raise ValueError(f'{exc}{hint}') from None
+    warmup_ms = None
+    if params['warmup']:
+        t0 = time.perf_counter()
+        try:
+            call(core.warmup)
+        except Exception as exc:  # noqa: BLE001 - one line for the user, not a traceback
+            raise ValueError(f'warm-up inference failed: {exc!r}') from None
+        warmup_ms = 1e3 * (time.perf_counter() - t0)
+    return CameraSet(core, params['cameras']), warmup_ms

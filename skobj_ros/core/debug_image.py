@@ -83,6 +83,13 @@ def window_image(imgs, modality='both', top=(), frames=None, num_joints=NUM_JOIN
     return image
 
 
+def result_image(imgs, meta, result):
+    """Return the debug picture of a window's network input ``imgs`` and its ``result``."""
+    return window_image(imgs, meta.modality, top_k(result['scores']), frames=result['frames'],
+                        num_joints=len(meta.joint_names),
+                        num_object_classes=len(meta.object_classes))
+
+
 def top_k(scores, k=3):
     """Return the ``k`` best ``(label, score)`` pairs of an action_result ``scores`` dict."""
     return sorted(scores.items(), key=lambda item: -item[1])[:k]

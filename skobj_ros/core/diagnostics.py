@@ -36,6 +36,7 @@ import math
 import threading
 
 import numpy as np
+from skobj_ros.core.inputs import NodeState, stream_silent
 
 #: diagnostic_msgs/DiagnosticStatus levels.
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -146,27 +147,6 @@ class RingBuffer:
 
 
 @dataclass
-class NodeState:
-    """A copy of the node's counters at one instant (taken under the node's lock)."""
-
-    received: dict  # topic -> accepted messages
-    rejected: dict  # (topic, reason) -> rejected messages
-    skipped: dict  # reason -> stride ticks without a window
-    windows: int  # windows classified and published
-    resets: dict = field(default_factory=dict)  # 'topic/reason' -> buffer resets
-    skeleton_age: float = None  # seconds since the last accepted skeleton message
-    object_age: float = None  # seconds since the last accepted object message
-    objects_used: bool = True  # the model has object channels
-    objects_silent: bool = False  # the node is in a silent-object episode
-    silent_episodes: int = 0
-    object_timeout_sec: float = 1.0
-    object_mode: str = ''
-    stride_sec: float = 0.5
-    window_sec: float = 2.0
-    min_frames: int = 8
-
-
-@dataclass
 class Status:
     """One DiagnosticStatus: level, component name, one-line message, key/value strings."""
 
@@ -219,7 +199,7 @@ def topic_inputs(topics, state, before, dt, thresholds):
 
 class Diagnostics:
     """
-    Turns successive :class:`NodeState` copies into statuses.
+    Turns successive :class:`~skobj_ros.core.inputs.NodeState` copies into statuses.
 
     It keeps the previous copy so each report speaks about the last period;
     ``inference`` and ``latency`` are ring buffers the node fills per window
@@ -231,6 +211,7 @@ class Diagnostics:
         self.thresholds = thresholds or Thresholds()
         self.inference = RingBuffer(samples)
         self.latency = RingBuffer(samples)
+        self._keep_up = KeepUpCheck()
         self._before = None
         self._before_time = float(now)
 
@@ -238,6 +219,12 @@ class Diagnostics:
         """Record the timings of one classified window (any thread)."""
         self.inference.add(inference_ms)
         self.latency.add(latency_ms)
+
+    def keep_up_line(self, stride_sec, num_threads=0, cameras=1):
+        """Return the log line the first time the median window misses the stride, else None."""
+        p50 = self.inference.percentiles((50.0,))
+        return self._keep_up.check(p50 and p50[0], stride_sec, len(self.inference), num_threads,
+                                   cameras)
 
     def report(self, now, state):
         """Return the four statuses for the period since the previous report."""
@@ -330,9 +317,7 @@ class Diagnostics:
         if not state.objects_used:
             return Status(OK, self._name('objects'), 'model uses skeletons only',
                           [('status', 'unused')] + values)
-        silent = (state.objects_silent or state.object_age is None
-                  or state.object_age > state.object_timeout_sec)
-        if silent:
+        if state.objects_silent or stream_silent(state.object_age, state.object_timeout_sec):
             since = ('no object message yet' if state.object_age is None
                      else f'no object message for {state.object_age:.1f} s')
             return Status(WARN, self._name('objects'),

@@ -352,3 +352,37 @@ class ScorePairer:
     def waiting(self):
         """Return how many masks wait for their score image."""
         return len(self._masks)
+
+
+def pair_key(msg):
+    """Return the exact stamp a mask and its score image share (the pairing key)."""
+    return int(msg.header.stamp.sec), int(msg.header.stamp.nanosec)
+
+
+class MaskPeriod:
+    """
+    The period masks arrive at (smoothed) and the time since the last one.
+
+    The period is the time budget per mask: processing slower than it
+    queues masks (``/diagnostics`` warns).  A gap of 5 s or more (the
+    segmenter paused) or none at all does not enter the average.
+    """
+
+    def __init__(self):
+        self.last = None  # steady time of the last mask
+        self.period = None  # smoothed seconds between masks
+
+    def add(self, now):
+        """Record a mask arriving at steady time ``now``."""
+        if self.last is not None and 0.0 < now - self.last < 5.0:
+            gap = now - self.last
+            self.period = gap if self.period is None else 0.9 * self.period + 0.1 * gap
+        self.last = now
+
+    def age(self, now):
+        """Return seconds since the last mask, or None before the first."""
+        return None if self.last is None else now - self.last
+
+    def budget_ms(self):
+        """Return the smoothed period in milliseconds, or None before two masks."""
+        return None if self.period is None else 1e3 * self.period

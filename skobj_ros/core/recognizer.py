@@ -246,6 +246,10 @@ class Recognizer:
 NO_MODEL = 'no model: model_path is empty and this install has no bundled default model'
 
 
+#: Checkpoint fields checked at build time -> the parameters that set the expectation.
+EXPECT_PARAMS = {'class_names': 'expected_classes', 'object_classes': 'expected_object_classes'}
+
+
 def build_recognizer(params, no_model=NO_MODEL):
     """
     Return the Recognizer described by the node's parameter values ``params``.
@@ -263,8 +267,7 @@ def build_recognizer(params, no_model=NO_MODEL):
     model_path = params['model_path'] or default_model_path()
     if not model_path:
         raise ValueError(no_model)
-    expect = {'class_names': tuple(params.get('expected_classes') or ()) or None,
-              'object_classes': tuple(params.get('expected_object_classes') or ()) or None}
+    expect = {key: tuple(params.get(name) or ()) or None for key, name in EXPECT_PARAMS.items()}
     model, meta, checkpoint_id = load_checkpoint(str(model_path), expect=expect)
     set_threads(params['num_threads'])
     return Recognizer(make_backend(params['backend'], model), meta, checkpoint_id, config)

@@ -60,7 +60,17 @@ MAX_HEADER_BYTES = 100_000_000
 
 
 class CheckpointError(ValueError):
-    """A checkpoint cannot be used; ``str(e)`` is one line meant for users."""
+    """
+    A checkpoint cannot be used; ``str(e)`` is one line meant for users.
+
+    ``field`` names the metadata field a caller's expectation contradicts
+    (:func:`check_expectations`), so a caller can name what set the
+    expectation; None for every other failure.
+    """
+
+    def __init__(self, message, field=None):
+        super().__init__(message)
+        self.field = field
 
 
 def _fail(name, value, requirement):
@@ -459,7 +469,8 @@ def check_expectations(meta, expect, where='checkpoint'):
             shown = list(actual) if isinstance(actual, tuple) else actual
             wanted = list(expected) if isinstance(expected, tuple) else expected
             raise CheckpointError(
-                f'{where}: {key} is {shown!r} in the checkpoint but {wanted!r} is required')
+                f'{where}: {key} is {shown!r} in the checkpoint but {wanted!r} is required',
+                field=key)
 
 
 def read_checkpoint_meta(path):

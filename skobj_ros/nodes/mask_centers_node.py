@@ -21,7 +21,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, PointCloud2
 from skobj_ros.core.diagnostics import CentersDiagnostics, CentersState
-from skobj_ros.core.masks import find_instances, MaskSettings, ScorePairer
+from skobj_ros.core.masks import find_instances, MaskPeriod, MaskSettings, pair_key, ScorePairer
 from skobj_ros.core.params import check_value, Param
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
 from skobj_ros.messages import topics
@@ -78,8 +78,7 @@ class MaskCentersNode(Node):
         self.lock = threading.Lock()
         self.received, self.rejected, self.dropped = Counter(), Counter(), Counter()
         self.published = self.instances = 0
-        self._last_mask = None
-        self._period = None  # smoothed seconds between masks
+        self.mask_period = MaskPeriod()
         self.pairer = ScorePairer(p['score_timeout_sec'])
         self.diagnostics = CentersDiagnostics(self.get_fully_qualified_name().lstrip('/'),
                                               now=self.steady())
@@ -125,12 +124,9 @@ class MaskCentersNode(Node):
             now = self.steady()
             with self.lock:
                 self.received['masks'] += 1
-                if self._last_mask is not None and 0.0 < now - self._last_mask < 5.0:
-                    gap = now - self._last_mask
-                    self._period = gap if self._period is None else 0.9 * self._period + 0.1 * gap
-                self._last_mask = now
+                self.mask_period.add(now)
             wait = self.sub_scores.get_publisher_count() > 0
-            ready = self.pairer.add_mask(_key(msg), (msg, pixels), now, wait=wait)
+            ready = self.pairer.add_mask(pair_key(msg), (msg, pixels), now, wait=wait)
         except ImageError as exc:
             self._reject('masks', exc)
             return
@@ -146,7 +142,7 @@ class MaskCentersNode(Node):
             scores = decode_scores(msg)
             with self.lock:
                 self.received['mask_scores'] += 1
-            ready = self.pairer.add_scores(_key(msg), scores, self.steady())
+            ready = self.pairer.add_scores(pair_key(msg), scores, self.steady())
         except ImageError as exc:
             self._reject('mask_scores', exc)
             return
@@ -193,8 +189,8 @@ class MaskCentersNode(Node):
                 received=dict(self.received), rejected=dict(self.rejected),
                 published=self.published, instances=self.instances, dropped=dict(self.dropped),
                 unpaired=dict(self.pairer.unpaired),
-                mask_age=None if self._last_mask is None else self.steady() - self._last_mask,
-                budget_ms=None if self._period is None else 1e3 * self._period)
+                mask_age=self.mask_period.age(self.steady()),
+                budget_ms=self.mask_period.budget_ms())
 
     def publish_diagnostics(self):
         """Publish the health report on /diagnostics; never raises."""
@@ -225,11 +221,6 @@ class MaskCentersNode(Node):
         """Apply accepted changes."""
         self.settings = self._settings(read_all(self, PARAMS))
         self.pairer.timeout_sec = float(self.get_parameter('score_timeout_sec').value)
-
-
-def _key(msg):
-    """Return the exact stamp a mask and its score image share."""
-    return int(msg.header.stamp.sec), int(msg.header.stamp.nanosec)
 
 
 def main(args=None):

@@ -20,7 +20,6 @@ model; ``shutdown`` works from every state. ``autostart`` (default true) runs
 configure + activate at start.
 """
 
-from collections import Counter
 from dataclasses import fields
 import gc
 import json
@@ -33,24 +32,22 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from sensor_msgs.msg import Image, PointCloud2
-from skobj_ros.core.cameras import CameraSet
-from skobj_ros.core.debug_image import top_k, window_image
-from skobj_ros.core.diagnostics import Diagnostics, KeepUpCheck, NodeState
+from skobj_ros.core.cameras import build_cameras
+from skobj_ros.core.debug_image import result_image
+from skobj_ros.core.diagnostics import Diagnostics
+from skobj_ros.core.inputs import InputMonitor
 from skobj_ros.core.memory import retain_freed_memory
-from skobj_ros.core.recognizer import build_recognizer, RecognizerConfig
+from skobj_ros.core.recognizer import RecognizerConfig
 from skobj_ros.core.scheduler import Scheduler
 from skobj_ros.core.worker import InferenceWorker
 from skobj_ros.messages import topics
-from skobj_ros.messages.clouds import objects_from_cloud, skeletons_from_cloud
-from skobj_ros.messages.errors import CloudError
 from skobj_ros.messages.images import image_msg
-from skobj_ros.messages.qos import input_profile
+from skobj_ros.messages.qos import input_profile, QosSpec, rclpy_profile
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
 from skobj_ros.nodes.params import check_value, declare_all, fixed_now, read_all
-from skobj_ros.nodes.runner import reject_input, run_node
+from skobj_ros.nodes.runner import log_rejected, run_node
 from std_msgs.msg import String
 
 #: Parameters that map one-to-one onto RecognizerConfig fields.
@@ -62,14 +59,10 @@ NO_MODEL_HELP = (
     '`python -m skobj_ros make-checkpoint /tmp/random.safetensors` and pass '
     '`-p model_path:=/tmp/random.safetensors`.')
 
-#: Checkpoint fields checked at configure against the parameters that set them.
-EXPECT_PARAMS = {'class_names': 'expected_classes', 'object_classes': 'expected_object_classes'}
-
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
 
-RELIABLE_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                          reliability=ReliabilityPolicy.RELIABLE)
+RELIABLE_OUT = rclpy_profile(QosSpec(depth=100))
 
 
 class StartupError(RuntimeError):
@@ -85,7 +78,7 @@ class RecognizerNode(LifecycleNode):
         self.steady = time.monotonic
         #: Done once the node has shut down (the lifecycle ``shutdown`` transition).
         self.finished = Future()
-        self.core = self.cams = self.scheduler = self.timer = None
+        self.core = self.cams = self.scheduler = self.timer = self.inputs = None
         self.active = self._closing = self._quiet = False
         try:
             self.params = declare_all(self)
@@ -163,30 +156,24 @@ class RecognizerNode(LifecycleNode):
         """Build the recognizer and its topics from the parameters; raise StartupError."""
         p = self.params = read_all(self)
         try:
-            core = self.worker.call(lambda: build_recognizer(p, no_model=NO_MODEL_HELP))
-        except ValueError as exc:  # CheckpointError is a ValueError
-            raise StartupError(_with_param_hint(str(exc))) from None
-        if p['warmup']:
-            t0 = time.perf_counter()
-            try:
-                self.worker.call(core.warmup)
-            except Exception as exc:  # noqa: BLE001 - one line for the user, not a traceback
-                raise StartupError(f'warm-up inference failed: {exc!r}') from None
-            self.get_logger().info(f'warm-up inference {1e3 * (time.perf_counter() - t0):.0f} ms')
-        try:
             #: Every camera's recognizer (one, unnamed, without ``cameras``); self.core is the
             #: first camera's, whose settings, model and backend they all share.
-            cams = CameraSet(core, p['cameras'])
+            cams, warmup_ms = build_cameras(p, NO_MODEL_HELP, self.worker.call)
         except ValueError as exc:
             raise StartupError(str(exc)) from None
+        if warmup_ms is not None:
+            self.get_logger().info(f'warm-up inference {warmup_ms:.0f} ms')
+        core = cams.first
         self.core, self.cams, self.lock = core, cams, threading.Lock()
         # Several cameras: the tick cuts every camera's window, and they go out together in
         # one batch (no early cut of one camera's window).
         self.scheduler = Scheduler(cams if cams.multi else core, self.lock,
                                    sim_time=self.sim_time(),
                                    early_cut=p['early_cut'] and not cams.multi)
-        self.keep_up = KeepUpCheck()
-        self.reset_counters()
+        # A fresh configure starts a fresh count and health report.
+        self.inputs = InputMonitor(cams.cores, self.lock)
+        self.diagnostics = Diagnostics(self.get_fully_qualified_name().lstrip('/'),
+                                       now=self.steady())
         qos_in = input_profile(p['qos'], p['qos_depth'])
         self.subscriptions_by_camera, self.publishers_by_camera = {}, {}
         for cam in cams.names:
@@ -199,8 +186,6 @@ class RecognizerNode(LifecycleNode):
             self.publishers_by_camera[cam] = (
                 self.create_lifecycle_publisher(String, names.action, RELIABLE_OUT),
                 self.create_lifecycle_publisher(String, names.action_result, RELIABLE_OUT))
-        self.sub_skeletons, self.sub_objects = self.subscriptions_by_camera[cams.names[0]]
-        self.pub_action, self.pub_result = self.publishers_by_camera[cams.names[0]]
         self.pub_fused = None
         if cams.multi:
             self.pub_fused = (
@@ -208,23 +193,15 @@ class RecognizerNode(LifecycleNode):
                 self.create_lifecycle_publisher(String, topics.ACTION_RESULT_FUSED,
                                                 RELIABLE_OUT))
         # A picture per window: keep only the newest (a slow viewer must not queue them).
-        self.pub_debug = self.create_lifecycle_publisher(
-            Image, topics.DEBUG_IMAGE, QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                                                  reliability=ReliabilityPolicy.RELIABLE))
+        self.pub_debug = self.create_lifecycle_publisher(Image, topics.DEBUG_IMAGE,
+                                                         rclpy_profile(QosSpec(depth=1)))
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                      RELIABLE_OUT)
         # Steady clock: the report keeps coming while sim time is paused or jumps.
         self.diagnostics_timer = self.create_timer(
             p['diagnostics_period_sec'], self.publish_diagnostics,
             clock=Clock(clock_type=ClockType.STEADY_TIME))
-        meta, config = core.meta, core.config
-        self.get_logger().info(
-            f'model {core.checkpoint_id} ({meta.modality}, {len(meta.class_names)} classes, '
-            f'{meta.model_type} {meta.input_text}, '
-            f'objects {core.object_mode}), backend {core.backend.describe()}, '
-            f'window {config.window_sec} s every {config.stride_sec} s'
-            + (f', cameras {list(cams.names)} (one batch per tick, fused on action_fused)'
-               if cams.multi else ''))
+        self.get_logger().info(cams.describe())
 
     def stop_publishing(self):
         """Stop the stride timer and wait out a window in flight (it is not published)."""
@@ -251,106 +228,39 @@ class RecognizerNode(LifecycleNode):
         self.core = self.cams = self.scheduler = None
         gc.collect()
 
-    def reset_counters(self):
-        """Zero what the health report counts (a fresh configure starts a fresh report)."""
-        self.rejected, self.skipped, self.received = Counter(), Counter(), Counter()
-        self.resets = Counter()  # 'topic/reason' -> buffer resets (stamps jumped)
-        self.windows = self.object_silent_episodes = self.debug_images = 0
-        self._objects_silent = False
-        self._last_objects_received = self._last_skeletons_received = None
-        self.diagnostics = Diagnostics(self.get_fully_qualified_name().lstrip('/'),
-                                       now=self.steady())
-
     def sim_time(self):
         """Return whether the node runs on /clock (use_sim_time)."""
         return bool(self.get_parameter('use_sim_time').value)
 
     # -- input callbacks -----------------------------------------------------------------------
     def on_skeletons(self, msg, camera=''):
-        """Parse and push one skeleton frame; bad messages are counted and dropped whole."""
-        try:
-            core = self.cams.cores[camera]
-            cfg = self.core.config
-            frame = skeletons_from_cloud(msg, num_joints=len(self.core.meta.joint_names),
-                                         image_size=(cfg.image_width, cfg.image_height),
-                                         received=self.steady())
-            self._check_stamp('skeletons', frame.stamp)
-            with self.lock:
-                reset = core.add_skeletons(frame)
-                self.received['skeletons'] += 1
-                self._last_skeletons_received = frame.received
-        except CloudError as exc:
-            self._reject('skeletons', exc)
-            return
-        except Exception as exc:  # noqa: BLE001 - a callback must never raise
-            self._reject('skeletons', exc, reason='internal')
-            return
-        if reset:
-            self._note_reset('skeletons', reset)
-        self.scheduler.frame_arrived(frame.received)
-        self.cut_early()
+        """Take one skeleton cloud of ``camera`` (subscription callback)."""
+        self.on_input('skeletons', msg, camera)
 
     def on_objects(self, msg, camera=''):
-        """Parse and buffer one object message; bad messages are counted and dropped whole."""
-        try:
-            core = self.cams.cores[camera]
-            cfg = self.core.config
-            objects = objects_from_cloud(msg, num_classes=len(self.core.meta.object_classes),
-                                         image_size=(cfg.image_width, cfg.image_height),
-                                         received=self.steady())
-            self._check_stamp('objects', objects.stamp)
-            with self.lock:
-                reset = core.add_objects(objects)
-                self.received['objects'] += 1
-                self._last_objects_received = objects.received
-        except CloudError as exc:
-            self._reject('objects', exc)
+        """Take one object cloud of ``camera`` (subscription callback)."""
+        self.on_input('objects', msg, camera)
+
+    def on_input(self, kind, msg, camera=''):
+        """Hand one cloud to the input monitor and log what it did; bad ones are dropped whole."""
+        ahead = self.params['max_stamp_ahead_sec']
+        got = self.inputs.receive(kind, msg, camera, received=self.steady(), max_ahead=ahead,
+                                  now=self.get_clock().now().nanoseconds * 1e-9 if ahead else 0)
+        if not got.accepted:
+            log_rejected(self.get_logger(), kind, got.error, got.reason)
             return
-        except Exception as exc:  # noqa: BLE001 - a callback must never raise
-            self._reject('objects', exc, reason='internal')
-            return
-        if reset:
-            self._note_reset('objects', 'backwards')
-        if self._objects_silent:
-            self._objects_silent = False
+        if got.reset == 'backwards':
+            what = 'window' if kind == 'skeletons' else 'object buffer'
+            self.get_logger().info(
+                f'{kind} stamps went back by more than 1 s (bag loop or clock reset): '
+                f'{what} reset ({got.resets} so far)', throttle_duration_sec=1.0)
+        elif got.reset:
+            self.get_logger().debug(f'{kind} window reset ({got.reset})')
+        if kind == 'skeletons':
+            self.scheduler.frame_arrived(got.frame.received)
+        if got.objects_back:
             self.get_logger().info('object stream is back: object channels restored')
         self.cut_early()
-
-    def _check_stamp(self, kind, stamp):
-        """
-        Reject a stamp too far ahead of the node clock (a broken producer clock).
-
-        Accepting it would jump the window into the future and the next good
-        frame would reset it, so one bad stamp would cost every frame held.
-        An unset clock (sim time before the first /clock) checks nothing.
-        """
-        ahead = self.params['max_stamp_ahead_sec']
-        if not ahead:
-            return
-        now = self.get_clock().now().nanoseconds * 1e-9
-        if now > 0 and stamp > now + ahead:
-            raise CloudError(kind, 'header.stamp', f'{stamp:.3f}', 'stamp',
-                             f'{stamp - now:.0f} s ahead of the node clock '
-                             f'(max_stamp_ahead_sec = {ahead:g})')
-
-    def _note_reset(self, topic, reason):
-        with self.lock:
-            self.resets[f'{topic}/{reason}'] += 1
-            count = self.resets[f'{topic}/{reason}']
-        if reason == 'backwards':
-            what = 'window' if topic == 'skeletons' else 'object buffer'
-            self.get_logger().info(
-                f'{topic} stamps went back by more than 1 s (bag loop or clock reset): '
-                f'{what} reset ({count} so far)', throttle_duration_sec=1.0)
-        else:
-            self.get_logger().debug(f'{topic} window reset ({reason})')
-
-    def _reject(self, topic, exc, reason=None):
-        reject_input(self, topic, exc, reason)
-
-    def _skip(self, reason):
-        with self.lock:
-            self.skipped[reason] += 1
 
     # -- inference -------------------------------------------------------------------------------
     def on_timer(self):
@@ -361,12 +271,10 @@ class RecognizerNode(LifecycleNode):
             snap, why = self.scheduler.tick(clock, self.worker.idle())
             if snap is not None:
                 self.worker.submit(snap)  # several cameras: their windows, one batch
-                for reason in self.cams.last_skipped.values():
-                    self._skip(reason)  # cameras without a window this tick
-            elif why is not None:
-                self._skip(why)
+            # Several cameras: those without a window this tick count too.
+            self.inputs.count_tick(snap, why, self.cams.last_skipped)
         except Exception as exc:  # noqa: BLE001 - keep recognizing after a bad window
-            self._skip('error')
+            self.inputs.skip('error')
             self.get_logger().error(f'window failed: {exc!r}', throttle_duration_sec=5.0)
 
     def cut_early(self):
@@ -375,10 +283,8 @@ class RecognizerNode(LifecycleNode):
             return
         try:
             wait = self.timer.time_until_next_call()
-            snap = self.scheduler.cut_early(
-                None if wait is None else wait * 1e-9, self.worker.idle(),
-                objects_expected=(self.core.meta.modality != 'skeleton'
-                                  and not self._objects_silent))
+            snap = self.scheduler.cut_early(None if wait is None else wait * 1e-9,
+                                            self.worker.idle(), self.inputs.objects_expected)
             if snap is not None:
                 self.worker.submit(snap)
         except Exception as exc:  # noqa: BLE001 - the tick will try again
@@ -391,29 +297,17 @@ class RecognizerNode(LifecycleNode):
         try:
             # The picture costs nothing unless asked for and looked at.
             debug = self.params['debug_image'] and self.pub_debug.get_subscription_count() > 0
-            # One camera: a Snapshot; several: [(camera, Snapshot)] of one tick.
-            ready = snap if isinstance(snap, list) else [(self.cams.names[0], snap)]
-            t0 = time.perf_counter()
-            out, fused, imgs = self.cams.run(ready, keep_input=debug)
-            run_ms = 1e3 * (time.perf_counter() - t0)
+            out, fused, imgs, run_ms, latency = self.cams.run_tick(snap, debug, self.steady)
             if self._closing or not self.active:  # shutting down: the publishers may be gone
                 return
-            latency = 0.0
-            for (cam, result), (_, one) in zip(out, ready):
-                result['latency_ms'] = round(1e3 * (self.steady() - one.newest_received), 3)
-                latency = max(latency, result['latency_ms'])
-                # The first camera's are pub_action / pub_result (all of a single camera's).
-                pub_action, pub_result = ((self.pub_action, self.pub_result)
-                                          if cam == self.cams.names[0]
-                                          else self.publishers_by_camera[cam])
+            for cam, result in out:
+                pub_action, pub_result = self.publishers_by_camera[cam]
                 pub_action.publish(String(data=result['smoothed_label']))
                 pub_result.publish(String(data=json.dumps(result)))
             if fused is not None:
-                fused['latency_ms'] = latency
                 self.pub_fused[0].publish(String(data=fused['label']))
                 self.pub_fused[1].publish(String(data=json.dumps(fused)))
-            with self.lock:
-                self.windows += len(out)
+            self.inputs.count_windows(len(out))
             self.diagnostics.record_window(run_ms, latency)
             self.check_keep_up()
             if debug:  # the first window of the tick (with several cameras: the first camera's)
@@ -421,28 +315,21 @@ class RecognizerNode(LifecycleNode):
         except Exception as exc:  # noqa: BLE001 - keep recognizing after a bad window
             if self._closing:
                 return
-            self._skip('error')
+            self.inputs.skip('error')
             self.get_logger().error(f'inference failed: {exc!r}', throttle_duration_sec=5.0)
 
     def check_keep_up(self):
         """Log once (per stride) when the median window time exceeds the stride."""
-        ring = self.diagnostics.inference
-        p50 = ring.percentiles((50.0,))
-        line = self.keep_up.check(p50 and p50[0], self.core.config.stride_sec, len(ring),
-                                  self.params['num_threads'], len(self.cams.names))
+        line = self.diagnostics.keep_up_line(self.core.config.stride_sec,
+                                             self.params['num_threads'], len(self.cams.names))
         if line:
             self.get_logger().warning(line)
 
     def publish_debug_image(self, result, imgs):
         """Publish the window's picture, stamped with the window's end (inference thread)."""
-        picture = window_image(imgs, self.core.meta.modality, top_k(result['scores']),
-                               frames=result['frames'],
-                               num_joints=len(self.core.meta.joint_names),
-                               num_object_classes=len(self.core.meta.object_classes))
-        self.pub_debug.publish(image_msg(picture, 'bgr8', result['stamp'],
-                                         frame_id='skobj_debug'))
-        with self.lock:
-            self.debug_images += 1
+        self.pub_debug.publish(image_msg(result_image(imgs, self.core.meta, result), 'bgr8',
+                                         result['stamp'], frame_id='skobj_debug'))
+        self.inputs.count_debug_image()
 
     def destroy_node(self):
         """Stop the inference thread before the node's entities go away."""
@@ -453,47 +340,26 @@ class RecognizerNode(LifecycleNode):
         return super().destroy_node()
 
     def _check_object_stream(self):
-        """Enter a silent-object episode (warned once) when objects stop while skeletons flow."""
-        if self.core.meta.modality == 'skeleton':
-            return
-        last = self._last_objects_received
+        """Warn once when a silent-object episode starts (objects stop while skeletons flow)."""
         timeout = self.params['object_timeout_sec']
-        silent = last is None or self.steady() - last > timeout
-        if silent and not self._objects_silent and self.received['skeletons']:
-            self._objects_silent = True
-            self.object_silent_episodes += 1
-            self.get_logger().warning(
-                f'object stream silent for more than {timeout} s: recognizing from skeletons '
-                'only until objects come back')
+        if self.inputs.check_objects(self.steady(), timeout):
+            self.get_logger().warning(f'object stream silent for more than {timeout} s: '
+                                      'recognizing from skeletons only until objects come back')
 
     # -- diagnostics -----------------------------------------------------------------------------
-    def node_state(self):
-        """Return a consistent copy of the counters for the health report."""
+    def health_report(self):
+        """Return the /diagnostics statuses for the period since the previous report."""
+        self._check_object_stream()
         now = self.steady()
-        cfg = self.core.config
-
-        def age(last):
-            return None if last is None else now - last
-        with self.lock:
-            return NodeState(
-                received=dict(self.received), rejected=dict(self.rejected),
-                skipped=dict(self.skipped), windows=self.windows, resets=dict(self.resets),
-                skeleton_age=age(self._last_skeletons_received),
-                object_age=age(self._last_objects_received),
-                objects_used=self.core.meta.modality != 'skeleton',
-                objects_silent=self._objects_silent,
-                silent_episodes=self.object_silent_episodes,
-                object_timeout_sec=self.params['object_timeout_sec'],
-                object_mode=self.core.object_mode, stride_sec=cfg.stride_sec,
-                window_sec=cfg.window_sec, min_frames=cfg.min_frames)
+        return self.diagnostics.report(
+            now, self.inputs.state(now, self.params['object_timeout_sec']))
 
     def publish_diagnostics(self):
         """Publish the health report on /diagnostics; never raises."""
         try:
-            self._check_object_stream()
-            statuses = self.diagnostics.report(self.steady(), self.node_state())
             self.pub_diagnostics.publish(to_diagnostic_array(
-                statuses, self.get_clock().now().to_msg(), self.get_fully_qualified_name()))
+                self.health_report(), self.get_clock().now().to_msg(),
+                self.get_fully_qualified_name()))
         except Exception as exc:  # noqa: BLE001 - a timer must never raise
             self.get_logger().error(f'diagnostics failed: {exc!r}', throttle_duration_sec=5.0)
 
@@ -533,14 +399,6 @@ class RecognizerNode(LifecycleNode):
             self.destroy_timer(self.timer)
             self.timer = self.create_timer(self.scheduler.tick_period(), self.on_timer)
         self.get_logger().info(f'parameters changed: {changes}')
-
-
-def _with_param_hint(text):
-    """Name the parameter behind a checkpoint expectation the model contradicts."""
-    for key, name in EXPECT_PARAMS.items():
-        if f': {key} is ' in text and text.endswith(' is required'):
-            return f'{text} by parameter {name}'
-    return text
 
 
 def main(args=None):

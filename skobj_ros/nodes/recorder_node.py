@@ -24,8 +24,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from skobj_ros.bags.bagio import BagError, BagWriter, jazzy_typestore, normalize_type
+from skobj_ros.bags.playback import message_class
 from skobj_ros.messages.qos import QosSpec, rclpy_profile, spec_of
-from skobj_ros.nodes.replayer_node import message_class
 
 #: Seconds between looks at the ROS graph for topics not subscribed yet.
 DISCOVERY_PERIOD_SEC = 0.1

@@ -68,14 +68,23 @@ def reject_input(node, topic, exc, reason=None):
     Count one dropped input message on ``node.rejected`` and warn, throttled.
 
     The reason is the exception's own code (a CloudError's or an image
-    error's ``reason``) unless given; 'internal' means a bug met a message,
-    which is logged as an error with the exception's repr.
+    error's ``reason``) unless given.
     """
     reason = reason or getattr(exc, 'reason', 'invalid')
     with node.lock:
         node.rejected[(topic, reason)] += 1
+    log_rejected(node.get_logger(), topic, exc, reason)
+
+
+def log_rejected(logger, topic, exc, reason):
+    """
+    Warn, throttled, that one ``topic`` message was dropped, with the exception's one line.
+
+    'internal' means a bug met a message, which is logged as an error with
+    the exception's repr.
+    """
     if reason == 'internal':
-        node.get_logger().error(f'{topic} message dropped on an internal error: {exc!r}',
-                                throttle_duration_sec=5.0)
+        logger.error(f'{topic} message dropped on an internal error: {exc!r}',
+                     throttle_duration_sec=5.0)
     else:
-        node.get_logger().warning(f'rejected {topic} message: {exc}', throttle_duration_sec=5.0)
+        logger.warning(f'rejected {topic} message: {exc}', throttle_duration_sec=5.0)
