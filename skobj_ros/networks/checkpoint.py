@@ -380,7 +380,8 @@ def check_expectations(meta, expect, where='checkpoint'):
             shown = list(actual) if isinstance(actual, tuple) else actual
             wanted = list(expected) if isinstance(expected, tuple) else expected
             raise CheckpointError(
-                f'{where}: {key} is {shown!r} in the checkpoint but {wanted!r} is required')
+                f'{where}: {key} is {shown!r} in the checkpoint but {wanted!r} is required',
+                field=key)
 
 
 def read_checkpoint_meta(path):

@@ -10,7 +10,17 @@ import math
 
 
 class CheckpointError(ValueError):
-    """A checkpoint cannot be used; ``str(e)`` is one line meant for users."""
+    """
+    A checkpoint cannot be used; ``str(e)`` is one line meant for users.
+
+    ``field`` names the metadata field a caller's expectation contradicts
+    (``checkpoint.check_expectations``), so a caller can name what set the
+    expectation; None for every other failure.
+    """
+
+    def __init__(self, message, field=None):
+        super().__init__(message)
+        self.field = field
 
 
 def fail(name, value, requirement):
