@@ -5,7 +5,8 @@
   ros__parameters:
     autostart: true             # false: wait unconfigured for lifecycle transitions
     model_path: ""              # empty = bundled default model (models/pc3d_synth.safetensors)
-    backend: auto               # auto | eager | fp32 | bf16
+    backend: auto               # auto | eager | fp32 | bf16 | onnxruntime | openvino | int8
+    allow_int8: true            # auto may pick the checkpoint's .int8.onnx (agreement >= 99 %)
     num_threads: 0              # torch threads, 0 = one per core
     warmup: true
     qos: sensor_data            # sensor_data (best effort) | reliable

@@ -13,6 +13,9 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
 os.environ['ROS_DOMAIN_ID'] = str(5 + os.getpid() % 90)
 os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='skobj_ros_test_log_')
+# Nodes built with backend auto skip timing the peer engines (seconds per start); the tests
+# of the timing turn it back on (test/test_peers.py).
+os.environ['SKOBJ_ROS_AUTO_PEERS'] = '0'
 
 # A Fast DDS participant teardown can hang holding the GIL (README "Development"): dump the
 # stacks and exit instead of hanging CI forever.

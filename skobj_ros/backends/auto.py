@@ -11,7 +11,9 @@ from skobj_ros.backends.onednn import OneDNNBackend
 from skobj_ros.errors import one_line
 import torch
 
-BACKENDS = ('auto', 'eager', 'fp32', 'bf16')
+BACKENDS = ('auto', 'eager', 'fp32', 'bf16', 'onnxruntime', 'openvino', 'int8')
+#: Backends run by a peer runtime on the exported network (:mod:`skobj_ros.backends.peers`).
+PEER_KINDS = ('onnxruntime', 'openvino', 'int8')
 
 #: Ways to run the fp32 / bf16 backends; ``None`` picks the first that builds.
 ENGINES = ('onednn', 'channels_last', 'compile')
@@ -54,6 +56,9 @@ class AutoBackend:
         self._proven = False
         self.notes = []
         self.current = None
+        #: The timing line of :func:`~skobj_ros.backends.timing.pick_fastest` (None: not timed).
+        self.timing = None
+        self.timings = {}
         self._next()
         if input_shape is not None:
             self.warmup(input_shape)
@@ -67,6 +72,14 @@ class AutoBackend:
             except Exception as exc:  # noqa: BLE001 - fall back to the next candidate
                 self.notes.append(f'{kind}: {one_line(exc)}')
         raise BackendUnavailable('no backend works here: ' + '; '.join(self.notes))
+
+    def put_first(self, backend):
+        """Run ``backend`` from now on; the current one becomes the first fallback."""
+        with self._lock:
+            previous = self.current
+            self._builders.insert(0, (f'{previous.name}/{previous.engine}', lambda: previous))
+            self.current = backend
+            self._proven = False
 
     @property
     def name(self):
@@ -139,10 +152,12 @@ class AutoBackend:
     def describe(self):
         """Return a one-line summary for logs, with the fallbacks taken."""
         text = f'auto -> {self.current.describe()}'
+        if self.timing:
+            text += f'; {self.timing}'
         return text + (f'; passed over: {"; ".join(self.notes)}' if self.notes else '')
 
 
-def make_backend(kind, model, input_shape=None, engine=None):
+def make_backend(kind, model, input_shape=None, engine=None, window=None, int8_model=None):
     """
     Return the backend called ``kind``; ``auto`` picks the fastest that works here.
 
@@ -153,9 +168,26 @@ def make_backend(kind, model, input_shape=None, engine=None):
     ``SKOBJ_ROS_ENGINE`` environment variable) forces one of :data:`ENGINES`
     for fp32 / bf16. Every backend has ``name`` (``eager``, ``fp32`` or
     ``bf16``: what ``auto`` chose), ``engine`` and ``describe()``.
+
+    ``onnxruntime``, ``openvino`` and ``int8`` run the exported network in a
+    peer runtime (``int8``: OpenVINO on ``int8_model``, a file made by
+    ``quantize``). ``auto`` given a real encoded ``window`` times its own
+    backend against the peers and keeps the fastest
+    (:mod:`skobj_ros.backends.timing`; int8 only when ``int8_model`` is given).
     """
     if kind not in BACKENDS:
         raise ValueError(f'backend={kind!r}: must be one of {BACKENDS}')
+    if kind in PEER_KINDS:
+        from skobj_ros.backends.peers import make_peer_backend
+        return make_peer_backend(kind, model, input_shape, int8_model)
+    if kind == 'auto' and window is not None:
+        from skobj_ros.backends.timing import peers_enabled, pick_fastest
+        if peers_enabled():
+            window = np.asarray(window, np.float32)
+            auto = make_backend('auto', model, tuple(window.shape), engine)
+            pick_fastest(auto, model, tuple(window.shape), window, int8_model,
+                         cpu_features()['native_bf16'])
+            return auto
     engine = engine or os.environ.get(ENGINE_ENV) or None
     if engine is not None and engine not in ENGINES:
         raise ValueError(f'engine={engine!r}: must be one of {ENGINES}')

@@ -99,7 +99,7 @@ def part_input_shape(model, part, input_shape):
 
 
 def export_bytes(model, input_shape, part='full'):
-    """Return the ONNX bytes of ``part`` of ``model`` for windows ``input_shape``, batch dynamic."""
+    """Return the ONNX of ``part`` of ``model`` for windows ``input_shape``, batch dynamic."""
     module = part_module(model, part)
     example = torch.zeros((1,) + part_input_shape(model, part, input_shape))
     buf = io.BytesIO()
@@ -288,8 +288,9 @@ def main(argv=None):
     except (CheckpointError, ExportError, OSError) as exc:
         print(f'export-onnx: {exc}', file=sys.stderr)
         return 2
+    shape = ', '.join(map(str, summary['input_shape']))
     print(f'wrote {summary["out"]} ({summary["model_type"]} {summary["part"]}, '
-          f'{summary["bytes"] / 1e6:.1f} MB, input [N, {", ".join(map(str, summary["input_shape"]))}]'
+          f'{summary["bytes"] / 1e6:.1f} MB, windows [N, {shape}]'
           f', model id {summary["checkpoint_id"]}); max |logit - eager| on a real encoded '
           f'window: {summary["max_logit_diff"]:.2e}')
     return 0

@@ -1,5 +1,5 @@
 """
-The peer engines: ONNX Runtime and OpenVINO running the exported network, behind the same interface.
+The peer engines: ONNX Runtime and OpenVINO run the exported network behind the same interface.
 
 A user who ships CPU inference would try these two first, so the package
 offers them as backends (``onnxruntime``, ``openvino``) and lets ``auto``
@@ -237,3 +237,16 @@ class OpenVINOBackend(PeerBackend):
 
 #: Peer engines by name (the ``backend`` / ``engine`` names).
 PEER_ENGINES = {'onnxruntime': OrtBackend, 'openvino': OpenVINOBackend}
+
+
+def make_peer_backend(kind, model, input_shape=None, int8_model=None):
+    """Return the peer backend ``kind`` (``onnxruntime``, ``openvino`` fp32, or ``int8``)."""
+    if kind == 'int8':
+        if int8_model is None:
+            raise BackendUnavailable('backend=int8: this checkpoint has no usable int8 model '
+                                     '(make one: python -m skobj_ros quantize CHECKPOINT '
+                                     '--data ANNOTATIONS.pkl)')
+        return OpenVINOBackend(model, input_shape=input_shape, onnx_path=int8_model)
+    if kind not in PEER_ENGINES:
+        raise ValueError(f'backend={kind!r}: not a peer engine ({tuple(PEER_ENGINES)})')
+    return PEER_ENGINES[kind](model, input_shape=input_shape)

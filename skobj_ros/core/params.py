@@ -44,8 +44,14 @@ PARAMS = (
     Param('model_path', '', 'PC3D checkpoint (.safetensors); empty = the bundled default model',
           read_only=True),
     Param('backend', 'auto',
-          'inference backend: auto (fastest here), eager (reference), fp32, bf16 (AMX / '
-          'AVX512-BF16 CPUs)', read_only=True, choices=('auto', 'eager', 'fp32', 'bf16')),
+          'inference backend: auto (the fastest measured here at configure), eager (reference), '
+          'fp32, bf16 (AMX / AVX512-BF16 CPUs), onnxruntime, openvino, int8 (OpenVINO on the '
+          "checkpoint's .int8.onnx)", read_only=True,
+          choices=('auto', 'eager', 'fp32', 'bf16', 'onnxruntime', 'openvino', 'int8')),
+    Param('allow_int8', True,
+          "auto may pick int8: the checkpoint's <name>.int8.onnx from quantize (shipped for the "
+          'bundled models), only if its held-out top-1 agreement with fp32 is >= 99 %',
+          read_only=True),
     Param('num_threads', 0, 'torch intra-op threads; 0 = one per core', read_only=True,
           bounds=(0, 256)),
     Param('warmup', True, 'run one inference at start so the first window is not slow',

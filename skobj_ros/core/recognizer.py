@@ -255,7 +255,7 @@ def build_recognizer(params, no_model=NO_MODEL):
     ValueError (or CheckpointError, a ValueError) with a one-line reason.
     """
     from dataclasses import fields
-    from skobj_ros.backends import make_backend, set_threads
+    from skobj_ros.backends import set_threads
     from skobj_ros.networks.checkpoint import load_checkpoint
     from skobj_ros.paths import default_model_path
     config = RecognizerConfig(**{f.name: params[f.name] for f in fields(RecognizerConfig)})
@@ -267,4 +267,33 @@ def build_recognizer(params, no_model=NO_MODEL):
               'object_classes': tuple(params.get('expected_object_classes') or ()) or None}
     model, meta, checkpoint_id = load_checkpoint(str(model_path), expect=expect)
     set_threads(params['num_threads'])
-    return Recognizer(make_backend(params['backend'], model), meta, checkpoint_id, config)
+    return Recognizer(_backend(params, model, meta, model_path, checkpoint_id), meta,
+                      checkpoint_id, config)
+
+
+def _backend(params, model, meta, model_path, checkpoint_id):
+    """
+    Build the backend the parameters ask for.
+
+    ``auto`` times its candidates on a real encoded window (a synthetic clip
+    through this checkpoint's encoder) and, with ``allow_int8``, includes the
+    checkpoint's int8 model if one beside it is usable; ``int8`` asks for
+    that model whatever its agreement.
+    """
+    from skobj_ros.backends import make_backend
+    kind = params['backend']
+    int8, why = None, None
+    if kind == 'int8' or (kind == 'auto' and params.get('allow_int8', True)):
+        from skobj_ros.backends.quantize import find_int8, MIN_AGREEMENT
+        int8, why = find_int8(model_path, checkpoint_id,
+                              MIN_AGREEMENT if kind == 'auto' else 0.0)
+    window = None
+    if kind == 'auto':
+        from skobj_ros.backends.timing import peers_enabled
+        if peers_enabled():
+            from skobj_ros.backends.onnx_export import example_window
+            window = example_window(meta)
+    backend = make_backend(kind, model, window=window, int8_model=int8)
+    if why and kind == 'auto' and window is not None:
+        backend.notes.append(f'int8: {why}')
+    return backend
