@@ -72,3 +72,18 @@ def test_scaling_repeats_follow_the_time_budget():
     assert repeats_for(0.010, 21, 20.0) == 30  # a 10 ms window: as many rounds as allowed
     assert repeats_for(0.300, 21, 20.0) == 3   # a 300 ms one: the floor
     assert repeats_for(0.050, 21, 20.0) == 19
+
+
+def test_peers_keys_and_ratios():
+    r = dict(avx2_report(), peers_bundled_cnn2d_fp32_ms=11.6,
+             peers_bundled_cnn2d_onnxruntime_ms=4.5, peers_bundled_cnn2d_openvino_ms=5.4,
+             peers_bundled_cnn2d_auto_ms=4.5, peers_bundled_cnn2d_openvino_int8_ms=3.0,
+             peers_bundled_cnn2d_window_shape='3x112x112')
+    r = complete(bench.derive(r))
+    assert r['auto_vs_best_peer_bundled_cnn2d'] == 1.0
+    assert r['int8_speedup_bundled_cnn2d'] == 1.5
+    assert r['auto_vs_best_peer_paper_pc3d'] is None
+    assert {'peers_paper_pc3d_openvino_int8_ms', 'int8_top1_agreement_bundled_pc3d',
+            'peers_paper_cnn2d_auto_ms'} <= set(all_keys())
+    assert 'peers_auto' not in r['goals']  # not every model measured
+    assert 'peers bundled_cnn2d (3x112x112)' in bench.table(r)

@@ -36,7 +36,7 @@ GOALS = (
 
 #: Sections ``--skip`` / ``--only`` name, in the order they run.
 SECTIONS = ('machine', 'inference', 'profile', 'bundled', 'compile', 'encoder', 'micro', 'images',
-            'cnn2d', 'scaling', 'online', 'online_cameras', 'bag')
+            'cnn2d', 'peers', 'scaling', 'online', 'online_cameras', 'bag')
 
 #: The several-camera online run (issue goal): three cameras at 30 Hz, stride 0.5 s.
 ONLINE_CAMERAS = ('top', 'front', 'side')
@@ -132,9 +132,11 @@ def derive(r):
                            and r['latency_p95_ms'] <= r['online_window_ms'] + 50.0)
     if 'mask_centers_cpu_ms' in r:
         goals['mask_centers'] = r['mask_centers_cpu_ms'] <= 5.0
-    from skobj_ros.bench import cnn2d
+    from skobj_ros.bench import cnn2d, peers
     cnn2d.derive(r)
     goals.update(cnn2d.goals(r))
+    peers.derive(r)
+    goals.update(peers.goals(r))
     if r.get('fp32_peak_fraction') is not None:
         goals['fp32_peak'] = r['fp32_peak_fraction'] >= 0.65
     if r.get('camera_batch_gain') is not None:
@@ -257,9 +259,10 @@ def table(r):
     add('camera batch gain (3 cameras)', 'camera_batch_gain', 'x', 2,
         note=f'{r.get("camera_batch_gain_model")} model, windows per CPU-second, batched / '
         'one at a time')
-    from skobj_ros.bench import cnn2d
+    from skobj_ros.bench import cnn2d, peers
     rows += cnn2d.rows(r)
-    for key, text in GOALS + cnn2d.GOALS:
+    rows += peers.rows(r)
+    for key, text in GOALS + cnn2d.GOALS + peers.GOALS:
         if key in r.get('goals', {}):
             rows.append((f'GOAL {key}', 'met' if r['goals'][key] else 'MISSED', '', text))
     for key, value in r.items():
@@ -381,6 +384,10 @@ def main(argv=None):
         if 'cnn2d' not in skip:
             from skobj_ros.bench.cnn2d import bench_cnn2d
             _section(report, 'cnn2d', lambda: bench_cnn2d(rounds=3 if args.quick else 7,
+                                                          log=_log))
+        if 'peers' not in skip:
+            from skobj_ros.bench.peers import bench_peers
+            _section(report, 'peers', lambda: bench_peers(rounds=5 if args.quick else 9,
                                                           log=_log))
         if 'scaling' not in skip:
             from skobj_ros.bench.scaling import bench_scaling

@@ -31,6 +31,11 @@ def _profile_keys():
     return tuple(keys)
 
 
+def _peers_keys():
+    from skobj_ros.bench.peers import report_keys
+    return report_keys()
+
+
 def _scaling_keys():
     from skobj_ros.bench.scaling import report_keys
     return report_keys()
@@ -89,6 +94,7 @@ SECTION_KEYS = {
                  + [f'bag_{k}_{w}' for k in _BAG_KINDS
                     for w in ('windows', 'windows_per_s', 'label_agreement')]),
     'scaling': _scaling_keys,
+    'peers': _peers_keys,
 }
 
 #: Keys that say why a family of keys is None, and which keys each one explains.
