@@ -17,8 +17,8 @@ os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='skobj_ros_test_log_')
 # of the timing turn it back on (test/test_peers.py).
 os.environ['SKOBJ_ROS_AUTO_PEERS'] = '0'
 
-# A Fast DDS participant teardown can hang holding the GIL (README "Development"): dump the
-# stacks and exit instead of hanging CI forever.
+# A Fast DDS participant teardown can hang holding the GIL (docs/architecture.md, "Tests"):
+# dump the stacks and exit instead of hanging CI forever.
 faulthandler.dump_traceback_later(float(os.environ.get('SKOBJ_TEST_HANG_S', '840')), exit=True)
 
 

@@ -39,10 +39,9 @@ OPSET = 17
 INPUT, OUTPUT = 'input', 'logits'
 #: Parts of a network :func:`export_bytes` exports.
 PARTS = ('full', 'after_stem')
-#: Metadata fields that configure the encoder (those a family does not use are None).
+#: Metadata fields that configure every family's encoder (beside the family's own settings).
 ENCODER_FIELDS = ('modality', 'joint_names', 'object_classes', 'object_mode',
-                  'object_score_threshold', 'clip_len', 'heatmap_size', 'sigma', 'c_min',
-                  'c_max', 'input_size')
+                  'object_score_threshold')
 #: Largest |logit difference| to eager an exported fp32 model may show (summation order only).
 MAX_LOGIT_DIFF = 1e-3
 
@@ -122,7 +121,7 @@ def meta_props(meta, checkpoint_id=None, **extra):
         'skobj_ros.meta': json.dumps(d, sort_keys=True),
         'model_type': meta.model_type,
         'class_names': json.dumps(list(meta.class_names)),
-        'encoder': json.dumps({k: d[k] for k in ENCODER_FIELDS if d.get(k) is not None},
+        'encoder': json.dumps({k: d[k] for k in ENCODER_FIELDS + tuple(meta.family.settings)},
                               sort_keys=True),
         'input_shape': json.dumps(list(meta.input_shape)),
     }

@@ -24,6 +24,7 @@ are imported when a backend is built, never on the node's import path.
 """
 
 import numpy as np
+from skobj_ros import families
 from skobj_ros.backends.base import Backend, BackendUnavailable
 from skobj_ros.backends.cpu import cpu_features
 from skobj_ros.backends.onnx_export import cached_export, INPUT, OUTPUT, read_metadata
@@ -70,7 +71,7 @@ class PeerBackend(Backend):
         self.name = self.precision
         self.onnx_path = onnx_path
         self.cache_dir = cache_dir
-        self._ndim = 3 if type(model).__name__ == 'CNN2D' else 4
+        self._ndim = families.of_network(model).window_ndim
         part = 'full'
         if onnx_path is not None:
             meta = read_metadata(onnx_path)
@@ -78,7 +79,8 @@ class PeerBackend(Backend):
             self.name = meta.get('precision', 'int8')
         self.tolerance = TOLERANCE[self.name]
         self.stem_note, self.sparse, self._stem = 'full network', None, None
-        if self._ndim == 4 and (stem != 'full' if onnx_path is None else part == 'after_stem'):
+        front = families.of_network(model).sparse_stem_front
+        if front and (stem != 'full' if onnx_path is None else part == 'after_stem'):
             self._stem_front(model, stem, onnx_path is not None)
         self.part = 'after_stem' if self._stem is not None else 'full'
         if onnx_path is not None and part != self.part:

@@ -43,17 +43,18 @@ def peer_candidates(model, input_shape, native_bf16, int8_model=None):
     """
     Return ``[(label, builder)]`` of the peer engines ``auto`` times for ``model``.
 
-    PC3D gets OpenVINO both behind the sparse stem and as the whole network
-    (which wins depends on the model's size); ``int8_model`` (a usable
+    A family with the sparse stem in front (PC3D) gets OpenVINO both behind
+    it and on the whole network (which wins depends on the model's size); ``int8_model`` (a usable
     quantized export, see :func:`~skobj_ros.backends.quantize.find_int8`)
     adds OpenVINO int8.
     """
     import torch
+    from skobj_ros import families
     from skobj_ros.backends.peers import OpenVINOBackend, OrtBackend
-    pc3d = len(input_shape) == 4
+    behind_stem = families.of_network(model).sparse_stem_front
     out = [('onnxruntime', lambda: OrtBackend(model, input_shape=input_shape)),
            ('openvino', lambda: OpenVINOBackend(model, input_shape=input_shape))]
-    if pc3d:
+    if behind_stem:
         out.append(('openvino/full', lambda: OpenVINOBackend(model, input_shape=input_shape,
                                                              stem='full')))
     if native_bf16:
