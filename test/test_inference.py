@@ -110,13 +110,14 @@ def test_auto_picks_the_fastest_valid_backend(model, windows, reference):
 
 
 @pytest.mark.parametrize('kind,engine,message', [
-    ('tensorrt', None, r"backend='tensorrt': must be one of \('auto', 'eager', 'fp32', 'bf16'\)"),
+    ('tensorrt', None, r"backend='tensorrt': must be one of \('auto', 'eager', 'fp32', 'bf16', "
+                       r"'onnxruntime', 'openvino', 'int8'\)"),
     ('fp32', 'tvm', r"engine='tvm': must be one of"),
 ])
 def test_unknown_backend_or_engine_is_rejected(model, kind, engine, message):
     with pytest.raises(ValueError, match=message):
         make_backend(kind, model, engine=engine)
-    assert set(BACKENDS) == {'auto', 'eager', 'fp32', 'bf16'}
+    assert set(BACKENDS) == {'auto', 'eager', 'fp32', 'bf16', 'onnxruntime', 'openvino', 'int8'}
 
 
 def test_wrong_window_is_rejected_and_input_is_not_modified(model, windows):

@@ -3,12 +3,12 @@ int8: post-training static quantization of the exported network, calibrated on e
 
 ONNX Runtime's static quantizer (``onnxruntime.quantization``) writes a QDQ
 model: int8 weights per output channel (symmetric), uint8 activations with
-ranges from min/max over the calibration windows. The same file runs in
-both peer runtimes (OpenVINO turns the QDQ pairs into its own int8
-kernels), so one calibration serves ``openvino`` and ``onnxruntime``;
-``auto`` keeps whichever measures faster. It needs no package beyond the
-runtimes already pinned (NNCF would add scipy, scikit-learn and eight more
-packages for the same QDQ result).
+ranges from min/max over the calibration windows, the classifier left in
+fp32. The same file runs in both peer runtimes (OpenVINO turns the QDQ
+pairs into its own int8 kernels); OpenVINO ran it faster here (bundled
+PC3D, same run: 13.3 vs 18.8 ms), so the ``int8`` backend is OpenVINO. It
+needs no package beyond the runtimes already pinned (NNCF would add scipy,
+scikit-learn and eight more packages for the same QDQ result).
 
 PC3D is quantized behind the sparse stem (the ``after_stem`` export): the
 stem stays the fp32 sparse kernel, everything after it runs int8.
@@ -108,9 +108,15 @@ def quantize_onnx(fp32_path, inputs):
         pre = os.path.join(tmp, 'pre.onnx')
         out = os.path.join(tmp, 'int8.onnx')
         quant_pre_process(str(fp32_path), pre, skip_symbolic_shape=True)
+        import onnx
+        # The classifier stays fp32: a fraction of a percent of the work, and the one layer
+        # whose error goes straight into the ranking (measured on the bundled PC3D, 300
+        # held-out windows: top-1 agreement 99.0 % with it in int8, 99.7 % without).
+        head = [n.name for n in onnx.load(pre).graph.node if n.op_type in ('Gemm', 'MatMul')]
         quantize_static(pre, out, _Reader(inputs), quant_format=QuantFormat.QDQ,
                         per_channel=True, activation_type=QuantType.QUInt8,
                         weight_type=QuantType.QInt8, calibrate_method=CalibrationMethod.MinMax,
+                        nodes_to_exclude=head,
                         extra_options={'WeightSymmetric': True, 'ActivationSymmetric': False})
         return Path(out).read_bytes()
 

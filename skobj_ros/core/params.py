@@ -50,7 +50,7 @@ PARAMS = (
           "checkpoint's .int8.onnx)", read_only=True,
           choices=('auto', 'eager', 'fp32', 'bf16', 'onnxruntime', 'openvino', 'int8')),
     Param('allow_int8', True,
-          "auto may pick int8: the checkpoint's <name>.int8.onnx from quantize (shipped for the "
+          "auto may pick int8: the checkpoint's NAME.int8.onnx made by quantize (shipped for the "
           'bundled models), only if its held-out top-1 agreement with fp32 is >= 99 %',
           read_only=True),
     Param('num_threads', 0, 'torch intra-op threads; 0 = one per core', read_only=True,
