@@ -37,8 +37,9 @@ import torch
 
 #: ``auto`` refuses an int8 model whose top-1 agreement with fp32 (held-out) is below this.
 MIN_AGREEMENT = 0.99
-#: Calibration windows by default (64: the ranges stop moving well before).
-CALIBRATION_WINDOWS = 64
+#: Calibration windows by default (held-out agreement on the bundled PC3D: 99.0-99.7 % with
+#: 64 depending on which 64, 99.7 % with 128).
+CALIBRATION_WINDOWS = 128
 SUFFIX = '.int8.onnx'
 
 
