@@ -76,8 +76,8 @@ def _int8(path, model, meta, checkpoint_id, windows, calibration, log):
     found, _ = find_int8(path, checkpoint_id, 0.0)
     if found is not None:
         props = read_metadata(found)
-        return found, f'shipped {found.name}', {k: props.get(k) for k in ('macc_fp32',
-                                                                             'macc_int8')}
+        figures = {k: props.get(k) for k in ('macc_fp32', 'macc_int8')}
+        return found, f'shipped {found.name}', figures
     log(f'  quantizing on {len(calibration)} synthetic windows ...')
     blob, figures = quantize_model(model, meta, calibration)
     out = os.path.join(os.path.dirname(path), f'{checkpoint_id}.int8.onnx')
