@@ -20,7 +20,9 @@ measured on this run's windows. ``auto`` is built as the node builds it
 Keys: ``peers_<model>_<engine>_ms``, ``auto_vs_best_peer_<model>`` (fastest
 fp32 peer's ms / auto's ms: >= 1 means auto is never slower than the best
 peer), ``int8_speedup_<model>`` (the fastest fp32 engine / int8),
-``int8_top1_agreement_<model>``, ``peers_<model>_auto_choice``; a figure
+``int8_top1_agreement_<model>``, ``peers_<model>_auto_choice``,
+``peers_<model>_auto_startup_s`` (building and timing every candidate, the
+exports already cached); a figure
 that cannot be measured is None with ``peers_<model>_<engine>_unavailable``.
 """
 
@@ -50,7 +52,8 @@ def report_keys():
         keys += [f'auto_vs_best_peer_{m}', f'int8_speedup_{m}', f'int8_top1_agreement_{m}',
                  f'peers_{m}_auto_choice', f'peers_{m}_auto_timing', f'peers_{m}_windows',
                  f'peers_{m}_window_shape', f'peers_{m}_int8_source', f'peers_{m}_unavailable',
-                 f'peers_{m}_int8_macc_fp32', f'peers_{m}_int8_macc_int8']
+                 f'peers_{m}_int8_macc_fp32', f'peers_{m}_int8_macc_int8',
+                 f'peers_{m}_auto_startup_s']
         for e in ENGINES + EXTRA:
             keys += [f'peers_{m}_{e}_ms', f'peers_{m}_{e}_unavailable',
                      f'peers_{m}_{e}_max_abs_diff_probs']
@@ -140,7 +143,9 @@ def bench_model(name, path, rounds, log=print, calibration_count=32):
         out[f'int8_top1_agreement_{name}'] = agreement
     allow = int8_path if agreement is not None and agreement >= MIN_AGREEMENT else None
     os.environ.setdefault('SKOBJ_ROS_AUTO_PEERS', '1')
+    t0 = time.perf_counter()
     auto = make_backend('auto', model, window=windows[0], int8_model=allow)
+    out[f'{p}_auto_startup_s'] = time.perf_counter() - t0
     built['auto'] = auto
     out[f'{p}_auto_choice'] = f'{auto.name}/{auto.engine}'
     out[f'{p}_auto_timing'] = auto.timing
