@@ -118,7 +118,11 @@ def quantize_onnx(fp32_path, inputs):
                         per_channel=True, activation_type=QuantType.QUInt8,
                         weight_type=QuantType.QInt8, calibrate_method=CalibrationMethod.MinMax,
                         nodes_to_exclude=head,
-                        extra_options={'WeightSymmetric': True, 'ActivationSymmetric': False})
+                        extra_options={'WeightSymmetric': True, 'ActivationSymmetric': False,
+                                       # merge ranges every 8 windows: the same ranges, but
+                                       # memory bounded (the paper-size PC3D keeps ~0.3 GB of
+                                       # activations per window).
+                                       'CalibMaxIntermediateOutputs': 8})
         return Path(out).read_bytes()
 
 
