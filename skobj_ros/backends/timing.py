@@ -8,7 +8,7 @@ builds every candidate that can run here (the package's own plan, ONNX
 Runtime, OpenVINO with and without the sparse stem in front, int8 where
 allowed), times them on a real encoded window, interleaved round by round
 with a pause between engines (a runtime's idle threads must not slow the
-next one), within a time budget, and keeps the fastest. One log line says
+next one), within a time budget, and keeps the one with the fastest round. One log line says
 what it measured: ``auto: fp32 11.6 ms, openvino 5.4 ms, onnxruntime
 4.5 ms -> onnxruntime``. A candidate that fails to build or to run is
 dropped with one line in the notes; the package's own chain stays behind
@@ -66,13 +66,19 @@ def peer_candidates(model, input_shape, native_bf16, int8_model=None):
     return out
 
 
-def median_times(backends, window, budget_s=BUDGET_S, min_rounds=MIN_ROUNDS,
-                 max_rounds=MAX_ROUNDS, pause_s=PAUSE_S, notes=None):
+def best_times(backends, window, budget_s=BUDGET_S, min_rounds=MIN_ROUNDS,
+               max_rounds=MAX_ROUNDS, pause_s=PAUSE_S, notes=None):
     """
-    Return ``{label: median ms}`` of ``backends`` on ``window``, interleaved round by round.
+    Return ``{label: fastest ms}`` of ``backends`` on ``window``, interleaved round by round.
 
-    A backend that raises is dropped (a line in ``notes``). At least
-    ``min_rounds`` rounds, more while within ``budget_s``.
+    The fastest round, not the median: other processes' load only adds
+    time, so on a shared machine the minimum of a few rounds ranks engines
+    by their own speed where a median of so few still carries the load
+    (measured on a 2-core machine at load 11-14: medians of 3-5 rounds
+    ranked OpenVINO int8 behind fp32 OpenVINO on the bundled PC3D, which the
+    bench's nine rounds then put first). A backend that raises is dropped
+    (a line in ``notes``). At least ``min_rounds`` rounds, more while within
+    ``budget_s``.
     """
     times = {label: [] for label in backends}
     alive = dict(backends)
@@ -92,7 +98,7 @@ def median_times(backends, window, budget_s=BUDGET_S, min_rounds=MIN_ROUNDS,
             times[label].append(1e3 * (time.perf_counter() - t0))
         if rounds >= min_rounds and time.perf_counter() >= end:
             break
-    return {label: float(np.median(v)) for label, v in times.items() if v}
+    return {label: float(np.min(v)) for label, v in times.items() if v}
 
 
 def timing_line(ms, winner):
@@ -119,7 +125,7 @@ def pick_fastest(auto, model, input_shape, window, int8_model=None, native_bf16=
             built[name] = backend
         except Exception as exc:  # noqa: BLE001 - a peer that cannot run here is passed over
             auto.notes.append(f'{name}: {one_line(exc)}')
-    ms = median_times(built, window, budget_s, notes=auto.notes)
+    ms = best_times(built, window, budget_s, notes=auto.notes)
     if not ms:
         return None
     winner = min(ms, key=ms.get)
