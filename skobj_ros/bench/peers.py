@@ -53,7 +53,7 @@ def report_keys():
                  f'peers_{m}_auto_choice', f'peers_{m}_auto_timing', f'peers_{m}_windows',
                  f'peers_{m}_window_shape', f'peers_{m}_int8_source', f'peers_{m}_unavailable',
                  f'peers_{m}_int8_macc_fp32', f'peers_{m}_int8_macc_int8',
-                 f'peers_{m}_auto_startup_s']
+                 f'peers_{m}_auto_startup_s', f'peers_{m}_agreement_windows']
         for e in ENGINES + EXTRA:
             keys += [f'peers_{m}_{e}_ms', f'peers_{m}_{e}_unavailable',
                      f'peers_{m}_{e}_max_abs_diff_probs']
@@ -89,19 +89,25 @@ def _int8(path, model, meta, checkpoint_id, windows, calibration, log):
     return out, f'quantized here on {len(calibration)} synthetic windows', {}
 
 
-def bench_model(name, path, rounds, log=print, calibration_count=32):
-    """Return the ``peers_<name>_*`` figures of one checkpoint."""
+def bench_model(name, path, rounds, log=print, calibration_count=32, agreement_count=30):
+    """
+    Return the ``peers_<name>_*`` figures of one checkpoint.
+
+    ``rounds`` windows are timed; int8's top-1 agreement with the fp32 plan
+    runs over ``agreement_count`` windows (at least ``rounds``).
+    """
     from skobj_ros.backends import make_backend
-    from skobj_ros.backends.quantize import _encode, MIN_AGREEMENT
+    from skobj_ros.backends.quantize import _encode, find_int8, MIN_AGREEMENT
     from skobj_ros.datasets import synth
     from skobj_ros.errors import one_line
     from skobj_ros.networks.checkpoint import load_checkpoint
     p = f'peers_{name}'
     model, meta, checkpoint_id = load_checkpoint(path)
-    clips = synth.generate_dataset(calibration_count, rounds, seed=7)
+    clips = synth.generate_dataset(calibration_count, max(rounds, agreement_count), seed=7)
     train = set(clips['split']['train'])
-    windows = _encode(meta, [c for c in clips['annotations'] if c['frame_dir'] not in train])
-    out = {f'{p}_windows': len(windows),
+    held_out = _encode(meta, [c for c in clips['annotations'] if c['frame_dir'] not in train])
+    windows = held_out[:rounds]
+    out = {f'{p}_windows': len(windows), f'{p}_agreement_windows': len(held_out),
            f'{p}_window_shape': 'x'.join(str(s) for s in meta.input_shape)}
     shape = meta.input_shape
     int8_path, source, int8_figures = None, None, {}
@@ -137,11 +143,15 @@ def bench_model(name, path, rounds, log=print, calibration_count=32):
             out[f'{p}_{key}_unavailable'] = one_line(exc)
     agreement = None
     if 'openvino_int8' in built:
-        a = [built['fp32'].logits(w).argmax() for w in windows]
-        b = [built['openvino_int8'].logits(w).argmax() for w in windows]
+        a = [built['fp32'].logits(w).argmax() for w in held_out]
+        b = [built['openvino_int8'].logits(w).argmax() for w in held_out]
         agreement = float(np.mean(np.array(a) == np.array(b)))
         out[f'int8_top1_agreement_{name}'] = agreement
-    allow = int8_path if agreement is not None and agreement >= MIN_AGREEMENT else None
+    # As the node decides: a shipped model by its own held-out figure, one made here by this run's.
+    if source and source.startswith('shipped'):
+        allow = find_int8(path, checkpoint_id)[0]
+    else:
+        allow = int8_path if agreement is not None and agreement >= MIN_AGREEMENT else None
     os.environ.setdefault('SKOBJ_ROS_AUTO_PEERS', '1')
     t0 = time.perf_counter()
     auto = make_backend('auto', model, window=windows[0], int8_model=allow)
