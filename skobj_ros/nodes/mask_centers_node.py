@@ -3,7 +3,7 @@ The ``mask_centers`` node: a segmenter's masks in, the recognizer's object cloud
 
 ``masks`` (sensor_msgs/Image: a class map or a class + instance map) and
 the optional ``mask_scores`` (32FC1) become ``objects`` (PointCloud2, the
-topic contract of :mod:`skobj_ros.clouds`), one point per instance at its
+topic contract of :mod:`skobj_ros.messages.clouds`), one point per instance at its
 center of mass.  The work is :mod:`skobj_ros.core.masks`; this module wires
 topics, parameters and ``/diagnostics`` to it.  See README, "Objects from
 masks" for the contract, the parameters and what QoS large images need.
@@ -20,43 +20,20 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, PointCloud2
-from skobj_ros.clouds import objects_to_cloud
-from skobj_ros.core.diagnostics import CentersDiagnostics, CentersState
-from skobj_ros.core.masks import (decode_image, decode_scores, find_instances, image_stamp,
-                                  ImageError, MaskSettings, ScorePairer)
-from skobj_ros.core.params import check_value, Param
+from skobj_ros.core.diagnostics import CentersDiagnostics, CentersState, parameters_status
+from skobj_ros.core.masks import find_instances, MaskSettings, ScorePairer
+from skobj_ros.core.params import check_value, MASK_CENTERS_PARAMS, MASK_CENTERS_PARAMS_BY_NAME
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
+from skobj_ros.messages import topics
+from skobj_ros.messages.clouds import objects_to_cloud
+from skobj_ros.messages.errors import ImageError
+from skobj_ros.messages.images import decode_image, decode_scores, image_stamp
+from skobj_ros.messages.qos import input_profile
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
 from skobj_ros.nodes.params import declare_all, read_all
 from skobj_ros.nodes.runner import reject_input, run_node
 
-PARAMS = (
-    Param('qos', 'reliable',
-          'input QoS of masks and mask_scores: reliable (delivers full-HD masks with Fast DDS '
-          'defaults) or sensor_data (best effort: see README for the transport it needs)',
-          read_only=True, choices=('reliable', 'sensor_data')),
-    Param('qos_depth', 2, 'input queue depth (masks kept while one is processed)',
-          read_only=True, bounds=(1, 100)),
-    Param('object_classes', [],
-          'class names in class_id order (pixel value = class_id + 1); empty = the 7 IKEA ASM '
-          'classes', read_only=True),
-    Param('keep_classes', [], 'class names to publish; empty = every class'),
-    Param('min_area', 50, 'instances with fewer mask pixels are dropped', bounds=(0, 10 ** 8)),
-    Param('default_score', 1.0, 'score of every instance when no mask_scores image pairs',
-          bounds=(0.0, 1.0)),
-    Param('output_width', 0, "width of the skeleton image centers are given in; 0 = the mask's",
-          bounds=(0, 100000)),
-    Param('output_height', 0, "height of the skeleton image; 0 = the mask's",
-          bounds=(0, 100000)),
-    Param('max_objects', 256, 'most instances per cloud (highest score, then largest, first)',
-          bounds=(1, 100000)),
-    Param('score_timeout_sec', 0.2,
-          'a mask waits this long for the mask_scores image of its stamp (while a score '
-          'publisher exists), then goes out with default_score', bounds=(0.0, 10.0)),
-    Param('diagnostics_period_sec', 1.0, 'period of /diagnostics on the steady clock',
-          read_only=True, bounds=(0.05, 60.0)),
-)
-PARAMS_BY_NAME = {p.name: p for p in PARAMS}
+PARAMS, PARAMS_BY_NAME = MASK_CENTERS_PARAMS, MASK_CENTERS_PARAMS_BY_NAME
 
 
 class MaskCentersNode(Node):
@@ -81,17 +58,15 @@ class MaskCentersNode(Node):
         self.diagnostics = CentersDiagnostics(self.get_fully_qualified_name().lstrip('/'),
                                               now=self.steady())
 
-        reliability = (ReliabilityPolicy.RELIABLE if p['qos'] == 'reliable'
-                       else ReliabilityPolicy.BEST_EFFORT)
-        qos_in = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p['qos_depth'],
-                            reliability=reliability)
-        self.sub_masks = self.create_subscription(Image, 'masks', self.on_mask, qos_in)
-        self.sub_scores = self.create_subscription(Image, 'mask_scores', self.on_scores, qos_in)
+        qos_in = input_profile(p['qos'], p['qos_depth'])
+        self.sub_masks = self.create_subscription(Image, topics.MASKS, self.on_mask, qos_in)
+        self.sub_scores = self.create_subscription(Image, topics.MASK_SCORES, self.on_scores,
+                                                   qos_in)
         self.pub_objects = self.create_publisher(
-            PointCloud2, 'objects', QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                                               reliability=ReliabilityPolicy.RELIABLE))
+            PointCloud2, topics.OBJECTS, QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                                                    reliability=ReliabilityPolicy.RELIABLE))
         self.pub_diagnostics = self.create_publisher(
-            DiagnosticArray, '/diagnostics',
+            DiagnosticArray, topics.DIAGNOSTICS,
             QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE))
         self.add_on_set_parameters_callback(self.on_set_parameters)
@@ -199,6 +174,7 @@ class MaskCentersNode(Node):
         """Publish the health report on /diagnostics; never raises."""
         try:
             statuses = self.diagnostics.report(self.steady(), self.node_state())
+            statuses.append(parameters_status(self.diagnostics.prefix, self.unknown_parameters))
             self.pub_diagnostics.publish(to_diagnostic_array(
                 statuses, self.get_clock().now().to_msg(), self.get_fully_qualified_name()))
         except Exception as exc:  # noqa: BLE001 - a timer must never raise

@@ -16,8 +16,10 @@ windows took 1-7 s under it).
 Lifecycle (README, "Lifecycle"): ``configure`` reads the parameters, loads
 and checks the model and warms up; ``activate`` starts the stride timer and
 the result publishers; ``deactivate`` stops both; ``cleanup`` frees the
-model; ``shutdown`` works from every state. ``autostart`` (default true) runs
-configure + activate at start.
+model; ``shutdown`` works from every state. A request the current state
+does not offer is answered ``success: false`` with one log line and changes
+nothing (:class:`~skobj_ros.nodes.lifecycle.GuardedLifecycleNode`).
+``autostart`` (default true) runs configure + activate at start.
 """
 
 from collections import Counter
@@ -31,21 +33,25 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from sensor_msgs.msg import Image, PointCloud2
-from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
-from skobj_ros.core.cameras import CameraSet, topic
+from skobj_ros.core.cameras import CameraSet
 from skobj_ros.core.debug_image import top_k, window_image
-from skobj_ros.core.diagnostics import Diagnostics, KeepUpCheck, NodeState
-from skobj_ros.core.masks import image_msg
+from skobj_ros.core.diagnostics import Diagnostics, KeepUpCheck, NodeState, parameters_status
 from skobj_ros.core.memory import retain_freed_memory
 from skobj_ros.core.recognizer import build_recognizer, RecognizerConfig
 from skobj_ros.core.scheduler import Scheduler
 from skobj_ros.core.worker import InferenceWorker
+from skobj_ros.messages import topics
+from skobj_ros.messages.clouds import objects_from_cloud, skeletons_from_cloud
+from skobj_ros.messages.errors import CloudError
+from skobj_ros.messages.images import image_msg
+from skobj_ros.messages.qos import input_profile
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
+from skobj_ros.nodes.lifecycle import GuardedLifecycleNode
 from skobj_ros.nodes.params import check_value, declare_all, fixed_now, read_all
 from skobj_ros.nodes.runner import reject_input, run_node
 from std_msgs.msg import String
@@ -73,7 +79,7 @@ class StartupError(RuntimeError):
     """The node cannot start (or configure); the message is one line for the user."""
 
 
-class RecognizerNode(LifecycleNode):
+class RecognizerNode(GuardedLifecycleNode):
     """Online action recognition for one camera: see README, "Topic contract"."""
 
     def __init__(self, **kwargs):
@@ -94,6 +100,9 @@ class RecognizerNode(LifecycleNode):
         self.add_post_set_parameters_callback(self.after_set_parameters)
         if self.params['autostart']:
             self.autostart()
+        else:
+            self.get_logger().info(f'waiting unconfigured: call '
+                                   f'{self.get_fully_qualified_name()}/change_state configure')
 
     def autostart(self):
         """Configure and activate now; on failure destroy the node and raise StartupError."""
@@ -184,33 +193,31 @@ class RecognizerNode(LifecycleNode):
                                    early_cut=p['early_cut'] and not cams.multi)
         self.keep_up = KeepUpCheck()
         self.reset_counters()
-        qos_in = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p['qos_depth'],
-                            reliability=(ReliabilityPolicy.BEST_EFFORT
-                                         if p['qos'] == 'sensor_data'
-                                         else ReliabilityPolicy.RELIABLE))
+        qos_in = input_profile(p['qos'], p['qos_depth'])
         self.subscriptions_by_camera, self.publishers_by_camera = {}, {}
         for cam in cams.names:
+            names = topics.camera_topics(cam)
             self.subscriptions_by_camera[cam] = (
-                self.create_subscription(PointCloud2, topic(cam, 'skeletons'),
+                self.create_subscription(PointCloud2, names.skeletons,
                                          lambda msg, c=cam: self.on_skeletons(msg, c), qos_in),
-                self.create_subscription(PointCloud2, topic(cam, 'objects'),
+                self.create_subscription(PointCloud2, names.objects,
                                          lambda msg, c=cam: self.on_objects(msg, c), qos_in))
             self.publishers_by_camera[cam] = (
-                self.create_lifecycle_publisher(String, topic(cam, 'action'), RELIABLE_OUT),
-                self.create_lifecycle_publisher(String, topic(cam, 'action_result'),
-                                                RELIABLE_OUT))
+                self.create_lifecycle_publisher(String, names.action, RELIABLE_OUT),
+                self.create_lifecycle_publisher(String, names.action_result, RELIABLE_OUT))
         self.sub_skeletons, self.sub_objects = self.subscriptions_by_camera[cams.names[0]]
         self.pub_action, self.pub_result = self.publishers_by_camera[cams.names[0]]
         self.pub_fused = None
         if cams.multi:
             self.pub_fused = (
-                self.create_lifecycle_publisher(String, 'action_fused', RELIABLE_OUT),
-                self.create_lifecycle_publisher(String, 'action_result_fused', RELIABLE_OUT))
+                self.create_lifecycle_publisher(String, topics.ACTION_FUSED, RELIABLE_OUT),
+                self.create_lifecycle_publisher(String, topics.ACTION_RESULT_FUSED,
+                                                RELIABLE_OUT))
         # A picture per window: keep only the newest (a slow viewer must not queue them).
         self.pub_debug = self.create_lifecycle_publisher(
-            Image, 'debug_image', QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                                             reliability=ReliabilityPolicy.RELIABLE))
-        self.pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics',
+            Image, topics.DEBUG_IMAGE, QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                                  reliability=ReliabilityPolicy.RELIABLE))
+        self.pub_diagnostics = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                      RELIABLE_OUT)
         # Steady clock: the report keeps coming while sim time is paused or jumps.
         self.diagnostics_timer = self.create_timer(
@@ -491,6 +498,7 @@ class RecognizerNode(LifecycleNode):
         try:
             self._check_object_stream()
             statuses = self.diagnostics.report(self.steady(), self.node_state())
+            statuses.append(parameters_status(self.diagnostics.prefix, self.unknown_parameters))
             self.pub_diagnostics.publish(to_diagnostic_array(
                 statuses, self.get_clock().now().to_msg(), self.get_fully_qualified_name()))
         except Exception as exc:  # noqa: BLE001 - a timer must never raise
