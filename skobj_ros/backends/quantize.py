@@ -118,11 +118,10 @@ def quantize_onnx(fp32_path, inputs):
                         per_channel=True, activation_type=QuantType.QUInt8,
                         weight_type=QuantType.QInt8, calibrate_method=CalibrationMethod.MinMax,
                         nodes_to_exclude=head,
-                        extra_options={'WeightSymmetric': True, 'ActivationSymmetric': False,
-                                       # merge ranges every 8 windows: the same ranges, but
-                                       # memory bounded (the paper-size PC3D keeps ~0.3 GB of
-                                       # activations per window).
-                                       'CalibMaxIntermediateOutputs': 8})
+                        # No CalibMaxIntermediateOutputs: the MinMax calibrator keeps only
+                        # per-tensor minima / maxima per window (ReduceMin / ReduceMax outputs),
+                        # and in ORT 1.32 that option drops the windows before the last chunk.
+                        extra_options={'WeightSymmetric': True, 'ActivationSymmetric': False})
         return Path(out).read_bytes()
 
 
