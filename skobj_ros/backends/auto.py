@@ -15,7 +15,9 @@ from skobj_ros.backends.base import BackendUnavailable, PRECISION_DTYPE
 from skobj_ros.backends.cpu import cpu_features
 from skobj_ros.errors import one_line
 
-BACKENDS = ('auto', 'eager', 'fp32', 'bf16')
+BACKENDS = ('auto', 'eager', 'fp32', 'bf16', 'onnxruntime', 'openvino', 'int8')
+#: Backends run by a peer runtime on the exported network (:mod:`skobj_ros.backends.peers`).
+PEER_KINDS = ('onnxruntime', 'openvino', 'int8')
 
 #: Ways to run the fp32 / bf16 backends; a family offers some of them
 #: (``Family.engines``); ``None`` picks the first of the family's that builds.
@@ -41,6 +43,9 @@ class AutoBackend:
         self._proven = False
         self.notes = []
         self.current = None
+        #: The timing line of :func:`~skobj_ros.backends.timing.pick_fastest` (None: not timed).
+        self.timing = None
+        self.timings = {}
         self._next()
         if input_shape is not None:
             self.warmup(input_shape)
@@ -54,6 +59,14 @@ class AutoBackend:
             except Exception as exc:  # noqa: BLE001 - fall back to the next candidate
                 self.notes.append(f'{kind}: {one_line(exc)}')
         raise BackendUnavailable('no backend works here: ' + '; '.join(self.notes))
+
+    def put_first(self, backend):
+        """Run ``backend`` from now on; the current one becomes the first fallback."""
+        with self._lock:
+            previous = self.current
+            self._builders.insert(0, (f'{previous.name}/{previous.engine}', lambda: previous))
+            self.current = backend
+            self._proven = False
 
     @property
     def name(self):
@@ -126,10 +139,12 @@ class AutoBackend:
     def describe(self):
         """Return a one-line summary for logs, with the fallbacks taken."""
         text = f'auto -> {self.current.describe()}'
+        if self.timing:
+            text += f'; {self.timing}'
         return text + (f'; passed over: {"; ".join(self.notes)}' if self.notes else '')
 
 
-def make_backend(kind, model, input_shape=None, engine=None):
+def make_backend(kind, model, input_shape=None, engine=None, window=None, int8_model=None):
     """
     Return the backend called ``kind``; ``auto`` picks the fastest that works here.
 
@@ -142,9 +157,26 @@ def make_backend(kind, model, input_shape=None, engine=None):
     ``auto`` chose), ``engine`` and ``describe()``.  A backend that cannot
     run here (no such engine for this family, no native bf16, no engine
     builds) raises :class:`BackendUnavailable`.
+
+    ``onnxruntime``, ``openvino`` and ``int8`` run the exported network in a
+    peer runtime (``int8``: OpenVINO on ``int8_model``, a file made by
+    ``quantize``). ``auto`` given a real encoded ``window`` times its own
+    backend against the peers and keeps the fastest
+    (:mod:`skobj_ros.backends.timing`; int8 only when ``int8_model`` is given).
     """
     if kind not in BACKENDS:
         raise ValueError(f'backend={kind!r}: must be one of {BACKENDS}')
+    if kind in PEER_KINDS:
+        from skobj_ros.backends.peers import make_peer_backend
+        return make_peer_backend(kind, model, input_shape, int8_model)
+    if kind == 'auto' and window is not None:
+        from skobj_ros.backends.timing import peers_enabled, pick_fastest
+        if peers_enabled():
+            window = np.asarray(window, np.float32)
+            auto = make_backend('auto', model, tuple(window.shape), engine)
+            pick_fastest(auto, model, tuple(window.shape), window, int8_model,
+                         cpu_features()['native_bf16'])
+            return auto
     engine = engine or os.environ.get(ENGINE_ENV) or None
     if engine is not None and engine not in ENGINES:
         raise BackendUnavailable(f'engine={engine!r}: must be one of {ENGINES}')

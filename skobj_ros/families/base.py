@@ -68,6 +68,9 @@ class Family:
     auto_engines: tuple
     #: Precisions ``auto`` tries, in order (bf16 only where the CPU has it natively).
     precisions: tuple = ('bf16', 'fp32')
+    #: Whether the peer engines (ONNX Runtime, OpenVINO) can run behind the sparse stem
+    #: kernel: the network's ``after_stem`` ONNX export (:mod:`skobj_ros.backends.peers`).
+    sparse_stem_front: bool = False
 
     # ------------------------------------------------------------------ training
     #: ``train --preset`` values (input size, width, batch size).

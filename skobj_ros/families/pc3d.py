@@ -56,6 +56,7 @@ FAMILY = Family(
     engines={'onednn': OneDNNBackend, 'channels_last': ChannelsLastBackend,
              'compile': CompiledBackend},
     auto_engines=('onednn', 'channels_last'),
+    sparse_stem_front=True,
     # ``cpu`` is the default model's: on a 2-core CPU more clips and epochs at 16x24x24 beat
     # fewer at 32x48x48 (10x the cost per sample; docs on training); ``full`` is the paper's
     # network and input.
