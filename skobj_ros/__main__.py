@@ -14,7 +14,7 @@ import sys
 #: subcommand -> (module, function, one-line help). Modules are imported only when used,
 #: so ``--help`` and light tools do not pay for torch or rclpy.
 COMMANDS = {
-    'recognizer': ('skobj_ros.nodes.recognizer_node', 'main',
+    'recognizer': ('skobj_ros.nodes.entry', 'recognizer',
                    'run the online recognizer node (takes --ros-args ...)'),
     'make-checkpoint': ('skobj_ros.networks.checkpoint', 'main',
                         'write a checkpoint with deterministic random weights (bring-up, tests)'),
@@ -39,7 +39,7 @@ COMMANDS = {
                       'write the synthetic demo bag (skeletons, objects, ground truth)'),
     'bench': ('skobj_ros.bench', 'main',
               'benchmark backends, encoder, online node, infer-bag (--json, --quick)'),
-    'mask_centers': ('skobj_ros.nodes.mask_centers_node', 'main',
+    'mask_centers': ('skobj_ros.nodes.entry', 'mask_centers',
                      'run the mask -> object centers node (takes --ros-args ...)'),
     'render': ('skobj_ros.tools.render', 'main',
                'render a bag to a video: skeletons, objects, recognized and true labels'),

@@ -188,7 +188,8 @@ def test_node_reports_rejections_by_reason_and_silent_objects(live):
     node, diag = live()
     assert wait_until(lambda: diag.count() >= 1)
     first = diag.latest()
-    assert set(first) == {'inputs', 'windows', 'inference', 'objects'}
+    assert set(first) == {'inputs', 'windows', 'inference', 'objects', 'parameters'}
+    assert first['parameters'].level == DiagnosticStatus.OK  # no unknown overrides
     assert first['inputs'].level == DiagnosticStatus.WARN  # nothing received yet
     assert first['inputs'].name == f'{node.get_fully_qualified_name()[1:]}: inputs'
 

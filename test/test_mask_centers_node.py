@@ -182,7 +182,7 @@ def test_bad_images_are_dropped_counted_and_reported(cell):
                 and values.get('rejected/masks/encoding') == '1')
     assert wait_until(reported)
     names = {s.name for s in c.diagnostics.last().status}
-    assert names == {f'{c.prefix}: inputs', f'{c.prefix}: objects'}
+    assert names == {f'{c.prefix}: inputs', f'{c.prefix}: objects', f'{c.prefix}: parameters'}
 
 
 def test_runtime_parameters(cell):

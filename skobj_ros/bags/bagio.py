@@ -29,6 +29,7 @@ from rosbags.interfaces import (MessageDefinitionFormat, Qos, QosDurability, Qos
                                 QosLiveliness, QosReliability, QosTime)
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer
 from rosbags.typesys import get_types_from_idl, get_types_from_msg, get_typestore, Stores
+from skobj_ros.bags.locate import BagError, resolve_bag_path  # noqa: F401 - re-exported
 from skobj_ros.errors import one_line
 
 #: Bag seconds by which ``replay --clock`` publishes messages ahead of its clock (the
@@ -53,10 +54,6 @@ ROLES = {
 STORAGES = ('mcap', 'sqlite3')
 
 _SEPARATOR = '=' * 80 + '\n'
-
-
-class BagError(RuntimeError):
-    """A bag cannot be used as asked; ``str(e)`` is one line meant for users."""
 
 
 @dataclass(frozen=True)
@@ -180,26 +177,6 @@ def _types_of_definition(msgdef, typename):
     return types
 
 
-def _resolve_path(path):
-    """Return the path rosbags should open, or raise BagError saying why there is none."""
-    path = Path(path)
-    if not path.exists():
-        raise BagError(f'{path}: no such bag (neither a rosbag2 folder nor an .mcap/.db3 file)')
-    if path.is_dir():
-        if (path / 'metadata.yaml').is_file():
-            return path
-        files = sorted(list(path.glob('*.mcap')) + list(path.glob('*.db3')))
-        if len(files) == 1:
-            # A recording cut off before its metadata was written: its one storage file
-            # still describes itself (schemas and channels), as `ros2 bag reindex` relies on.
-            return files[0]
-        raise BagError(f'{path}: not a rosbag2 folder (no metadata.yaml'
-                       f'{"" if not files else ", several storage files"})')
-    if path.suffix not in ('.mcap', '.db3'):
-        raise BagError(f'{path}: not a bag: expected a rosbag2 folder or an .mcap/.db3 file')
-    return path
-
-
 class Bag:
     """
     An open bag: its topics, and its messages in log-time order, raw or decoded.
@@ -210,7 +187,7 @@ class Bag:
 
     def __init__(self, path):
         self.path = Path(path)
-        target = _resolve_path(self.path)
+        target = resolve_bag_path(self.path)
         try:
             self._reader = Reader(target)
             self._reader.open()

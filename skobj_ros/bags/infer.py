@@ -31,11 +31,12 @@ over ground-truth classes of the per-class fraction.
 from collections import Counter
 from dataclasses import dataclass, field
 import math
-from pathlib import Path
 import time
 
 import numpy as np
 from skobj_ros.bags.bagio import CLOCK_LAG_SEC
+# The -p / params-file readers are the table's (ROS-free, light); imported from here too.
+from skobj_ros.core.params import parse_assignments, read_params_file  # noqa: F401
 
 #: Stamps are compared with this tolerance (float seconds from sec + nanosec).
 _EPS = 1e-6
@@ -57,37 +58,6 @@ class InferReport:
 
 
 # -- parameters -----------------------------------------------------------------------------------
-def parse_assignments(pairs):
-    """Return ``{name: value}`` from ``name:=value`` strings, values read as YAML scalars."""
-    import yaml
-    out = {}
-    for pair in pairs or ():
-        name, sep, text = pair.partition(':=')
-        if not sep or not name:
-            raise ValueError(f'-p {pair!r}: expected NAME:=VALUE')
-        out[name.strip()] = yaml.safe_load(text) if text.strip() else ''
-    return out
-
-
-def read_params_file(path):
-    """
-    Return the recognizer parameters of a ROS 2 params file (``/**`` or ``recognizer`` entries).
-
-    The node-specific entry wins over ``/**``, as in ROS.
-    """
-    import yaml
-    try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f'params file {path}: {exc}') from None
-    out = {}
-    for key in ('/**', 'recognizer', '/recognizer'):
-        entry = data.get(key) if isinstance(data, dict) else None
-        if isinstance(entry, dict):
-            out.update(entry.get('ros__parameters') or {})
-    return out
-
-
 def resolve_params(overrides=None):
     """
     Return every recognizer parameter: the node's defaults updated by ``overrides``, checked.

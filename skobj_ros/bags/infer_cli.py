@@ -2,11 +2,14 @@
 
 import argparse
 import json
+from pathlib import Path
 import sys
 
-from skobj_ros.bags.bagio import BagError, CLOCK_LAG_SEC, open_bag
-from skobj_ros.bags.infer import (build_recognizer, infer_bag, parse_assignments,
-                                  read_params_file, resolve_params)
+from skobj_ros.bags.locate import BagError, resolve_bag_path
+from skobj_ros.core.params import check_overrides, parse_assignments, read_params_file, resolve
+
+#: What --out may be called: it gets JSON lines (a bag is read here, never written).
+OUT_SUFFIXES = ('.jsonl', '.ndjson', '.json')
 
 
 def build_parser():
@@ -18,7 +21,8 @@ def build_parser():
                     'topic, print top-1 and mAcc.')
     parser.add_argument('bag', help='rosbag2 folder, or an .mcap / .db3 file')
     parser.add_argument('--model', help='checkpoint (.safetensors); default: the bundled model')
-    parser.add_argument('--out', help='JSON-lines output file (default: standard output)')
+    parser.add_argument('--out', help='JSON-lines output file, ' + ' / '.join(OUT_SUFFIXES)
+                        + ' (default: standard output)')
     parser.add_argument('--backend', help='inference backend (as the node parameter)')
     parser.add_argument('--skeletons', help='skeleton topic (default: the one ending in '
                                             '"skeletons")')
@@ -28,24 +32,49 @@ def build_parser():
     parser.add_argument('--params-file', help='ROS 2 params file (as the node takes)')
     parser.add_argument('-p', dest='params', action='append', default=[], metavar='NAME:=VALUE',
                         help='recognizer parameter (repeatable), e.g. -p stride_sec:=0.25')
-    parser.add_argument('--lag', type=float, default=CLOCK_LAG_SEC,
-                        help='delivery lead of replay --clock, bag seconds (match the replay)')
+    parser.add_argument('--lag', type=float, default=None,
+                        help='delivery lead of replay --clock, bag seconds (match the replay; '
+                             "default: the replayer's own)")
     return parser
+
+
+def check_out(path):
+    """Raise ValueError unless ``path`` (--out) can take the JSON lines."""
+    if path is None:
+        return
+    path = Path(path)
+    if path.suffix.lower() not in OUT_SUFFIXES:
+        raise ValueError(f'--out {path}: the output is JSON lines: name it '
+                         f'{" / ".join("*" + s for s in OUT_SUFFIXES)}')
+    if path.is_dir():
+        raise ValueError(f'--out {path}: is a directory')
+    if not path.parent.is_dir():
+        raise ValueError(f'--out {path}: no such directory {path.parent}')
 
 
 def main(argv=None):
     """Run ``python -m skobj_ros infer-bag``; exit 2 with one line on a bad bag or setting."""
     args = build_parser().parse_args(argv)
-    from skobj_ros.backends import retain_freed_memory
-    retain_freed_memory()  # the command owns its process (see the function)
     try:
+        # Everything a typo can break is checked before torch is imported (seconds).
         overrides = read_params_file(args.params_file) if args.params_file else {}
         overrides.update(parse_assignments(args.params))
         if args.model:
             overrides['model_path'] = args.model
         if args.backend:
             overrides['backend'] = args.backend
-        params = resolve_params(overrides)
+        params = resolve(overrides)
+        reason = check_overrides({'model_path': params['model_path']})
+        if reason:
+            raise ValueError(reason)
+        check_out(args.out)
+        resolve_bag_path(args.bag)
+        # Only now the heavy part: rosbags and numpy here, torch with the model.
+        from skobj_ros.bags.bagio import CLOCK_LAG_SEC, open_bag
+        from skobj_ros.bags.infer import build_recognizer, infer_bag
+        from skobj_ros.core.memory import retain_freed_memory
+        retain_freed_memory()  # the command owns its process (see the function)
+        lag = CLOCK_LAG_SEC if args.lag is None else args.lag
         with open_bag(args.bag) as bag:
             roles = bag.pick_roles(args.skeletons, args.objects, args.ground_truth)
             from skobj_ros.networks.checkpoint import CheckpointError
@@ -55,7 +84,7 @@ def main(argv=None):
                 raise ValueError(str(exc)) from None
             out = open(args.out, 'w') if args.out else sys.stdout
             try:
-                report = infer_bag(bag, recognizer, roles, lag=args.lag,
+                report = infer_bag(bag, recognizer, roles, lag=lag,
                                    on_result=lambda r: out.write(json.dumps(r) + '\n'))
             finally:
                 if args.out:

@@ -26,6 +26,8 @@ GOALS = (
     ('bf16', 'bf16 >= 10x eager, top-1 agreement with fp32 >= 99%'),
     ('encoder', 'encoder >= 10x per-point reference, equal to 1e-6'),
     ('online', '0 dropped/rejected, >= 4.5 Hz, p95 latency <= window compute + 50 ms'),
+    ('cli_error', 'every cheap start-up mistake (bad bag, backend, model file, --out, a node '
+                  "parameter's choice) reported in < 1.5 s"),
     ('mask_centers', 'mask_centers <= 5 ms CPU per 1920x1080 class map (7 classes, '
                      '10 instances), one core'),
     ('fp32_peak', 'fp32 plan >= 65% of the measured fp32 matmul peak (real FLOP)'),
@@ -35,8 +37,8 @@ GOALS = (
 )
 
 #: Sections ``--skip`` / ``--only`` name, in the order they run.
-SECTIONS = ('machine', 'inference', 'profile', 'bundled', 'compile', 'encoder', 'micro', 'images',
-            'cnn2d', 'scaling', 'online', 'online_cameras', 'bag')
+SECTIONS = ('machine', 'inference', 'profile', 'bundled', 'compile', 'encoder', 'micro', 'cli',
+            'images', 'cnn2d', 'scaling', 'online', 'online_cameras', 'bag')
 
 #: The several-camera online run (issue goal): three cameras at 30 Hz, stride 0.5 s.
 ONLINE_CAMERAS = ('top', 'front', 'side')
@@ -132,6 +134,8 @@ def derive(r):
                            and r['latency_p95_ms'] <= r['online_window_ms'] + 50.0)
     if 'mask_centers_cpu_ms' in r:
         goals['mask_centers'] = r['mask_centers_cpu_ms'] <= 5.0
+    if r.get('cli_error_ms') is not None:
+        goals['cli_error'] = r['cli_error_ms'] < 1500.0
     from skobj_ros.bench import cnn2d
     cnn2d.derive(r)
     goals.update(cnn2d.goals(r))
@@ -228,6 +232,9 @@ def table(r):
         f'{_fmt(r.get("encoder_pipeline_ms"), 2)} ms')
     add('encoder, typical synth window', 'encoder_typical_ms', 'ms', 2,
         'encoder_typical_speedup', f'reference {_fmt(r.get("encoder_typical_reference_ms"))} ms')
+    add('start-up mistake reported (slowest case)', 'cli_error_ms', 'ms', 0,
+        note=f'{r.get("cli_error_worst")}; {_fmt(r.get("cli_error_ratio"), 2)}x a bare '
+        f'interpreter start ({_fmt(r.get("cli_error_baseline_ms"), 0)} ms)')
     add('online: node start-up', 'node_startup_s', 's', 2,
         note=f'{r.get("online_backend", "")}; peak RSS {_fmt(r.get("node_max_rss_mb"), 0)} MB')
     add('online: dropped / rejected', 'dropped', '', 0,
@@ -375,6 +382,9 @@ def main(argv=None):
         if 'micro' not in skip:
             from skobj_ros.bench.micro import bench_micro
             _section(report, 'micro', bench_micro)
+        if 'cli' not in skip:
+            from skobj_ros.bench.cli import bench_cli
+            _section(report, 'cli', lambda: bench_cli(repeats=1 if args.quick else 3))
         if 'images' not in skip:
             from skobj_ros.bench.images import bench_images
             _section(report, 'images', bench_images)

@@ -63,6 +63,7 @@ SECTION_KEYS = {
     'encoder': ('encoder_reference_ms', 'encoder_ms', 'encoder_speedup', 'encoder_pipeline_ms',
                 'encoder_max_abs_diff', 'encoder_points', 'encoder_persons', 'encoder_objects',
                 'encoder_typical_ms', 'encoder_typical_reference_ms', 'encoder_typical_speedup'),
+    'cli': ('cli_error_ms', 'cli_error_worst', 'cli_error_baseline_ms', 'cli_error_ratio'),
     'micro': ('cloud_parse_us', 'synth_clips_per_s', 'page_faults_default',
               'page_faults_retained'),
     'images': tuple(f'{k}_{w}' for k in ('mask_centers', 'mask_centers_instance_map',

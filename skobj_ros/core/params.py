@@ -19,6 +19,7 @@ unconfigured; the others may change at any time.
 
 from dataclasses import dataclass
 import difflib
+from pathlib import Path
 
 from skobj_ros.layout import OBJECT_MODES
 
@@ -33,6 +34,7 @@ class Param:
     read_only: bool = False
     bounds: tuple = None  # (min, max) for numbers, both inclusive
     choices: tuple = None  # allowed strings
+    file: str = None  # a path to a file of this kind (FILE_CHECKS), checked before torch loads
 
     @property
     def kind(self):
@@ -45,7 +47,7 @@ PARAMS = (
           'configure and activate at start (false: wait unconfigured for lifecycle '
           'transitions on recognizer/change_state)', read_only=True),
     Param('model_path', '', 'PC3D checkpoint (.safetensors); empty = the bundled default model',
-          read_only=True),
+          read_only=True, file='checkpoint'),
     Param('backend', 'auto',
           'inference backend: auto (fastest here), eager (reference), fp32, bf16 (AMX / '
           'AVX512-BF16 CPUs)', read_only=True, choices=('auto', 'eager', 'fp32', 'bf16')),
@@ -232,3 +234,70 @@ def resolve(overrides=None, ignore=('use_sim_time',)):
             raise ValueError(reason)
         values[name] = value
     return values
+
+
+def _check_checkpoint(path):
+    from skobj_ros.networks.checkfile import check_file  # stdlib only: no torch
+    check_file(path)
+
+
+#: Param.file -> a function raising ValueError (one line) when the path is no such file.
+FILE_CHECKS = {'checkpoint': _check_checkpoint}
+
+
+def check_overrides(overrides, table=PARAMS, files=True):
+    """
+    Return the first reason ``overrides`` (name -> value) cannot start a ``table`` node, or None.
+
+    The cheap part of start-up, run before the heavy imports (torch): each
+    override of a declared parameter is checked for type, range and choices,
+    and (``files``) each non-empty file parameter for being such a file.
+    Unknown names are not reasons (the node warns about them and starts).
+    """
+    by_name = {p.name: p for p in table}
+    for name, value in overrides.items():
+        param = by_name.get(name)
+        if param is None or value is None:
+            continue
+        if param.kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        reason = check_value(name, value, by_name)
+        if reason:
+            return f'bad parameter {reason}'
+        if files and param.file and value:
+            try:
+                FILE_CHECKS[param.file](value)
+            except ValueError as exc:
+                return f'bad parameter {name}: {exc}'
+    return None
+
+
+def parse_assignments(pairs):
+    """Return ``{name: value}`` from ``name:=value`` strings, values read as YAML scalars."""
+    import yaml
+    out = {}
+    for pair in pairs or ():
+        name, sep, text = pair.partition(':=')
+        if not sep or not name:
+            raise ValueError(f'-p {pair!r}: expected NAME:=VALUE')
+        out[name.strip()] = yaml.safe_load(text) if text.strip() else ''
+    return out
+
+
+def read_params_file(path):
+    """
+    Return the recognizer parameters of a ROS 2 params file (``/**`` or ``recognizer`` entries).
+
+    The node-specific entry wins over ``/**``, as in ROS.
+    """
+    import yaml
+    try:
+        data = yaml.safe_load(Path(path).read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f'params file {path}: {exc}') from None
+    out = {}
+    for key in ('/**', 'recognizer', '/recognizer'):
+        entry = data.get(key) if isinstance(data, dict) else None
+        if isinstance(entry, dict):
+            out.update(entry.get('ros__parameters') or {})
+    return out

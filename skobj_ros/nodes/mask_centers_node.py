@@ -27,8 +27,8 @@ from skobj_ros.core.masks import (decode_image, decode_scores, find_instances, i
 from skobj_ros.core.params import check_value, MASK_CENTERS_PARAMS, MASK_CENTERS_PARAMS_BY_NAME
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
-from skobj_ros.nodes.params import declare_all, read_all
-from skobj_ros.nodes.runner import reject_input, run_node
+from skobj_ros.nodes.params import declare_all, fixed_now, read_all
+from skobj_ros.nodes.runner import reject_input
 
 PARAMS, PARAMS_BY_NAME = MASK_CENTERS_PARAMS, MASK_CENTERS_PARAMS_BY_NAME
 
@@ -184,7 +184,8 @@ class MaskCentersNode(Node):
         """Validate runtime changes; a rejected change leaves the old values in force."""
         values = read_all(self, PARAMS)
         for param in params:
-            reason = check_value(param.name, param.value, PARAMS_BY_NAME)
+            reason = (fixed_now(param.name, True, PARAMS_BY_NAME, lifecycle=False)
+                      or check_value(param.name, param.value, PARAMS_BY_NAME))
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
             if param.name in values:
@@ -207,12 +208,9 @@ def _key(msg):
 
 
 def main(args=None):
-    """Run the node until Ctrl-C / SIGTERM; exit 2 with one line if it cannot start."""
-    import cv2
-    from skobj_ros.core.memory import retain_freed_memory
-    retain_freed_memory()  # full-HD temporaries are reused, not refaulted (see the function)
-    cv2.setNumThreads(1)  # per-mask work is small: threads cost more than they bring here
-    return run_node('mask_centers', MaskCentersNode, args)
+    """Run the node (:func:`skobj_ros.nodes.entry.mask_centers`: cheap checks first)."""
+    from skobj_ros.nodes.entry import mask_centers
+    return mask_centers(args)
 
 
 if __name__ == '__main__':

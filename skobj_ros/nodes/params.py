@@ -8,6 +8,7 @@ The table itself (names, defaults, ranges, docs) is ROS-free and lives in
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
 from rclpy.exceptions import ParameterException
+from rclpy.lifecycle import LifecycleNode
 from rclpy.parameter import Parameter
 from skobj_ros.core.params import (check_value, PARAMS,  # noqa: F401 - re-exported
                                    PARAMS_BY_NAME, unknown_parameter)
@@ -17,10 +18,18 @@ _KINDS = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEG
           list: ParameterType.PARAMETER_STRING_ARRAY}
 
 
-def fixed_now(name, configured):
-    """Return why ``name`` cannot change now (a configure-time parameter while configured)."""
-    param = PARAMS_BY_NAME.get(name)
+def fixed_now(name, configured, table=None, lifecycle=True):
+    """
+    Return why ``name`` cannot change now (a configure-time parameter while configured).
+
+    ``table`` (name -> Param) defaults to the recognizer's. A plain node
+    (``lifecycle`` false) reads its ``read_only`` parameters once, at start:
+    for it ``configured`` is always true.
+    """
+    param = (PARAMS_BY_NAME if table is None else table).get(name)
     if configured and param is not None and param.read_only:
+        if not lifecycle:
+            return f'{name} is read at start: restart the node to change it'
         return (f'{name} is read when the node is configured: deactivate and clean up, '
                 'set it, then configure again')
     return None
@@ -47,7 +56,7 @@ def read_value(node, param):
     return node.get_parameter(param.name).value
 
 
-def descriptor(param):
+def descriptor(param, lifecycle=True):
     """Build the rcl ParameterDescriptor (type, range, description) for ``param``."""
     kind = _KINDS[param.kind]
     text = param.description
@@ -55,7 +64,8 @@ def descriptor(param):
         text += f' (one of: {", ".join(repr(c) for c in param.choices)})'
     if param.read_only:
         # Not rcl's read_only: a lifecycle node takes a new model etc. while unconfigured.
-        text += ' [read by configure: change it only while unconfigured]'
+        text += (' [read by configure: change it only while unconfigured]' if lifecycle
+                 else ' [read at start]')
     desc = ParameterDescriptor(name=param.name, type=kind, description=text)
     if param.bounds is not None and kind == ParameterType.PARAMETER_INTEGER:
         desc.integer_range = [IntegerRange(from_value=int(param.bounds[0]),
@@ -79,9 +89,11 @@ def declare_all(node, params=PARAMS):
     declare are warned about, one line each (:func:`unknown_overrides`), and
     kept on ``node.unknown_parameters`` for its ``/diagnostics``.
     """
+    lifecycle = isinstance(node, LifecycleNode)
     try:
         for param in params:
-            node.declare_parameter(param.name, declared_default(param), descriptor(param))
+            node.declare_parameter(param.name, declared_default(param),
+                                   descriptor(param, lifecycle))
     except ParameterException as exc:
         raise ValueError(f'bad parameter: {exc}') from None
     values = read_all(node, params)

@@ -43,14 +43,13 @@ from skobj_ros.core.cameras import CameraSet, topic
 from skobj_ros.core.debug_image import top_k, window_image
 from skobj_ros.core.diagnostics import Diagnostics, KeepUpCheck, NodeState, parameters_status
 from skobj_ros.core.masks import image_msg
-from skobj_ros.core.memory import retain_freed_memory
 from skobj_ros.core.recognizer import build_recognizer, RecognizerConfig
 from skobj_ros.core.scheduler import Scheduler
 from skobj_ros.core.worker import InferenceWorker
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
 from skobj_ros.nodes.lifecycle import GuardedLifecycleNode
 from skobj_ros.nodes.params import check_value, declare_all, fixed_now, read_all
-from skobj_ros.nodes.runner import reject_input, run_node
+from skobj_ros.nodes.runner import reject_input, StartupError
 from std_msgs.msg import String
 
 #: Parameters that map one-to-one onto RecognizerConfig fields.
@@ -70,10 +69,6 @@ FAILURE = TransitionCallbackReturn.FAILURE
 
 RELIABLE_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                           reliability=ReliabilityPolicy.RELIABLE)
-
-
-class StartupError(RuntimeError):
-    """The node cannot start (or configure); the message is one line for the user."""
 
 
 class RecognizerNode(GuardedLifecycleNode):
@@ -550,9 +545,9 @@ def _with_param_hint(text):
 
 
 def main(args=None):
-    """Run the node until Ctrl-C / SIGTERM / shutdown; exit 2 with one line if it cannot start."""
-    retain_freed_memory()  # this process is the node's own (see the function)
-    return run_node('recognizer', RecognizerNode, args, startup_errors=(StartupError,))
+    """Run the node (:func:`skobj_ros.nodes.entry.recognizer`: cheap checks first)."""
+    from skobj_ros.nodes.entry import recognizer
+    return recognizer(args)
 
 
 if __name__ == '__main__':

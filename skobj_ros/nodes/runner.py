@@ -6,7 +6,8 @@ A user starting a node gets either a running node or one line and exit 2 (bad
 SIGTERM at any moment, start-up included, ends the process quietly with 0.
 The executor is made before the node: the node's last start-up line tells
 users (and tests) that it is up, and a signal right after that line must not
-land inside the executor's constructor.
+land inside the executor's constructor. The cheap checks before all this
+(and before rclpy is imported) are :mod:`skobj_ros.nodes.entry`'s.
 """
 
 import sys
@@ -16,9 +17,15 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 
-def run_node(prog, make_node, args=None, startup_errors=(ValueError,)):
+class StartupError(RuntimeError):
+    """The node cannot start (or configure); the message is one line for the user."""
+
+
+def run_node(prog, make_node, args=None, startup_errors=(ValueError, StartupError)):
     """
     Build the node with ``make_node()`` and spin it; return the process exit code.
+
+    ``make_node`` may import the node's heavy modules itself (see entry.py).
 
     A node with a ``finished`` future (the lifecycle recognizer: its shutdown
     transition completes it) is spun until that future is done, any other
