@@ -2,6 +2,7 @@
 
 from glob import glob
 import importlib.util
+import sys
 
 from setuptools import Extension, find_packages, setup
 
@@ -9,13 +10,21 @@ package_name = 'skobj_ros'
 
 
 def console_scripts():
-    """Return one console script per tool of skobj_ros/__main__.py's COMMANDS (ros2 run names)."""
+    """
+    Return ``skobj_ros``, plus one script per tool of COMMANDS when colcon builds the package.
+
+    colcon runs ``setup.py install`` (scripts go to lib/skobj_ros: ``ros2 run``
+    names); pip builds a wheel (``bdist_wheel`` / ``editable_wheel`` /
+    ``dist_info``) whose scripts land on PATH, where generic names such as
+    ``train`` or ``demo`` do not belong: there only ``skobj_ros`` is made.
+    """
     # Loaded by path: importing the package here would need its dependencies at build time.
     spec = importlib.util.spec_from_file_location('skobj_ros_commands',
                                                   package_name + '/__main__.py')
     commands = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(commands)
-    return commands.console_scripts()
+    wheel = any(cmd in sys.argv for cmd in ('bdist_wheel', 'editable_wheel', 'dist_info'))
+    return commands.console_scripts(ros_executables=not wheel)
 
 
 # The sparse stem kernel (see skobj_ros/backends/sparse_stem.py). Optional: without a C
@@ -44,7 +53,6 @@ setup(
     maintainer_email='skobj-ros@example.com',
     description='Skeleton + object action recognition (PoseConv3D) for ROS 2.',
     license='Apache-2.0',
-    tests_require=['pytest'],
     # lib/skobj_ros/<tool> (setup.cfg install_scripts), so `ros2 run skobj_ros <tool>` works.
     entry_points={'console_scripts': console_scripts()},
 )

@@ -1,10 +1,13 @@
 """
 ``python -m skobj_ros``: the one command-line entry for every tool of the package.
 
-:data:`COMMANDS` is also the table of ``ros2 run skobj_ros <tool>`` executables:
-setup.py installs one console script per command into ``lib/skobj_ros``,
-named with underscores (``infer-bag`` -> ``infer_bag``), each running
-:func:`run_tool`. A new tool is one line in COMMANDS.
+Commands are spelled with dashes (``infer-bag``, ``mask-centers``) and are
+also found with underscores (``infer_bag``), the spelling ROS executables
+need. :data:`COMMANDS` is also the table of ``ros2 run skobj_ros <tool>``
+executables: under colcon, setup.py installs one console script per
+command into ``lib/skobj_ros`` (``infer-bag`` -> ``infer_bag``), each
+running :func:`run_tool`; a pip install puts only ``skobj_ros`` on PATH.
+A new tool is one line in COMMANDS.
 """
 
 import importlib
@@ -39,16 +42,16 @@ COMMANDS = {
                       'write the synthetic demo bag (skeletons, objects, ground truth)'),
     'bench': ('skobj_ros.bench', 'main',
               'benchmark backends, encoder, online node, infer-bag (--json, --quick)'),
-    'mask_centers': ('skobj_ros.nodes.entry', 'mask_centers',
+    'mask-centers': ('skobj_ros.nodes.entry', 'mask_centers',
                      'run the mask -> object centers node (takes --ros-args ...)'),
     'render': ('skobj_ros.tools.render', 'main',
                'render a bag to a video: skeletons, objects, recognized and true labels'),
 }
 
-#: Commands that are rclpy nodes: they take ``--ros-args`` and get argv[0] prepended.
-ROS_NODES = ('recognizer', 'mask_centers')
+#: Commands that are rclpy nodes -> their node name (and parameter table in
+#: ``core.params.TABLES``): they take ``--ros-args`` and get argv[0] prepended.
+ROS_NODES = {'recognizer': 'recognizer', 'mask-centers': 'mask_centers'}
 
-USAGE = 'usage: python -m skobj_ros COMMAND [ARGS...]   (python -m skobj_ros COMMAND --help)'
 
 
 def ros2_name(command):
@@ -56,44 +59,94 @@ def ros2_name(command):
     return command.replace('-', '_')
 
 
-def console_scripts():
-    """Return setup.py's console_scripts: one per command, plus ``skobj_ros`` itself."""
-    return ([f'{ros2_name(name)} = skobj_ros.__main__:run_tool' for name in COMMANDS]
-            + ['skobj_ros = skobj_ros.__main__:main'])
+def canonical(name):
+    """Return the COMMANDS key ``name`` means (``infer_bag`` and ``infer-bag`` alike), or None."""
+    name = name.replace('_', '-')
+    return name if name in COMMANDS else None
+
+
+def console_scripts(ros_executables=True):
+    """
+    Return setup.py's console_scripts: ``skobj_ros``, and with ``ros_executables`` every tool.
+
+    The per-tool scripts are what ``ros2 run skobj_ros <tool>`` starts
+    (``lib/skobj_ros`` under colcon); on a pip install they would put
+    generic names (``train``, ``demo``, ``record``) on PATH, so there only
+    ``skobj_ros`` is installed.
+    """
+    tools = [f'{ros2_name(name)} = skobj_ros.__main__:run_tool' for name in COMMANDS]
+    return (tools if ros_executables else []) + ['skobj_ros = skobj_ros.__main__:main']
 
 
 def run_tool():
     """Run the command named by this executable (``lib/skobj_ros/infer_bag`` = infer-bag)."""
-    base = os.path.basename(sys.argv[0])
-    name = base if base in COMMANDS else base.replace('_', '-')  # mask_centers is itself
-    return main([name] + sys.argv[1:])
+    from skobj_ros.cli import invoked_as
+    invoked_as('ros2 run skobj_ros', ros2=True)
+    try:
+        name = canonical(os.path.basename(sys.argv[0]))
+        return main([name or os.path.basename(sys.argv[0])] + sys.argv[1:], _invoked=True)
+    finally:
+        invoked_as('python -m skobj_ros')  # a test calling this leaves no trace
+
+
+def node_help(command):
+    """Return ``command``'s --help: its usage and every parameter of its table."""
+    import textwrap
+    from skobj_ros.cli import program
+    from skobj_ros.core.params import TABLES
+    node = ROS_NODES[command]
+    lines = [f'usage: {program(command)} [--ros-args -p NAME:=VALUE --params-file FILE '
+             '-r FROM:=TO ...]', '',
+             f'Runs the {node} node; parameters (-p NAME:=VALUE or a params file; '
+             '"start" = read when configured/started, not changeable while running):', '']
+    for p in TABLES[node]:
+        kind = 'string[]' if p.kind is list else p.kind.__name__
+        facts = [kind, f'default {p.default!r}']
+        if p.choices:
+            facts.append('one of ' + ', '.join(repr(c) for c in p.choices))
+        if p.bounds:
+            facts.append(f'range [{p.bounds[0]}, {p.bounds[1]}]')
+        if p.read_only:
+            facts.append('start')
+        lines.append(f'  {p.name} ({"; ".join(facts)})')
+        lines += textwrap.wrap(p.description, 92, initial_indent=' ' * 6,
+                               subsequent_indent=' ' * 6)
+    return '\n'.join(lines)
 
 
 def print_help(stream=sys.stdout):
     """Print the list of subcommands."""
-    print(USAGE, file=stream)
+    from skobj_ros.cli import program
+    print(f'usage: {program("COMMAND")} [ARGS...]   ({program("COMMAND")} --help)', file=stream)
     print('\ncommands:', file=stream)
     for name, (_, _, text) in COMMANDS.items():
         print(f'  {name:<16} {text}', file=stream)
 
 
-def main(argv=None):
+def _invocation():
+    """Tell skobj_ros.cli how this process was started (``python -m`` or the script)."""
+    from skobj_ros.cli import invoked_as
+    script = os.path.basename(sys.argv[0]) == 'skobj_ros'  # the console script
+    invoked_as('skobj_ros' if script else 'python -m skobj_ros')
+
+
+def main(argv=None, _invoked=False):
     """Run the subcommand named first in ``argv``; return its exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    if not _invoked:
+        _invocation()
     if not argv or argv[0] in ('-h', '--help', 'help'):
         print_help()
         return 0
-    name, rest = argv[0], argv[1:]
-    if name not in COMMANDS:
-        print(f'skobj_ros: unknown command {name!r}', file=sys.stderr)
+    name, rest = canonical(argv[0]), argv[1:]
+    if name is None:
+        print(f'skobj_ros: unknown command {argv[0]!r}', file=sys.stderr)
         print_help(sys.stderr)
         return 2
     module, func, _ = COMMANDS[name]
     if name in ROS_NODES:
         if rest and rest[0] in ('-h', '--help'):
-            print(f'usage: python -m skobj_ros {name} [--ros-args -p NAME:=VALUE '
-                  f'--params-file FILE -r FROM:=TO ...]\nParameters: see config/{name}.yaml '
-                  'and README.')
+            print(node_help(name))
             return 0
         rest = [sys.argv[0]] + rest  # rclpy expects argv[0]
     try:

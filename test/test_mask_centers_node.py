@@ -360,8 +360,8 @@ def test_config_file_lists_every_parameter_with_its_default():
 
 def test_ros2_run_executable_name_maps_to_the_command(monkeypatch, capsys):
     from skobj_ros.__main__ import COMMANDS, ros2_name, run_tool
-    assert ros2_name('mask_centers') == 'mask_centers' and 'mask_centers' in COMMANDS
+    assert ros2_name('mask-centers') == 'mask_centers' and 'mask-centers' in COMMANDS
     monkeypatch.setattr(sys, 'argv', ['/opt/ws/install/skobj_ros/lib/skobj_ros/mask_centers',
                                       '--help'])
     assert run_tool() == 0
-    assert 'python -m skobj_ros mask_centers' in capsys.readouterr().out
+    assert 'usage: ros2 run skobj_ros mask_centers' in capsys.readouterr().out

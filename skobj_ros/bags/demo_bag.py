@@ -5,7 +5,6 @@ Skeletons, objects and a ground-truth label topic, stamped and logged at
 each frame's time, so ``replay`` and ``infer-bag`` line up.
 """
 
-import argparse
 from pathlib import Path
 import sys
 
@@ -76,8 +75,9 @@ def make_demo_bag(out, seconds=60.0, seed=0):
 
 def main(argv=None):
     """Run ``python -m skobj_ros make-demo-bag OUT.mcap``."""
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros make-demo-bag',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'make-demo-bag',
         description='Write a demo bag (MCAP) of the synthetic assembly stream: skeletons, '
                     'objects and a ground_truth label topic.')
     parser.add_argument('out', help='output: a file ending in .mcap, or a new folder')

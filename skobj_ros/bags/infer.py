@@ -77,12 +77,13 @@ def build_recognizer(params):
 
 
 # -- inference ------------------------------------------------------------------------------------
-def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None):
+def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wrap=None):
     """
     Run ``recognizer`` over an open bag; return an InferReport (results in window order).
 
     ``roles`` defaults to ``bag.pick_roles()``.  ``on_result(result)`` is
-    called for each window as it is produced (to stream JSON lines out).
+    called for each window as it is produced (to stream JSON lines out);
+    ``wrap(messages, total)`` may wrap the message iterator (a progress bar).
     Each result's ``latency_ms`` is its compute time (encode + inference).
     """
     from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
@@ -111,7 +112,10 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None):
         if on_result is not None:
             on_result(result)
 
-    for message, msg in bag.decoded(topics):
+    messages = bag.decoded(topics)
+    if wrap is not None:
+        messages = wrap(messages, sum(bag.topics[t].count for t in topics))
+    for message, msg in messages:
         log_t = message.log_ns * 1e-9
         if next_k is None:
             next_k = math.floor((log_t - lag) / stride + _EPS)

@@ -1,6 +1,5 @@
 """``python -m skobj_ros infer-bag``: the command line of offline bag inference."""
 
-import argparse
 import json
 from pathlib import Path
 import sys
@@ -14,8 +13,9 @@ OUT_SUFFIXES = ('.jsonl', '.ndjson', '.json')
 
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros infer-bag``."""
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros infer-bag',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'infer-bag',
         description='Run the recognizer core over a recorded bag without DDS, as fast as the '
                     'CPU allows; one action_result JSON line per window. With a ground-truth '
                     'topic, print top-1 and mAcc.')
@@ -32,6 +32,8 @@ def build_parser():
     parser.add_argument('--params-file', help='ROS 2 params file (as the node takes)')
     parser.add_argument('-p', dest='params', action='append', default=[], metavar='NAME:=VALUE',
                         help='recognizer parameter (repeatable), e.g. -p stride_sec:=0.25')
+    parser.add_argument('--quiet', action='store_true',
+                        help='no progress bar (there is none either when stderr is no terminal)')
     parser.add_argument('--lag', type=float, default=None,
                         help='delivery lead of replay --clock, bag seconds (match the replay; '
                              "default: the replayer's own)")
@@ -84,7 +86,9 @@ def main(argv=None):
                 raise ValueError(str(exc)) from None
             out = open(args.out, 'w') if args.out else sys.stdout
             try:
-                report = infer_bag(bag, recognizer, roles, lag=lag,
+                from skobj_ros.cli import progress
+                report = infer_bag(bag, recognizer, roles, lag=lag, wrap=lambda it, n: progress(
+                    it, total=n, desc='infer-bag', unit='msg', quiet=args.quiet),
                                    on_result=lambda r: out.write(json.dumps(r) + '\n'))
             finally:
                 if args.out:

@@ -12,7 +12,6 @@ page faults per window). One table on stdout; ``--json`` adds a last line with
 one JSON object. Progress goes to stderr. Never part of the test suite.
 """
 
-import argparse
 import json
 import os
 import subprocess
@@ -299,8 +298,9 @@ def _image_rows(add, r):
 
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros bench``."""
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros bench',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'bench',
         description='Benchmark inference backends, the encoder, the online node and infer-bag '
                     'against baselines measured in the same run.')
     parser.add_argument('--json', action='store_true', help='end with one JSON line')

@@ -30,7 +30,6 @@ Every bad input is one line and exit code 2, and ``--out`` is written to a
 temporary file renamed into place only when everything was read.
 """
 
-import argparse
 from collections import Counter
 from dataclasses import dataclass, field
 import os
@@ -461,8 +460,9 @@ def export_bag(root, options, scan, view, out, persons='selected'):
 
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros import-ikea-asm``."""
-    p = argparse.ArgumentParser(
-        prog='python -m skobj_ros import-ikea-asm',
+    from skobj_ros.cli import command_parser
+    p = command_parser(
+        'import-ikea-asm',
         description='Import the IKEA ASM release: one trimmed clip per action segment and view '
                     '(Keypoint R-CNN skeleton of the active person + centers of mass of the '
                     'part masks) as an annotation pickle for train/evaluate/ablation, or one '

@@ -507,10 +507,10 @@ def make_random_checkpoint(path, seed=0, class_names=None, clip_len=None, heatma
 
 def main(argv=None):
     """Run ``python -m skobj_ros make-checkpoint``: write a random-weight checkpoint."""
-    import argparse
     import sys
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros make-checkpoint',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'make-checkpoint',
         description='Write a PC3D or 2D-CNN checkpoint with deterministic random weights '
                     '(bring-up and tests; it recognizes nothing).')
     parser.add_argument('path', help='output .safetensors file')

@@ -13,7 +13,6 @@ delivered, closes the bag (index and ``metadata.yaml``) and exits 0, so
 nothing received is lost and the bag opens afterwards.
 """
 
-import argparse
 import signal
 import sys
 import threading
@@ -99,8 +98,9 @@ class RecorderNode(Node):
 
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros record``."""
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros record',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'record',
         description='Record topics into a rosbag2 bag (or one .mcap file); Ctrl-C/SIGTERM '
                     'close it cleanly.')
     parser.add_argument('bag', help='output: a new folder, or a file ending in .mcap')

@@ -16,7 +16,6 @@ back to its start; rclpy's sim-time timer then re-arms one period after the
 jump and the recognizer's window resets on the backwards stamps.
 """
 
-import argparse
 import importlib
 import signal
 import sys
@@ -209,8 +208,9 @@ def parse_remaps(pairs):
 
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros replay``."""
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros replay',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'replay',
         description='Publish a recorded bag with its original timing (header stamps '
                     'untouched, recorded QoS); --clock drives /clock for use_sim_time nodes.')
     parser.add_argument('bag', help='rosbag2 folder, or an .mcap / .db3 file')

@@ -24,7 +24,6 @@ stride on the stream's clock, so every tick is served whatever the CPU:
 the reproducible single-view vs fused comparison.
 """
 
-import argparse
 from collections import Counter
 import json
 import os
@@ -74,8 +73,9 @@ def _wait_for_subscribers(node, publishers, seconds):
 
 def source_main(argv=None):
     """Run ``demo-source``: publish a synthetic assembly stream in real time."""
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros demo-source',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'demo-source',
         description='Publish a scripted synthetic assembly stream (skeletons, objects, '
                     'ground_truth) in real time.')
     parser.add_argument('--segments', type=int, default=24, help='actions in the script')
@@ -271,8 +271,9 @@ def _stop(proc, timeout=5.0):
 
 def main(argv=None):
     """Run ``python -m skobj_ros demo``; return 0 on success, non-zero if the recognizer failed."""
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros demo',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'demo',
         description='Live demo: the recognizer against a synthetic assembly cell over DDS.')
     parser.add_argument('--seconds', type=float, default=60.0)
     parser.add_argument('--seed', type=int, default=7)

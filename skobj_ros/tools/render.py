@@ -15,7 +15,6 @@ skips it. So a person sees in a minute what a recording and the recognizer
 did.
 """
 
-import argparse
 import bisect
 from pathlib import Path
 import sys
@@ -129,14 +128,15 @@ def render(bag, out, width=960, params=None, roles=None, recognize=True, progres
     ``params`` are recognizer parameters (see infer-bag); with ``recognize``
     the recognizer runs over the bag first through infer-bag's code path.
     """
-    from tqdm import tqdm
     from skobj_ros.bags.infer import (build_recognizer, infer_bag, label_at, resolve_params)
+    from skobj_ros.cli import progress as bar
     from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
     params = resolve_params(params or {})
     roles = roles or bag.pick_roles()
     results, timeline = [], []
     if recognize:
-        report = infer_bag(bag, build_recognizer(params), roles)
+        report = infer_bag(bag, build_recognizer(params), roles, wrap=lambda it, n: bar(
+            it, total=n, desc='recognize', unit='msg', quiet=not progress))
         results, timeline = report.results, report.ground_truth
     elif roles.ground_truth:
         timeline = [(m.log_ns * 1e-9, str(msg.data)) for m, msg in
@@ -163,8 +163,7 @@ def render(bag, out, width=960, params=None, roles=None, recognize=True, progres
     truth = label_at(timeline, [f.stamp for f in frames]) if timeline else [None] * len(frames)
     t0 = frames[0].stamp
     try:
-        for i, frame in enumerate(tqdm(frames, desc='render', unit='frame', disable=not progress,
-                                       file=sys.stderr)):
+        for i, frame in enumerate(bar(frames, desc='render', unit='frame', quiet=not progress)):
             j = bisect.bisect_right(object_stamps, frame.stamp + OBJECT_SLOP_SEC) - 1
             obj = objects[j] if j >= 0 and abs(objects[j].stamp - frame.stamp) <= \
                 OBJECT_SLOP_SEC else None
@@ -188,8 +187,9 @@ def render(bag, out, width=960, params=None, roles=None, recognize=True, progres
 
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros render``."""
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros render',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'render',
         description='Render a bag to a video: per skeleton frame the skeletons and object '
                     "centers, the current window's recognized label and score (infer-bag's "
                     'code path) and the ground truth when the bag has one.')

@@ -21,7 +21,6 @@ paper's "only verbs" study), writes the relabelled set to
 ``OUT/verbs.pkl`` and trains on it.
 """
 
-import argparse
 from dataclasses import replace
 import json
 import math
@@ -210,8 +209,9 @@ def main(argv=None):
     from skobj_ros.networks.checkpoint import MODEL_TYPES
     from skobj_ros.training.train import config_from_args, PRESETS, TrainError
     argv = list(sys.argv[1:] if argv is None else argv)
-    p = argparse.ArgumentParser(
-        prog='python -m skobj_ros ablation',
+    from skobj_ros.cli import command_parser
+    p = command_parser(
+        'ablation',
         description='Train and evaluate the five modality rows of the paper (skeleton only; '
                     'objects only, most relevant / all; both, most relevant / all) with the '
                     'same recipe; print the table in the paper layout and write it to '

@@ -16,7 +16,6 @@ The metric functions are pure numpy; the data and model helpers here are
 shared with :mod:`skobj_ros.training.train`.
 """
 
-import argparse
 import contextlib
 import hashlib
 import json
@@ -119,13 +118,19 @@ def to_input(batch, device):
     return x.contiguous(memory_format=memory_format(x.dim()))
 
 
-def predict(model, clips, pipeline, device, precision='auto', batch_size=16):
-    """Return class probabilities ``float32 [N, classes]`` of ``clips`` through ``pipeline``."""
+def predict(model, clips, pipeline, device, precision='auto', batch_size=16, quiet=True):
+    """
+    Return class probabilities ``float32 [N, classes]`` of ``clips`` through ``pipeline``.
+
+    ``quiet`` false: a progress bar on a terminal's stderr (skobj_ros.cli.progress).
+    """
     import torch
+    from skobj_ros.cli import progress
     model.eval()
     out = []
     with torch.no_grad():
-        for start in range(0, len(clips), batch_size):
+        for start in progress(range(0, len(clips), batch_size), desc='evaluate', unit='batch',
+                              quiet=quiet):
             batch = np.stack([pipeline(dict(c))['imgs'] for c in clips[start:start + batch_size]])
             with autocast(device, precision):
                 logits = model(to_input(batch, device))
@@ -136,13 +141,13 @@ def predict(model, clips, pipeline, device, precision='auto', batch_size=16):
 
 
 def evaluate_model(model, meta, clips, device=None, precision='auto', batch_size=16,
-                   object_mode=None):
+                   object_mode=None, quiet=True):
     """Return :func:`summarize` of a model on annotated clips (labels from ``clip['label']``)."""
     device = device or resolve_device()
     check_modality(clips, meta.modality)
     from skobj_ros.encoding import pipeline_for
     probs = predict(model, clips, pipeline_for(meta, object_mode), device, precision,
-                    batch_size)
+                    batch_size, quiet=quiet)
     labels = np.array([int(c['label']) for c in clips], np.int64)
     preds = probs.argmax(axis=1) if len(clips) else np.zeros(0, np.int64)
     return summarize(labels, preds, meta.class_names)
@@ -150,8 +155,9 @@ def evaluate_model(model, meta, clips, device=None, precision='auto', batch_size
 
 def main(argv=None):
     """Run ``python -m skobj_ros evaluate``: score a checkpoint on one split."""
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros evaluate',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'evaluate',
         description='Score a PC3D checkpoint on a PYSKL annotation file: mAcc (mean of '
                     'per-class accuracies over the classes present in the split; absent '
                     'classes are excluded) and top-1 (every clip counts the same), a '
@@ -168,6 +174,8 @@ def main(argv=None):
     parser.add_argument('--batch-size', type=int, default=16)
     parser.add_argument('--threads', type=int, default=2, help='torch CPU threads')
     parser.add_argument('--device', default='auto', help="'auto', 'cpu' or 'cuda'")
+    parser.add_argument('--quiet', action='store_true',
+                        help='no progress bar (there is none either when stderr is no terminal)')
     args = parser.parse_args(argv)
 
     import torch
@@ -188,7 +196,7 @@ def main(argv=None):
         device = resolve_device(args.device)
         model.to(device).to(memory_format=memory_format(meta))
         summary = evaluate_model(model, meta, clips, device, args.precision, args.batch_size,
-                                 args.object_mode)
+                                 args.object_mode, quiet=args.quiet)
     except (CheckpointError, DataError, ValueError) as exc:
         print(f'evaluate: {exc}', file=sys.stderr)
         return 2

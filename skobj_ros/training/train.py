@@ -35,7 +35,6 @@ README "Training") and ``full`` (the paper's SlowOnly-R50 at 48 frames of
 56x56, for a GPU; CUDA is used when available).
 """
 
-import argparse
 from dataclasses import asdict, dataclass, fields
 import json
 import math
@@ -690,8 +689,9 @@ def benchmark(data_path, config, steps=5, threads=2, device='auto', stream=None)
 # --------------------------------------------------------------------------- CLI
 
 def _parser():
-    p = argparse.ArgumentParser(
-        prog='python -m skobj_ros train',
+    from skobj_ros.cli import command_parser
+    p = command_parser(
+        'train',
         description='Train PC3D on a PYSKL annotation pickle (synthetic or converted real '
                     'data) with PYSKL augmentation, AdamW/SGD + OneCycle, evaluation on the '
                     'test split every epoch, best/last safetensors checkpoints, a JSON-lines '

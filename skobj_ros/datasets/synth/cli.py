@@ -1,6 +1,5 @@
 """``python -m skobj_ros synth``: generate a data set and print its counts."""
 
-import argparse
 from pathlib import Path
 import sys
 import time
@@ -30,8 +29,9 @@ def summarize(data):
 
 def main(argv=None):
     """Generate an annotation file: ``python -m skobj_ros synth --out data/synth.pkl``."""
-    parser = argparse.ArgumentParser(
-        prog='skobj_ros synth',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'synth',
         description='Generate synthetic IKEA-ASM-like 2D assembly clips (skeletons + '
                     'object centers) as a PYSKL annotation pickle.')
     parser.add_argument('--out', default='data/synth.pkl', help='output pickle path')
