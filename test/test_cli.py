@@ -69,3 +69,35 @@ def test_a_pip_install_puts_only_skobj_ros_on_path():
     assert console_scripts(ros_executables=False) == ['skobj_ros = skobj_ros.__main__:main']
     names = {line.split(' = ')[0] for line in console_scripts()}
     assert names == {name.replace('-', '_') for name in COMMANDS} | {'skobj_ros'}
+
+
+class _Terminal:
+    """A stderr that says it is a terminal, keeping what is written."""
+
+    def __init__(self):
+        self.text = ''
+
+    def write(self, text):
+        self.text += text
+
+    def flush(self):
+        pass
+
+    def isatty(self):
+        return True
+
+
+def test_progress_bars_go_to_a_terminal_only_and_quiet_turns_them_off(monkeypatch, tmp_path,
+                                                                       capsys):
+    from skobj_ros.datasets.synth import cli as synth_cli
+    argv = ['--out', str(tmp_path / 's.pkl'), '--train', '4', '--test', '2']
+    terminal = _Terminal()
+    monkeypatch.setattr(sys, 'stderr', terminal)
+    assert synth_cli.main(argv) == 0
+    assert 'synth' in terminal.text and '6/6' in terminal.text
+    terminal.text = ''
+    assert synth_cli.main(argv + ['--quiet']) == 0
+    assert terminal.text == ''
+    monkeypatch.undo()
+    assert synth_cli.main(argv) == 0  # pytest's stderr is no terminal: no bar
+    assert 'clip/s' not in capsys.readouterr().err

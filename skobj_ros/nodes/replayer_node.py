@@ -226,6 +226,8 @@ def build_parser():
     parser.add_argument('--objects', help='object topic (checked; default: ends in "objects")')
     parser.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='S',
                         help='wait up to S seconds until every topic has a subscriber')
+    parser.add_argument('--quiet', action='store_true',
+                        help='no progress bar (there is none either when stderr is no terminal)')
     return parser
 
 
@@ -265,9 +267,22 @@ def main(argv=None):
             while (args.wait_for_subscribers and not node.matched()
                    and time.monotonic() < deadline and not stop.is_set()):
                 stop.wait(0.02)
-            passes = play(bag, node.publish, topics, rate=args.rate, loop=args.loop,
-                          clock=node.publish_clock if args.clock else None,
-                          clock_hz=args.clock_hz, stop=stop)
+            from skobj_ros.cli import progress
+            # One pass of messages; a loop restarts the bar's count (it shows the pass).
+            bar = progress(total=sum(bag.topics[t].count for t in topics), desc='replay',
+                           unit='msg', quiet=args.quiet)
+
+            def publish(message):
+                node.publish(message)
+                if bar.n >= bar.total:
+                    bar.reset()
+                bar.update()
+            try:
+                passes = play(bag, publish, topics, rate=args.rate, loop=args.loop,
+                              clock=node.publish_clock if args.clock else None,
+                              clock_hz=args.clock_hz, stop=stop)
+            finally:
+                bar.close()
             node.wait_delivered()
             print(f'replayed {bag.path} ({passes} pass{"es" if passes != 1 else ""})',
                   file=sys.stderr)

@@ -45,11 +45,17 @@ def main(argv=None):
     parser.add_argument('--fps', type=int, default=FPS, help='frame rate')
     parser.add_argument('--bystander-prob', type=float, default=0.07,
                         help='probability of a second person in a clip')
+    parser.add_argument('--quiet', action='store_true',
+                        help='no progress bar (there is none either when stderr is no terminal)')
     args = parser.parse_args(argv)
+    from skobj_ros.cli import progress
     t0 = time.perf_counter()
-    data = generate_dataset(args.train, args.test, seed=args.seed,
-                            n_subjects=(args.train_subjects, args.test_subjects),
-                            fps=args.fps, bystander_prob=args.bystander_prob)
+    with progress(total=args.train + args.test, desc='synth', unit='clip',
+                  quiet=args.quiet) as bar:
+        data = generate_dataset(args.train, args.test, seed=args.seed,
+                                n_subjects=(args.train_subjects, args.test_subjects),
+                                fps=args.fps, bystander_prob=args.bystander_prob,
+                                on_clip=bar.update)
     elapsed = time.perf_counter() - t0
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -93,13 +93,14 @@ def generate_clip(label, rng, subject=None, view=None, fps=FPS, img_shape=IMG_SH
 # data sets
 
 def generate_dataset(n_train, n_test, seed=0, n_subjects=(10, 5), fps=FPS, img_shape=IMG_SHAPE,
-                     bystander_prob=0.07, labels=None):
+                     bystander_prob=0.07, labels=None, on_clip=None):
     """
     Generate a PYSKL-style annotation dict with subject-disjoint splits.
 
     Labels are balanced (cycled, then shuffled); subjects are drawn per
     split from independent seed streams, and every clip has its own seed,
-    so a clip does not change when other clips are added.
+    so a clip does not change when other clips are added. ``on_clip()``
+    (optional) is called after each clip (a progress bar); it draws nothing.
     """
     labels = (tuple(range(len(ACTIONS))) if labels is None
               else tuple(_label_index(x) for x in labels))
@@ -127,6 +128,8 @@ def generate_dataset(n_train, n_test, seed=0, n_subjects=(10, 5), fps=FPS, img_s
             clip['view'] = VIEWS[views[i]]
             annotations.append(clip)
             split[name].append(clip['frame_dir'])
+            if on_clip is not None:
+                on_clip()
         subjects_out[name] = subjects
     return {
         'split': split,
