@@ -53,7 +53,6 @@ COMMANDS = {
 ROS_NODES = {'recognizer': 'recognizer', 'mask-centers': 'mask_centers'}
 
 
-
 def ros2_name(command):
     """Return the ``ros2 run`` executable name of ``command`` (ROS names take no dashes)."""
     return command.replace('-', '_')

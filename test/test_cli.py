@@ -1,4 +1,4 @@
-"""The command line as a user meets it: names, usage lines, defaults in --help, what is installed."""
+"""The command line as a user meets it: names, usage lines, defaults in --help, what is on PATH."""
 
 import sys
 
@@ -88,7 +88,7 @@ class _Terminal:
 
 
 def test_progress_bars_go_to_a_terminal_only_and_quiet_turns_them_off(monkeypatch, tmp_path,
-                                                                       capsys):
+                                                                      capsys):
     from skobj_ros.datasets.synth import cli as synth_cli
     argv = ['--out', str(tmp_path / 's.pkl'), '--train', '4', '--test', '2']
     terminal = _Terminal()
