@@ -8,6 +8,7 @@ in-process client of ``recognizer/change_state``, ``recognizer/get_state`` and
 
 import os
 from pathlib import Path
+import re
 import subprocess
 import sys
 import time
@@ -331,6 +332,17 @@ def test_shutdown_by_label_works_from_every_state(managed):
         assert m.lifecycle.go_many([1, 'shutdown', 'configure']) == [False] * 3
 
 
+def run_docs_client(ns):
+    """Run docs/lifecycle.md's Python client against the node in namespace ``ns``."""
+    text = (ROOT / 'docs' / 'lifecycle.md').read_text()
+    code = re.search(r'```python\n(.*?)```', text, re.S).group(1)
+    code = code.replace("'/recognizer/", f"'{ns}/recognizer/")
+    proc = subprocess.run([sys.executable, '-c', code], cwd=ROOT, env=dict(os.environ),
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout.strip()
+
+
 def _start_process(ns, small_checkpoint, *params, stderr=subprocess.PIPE):
     cmd = [sys.executable, '-m', 'skobj_ros', 'recognizer', '--ros-args', '-r', f'__ns:={ns}',
            '-p', f'model_path:={small_checkpoint}', '-p', 'warmup:=false', '-p', 'qos:=reliable',
@@ -364,6 +376,9 @@ def test_process_survives_every_invalid_request_and_exits_0_on_shutdown(
             assert proc.poll() is None
             shutdown = Transition(id=Transition.TRANSITION_INACTIVE_SHUTDOWN)
         else:
+            # The documented client reads the state first: against an autostarted node it
+            # sends nothing and reports active (docs/lifecycle.md, "Driving it from Python").
+            assert run_docs_client(ns) == 'recognizer: active'
             rejected += sweep(lc, 'active')
             # still recognizing: a window comes out after the sweep
             assert wait_until(lambda: results.matched()
