@@ -158,8 +158,8 @@ def main(argv=None):
     from skobj_ros.cli import command_parser
     parser = command_parser(
         'evaluate',
-        description='Score a PC3D checkpoint on a PYSKL annotation file: mAcc (mean of '
-                    'per-class accuracies over the classes present in the split; absent '
+        description='Score a checkpoint (PC3D or 2D-CNN) on a PYSKL annotation file: mAcc '
+                    '(mean of per-class accuracies over the classes present in the split; absent '
                     'classes are excluded) and top-1 (every clip counts the same), a '
                     'per-class table and optionally a confusion-matrix PNG.')
     parser.add_argument('--model', help='checkpoint (.safetensors); default: the bundled model')

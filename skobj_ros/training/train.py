@@ -692,10 +692,10 @@ def _parser():
     from skobj_ros.cli import command_parser
     p = command_parser(
         'train',
-        description='Train PC3D on a PYSKL annotation pickle (synthetic or converted real '
-                    'data) with PYSKL augmentation, AdamW/SGD + OneCycle, evaluation on the '
-                    'test split every epoch, best/last safetensors checkpoints, a JSON-lines '
-                    'log and exact resume.')
+        description='Train a model (PC3D or 2D-CNN, --model) on a PYSKL annotation pickle '
+                    '(synthetic or converted real data) with PYSKL augmentation, AdamW/SGD + '
+                    'OneCycle, evaluation on the test split every epoch, best/last safetensors '
+                    'checkpoints, a JSON-lines log and exact resume.')
     p.add_argument('--data', required=True, help='annotation pickle (trusted files only)')
     p.add_argument('--out', required=False, help='run directory (checkpoints, log.jsonl)')
     p.add_argument('--model', choices=MODEL_TYPES, default='pc3d',
