@@ -183,7 +183,7 @@ def test_bad_images_are_dropped_counted_and_reported(cell):
                 and values.get('rejected/masks/encoding') == '1')
     assert wait_until(reported)
     names = {s.name for s in c.diagnostics.last().status}
-    assert names == {f'{c.prefix}: inputs', f'{c.prefix}: objects'}
+    assert names == {f'{c.prefix}: inputs', f'{c.prefix}: objects', f'{c.prefix}: parameters'}
 
 
 def test_runtime_parameters(cell):
@@ -361,8 +361,8 @@ def test_config_file_lists_every_parameter_with_its_default():
 
 def test_ros2_run_executable_name_maps_to_the_command(monkeypatch, capsys):
     from skobj_ros.__main__ import COMMANDS, ros2_name, run_tool
-    assert ros2_name('mask_centers') == 'mask_centers' and 'mask_centers' in COMMANDS
+    assert ros2_name('mask-centers') == 'mask_centers' and 'mask-centers' in COMMANDS
     monkeypatch.setattr(sys, 'argv', ['/opt/ws/install/skobj_ros/lib/skobj_ros/mask_centers',
                                       '--help'])
     assert run_tool() == 0
-    assert 'python -m skobj_ros mask_centers' in capsys.readouterr().out
+    assert 'usage: ros2 run skobj_ros mask_centers' in capsys.readouterr().out

@@ -38,11 +38,12 @@ of :func:`skobj_ros.training.metrics.stream_metrics`, merged into
 
 from dataclasses import dataclass, field
 import math
-from pathlib import Path
 import time
 
 import numpy as np
 from skobj_ros.bags.bagio import CLOCK_LAG_SEC
+# The -p / params-file readers are the table's (ROS-free, light); imported from here too.
+from skobj_ros.core.params import parse_assignments, read_params_file  # noqa: F401
 
 #: Stamps are compared with this tolerance (float seconds from sec + nanosec).
 _EPS = 1e-6
@@ -86,37 +87,6 @@ class InferReport:
 
 
 # -- parameters -----------------------------------------------------------------------------------
-def parse_assignments(pairs):
-    """Return ``{name: value}`` from ``name:=value`` strings, values read as YAML scalars."""
-    import yaml
-    out = {}
-    for pair in pairs or ():
-        name, sep, text = pair.partition(':=')
-        if not sep or not name:
-            raise ValueError(f'-p {pair!r}: expected NAME:=VALUE')
-        out[name.strip()] = yaml.safe_load(text) if text.strip() else ''
-    return out
-
-
-def read_params_file(path):
-    """
-    Return the recognizer parameters of a ROS 2 params file (``/**`` or ``recognizer`` entries).
-
-    The node-specific entry wins over ``/**``, as in ROS.
-    """
-    import yaml
-    try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f'params file {path}: {exc}') from None
-    out = {}
-    for key in ('/**', 'recognizer', '/recognizer'):
-        entry = data.get(key) if isinstance(data, dict) else None
-        if isinstance(entry, dict):
-            out.update(entry.get('ros__parameters') or {})
-    return out
-
-
 def resolve_params(overrides=None):
     """
     Return every recognizer parameter: the node's defaults updated by ``overrides``, checked.
@@ -136,12 +106,13 @@ def build_recognizer(params):
 
 
 # -- inference ------------------------------------------------------------------------------------
-def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None):
+def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wrap=None):
     """
     Run ``recognizer`` over an open bag; return an InferReport (results in window order).
 
     ``roles`` defaults to ``bag.pick_roles()``.  ``on_result(result)`` is
-    called for each window as it is produced (to stream JSON lines out).
+    called for each window as it is produced (to stream JSON lines out);
+    ``wrap(messages, total)`` may wrap the message iterator (a progress bar).
     Each result's ``latency_ms`` is its compute time (encode + inference).
     """
     from skobj_ros.core.inputs import InputMonitor
@@ -169,7 +140,10 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None):
         if on_result is not None:
             on_result(result)
 
-    for message, msg in bag.decoded(topics):
+    messages = bag.decoded(topics)
+    if wrap is not None:
+        messages = wrap(messages, sum(bag.topics[t].count for t in topics))
+    for message, msg in messages:
         log_t = message.log_ns * 1e-9
         if next_k is None:
             next_k = math.floor((log_t - lag) / stride + _EPS)

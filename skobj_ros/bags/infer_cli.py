@@ -1,24 +1,28 @@
 """``python -m skobj_ros infer-bag``: the command line of offline bag inference."""
 
-import argparse
 import json
+from pathlib import Path
 import sys
 
-from skobj_ros.bags.bagio import BagError, CLOCK_LAG_SEC, open_bag
-from skobj_ros.bags.infer import (build_recognizer, infer_bag, parse_assignments,
-                                  read_params_file, resolve_params)
+from skobj_ros.bags.locate import BagError, resolve_bag_path
+from skobj_ros.core.params import check_overrides, parse_assignments, read_params_file, resolve
+
+#: What --out may be called: it gets JSON lines (a bag is read here, never written).
+OUT_SUFFIXES = ('.jsonl', '.ndjson', '.json')
 
 
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros infer-bag``."""
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros infer-bag',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'infer-bag',
         description='Run the recognizer core over a recorded bag without DDS, as fast as the '
                     'CPU allows; one action_result JSON line per window. With a ground-truth '
                     'topic, print top-1 and mAcc.')
     parser.add_argument('bag', help='rosbag2 folder, or an .mcap / .db3 file')
     parser.add_argument('--model', help='checkpoint (.safetensors); default: the bundled model')
-    parser.add_argument('--out', help='JSON-lines output file (default: standard output)')
+    parser.add_argument('--out', help='JSON-lines output file, ' + ' / '.join(OUT_SUFFIXES)
+                        + ' (default: standard output)')
     parser.add_argument('--backend', help='inference backend (as the node parameter)')
     parser.add_argument('--skeletons', help='skeleton topic (default: the one ending in '
                                             '"skeletons")')
@@ -31,24 +35,51 @@ def build_parser():
     parser.add_argument('--metrics-json', metavar='FILE',
                         help='with ground truth: write the scores (top-1, mAcc, segment '
                              'metrics raw and smoothed_) to FILE as one JSON object')
-    parser.add_argument('--lag', type=float, default=CLOCK_LAG_SEC,
-                        help='delivery lead of replay --clock, bag seconds (match the replay)')
+    parser.add_argument('--quiet', action='store_true',
+                        help='no progress bar (there is none either when stderr is no terminal)')
+    parser.add_argument('--lag', type=float, default=None,
+                        help='delivery lead of replay --clock, bag seconds (match the replay; '
+                             "default: the replayer's own)")
     return parser
+
+
+def check_out(path):
+    """Raise ValueError unless ``path`` (--out) can take the JSON lines."""
+    if path is None:
+        return
+    path = Path(path)
+    if path.suffix.lower() not in OUT_SUFFIXES:
+        raise ValueError(f'--out {path}: the output is JSON lines: name it '
+                         f'{" / ".join("*" + s for s in OUT_SUFFIXES)}')
+    if path.is_dir():
+        raise ValueError(f'--out {path}: is a directory')
+    if not path.parent.is_dir():
+        raise ValueError(f'--out {path}: no such directory {path.parent}')
 
 
 def main(argv=None):
     """Run ``python -m skobj_ros infer-bag``; exit 2 with one line on a bad bag or setting."""
     args = build_parser().parse_args(argv)
-    from skobj_ros.backends import retain_freed_memory
-    retain_freed_memory()  # the command owns its process (see the function)
     try:
+        # Everything a typo can break is checked before torch is imported (seconds).
         overrides = read_params_file(args.params_file) if args.params_file else {}
         overrides.update(parse_assignments(args.params))
         if args.model:
             overrides['model_path'] = args.model
         if args.backend:
             overrides['backend'] = args.backend
-        params = resolve_params(overrides)
+        params = resolve(overrides)
+        reason = check_overrides({'model_path': params['model_path']})
+        if reason:
+            raise ValueError(reason)
+        check_out(args.out)
+        resolve_bag_path(args.bag)
+        # Only now the heavy part: rosbags and numpy here, torch with the model.
+        from skobj_ros.bags.bagio import CLOCK_LAG_SEC, open_bag
+        from skobj_ros.bags.infer import build_recognizer, infer_bag
+        from skobj_ros.core.memory import retain_freed_memory
+        retain_freed_memory()  # the command owns its process (see the function)
+        lag = CLOCK_LAG_SEC if args.lag is None else args.lag
         with open_bag(args.bag) as bag:
             roles = bag.pick_roles(args.skeletons, args.objects, args.ground_truth)
             from skobj_ros.networks.checkpoint import CheckpointError
@@ -58,7 +89,9 @@ def main(argv=None):
                 raise ValueError(str(exc)) from None
             out = open(args.out, 'w') if args.out else sys.stdout
             try:
-                report = infer_bag(bag, recognizer, roles, lag=args.lag,
+                from skobj_ros.cli import progress
+                report = infer_bag(bag, recognizer, roles, lag=lag, wrap=lambda it, n: progress(
+                    it, total=n, desc='infer-bag', unit='msg', quiet=args.quiet),
                                    on_result=lambda r: out.write(json.dumps(r) + '\n'))
             finally:
                 if args.out:

@@ -40,7 +40,6 @@ from skobj_ros.core.cameras import build_cameras
 from skobj_ros.core.debug_image import result_image
 from skobj_ros.core.diagnostics import Diagnostics, parameters_status
 from skobj_ros.core.inputs import InputMonitor
-from skobj_ros.core.memory import retain_freed_memory
 from skobj_ros.core.recognizer import RecognizerConfig
 from skobj_ros.core.scheduler import Scheduler
 from skobj_ros.core.worker import InferenceWorker
@@ -50,7 +49,7 @@ from skobj_ros.messages.qos import input_profile, QosSpec, rclpy_profile
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
 from skobj_ros.nodes.lifecycle import GuardedLifecycleNode
 from skobj_ros.nodes.params import check_value, declare_all, fixed_now, read_all
-from skobj_ros.nodes.runner import log_rejected, run_node
+from skobj_ros.nodes.runner import log_rejected, StartupError
 from std_msgs.msg import String
 
 #: Parameters that map one-to-one onto RecognizerConfig fields.
@@ -66,10 +65,6 @@ SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
 
 RELIABLE_OUT = rclpy_profile(QosSpec(depth=100))
-
-
-class StartupError(RuntimeError):
-    """The node cannot start (or configure); the message is one line for the user."""
 
 
 class RecognizerNode(GuardedLifecycleNode):
@@ -410,9 +405,9 @@ class RecognizerNode(GuardedLifecycleNode):
 
 
 def main(args=None):
-    """Run the node until Ctrl-C / SIGTERM / shutdown; exit 2 with one line if it cannot start."""
-    retain_freed_memory()  # this process is the node's own (see the function)
-    return run_node('recognizer', RecognizerNode, args, startup_errors=(StartupError,))
+    """Run the node (:func:`skobj_ros.nodes.entry.recognizer`: cheap checks first)."""
+    from skobj_ros.nodes.entry import recognizer
+    return recognizer(args)
 
 
 if __name__ == '__main__':

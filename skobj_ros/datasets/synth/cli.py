@@ -1,6 +1,5 @@
 """``python -m skobj_ros synth``: generate a data set and print its counts."""
 
-import argparse
 from pathlib import Path
 import sys
 import time
@@ -30,8 +29,9 @@ def summarize(data):
 
 def main(argv=None):
     """Generate an annotation file: ``python -m skobj_ros synth --out data/synth.pkl``."""
-    parser = argparse.ArgumentParser(
-        prog='skobj_ros synth',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'synth',
         description='Generate synthetic IKEA-ASM-like 2D assembly clips (skeletons + '
                     'object centers) as a PYSKL annotation pickle.')
     parser.add_argument('--out', default='data/synth.pkl', help='output pickle path')
@@ -45,11 +45,17 @@ def main(argv=None):
     parser.add_argument('--fps', type=int, default=FPS, help='frame rate')
     parser.add_argument('--bystander-prob', type=float, default=0.07,
                         help='probability of a second person in a clip')
+    parser.add_argument('--quiet', action='store_true',
+                        help='no progress bar (there is none either when stderr is no terminal)')
     args = parser.parse_args(argv)
+    from skobj_ros.cli import progress
     t0 = time.perf_counter()
-    data = generate_dataset(args.train, args.test, seed=args.seed,
-                            n_subjects=(args.train_subjects, args.test_subjects),
-                            fps=args.fps, bystander_prob=args.bystander_prob)
+    with progress(total=args.train + args.test, desc='synth', unit='clip',
+                  quiet=args.quiet) as bar:
+        data = generate_dataset(args.train, args.test, seed=args.seed,
+                                n_subjects=(args.train_subjects, args.test_subjects),
+                                fps=args.fps, bystander_prob=args.bystander_prob,
+                                on_clip=bar.update)
     elapsed = time.perf_counter() - t0
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
