@@ -21,6 +21,7 @@
     image_width: 1920
     image_height: 1080
     max_persons: 8
+    person_selection: auto      # auto = the model's | all | active (one worker per frame)
     smoothing_windows: 2        # action = mean of the last k windows; 1 = raw labels
     smoothing_mode: mean        # mean | agree (switch when the newest k windows agree)
     min_score: 0.0              # smoothed top-1 below this -> unknown_label; 0 = off

@@ -18,6 +18,7 @@ unconfigured; the others may change at any time.
 
 from dataclasses import dataclass
 
+from skobj_ros.core.persons import PERSON_SELECTION_CHOICES
 from skobj_ros.layout import OBJECT_MODES
 
 
@@ -78,6 +79,10 @@ PARAMS = (
     Param('image_height', 1080, 'camera image height, pixels', bounds=(1, 100000)),
     Param('max_persons', 8, 'persons per window encoded (the most persistent tracks)',
           bounds=(1, 64)),
+    Param('person_selection', 'auto',
+          "persons encoded: all (up to max_persons tracks), active (each frame's active worker, "
+          "IKEA ASM's rule) or auto = what the checkpoint was trained with",
+          choices=PERSON_SELECTION_CHOICES),
     Param('smoothing_windows', 2,
           "action publishes the mean of the last k windows' probabilities (restarted on a "
           'window reset or a stream gap); 1 = raw labels', bounds=(1, 100)),

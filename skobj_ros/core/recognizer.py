@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from skobj_ros.core.params import default, validate
+from skobj_ros.core.persons import resolve_selection
 from skobj_ros.core.smoothing import check_settings, LabelSmoother
 from skobj_ros.core.sync import Synchronizer
 from skobj_ros.core.window import frames_to_clip, SlidingWindow
@@ -46,6 +47,7 @@ class RecognizerConfig:
     image_width: int = default('image_width')
     image_height: int = default('image_height')
     max_persons: int = default('max_persons')
+    person_selection: str = default('person_selection')  # 'auto' = the checkpoint's
     smoothing_windows: int = default('smoothing_windows')  # 1 = raw labels
     smoothing_mode: str = default('smoothing_mode')  # mean | agree (core/smoothing.py)
     min_score: float = default('min_score')  # 0 = no threshold
@@ -97,6 +99,11 @@ class Recognizer:
     def object_mode(self):
         """Return the object mode in force: the override, else the checkpoint's."""
         return self.config.object_mode or self.meta.object_mode
+
+    @property
+    def person_selection(self):
+        """Return the person selection in force: the setting, ``auto`` = the checkpoint's."""
+        return resolve_selection(self.config.person_selection, self.meta)
 
     def _build_pipeline(self):
         self.pipeline = self._pipeline_for(self.config)
@@ -184,7 +191,7 @@ class Recognizer:
         clip = frames_to_clip(
             paired, num_joints=len(self.meta.joint_names),
             img_shape=(self.config.image_height, self.config.image_width),
-            max_persons=self.config.max_persons)
+            max_persons=self.config.max_persons, person_selection=self.person_selection)
         snap = Snapshot(
             clip=clip,
             stamp=float(end),
@@ -241,6 +248,7 @@ class Recognizer:
             'persons': snap.persons,
             'object_frames': snap.object_frames,
             'object_mode': self.object_mode,
+            'person_selection': self.person_selection,
             'modality': self.meta.modality,
             'model_type': self.meta.model_type,
             'encode_ms': round(encode_ms, 3),

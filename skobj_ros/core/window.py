@@ -12,6 +12,7 @@ import bisect
 import numpy as np
 
 from skobj_ros.core.frames import Frame
+from skobj_ros.core.persons import active_rows, min_area_for
 
 
 class SlidingWindow:
@@ -108,7 +109,8 @@ def _skeletons_of(frame):
     return frame.skeletons if isinstance(frame, Frame) else frame
 
 
-def frames_to_clip(frames, num_joints=17, img_shape=(1080, 1920), max_persons=8):
+def frames_to_clip(frames, num_joints=17, img_shape=(1080, 1920), max_persons=8,
+                   person_selection='all'):
     """
     Return the clip dict of a window of frames (Frame, or Skeletons for no objects).
 
@@ -116,7 +118,9 @@ def frames_to_clip(frames, num_joints=17, img_shape=(1080, 1920), max_persons=8)
     track keeps its row across frames; a person absent from a frame has
     score 0 there.  With more than ``max_persons`` ids the ones present in
     the most frames are kept (ties: smaller id), because briefly seen ids are
-    usually spurious detections.  ``K`` is the most object instances of any
+    usually spurious detections.  ``person_selection='active'`` keeps one row
+    instead: each frame's active person (:mod:`skobj_ros.core.persons`, IKEA
+    ASM's rule), whoever it is.  ``K`` is the most object instances of any
     frame; a frame with ``objects`` None or empty is all padding (score 0,
     class -1).  A window with no persons gives ``M = 0``.
     """
@@ -128,26 +132,12 @@ def frames_to_clip(frames, num_joints=17, img_shape=(1080, 1920), max_persons=8)
         if s.keypoints.shape[1:] != (num_joints, 2) or s.scores.shape[1:] != (num_joints,):
             raise ValueError(f'frame at {s.stamp} has keypoints {s.keypoints.shape}, '
                              f'scores {s.scores.shape}; expected {num_joints} joints')
-    total = int(counts.sum())
-    if total:
-        ids = np.concatenate([np.asarray(s.persons, dtype=np.int64) for s in skeletons])
-        kps = np.concatenate([s.keypoints for s in skeletons]).astype(np.float32, copy=False)
-        scs = np.concatenate([s.scores for s in skeletons]).astype(np.float32, copy=False)
-        frame_of = np.repeat(np.arange(t), counts)
-        unique, seen = np.unique(ids, return_counts=True)
-        if unique.size > max_persons:
-            order = np.lexsort((unique, -seen))
-            unique = np.sort(unique[order[:max_persons]])
-        rows = np.searchsorted(unique, ids)
-        keep = (rows < unique.size) & (unique[np.minimum(rows, unique.size - 1)] == ids)
+    if person_selection == 'active':
+        keypoint, keypoint_score = _active_person(skeletons, counts, num_joints, img_shape)
+    elif person_selection == 'all':
+        keypoint, keypoint_score = _tracked_persons(skeletons, counts, num_joints, max_persons)
     else:
-        unique = np.zeros((0,), np.int64)
-    m = unique.size
-    keypoint = np.zeros((m, t, num_joints, 2), np.float32)
-    keypoint_score = np.zeros((m, t, num_joints), np.float32)
-    if total:
-        keypoint[rows[keep], frame_of[keep]] = kps[keep]
-        keypoint_score[rows[keep], frame_of[keep]] = scs[keep]
+        raise ValueError(f'person_selection={person_selection!r}: must be all or active')
 
     sizes = np.fromiter((0 if o is None else o.num_objects for o in objects),
                         dtype=np.int64, count=t)
@@ -171,3 +161,53 @@ def frames_to_clip(frames, num_joints=17, img_shape=(1080, 1920), max_persons=8)
         'img_shape': (int(img_shape[0]), int(img_shape[1])),
         'total_frames': t,
     }
+
+
+def _tracked_persons(skeletons, counts, num_joints, max_persons):
+    """Return ``keypoint [M, T, V, 2]`` and ``keypoint_score [M, T, V]``: one row per track."""
+    t = len(skeletons)
+    total = int(counts.sum())
+    if not total:
+        return (np.zeros((0, t, num_joints, 2), np.float32),
+                np.zeros((0, t, num_joints), np.float32))
+    ids = np.concatenate([np.asarray(s.persons, dtype=np.int64) for s in skeletons])
+    kps = np.concatenate([s.keypoints for s in skeletons]).astype(np.float32, copy=False)
+    scs = np.concatenate([s.scores for s in skeletons]).astype(np.float32, copy=False)
+    frame_of = np.repeat(np.arange(t), counts)
+    unique, seen = np.unique(ids, return_counts=True)
+    if unique.size > max_persons:
+        order = np.lexsort((unique, -seen))
+        unique = np.sort(unique[order[:max_persons]])
+    rows = np.searchsorted(unique, ids)
+    keep = (rows < unique.size) & (unique[np.minimum(rows, unique.size - 1)] == ids)
+    keypoint = np.zeros((unique.size, t, num_joints, 2), np.float32)
+    keypoint_score = np.zeros((unique.size, t, num_joints), np.float32)
+    keypoint[rows[keep], frame_of[keep]] = kps[keep]
+    keypoint_score[rows[keep], frame_of[keep]] = scs[keep]
+    return keypoint, keypoint_score
+
+
+def _active_person(skeletons, counts, num_joints, img_shape):
+    """Return ``keypoint [1, T, V, 2]``, ``keypoint_score [1, T, V]``: each frame's active one."""
+    t = len(skeletons)
+    total = int(counts.sum())
+    if not total:
+        return (np.zeros((0, t, num_joints, 2), np.float32),
+                np.zeros((0, t, num_joints), np.float32))
+    m = int(counts.max())
+    frame_of = np.repeat(np.arange(t), counts)
+    slot = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+    kp = np.zeros((t, m, num_joints, 2), np.float32)
+    sc = np.zeros((t, m, num_joints), np.float32)
+    valid = np.zeros((t, m), bool)
+    kp[frame_of, slot] = np.concatenate([s.keypoints for s in skeletons])
+    sc[frame_of, slot] = np.concatenate([s.scores for s in skeletons])
+    valid[frame_of, slot] = True
+    center = (float(img_shape[1]) / 2.0, float(img_shape[0]) / 2.0)
+    rows = active_rows(kp, valid, center, min_area=min_area_for(img_shape))
+    has = np.flatnonzero(rows >= 0)
+    keypoint = np.zeros((1, t, num_joints, 2), np.float32)
+    keypoint_score = np.zeros((1, t, num_joints), np.float32)
+    keypoint[0, has] = kp[has, rows[has]]
+    keypoint_score[0, has] = sc[has, rows[has]]
+    return keypoint, keypoint_score

@@ -28,6 +28,8 @@ import re
 
 import numpy as np
 
+# The official loader's active-person rule lives in the core, shared with the online window.
+from skobj_ros.core.persons import active_person, MIN_BOX_AREA, person_boxes  # noqa: F401
 from skobj_ros.errors import one_line
 from skobj_ros.layout import IKEA_OBJECT_CLASSES, NUM_JOINTS
 
@@ -47,8 +49,6 @@ TEST_FILE = 'test_cross_env.txt'
 SEGMENTS_FILE = 'gt_segments.json'
 OBJECT_GT_DIR = 'Final_Annotations_Segmentation_Tracking'
 OBJECT_GT_FILE = 'all_gt_coco_format.json'
-#: The official loader's active-person rule: box area threshold (px^2).
-MIN_BOX_AREA = 20000.0
 #: How a raw Keypoint R-CNN keypoint score becomes a confidence in [0, 1].
 SCORE_MAPS = ('logistic', 'clip')
 #: Segment end conventions: the release's writer makes ends inclusive.
@@ -249,46 +249,6 @@ def read_pose_file(path):
     empty = ~kp.any(axis=(1, 2)) & ~np.nan_to_num(box).any(axis=1)
     kp, box = kp[~empty], box[~empty]
     return kp[..., :2], kp[..., 2], box
-
-
-def person_boxes(keypoints, boxes):
-    """Return each person's box: its ``boxes`` entry, else the extent of its nonzero joints."""
-    out = np.array(boxes, np.float64, copy=True)
-    for i in np.flatnonzero(np.isnan(out).any(axis=1)):
-        joints = keypoints[i][keypoints[i].any(axis=1)]
-        out[i] = (np.r_[joints.min(0), joints.max(0)] if len(joints) else np.zeros(4))
-    return out
-
-
-def active_person(keypoints, boxes, center, min_area=MIN_BOX_AREA):
-    """
-    Return the index of the person the official pose loader keeps, or None without people.
-
-    IKEAPoseActionVideoClipDataset.get_active_person, as written: walking the
-    people in file order, a person whose box centre is nearer ``center`` than
-    the best one so far becomes the candidate; it is taken (and sets the
-    distance to beat) only if its box area exceeds ``min_area``.  If no box
-    is large enough the last candidate is kept, which with every box small
-    is the last person listed (the function's comment says "the closest";
-    the code keeps the last).  A single person is kept whatever its box, as
-    the loader does.
-    """
-    n = len(keypoints)
-    if n == 0:
-        return None
-    if n == 1:
-        return 0
-    box = person_boxes(keypoints, boxes)
-    area = (box[:, 2] - box[:, 0]) * (box[:, 3] - box[:, 1])
-    mid = np.stack([(box[:, 0] + box[:, 2]) / 2, (box[:, 1] + box[:, 3]) / 2], axis=1)
-    dist = np.hypot(*(mid - np.asarray(center, np.float64)).T)
-    chosen, candidate, best = None, None, math.inf
-    for i in range(n):
-        if dist[i] < best:
-            candidate = i
-            if area[i] > min_area:
-                chosen, best = i, dist[i]
-    return candidate if chosen is None else chosen
 
 
 def map_scores(raw, how=SCORE_MAPS[0]):

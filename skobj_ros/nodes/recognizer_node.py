@@ -48,6 +48,7 @@ from skobj_ros.messages.clouds import objects_from_cloud, skeletons_from_cloud
 from skobj_ros.messages.errors import CloudError
 from skobj_ros.messages.images import image_msg
 from skobj_ros.messages.qos import input_profile
+from skobj_ros.networks.provenance import training_summary
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
 from skobj_ros.nodes.params import check_value, declare_all, fixed_now, read_all
 from skobj_ros.nodes.runner import reject_input, run_node
@@ -221,10 +222,12 @@ class RecognizerNode(LifecycleNode):
         self.get_logger().info(
             f'model {core.checkpoint_id} ({meta.modality}, {len(meta.class_names)} classes, '
             f'{meta.model_type} {meta.input_text}, '
-            f'objects {core.object_mode}), backend {core.backend.describe()}, '
-            f'window {config.window_sec} s every {config.stride_sec} s'
+            f'objects {core.object_mode}, persons {core.person_selection}), backend '
+            f'{core.backend.describe()}, window {config.window_sec} s every '
+            f'{config.stride_sec} s'
             + (f', cameras {list(cams.names)} (one batch per tick, fused on action_fused)'
-               if cams.multi else ''))
+               if cams.multi else '')
+            + f'; classes {list(meta.class_names)}; {training_summary(meta)}')
 
     def stop_publishing(self):
         """Stop the stride timer and wait out a window in flight (it is not published)."""
