@@ -22,6 +22,8 @@ COMMANDS = {
               'generate a synthetic assembly data set (pickle)'),
     'import-ikea-asm': ('skobj_ros.datasets.ikea_asm', 'main',
                         'import the IKEA ASM release (annotation pickle, or one scan as a bag)'),
+    'make-dataset': ('skobj_ros.datasets.make_dataset', 'main',
+                     'bags of your own cell + their labels (CSV or topic) -> annotation pickle'),
     'train': ('skobj_ros.training.train', 'main', 'train PC3D on an annotation pickle'),
     'evaluate': ('skobj_ros.training.evaluate', 'main',
                  'mAcc / top-1 / confusion matrix of a model'),

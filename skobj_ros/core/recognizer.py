@@ -18,7 +18,7 @@ from skobj_ros.core.params import default, validate
 from skobj_ros.core.persons import resolve_selection
 from skobj_ros.core.smoothing import check_settings, LabelSmoother
 from skobj_ros.core.sync import Synchronizer
-from skobj_ros.core.window import frames_to_clip, SlidingWindow
+from skobj_ros.core.window import frames_to_clip, SlidingWindow, window_start
 from skobj_ros.encoding import pipeline_for
 
 #: Version of the ``action_result`` JSON schema (see README, "Topic contract").
@@ -183,7 +183,7 @@ class Recognizer:
         if not frames or frames[-1].stamp <= self._last_end:
             return None, 'no_fresh_skeletons'
         end = frames[-1].stamp
-        frames = [f for f in frames if f.stamp >= end - self.config.window_sec - 1e-9]
+        frames = frames[window_start([f.stamp for f in frames], end, self.config.window_sec):]
         if len(frames) < self.config.min_frames:
             return None, 'too_few_frames'
         self._last_end = end

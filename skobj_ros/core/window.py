@@ -105,6 +105,17 @@ class SlidingWindow:
         return reason
 
 
+def window_start(stamps, end, window_sec):
+    """
+    Return the index of the first of stamp-sorted ``stamps`` inside the window ending at ``end``.
+
+    A window holds the frames stamped in ``[end - window_sec, end]`` (both
+    ends inclusive, with float tolerance). The node and ``make-dataset``'s
+    training windows cut through here, so both cut the same frames.
+    """
+    return bisect.bisect_left(stamps, end - window_sec - 1e-9)
+
+
 def _skeletons_of(frame):
     return frame.skeletons if isinstance(frame, Frame) else frame
 

@@ -6,6 +6,7 @@ training and evaluation all go through these functions.  Pickles can run
 code when loaded: read only files you made or trust.
 """
 
+import os
 from pathlib import Path
 import pickle
 
@@ -21,6 +22,26 @@ def save_annotations(path, data):
     """Write an annotation dict as a pickle (the layout PYSKL reads)."""
     with open(path, 'wb') as f:
         pickle.dump(data, f, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def write_annotations(path, data):
+    """
+    Write ``data`` to ``path`` through a temporary file renamed into place.
+
+    A failure (or Ctrl-C) while writing leaves nothing at ``path``: the
+    importers promise that a bad run does not leave a half file behind.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f'--out {path} is a folder')
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f'.{path.name}.{os.getpid()}.part')
+    try:
+        save_annotations(tmp, data)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def load_annotations(path):

@@ -33,7 +33,6 @@ temporary file renamed into place only when everything was read.
 import argparse
 from collections import Counter
 from dataclasses import dataclass, field
-import os
 from pathlib import Path
 import string
 import sys
@@ -41,6 +40,7 @@ import sys
 import numpy as np
 
 from skobj_ros.datasets import ikea_asm_release as rel
+from skobj_ros.datasets.annotations import write_annotations
 from skobj_ros.datasets.verbs import NA, verb_classes, verb_of
 from skobj_ros.layout import IKEA_OBJECT_CLASSES, NUM_JOINTS
 
@@ -358,6 +358,7 @@ def build_dataset(root, options):
     data = {
         'split': split, 'annotations': annotations, 'classes': names,
         'object_classes': IKEA_OBJECT_CLASSES,
+        'person_selection': 'active',  # the official loader's one person per frame
         'generator': {
             'name': 'skobj_ros.ikea_asm', 'version': VERSION, 'seed': None,
             'parameters': {
@@ -371,22 +372,6 @@ def build_dataset(root, options):
         },
     }
     return data, stats
-
-
-def write_pickle(path, data):
-    """Write ``data`` to ``path`` through a temporary file, so a failure leaves nothing there."""
-    from skobj_ros.datasets.annotations import save_annotations
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f'--out {path} is a folder')
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f'.{path.name}.{os.getpid()}.part')
-    try:
-        save_annotations(tmp, data)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 # --------------------------------------------------------------------------- bag
@@ -528,7 +513,7 @@ def main(argv=None):
             raise ValueError('--bag needs --scan <Furniture>/<scan>')
         if args.out:
             data, stats = build_dataset(args.root, options)
-            write_pickle(args.out, data)
+            write_annotations(args.out, data)
             counts = {k: len(v) for k, v in data['split'].items()}
             print(f'wrote {args.out}: {stats["clips"]} clips (train {counts["train"]}, test '
                   f'{counts["test"]}), {len(data["classes"])} classes, views '

@@ -1,0 +1,517 @@
+"""
+``make-dataset``: recorded bags of your own cell plus their labels -> a training set.
+
+``python -m skobj_ros make-dataset BAG [BAG...] --segments SEGMENTS.csv --out
+OUT.pkl`` writes the PYSKL annotation pickle ``train`` / ``evaluate`` read
+(the layout ``synth`` and ``import-ikea-asm`` write, see
+:mod:`skobj_ros.datasets.annotations`). The bags' ``skeletons`` / ``objects``
+clouds go through the node's own parsing and validation
+(:mod:`skobj_ros.clouds`, :mod:`skobj_ros.bags.bagio`), skeleton frames are
+paired with objects by the node's :class:`~skobj_ros.core.sync.Synchronizer`
+and turned into clips by the node's :func:`~skobj_ros.core.window.frames_to_clip`
+(with the chosen ``person_selection``), so a clip holds what the node would
+have encoded from the same messages.
+
+Labels
+------
+``SEGMENTS.csv`` has the header ``bag,start_sec,end_sec,label``: ``bag`` is a
+bag as given on the command line (its basename, with or without ``.mcap``,
+is enough), times are seconds from the bag's first ``skeletons`` stamp,
+``end_sec`` exclusive, one row per labelled segment, any label text.
+Unlabelled time is no class. ``--segments-from-topic TOPIC`` reads the
+segments from a ``std_msgs/String`` topic of each bag instead (the label in
+force from each message's log time to the next change, as ``infer-bag``
+scores windows).
+
+Clips
+-----
+One clip per segment (trimmed, as IKEA ASM's), and with ``--windows
+WINDOW_SEC:STRIDE_SEC`` also the windows online recognition sees: cut every
+STRIDE_SEC of bag time the way the node cuts them
+(:func:`~skobj_ros.core.window.window_start`), labelled by the segment in
+force at the window's last frame. The split is by bag (``--split
+test=BAG,...`` or ``--test-fraction F``), never one recording on both
+sides; ``--cameras`` keeps every listed view's clips of a multi-camera bag.
+Classes are the sorted labels unless ``--classes FILE`` fixes their order.
+A segment past the bag's end is clipped to it, one with fewer than
+``--min-frames`` skeleton frames (or without a person) is dropped; both
+are counted in the report, never silent.
+
+Bad input -- a row naming an unknown bag, an end before its start, a
+segment outside its bag, a bag without ``skeletons``, a malformed line --
+is one line naming the file, the row and the value, exit 2, and nothing is
+written at ``--out`` (the pickle is renamed into place only at the end).
+No torch and no ROS are imported: the checks are cheap.
+"""
+
+import argparse
+from collections import Counter
+from dataclasses import dataclass, field
+import hashlib
+from pathlib import Path
+import sys
+
+import numpy as np
+
+from skobj_ros.core.persons import PERSON_SELECTIONS
+from skobj_ros.datasets.segments import (bag_names, DatasetError, label_in_force, match_bag,
+                                         read_classes, read_segments_csv, segments_from_truth)
+
+VERSION = '1.0'
+
+
+@dataclass
+class Options:
+    """How clips are cut (the command line's settings, with the node's defaults)."""
+
+    windows: tuple = None          # (window_sec, stride_sec) or None
+    min_frames: int = 8
+    person_selection: str = 'all'
+    max_persons: int = 8
+    sync_slop: float = 0.05
+    image_width: int = 1920
+    image_height: int = 1080
+    cameras: tuple = ()
+    skeletons: str = None
+    objects: str = None
+
+
+@dataclass
+class View:
+    """The parsed frames of one camera of one bag, time-ordered."""
+
+    bag: str
+    camera: str
+    frames: list                   # Frame (skeletons + paired objects), stamp order
+    stamps: np.ndarray = None
+    t0: float = 0.0
+    end: float = 0.0               # seconds after t0 at which the recording ends
+    stats: Counter = field(default_factory=Counter)
+
+
+def parse_windows(text):
+    """Return ``(window_sec, stride_sec)`` of ``--windows WINDOW_SEC:STRIDE_SEC``."""
+    parts = str(text).split(':')
+    try:
+        window, stride = (float(p) for p in parts)
+    except ValueError:
+        raise DatasetError(f'--windows {text!r}: expected WINDOW_SEC:STRIDE_SEC, e.g. 2:0.5') \
+            from None
+    if not (0 < window <= 60 and 0 < stride <= 60):
+        raise DatasetError(f'--windows {text!r}: both must be in (0, 60] seconds')
+    return window, stride
+
+
+# --------------------------------------------------------------------------- bags
+
+def _topics_of(bag, options):
+    """Return ``[(camera, skeleton topic, object topic or None)]`` of a bag, checked."""
+    if not options.cameras:
+        roles = bag.pick_roles(options.skeletons, options.objects)
+        return [('', roles.skeletons, roles.objects)]
+    out = []
+    for cam in options.cameras:
+        ns = cam.strip('/')
+        found = {}
+        for role in ('skeletons', 'objects'):
+            hits = [t for t in bag.topics if t.rstrip('/').lstrip('/') == f'{ns}/{role}']
+            if hits:
+                bag.check_role(role, hits[0])
+                found[role] = hits[0]
+        if 'skeletons' not in found:
+            raise DatasetError(f'{bag.path}: camera {cam!r} has no topic {ns}/skeletons '
+                               f'(topics: {", ".join(bag.topics) or "none"})')
+        out.append((ns, found['skeletons'], found.get('objects')))
+    return out
+
+
+def read_views(path, name, options, truth_topic=None):
+    """
+    Return ``(views, truth)`` of one bag: one :class:`View` per camera, parsed as the node does.
+
+    ``truth`` is ``[(log time s, label)]`` of ``truth_topic`` (None when not
+    asked). Messages that break the topic contract are dropped and counted
+    by reason, as the node rejects them.
+    """
+    from skobj_ros.bags.bagio import open_bag
+    from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
+    from skobj_ros.core.sync import Synchronizer
+    from skobj_ros.layout import IKEA_OBJECT_CLASSES, NUM_JOINTS
+    size = (options.image_width, options.image_height)
+    with open_bag(path) as bag:
+        cams = _topics_of(bag, options)
+        topics = [t for _, sk, ob in cams for t in (sk, ob) if t]
+        if truth_topic:
+            if truth_topic not in bag.topics:
+                raise DatasetError(f'{path}: --segments-from-topic {truth_topic}: no such topic '
+                                   f'(topics: {", ".join(bag.topics)})')
+            bag.check_role('ground_truth', truth_topic)
+            topics.append(truth_topic)
+        role_of = {}
+        for cam, sk, ob in cams:
+            role_of[sk] = (cam, 'skeletons')
+            if ob:
+                role_of[ob] = (cam, 'objects')
+        skeletons = {cam: [] for cam, _, _ in cams}
+        syncs = {cam: Synchronizer(options.sync_slop, buffer_sec=1e9, max_messages=10 ** 9)
+                 for cam, _, _ in cams}
+        stats = {cam: Counter() for cam, _, _ in cams}
+        truth = []
+        for message, msg in bag.decoded(topics):
+            if message.topic == truth_topic:
+                truth.append((message.log_ns * 1e-9, str(msg.data).strip()))
+                continue
+            cam, role = role_of[message.topic]
+            try:
+                if role == 'skeletons':
+                    skeletons[cam].append(skeletons_from_cloud(msg, num_joints=NUM_JOINTS,
+                                                               image_size=size))
+                else:
+                    syncs[cam].add_objects(objects_from_cloud(
+                        msg, num_classes=len(IKEA_OBJECT_CLASSES), image_size=size))
+            except CloudError as exc:
+                stats[cam][f'rejected {role} messages ({exc.reason})'] += 1
+    firsts = [min(s.stamp for s in frames) for frames in skeletons.values() if frames]
+    if not firsts:
+        raise DatasetError(f'{path}: no valid skeleton message on '
+                           f'{", ".join(sk for _, sk, _ in cams)}')
+    t0 = min(firsts)
+    views = []
+    for cam, frames in skeletons.items():
+        frames.sort(key=lambda s: s.stamp)
+        unique = {}
+        for s in frames:  # a repeated stamp replaces the older frame, as in the window
+            unique[s.stamp] = s
+        if len(unique) < len(frames):
+            stats[cam]['skeleton frames with a repeated stamp (newest kept)'] += \
+                len(frames) - len(unique)
+        frames = list(unique.values())
+        paired = syncs[cam].pair(frames)
+        stamps = np.fromiter((f.stamp for f in paired), np.float64, len(paired))
+        period = float(np.median(np.diff(stamps))) if len(stamps) > 1 else 0.0
+        end = (stamps[-1] - t0 + period) if len(stamps) else 0.0
+        views.append(View(name, cam, paired, stamps, t0, end, stats[cam]))
+    return views, truth
+
+
+# --------------------------------------------------------------------------- clips
+
+def _clip(view, lo, hi, label, options, frame_dir, extra):
+    """Return the clip of frames ``[lo, hi)`` of ``view``, or None without a person."""
+    from skobj_ros.core.window import frames_to_clip
+    from skobj_ros.layout import NUM_JOINTS
+    clip = frames_to_clip(view.frames[lo:hi], num_joints=NUM_JOINTS,
+                          img_shape=(options.image_height, options.image_width),
+                          max_persons=options.max_persons,
+                          person_selection=options.person_selection)
+    if clip['keypoint'].shape[0] == 0 or not (clip['keypoint_score'] > 0).any():
+        return None
+    clip.update({'label': label, 'frame_dir': frame_dir, 'bag': view.bag,
+                 'view': view.camera or 'camera', 'original_shape': clip['img_shape'], **extra})
+    return clip
+
+
+def segment_clips(view, segments, index, options, stats):
+    """Return the trimmed clips of ``segments`` in ``view`` (one per segment kept)."""
+    out = []
+    rel = view.stamps - view.t0
+    for k, seg in enumerate(segments):
+        if seg.start >= view.end:
+            raise DatasetError(f'{seg.where}: segment [{seg.start:g}, {seg.end:g}) of bag '
+                               f'{seg.bag!r} is outside the bag (it ends at {view.end:.3f} s)')
+        end = seg.end
+        if end > view.end + 1e-6:
+            stats['segments clipped at the end of their bag'] += 1
+            end = view.end
+        lo = int(np.searchsorted(rel, seg.start - 1e-9, side='left'))
+        hi = int(np.searchsorted(rel, end - 1e-9, side='left'))
+        if hi - lo < options.min_frames:
+            stats[f'dropped segments: fewer than --min-frames {options.min_frames} frames'] += 1
+            continue
+        tag = f'{view.bag}/{view.camera or "camera"}/seg{k:04d}_{seg.start:.2f}-{end:.2f}'
+        clip = _clip(view, lo, hi, index[seg.label], options, tag,
+                     {'segment': [float(seg.start), float(end)], 'action': seg.label})
+        if clip is None:
+            stats['dropped segments: no person seen'] += 1
+            continue
+        out.append(clip)
+    return out
+
+
+def window_clips(view, segments, index, options, stats):
+    """Return the stride windows of ``view`` labelled by the segment in force at their end."""
+    from skobj_ros.core.window import window_start
+    window, stride = options.windows
+    stamps = view.stamps
+    if not len(stamps):
+        return []
+    ticks = view.t0 + stride * np.arange(1, int((stamps[-1] - view.t0) / stride) + 2)
+    ends = np.searchsorted(stamps, ticks + 1e-9, side='right')  # frames up to each tick
+    ends = np.unique(ends[ends > 0])  # a tick without a fresh frame cuts nothing (the node)
+    times = stamps[ends - 1] - view.t0
+    labels = label_in_force(segments, times.tolist())
+    stamp_list = stamps.tolist()
+    out = []
+    for k, (hi, label) in enumerate(zip(ends.tolist(), labels)):
+        if label is None:
+            stats['windows ending in unlabelled time (not clips)'] += 1
+            continue
+        lo = window_start(stamp_list, stamp_list[hi - 1], window)
+        if hi - lo < options.min_frames:
+            stats[f'dropped windows: fewer than --min-frames {options.min_frames} frames'] += 1
+            continue
+        t_end = stamp_list[hi - 1] - view.t0
+        tag = f'{view.bag}/{view.camera or "camera"}/win{k:05d}_{t_end:.2f}'
+        clip = _clip(view, lo, hi, index[label], options, tag,
+                     {'window_end': float(t_end), 'action': label})
+        if clip is None:
+            stats['dropped windows: no person seen'] += 1
+            continue
+        out.append(clip)
+    return out
+
+
+# --------------------------------------------------------------------------- the data set
+
+def choose_test_bags(names, split=None, test_fraction=None, seed=0):
+    """Return the test bags: those ``split`` names, or a seeded ``test_fraction`` of them."""
+    if split is not None and test_fraction is not None:
+        raise DatasetError('give --split or --test-fraction, not both')
+    if split is not None:
+        key, sep, value = split.partition('=')
+        if key.strip() != 'test' or not sep or not value.strip():
+            raise DatasetError(f'--split {split!r}: expected test=BAG[,BAG...]')
+        chosen = []
+        for item in value.split(','):
+            name = match_bag(item, names)
+            if name is None:
+                raise DatasetError(f'--split: bag {item.strip()!r} is not one of the bags given '
+                                   f'({", ".join(sorted(names))})')
+            chosen.append(name)
+        if len(set(chosen)) == len(names):
+            raise DatasetError('--split: every bag is a test bag; nothing is left to train on')
+        return sorted(set(chosen))
+    if test_fraction is None:
+        return []
+    if not 0 < test_fraction < 1:
+        raise DatasetError(f'--test-fraction {test_fraction:g}: must be in (0, 1)')
+    if len(names) < 2:
+        raise DatasetError('--test-fraction needs at least two bags (the split is by bag, '
+                           'never one recording on both sides)')
+    count = min(len(names) - 1, max(1, int(round(test_fraction * len(names)))))
+    order = np.random.default_rng(seed).permutation(sorted(names))
+    return sorted(str(n) for n in order[:count])
+
+
+def _sha256(path):
+    path = Path(path)
+    files = sorted(p for p in path.rglob('*') if p.is_file()) if path.is_dir() else [path]
+    digest = hashlib.sha256()
+    for f in files:
+        with open(f, 'rb') as handle:
+            for block in iter(lambda: handle.read(1 << 20), b''):
+                digest.update(block)
+    return digest.hexdigest()
+
+
+def build_dataset(bags, options, segments_csv=None, segments_topic=None, classes_file=None,
+                  split=None, test_fraction=None, seed=0):
+    """
+    Read the bags and labels and return ``(annotation dict, stats Counter)``; writes nothing.
+
+    Raises DatasetError (or BagError) with one line on bad input.
+    """
+    from skobj_ros.bags.bagio import BagError  # noqa: F401 - callers catch it
+    from skobj_ros.layout import IKEA_OBJECT_CLASSES
+    if options.person_selection not in PERSON_SELECTIONS:
+        raise DatasetError(f'--persons {options.person_selection!r}: must be one of '
+                           f'{PERSON_SELECTIONS}')
+    if (segments_csv is None) == (segments_topic is None):
+        raise DatasetError('give the labels: --segments SEGMENTS.csv or --segments-from-topic '
+                           'TOPIC (one of them)')
+    if options.min_frames < 1:
+        raise DatasetError(f'--min-frames {options.min_frames}: must be at least 1')
+    names = bag_names(bags)
+    # The cheap checks first: the labels, the classes and the split, before any bag is read.
+    segments = read_segments_csv(segments_csv, names) if segments_csv else None
+    fixed = read_classes(classes_file) if classes_file else None
+    if fixed and segments:
+        for seg in segments:
+            if seg.label not in fixed:
+                raise DatasetError(f'{seg.where}: label {seg.label!r} is not in --classes '
+                                   f'{classes_file}')
+    test_bags = set(choose_test_bags(names, split, test_fraction, seed))
+    stats = Counter()
+    by_bag, views_of = {}, {}
+    for name, path in names.items():
+        views, truth = read_views(path, name, options, segments_topic)
+        views_of[name] = views
+        for view in views:
+            stats.update(view.stats)
+        if segments_topic:
+            first = views[0]
+            found = segments_from_truth(name, truth, first.t0, max(v.end for v in views),
+                                        segments_topic)
+            if not found:
+                raise DatasetError(f'{path}: {segments_topic} holds no label')
+            by_bag[name] = found
+        else:
+            by_bag[name] = [s for s in segments if s.bag == name]
+            if not by_bag[name]:
+                stats['bags without any segment (no clips)'] += 1
+    labels = sorted({s.label for segs in by_bag.values() for s in segs})
+    if fixed:
+        missing = [lab for lab in labels if lab not in fixed]
+        if missing:
+            raise DatasetError(f'{segments_topic}: label {missing[0]!r} is not in --classes '
+                               f'{classes_file}')
+    class_names = fixed or tuple(labels)
+    index = {c: i for i, c in enumerate(class_names)}
+    annotations = []
+    split_lists = {'train': [], 'test': [], 'train_segments': [], 'test_segments': [],
+                   'train_windows': [], 'test_windows': []}
+    for name, views in views_of.items():
+        side = 'test' if name in test_bags else 'train'
+        for view in views:
+            clips = segment_clips(view, by_bag[name], index, options, stats)
+            kinds = [('segments', clips)]
+            if options.windows:
+                kinds.append(('windows', window_clips(view, by_bag[name], index, options,
+                                                      stats)))
+            for kind, items in kinds:
+                for clip in items:
+                    annotations.append(clip)
+                    split_lists[side].append(clip['frame_dir'])
+                    split_lists[f'{side}_{kind}'].append(clip['frame_dir'])
+    if not split_lists['train']:
+        raise DatasetError('no training clips: every segment of the training bags was dropped '
+                           '(see --min-frames) or all bags are test bags')
+    if not options.windows:
+        split_lists = {k: v for k, v in split_lists.items() if not k.endswith('_windows')}
+    counts = Counter((a['label'], side) for side in ('train', 'test')
+                     for a in annotations if a['frame_dir'] in set(split_lists[side]))
+    for c, n in index.items():
+        if not counts[(n, 'train')]:
+            stats[f'note: class {c!r} has no training clip'] += 1
+    data = {
+        'split': split_lists, 'annotations': annotations, 'classes': class_names,
+        'object_classes': IKEA_OBJECT_CLASSES,
+        'person_selection': options.person_selection,
+        'generator': {
+            'name': 'skobj_ros.make_dataset', 'version': VERSION, 'seed': int(seed),
+            'parameters': {
+                'bags': {name: {'path': str(path), 'sha256': _sha256(path),
+                                'split': 'test' if name in test_bags else 'train'}
+                         for name, path in names.items()},
+                'segments': (None if segments_csv is None else
+                             {'path': str(segments_csv), 'sha256': _sha256(segments_csv)}),
+                'segments_from_topic': segments_topic,
+                'classes_file': None if classes_file is None else str(classes_file),
+                'windows': None if not options.windows else list(options.windows),
+                'min_frames': options.min_frames,
+                'person_selection': options.person_selection,
+                'max_persons': options.max_persons, 'sync_slop': options.sync_slop,
+                'image_size': [options.image_width, options.image_height],
+                'cameras': list(options.cameras),
+            },
+        },
+    }
+    stats['clips'] = len(annotations)
+    return data, stats
+
+
+def format_report(data, stats):
+    """Return the lines printed after a run: clips per split and class, then every drop."""
+    index = {n: i for i, n in enumerate(data['classes'])}
+    label_of = {a['frame_dir']: a['label'] for a in data['annotations']}
+    lines = []
+    for side in ('train', 'test'):
+        per = Counter(label_of[d] for d in data['split'][side])
+        kinds = [k for k in (f'{side}_segments', f'{side}_windows') if k in data['split']]
+        detail = ', '.join(f'{k.split("_")[1]} {len(data["split"][k])}' for k in kinds)
+        lines.append(f'  {side}: {len(data["split"][side])} clips ({detail}): '
+                     + ', '.join(f'{c} {per[i]}' for c, i in index.items()))
+    for key in sorted(k for k in stats if k != 'clips'):
+        lines.append(f'  {key}: {stats[key]}')
+    return '\n'.join(lines)
+
+
+# --------------------------------------------------------------------------- command line
+
+def build_parser():
+    """Return the argparse parser of ``python -m skobj_ros make-dataset``."""
+    from skobj_ros.core.params import default
+    p = argparse.ArgumentParser(
+        prog='python -m skobj_ros make-dataset',
+        description='Turn recorded bags of your own cell and their labels (a segments CSV or a '
+                    'label topic) into the annotation pickle train / evaluate read. See '
+                    'docs/your-own-cell.md.')
+    p.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 folders or .mcap/.db3 files')
+    p.add_argument('--out', required=True, help='annotation pickle to write')
+    p.add_argument('--segments', metavar='SEGMENTS.csv',
+                   help='labels: header bag,start_sec,end_sec,label (seconds from each bag '
+                        'first skeletons stamp, end exclusive)')
+    p.add_argument('--segments-from-topic', metavar='TOPIC',
+                   help='labels from a std_msgs/String topic of each bag (e.g. /ground_truth)')
+    p.add_argument('--classes', metavar='FILE', help='class names, one a line, in this order '
+                                                     '(default: the sorted labels)')
+    p.add_argument('--windows', metavar='WINDOW_SEC:STRIDE_SEC',
+                   help='also cut the windows online recognition sees, e.g. 2:0.5 '
+                        '(labelled by the action at the end of the window)')
+    p.add_argument('--split', metavar='test=BAG,...', help='the test bags')
+    p.add_argument('--test-fraction', type=float, metavar='F',
+                   help='this fraction of the bags (seeded by --seed) is the test split')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--cameras', metavar='CAM,...',
+                   help='multi-camera bags: read <cam>/skeletons and <cam>/objects of each '
+                        'camera and keep the clips of every view')
+    p.add_argument('--skeletons', help='skeleton topic (default: the one ending in "skeletons")')
+    p.add_argument('--objects', help='object topic (default: the one ending in "objects")')
+    p.add_argument('--min-frames', type=int, default=default('min_frames'),
+                   help='drop segments and windows with fewer skeleton frames (default: the '
+                        "node's min_frames)")
+    p.add_argument('--persons', choices=PERSON_SELECTIONS, default='all',
+                   help='all persons (up to --max-persons tracks, as the node by default) or '
+                        "each frame's active person (IKEA ASM's rule); recorded in the data "
+                        'and so in the model (person_selection auto)')
+    p.add_argument('--max-persons', type=int, default=default('max_persons'))
+    p.add_argument('--sync-slop', type=float, default=default('sync_slop'))
+    p.add_argument('--image-width', type=int, default=default('image_width'))
+    p.add_argument('--image-height', type=int, default=default('image_height'))
+    return p
+
+
+def main(argv=None):
+    """Run ``make-dataset``; exit 2 with one line on bad input, leaving nothing at --out."""
+    args = build_parser().parse_args(argv)
+    from skobj_ros.bags.bagio import BagError
+    from skobj_ros.datasets.annotations import write_annotations
+    try:
+        if Path(args.out).is_dir():
+            raise DatasetError(f'--out {args.out} is a folder')
+        cameras = tuple(c.strip() for c in args.cameras.split(',') if c.strip()) \
+            if args.cameras else ()
+        if cameras and (args.skeletons or args.objects):
+            raise DatasetError('--cameras picks <cam>/skeletons itself; leave out --skeletons '
+                               '/ --objects')
+        options = Options(
+            windows=parse_windows(args.windows) if args.windows else None,
+            min_frames=args.min_frames, person_selection=args.persons,
+            max_persons=args.max_persons, sync_slop=args.sync_slop,
+            image_width=args.image_width, image_height=args.image_height, cameras=cameras,
+            skeletons=args.skeletons, objects=args.objects)
+        data, stats = build_dataset(args.bags, options, args.segments, args.segments_from_topic,
+                                    args.classes, args.split, args.test_fraction, args.seed)
+        write_annotations(args.out, data)
+    except (DatasetError, BagError, ValueError) as exc:
+        print(f'make-dataset: {exc}', file=sys.stderr)
+        return 2
+    print(f'wrote {args.out}: {stats["clips"]} clips from {len(args.bags)} bags, '
+          f'{len(data["classes"])} classes ({", ".join(data["classes"])}), persons '
+          f'{options.person_selection}')
+    print(format_report(data, stats))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
