@@ -192,3 +192,30 @@ def test_multi_camera_bags_keep_each_view(tmp_path):
     top = [a for a in data['annotations'] if a['view'] == 'top'][0]
     np.testing.assert_allclose(top['keypoint'][0], stream['views']['top']['keypoint'][0, :50],
                                atol=1e-3)
+
+
+def test_label_map_merges_labels_and_export_writes_the_segments_used(cell, tmp_path, capsys):
+    root, streams = cell
+    used = sorted({streams['monday']['classes'][i] for i in streams['monday']['label'][:200]})
+    rows = [f'{lab},{"" if lab == "NA" else "work"}' for lab in used]
+    lmap = write_csv(tmp_path / 'map.csv', rows, header='label,class')
+    exported = tmp_path / 'exported.csv'
+    code, out = run(tmp_path, root / 'monday.mcap', '--segments-from-topic', '/ground_truth',
+                    '--label-map', lmap, '--export-segments', exported)
+    assert code == 0
+    data = load_annotations(out)
+    assert data['classes'] == ('work',)
+    lines = exported.read_text().splitlines()
+    assert lines[0] == 'bag,start_sec,end_sec,label' and lines[1].startswith('monday,0.000,')
+    assert all(line.endswith(',work') for line in lines[1:])
+    # The exported file reads back as the same data set.
+    capsys.readouterr()
+    code, again = cli(['make-dataset', str(root / 'monday.mcap'), '--segments', str(exported),
+                       '--out', str(tmp_path / 'again.pkl')]), tmp_path / 'again.pkl'
+    assert code == 0
+    assert len(load_annotations(again)['annotations']) == len(data['annotations'])
+    # A label the map does not list is an error, not a silent class.
+    lmap = write_csv(tmp_path / 'map.csv', rows[1:], header='label,class')
+    code, out = run(tmp_path, root / 'monday.mcap', '--segments-from-topic', '/ground_truth',
+                    '--label-map', lmap)
+    assert code == 2 and 'is not in the label map' in capsys.readouterr().err

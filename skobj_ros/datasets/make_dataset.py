@@ -54,8 +54,10 @@ import sys
 import numpy as np
 
 from skobj_ros.core.persons import PERSON_SELECTIONS
-from skobj_ros.datasets.segments import (bag_names, DatasetError, label_in_force, match_bag,
-                                         read_classes, read_segments_csv, segments_from_truth)
+from skobj_ros.datasets.segments import (apply_label_map, bag_names, DatasetError,
+                                         label_in_force, match_bag, read_classes,
+                                         read_label_map, read_segments_csv, segments_from_truth,
+                                         write_segments_csv)
 
 VERSION = '1.0'
 
@@ -314,58 +316,85 @@ def _sha256(path):
     return digest.hexdigest()
 
 
-def build_dataset(bags, options, segments_csv=None, segments_topic=None, classes_file=None,
-                  split=None, test_fraction=None, seed=0):
-    """
-    Read the bags and labels and return ``(annotation dict, stats Counter)``; writes nothing.
+@dataclass
+class Labels:
+    """Where the segments come from and how their labels become classes."""
 
-    Raises DatasetError (or BagError) with one line on bad input.
+    csv: str = None            # a bag,start_sec,end_sec,label file
+    topic: str = None          # or a std_msgs/String topic of each bag
+    classes: str = None        # a file fixing the class order
+    label_map: str = None      # a label,class file merging or renaming labels
+
+    def check(self):
+        """Raise DatasetError unless exactly one source is given."""
+        if (self.csv is None) == (self.topic is None):
+            raise DatasetError('give the labels: --segments SEGMENTS.csv or '
+                               '--segments-from-topic TOPIC (one of them)')
+
+
+def _check_classes(segments, fixed, path):
+    for seg in segments:
+        if seg.label not in fixed:
+            raise DatasetError(f'{seg.where}: label {seg.label!r} is not in --classes {path}')
+
+
+def read_labels(names, views_of, truths, labels, stats):
+    """Return ``{bag: [Segment]}`` after the label map, checked against the classes."""
+    if labels.csv:
+        segments = read_segments_csv(labels.csv, names)
+    else:
+        segments = []
+        for name, views in views_of.items():
+            found = segments_from_truth(name, truths[name], views[0].t0,
+                                        max(v.end for v in views), labels.topic)
+            if not found:
+                raise DatasetError(f'{names[name]}: {labels.topic} holds no label')
+            segments += found
+    if labels.label_map:
+        segments, dropped = apply_label_map(segments, read_label_map(labels.label_map),
+                                            labels.label_map)
+        if dropped:
+            stats['segments dropped by the label map (empty class)'] += dropped
+    if labels.classes:
+        _check_classes(segments, read_classes(labels.classes), labels.classes)
+    return {name: [s for s in segments if s.bag == name] for name in names}
+
+
+def build_dataset(bags, options, labels, split=None, test_fraction=None, seed=0):
     """
-    from skobj_ros.bags.bagio import BagError  # noqa: F401 - callers catch it
+    Read the bags and labels; return ``(annotation dict, stats Counter, segments by bag)``.
+
+    Nothing is written here. Raises DatasetError (or BagError) with one line
+    on bad input; the label files and the split are checked before any bag
+    is read.
+    """
     from skobj_ros.layout import IKEA_OBJECT_CLASSES
+    labels.check()
     if options.person_selection not in PERSON_SELECTIONS:
         raise DatasetError(f'--persons {options.person_selection!r}: must be one of '
                            f'{PERSON_SELECTIONS}')
-    if (segments_csv is None) == (segments_topic is None):
-        raise DatasetError('give the labels: --segments SEGMENTS.csv or --segments-from-topic '
-                           'TOPIC (one of them)')
     if options.min_frames < 1:
         raise DatasetError(f'--min-frames {options.min_frames}: must be at least 1')
     names = bag_names(bags)
-    # The cheap checks first: the labels, the classes and the split, before any bag is read.
-    segments = read_segments_csv(segments_csv, names) if segments_csv else None
-    fixed = read_classes(classes_file) if classes_file else None
-    if fixed and segments:
-        for seg in segments:
-            if seg.label not in fixed:
-                raise DatasetError(f'{seg.where}: label {seg.label!r} is not in --classes '
-                                   f'{classes_file}')
+    # The cheap checks first: label files and the split, before any bag is read.
+    if labels.csv:
+        read_labels(names, {}, {}, labels, Counter())
+    elif labels.label_map:
+        read_label_map(labels.label_map)
+    fixed = read_classes(labels.classes) if labels.classes else None
     test_bags = set(choose_test_bags(names, split, test_fraction, seed))
     stats = Counter()
-    by_bag, views_of = {}, {}
+    views_of, truths = {}, {}
     for name, path in names.items():
-        views, truth = read_views(path, name, options, segments_topic)
-        views_of[name] = views
-        for view in views:
+        views_of[name], truths[name] = read_views(path, name, options, labels.topic)
+        for view in views_of[name]:
             stats.update(view.stats)
-        if segments_topic:
-            first = views[0]
-            found = segments_from_truth(name, truth, first.t0, max(v.end for v in views),
-                                        segments_topic)
-            if not found:
-                raise DatasetError(f'{path}: {segments_topic} holds no label')
-            by_bag[name] = found
-        else:
-            by_bag[name] = [s for s in segments if s.bag == name]
-            if not by_bag[name]:
-                stats['bags without any segment (no clips)'] += 1
-    labels = sorted({s.label for segs in by_bag.values() for s in segs})
-    if fixed:
-        missing = [lab for lab in labels if lab not in fixed]
-        if missing:
-            raise DatasetError(f'{segments_topic}: label {missing[0]!r} is not in --classes '
-                               f'{classes_file}')
-    class_names = fixed or tuple(labels)
+    by_bag = read_labels(names, views_of, truths, labels, stats)
+    for name, segs in by_bag.items():
+        if not segs:
+            stats['bags without any segment (no clips)'] += 1
+    found = sorted({s.label for segs in by_bag.values() for s in segs})
+    class_names = fixed or tuple(found)
     index = {c: i for i, c in enumerate(class_names)}
     annotations = []
     split_lists = {'train': [], 'test': [], 'train_segments': [], 'test_segments': [],
@@ -403,10 +432,10 @@ def build_dataset(bags, options, segments_csv=None, segments_topic=None, classes
                 'bags': {name: {'path': str(path), 'sha256': _sha256(path),
                                 'split': 'test' if name in test_bags else 'train'}
                          for name, path in names.items()},
-                'segments': (None if segments_csv is None else
-                             {'path': str(segments_csv), 'sha256': _sha256(segments_csv)}),
-                'segments_from_topic': segments_topic,
-                'classes_file': None if classes_file is None else str(classes_file),
+                'segments': (None if labels.csv is None else
+                             {'path': str(labels.csv), 'sha256': _sha256(labels.csv)}),
+                'segments_from_topic': labels.topic,
+                'classes_file': labels.classes, 'label_map': labels.label_map,
                 'windows': None if not options.windows else list(options.windows),
                 'min_frames': options.min_frames,
                 'person_selection': options.person_selection,
@@ -417,7 +446,7 @@ def build_dataset(bags, options, segments_csv=None, segments_topic=None, classes
         },
     }
     stats['clips'] = len(annotations)
-    return data, stats
+    return data, stats, by_bag
 
 
 def format_report(data, stats):
@@ -447,12 +476,18 @@ def build_parser():
                     'label topic) into the annotation pickle train / evaluate read. See '
                     'docs/your-own-cell.md.')
     p.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 folders or .mcap/.db3 files')
-    p.add_argument('--out', required=True, help='annotation pickle to write')
+    p.add_argument('--out', help='annotation pickle to write')
+    p.add_argument('--export-segments', metavar='CSV',
+                   help='also write the segments used (after --label-map) as a segments CSV: '
+                        'a label topic turned into a file to correct, or to score with')
     p.add_argument('--segments', metavar='SEGMENTS.csv',
                    help='labels: header bag,start_sec,end_sec,label (seconds from each bag '
                         'first skeletons stamp, end exclusive)')
     p.add_argument('--segments-from-topic', metavar='TOPIC',
                    help='labels from a std_msgs/String topic of each bag (e.g. /ground_truth)')
+    p.add_argument('--label-map', metavar='MAP.csv',
+                   help='label,class rows merging or renaming labels (an empty class drops '
+                        'the label); every label used must be listed')
     p.add_argument('--classes', metavar='FILE', help='class names, one a line, in this order '
                                                      '(default: the sorted labels)')
     p.add_argument('--windows', metavar='WINDOW_SEC:STRIDE_SEC',
@@ -487,7 +522,10 @@ def main(argv=None):
     from skobj_ros.bags.bagio import BagError
     from skobj_ros.datasets.annotations import write_annotations
     try:
-        if Path(args.out).is_dir():
+        if not args.out and not args.export_segments:
+            raise DatasetError('nothing to write: give --out OUT.pkl and/or --export-segments '
+                               'CSV')
+        if args.out and Path(args.out).is_dir():
             raise DatasetError(f'--out {args.out} is a folder')
         cameras = tuple(c.strip() for c in args.cameras.split(',') if c.strip()) \
             if args.cameras else ()
@@ -500,16 +538,25 @@ def main(argv=None):
             max_persons=args.max_persons, sync_slop=args.sync_slop,
             image_width=args.image_width, image_height=args.image_height, cameras=cameras,
             skeletons=args.skeletons, objects=args.objects)
-        data, stats = build_dataset(args.bags, options, args.segments, args.segments_from_topic,
-                                    args.classes, args.split, args.test_fraction, args.seed)
-        write_annotations(args.out, data)
+        labels = Labels(csv=args.segments, topic=args.segments_from_topic,
+                        classes=args.classes, label_map=args.label_map)
+        data, stats, by_bag = build_dataset(args.bags, options, labels, args.split,
+                                            args.test_fraction, args.seed)
+        if args.out:
+            write_annotations(args.out, data)
+        if args.export_segments:
+            write_segments_csv(args.export_segments,
+                               [s for segs in by_bag.values() for s in segs])
     except (DatasetError, BagError, ValueError) as exc:
         print(f'make-dataset: {exc}', file=sys.stderr)
         return 2
-    print(f'wrote {args.out}: {stats["clips"]} clips from {len(args.bags)} bags, '
-          f'{len(data["classes"])} classes ({", ".join(data["classes"])}), persons '
-          f'{options.person_selection}')
-    print(format_report(data, stats))
+    if args.export_segments:
+        print(f'wrote {args.export_segments}: {sum(len(v) for v in by_bag.values())} segments')
+    if args.out:
+        print(f'wrote {args.out}: {stats["clips"]} clips from {len(args.bags)} bags, '
+              f'{len(data["classes"])} classes ({", ".join(data["classes"])}), persons '
+              f'{options.person_selection}')
+        print(format_report(data, stats))
     return 0
 
 

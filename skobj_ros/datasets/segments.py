@@ -171,3 +171,60 @@ def label_in_force(segments, times):
     for k, seg in enumerate(ordered):
         which[(times >= seg.start) & (times < seg.end)] = k
     return [None if k < 0 else ordered[k].label for k in which.tolist()]
+
+
+def read_label_map(path):
+    """
+    Return ``{label: class}`` of a ``label,class`` file (an empty class drops the label).
+
+    For merging fine labels into coarse classes (or renaming them) without
+    editing the segments: every label the segments use must be listed, so a
+    typo is an error rather than a silent extra class.
+    """
+    path = Path(path)
+    try:
+        rows = list(csv.reader(path.read_text(encoding='utf-8-sig').splitlines()))
+    except OSError as exc:
+        raise DatasetError(f'{path}: cannot read the label map ({exc.strerror or exc})') \
+            from None
+    lines = [(i + 1, r) for i, r in enumerate(rows)
+             if r and any(c.strip() for c in r) and not r[0].lstrip().startswith('#')]
+    if not lines or tuple(c.strip() for c in lines[0][1]) != ('label', 'class'):
+        where = f'{path}:{lines[0][0]}' if lines else str(path)
+        raise DatasetError(f'{where}: expected the header label,class')
+    out = {}
+    for number, row in lines[1:]:
+        if len(row) != 2:
+            raise DatasetError(f'{path}:{number}: {len(row)} fields in {",".join(row)!r}, '
+                               'expected 2 (label,class)')
+        label, target = row[0].strip(), row[1].strip()
+        if label in out:
+            raise DatasetError(f'{path}:{number}: label {label!r} mapped twice')
+        out[label] = target
+    return out
+
+
+def apply_label_map(segments, mapping, path):
+    """Return ``(segments relabelled, number dropped)``; a label not in the map is an error."""
+    out, dropped = [], 0
+    for seg in segments:
+        if seg.label not in mapping:
+            raise DatasetError(f'{seg.where}: label {seg.label!r} is not in the label map '
+                               f'{path}')
+        target = mapping[seg.label]
+        if not target:
+            dropped += 1
+            continue
+        out.append(Segment(seg.bag, seg.start, seg.end, target, seg.where))
+    return out, dropped
+
+
+def write_segments_csv(path, segments):
+    """Write Segments as a ``bag,start_sec,end_sec,label`` file (to edit, or to score with)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, 'w', newline='') as f:
+        writer = csv.writer(f, lineterminator='\n')
+        writer.writerow(HEADER)
+        for seg in segments:
+            writer.writerow([seg.bag, f'{seg.start:.3f}', f'{seg.end:.3f}', seg.label])
