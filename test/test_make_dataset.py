@@ -219,3 +219,20 @@ def test_label_map_merges_labels_and_export_writes_the_segments_used(cell, tmp_p
     code, out = run(tmp_path, root / 'monday.mcap', '--segments-from-topic', '/ground_truth',
                     '--label-map', lmap)
     assert code == 2 and 'is not in the label map' in capsys.readouterr().err
+
+
+def test_ros2_run_name_and_no_torch_or_rclpy_needed(cell, tmp_path):
+    import subprocess
+    import sys
+    root, _ = cell
+    csv = write_csv(tmp_path / 'seg.csv', ['monday,0,2,a'])
+    code = ('import sys\n'
+            'from skobj_ros.__main__ import run_tool\n'
+            f'sys.argv = ["/prefix/lib/skobj_ros/make_dataset", {str(root / "monday.mcap")!r},'
+            f' "--segments", {str(csv)!r}, "--out", {str(tmp_path / "o.pkl")!r}]\n'
+            'rc = run_tool()\n'
+            'print(rc, "torch" in sys.modules, "rclpy" in sys.modules)\n')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.stdout.strip().splitlines()[-1] == '0 False False', out.stderr
+    assert load_annotations(tmp_path / 'o.pkl')['classes'] == ('a',)

@@ -170,3 +170,35 @@ def test_init_fine_tunes_from_a_checkpoint_and_checks_it_fits(tiny_run, tiny_dat
     with pytest.raises(TrainError, match='heatmap_size'):
         train(tiny_data, tmp_path / 'bad', tiny_config(size=16), progress=False, threads=1,
               device='cpu', init=out / 'last.safetensors')
+
+
+def test_init_with_other_classes_keeps_the_backbone_and_makes_a_new_head(tiny_run, tiny_data,
+                                                                         tmp_path, capsys):
+    import sys
+    from skobj_ros.datasets.annotations import load_annotations, save_annotations
+    out, _ = tiny_run
+    start, old_meta, _ = load_checkpoint(out / 'last.safetensors')
+    data = load_annotations(tiny_data)
+    names = list(old_meta.class_names)
+    # The user's classes: 'flip table' kept by name, the rest merged into 'handling'.
+    classes = ('handling', 'flip table')
+    for clip in data['annotations']:
+        clip['label'] = int(names[clip['label']] == 'flip table')
+    data['classes'] = classes
+    own = tmp_path / 'own.pkl'
+    save_annotations(own, data)
+    result = train(own, tmp_path / 'ft', tiny_config(epochs=1, lr=1e-12), progress=False,
+                   threads=1, device='cpu', init=out / 'last.safetensors', stream=sys.stdout)
+    assert 'backbone kept, new classifier head for 2 classes (the checkpoint has ' \
+        f'{len(names)}; 1 shared by name kept their rows)' in capsys.readouterr().out
+    tuned, meta, _ = load_checkpoint(result['last'])
+    assert meta.class_names == classes
+    assert meta.provenance['init_head'].startswith('new classifier head for 2 classes')
+    old, new = start.state_dict(), tuned.state_dict()
+    for name, value in new.items():
+        if name.startswith('fc_cls.') or 'running' in name or 'num_batches' in name:
+            continue
+        assert torch.allclose(old[name], value, atol=1e-6), name
+    flip = names.index('flip table')
+    assert torch.allclose(new['fc_cls.weight'][1], old['fc_cls.weight'][flip], atol=1e-6)
+    assert new['fc_cls.weight'].shape[0] == 2
