@@ -94,7 +94,9 @@ def test_the_tutorial_runs_and_the_node_publishes_your_classes(tmp_path):
     assert dataset['sha256'] == file_sha256(cell / 'cell.pkl')
     assert meta.provenance['init'].endswith('pc3d_synth.safetensors')
     assert 'new classifier head' in log
-    assert 'trained on cell.pkl' in log  # evaluate's line (and the node's start-up line)
+    assert 'trained on cell.pkl (sha256 ' in log  # evaluate's line and the node's
+    startup = [line for line in log.splitlines() if f'classes {list(classes)};' in line]
+    assert startup and 'trained on cell.pkl' in startup[0]  # the node's start-up line
 
     # Offline and live, the labels published are the user's class names.
     import json
