@@ -196,9 +196,10 @@ def test_init_with_other_classes_keeps_the_backbone_and_makes_a_new_head(tiny_ru
     assert meta.provenance['init_head'].startswith('new classifier head for 2 classes')
     old, new = start.state_dict(), tuned.state_dict()
     for name, value in new.items():
-        if name.startswith('fc_cls.') or 'running' in name or 'num_batches' in name:
+        if name.startswith('cls_head.') or 'running' in name or 'num_batches' in name:
             continue
         assert torch.allclose(old[name], value, atol=1e-6), name
     flip = names.index('flip table')
-    assert torch.allclose(new['fc_cls.weight'][1], old['fc_cls.weight'][flip], atol=1e-6)
-    assert new['fc_cls.weight'].shape[0] == 2
+    head = 'cls_head.fc_cls.weight'
+    assert torch.allclose(new[head][1], old[head][flip], atol=1e-6)
+    assert new[head].shape[0] == 2

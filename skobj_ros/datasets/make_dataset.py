@@ -6,7 +6,7 @@ OUT.pkl`` writes the PYSKL annotation pickle ``train`` / ``evaluate`` read
 (the layout ``synth`` and ``import-ikea-asm`` write, see
 :mod:`skobj_ros.datasets.annotations`). The bags' ``skeletons`` / ``objects``
 clouds go through the node's own parsing and validation
-(:mod:`skobj_ros.clouds`, :mod:`skobj_ros.bags.bagio`), skeleton frames are
+(:mod:`skobj_ros.messages.clouds`, :mod:`skobj_ros.bags.bagio`), skeleton frames are
 paired with objects by the node's :class:`~skobj_ros.core.sync.Synchronizer`
 and turned into clips by the node's :func:`~skobj_ros.core.window.frames_to_clip`
 (with the chosen ``person_selection``), so a clip holds what the node would
@@ -136,7 +136,8 @@ def read_views(path, name, options, truth_topic=None):
     by reason, as the node rejects them.
     """
     from skobj_ros.bags.bagio import open_bag
-    from skobj_ros.clouds import CloudError, objects_from_cloud, skeletons_from_cloud
+    from skobj_ros.messages.clouds import objects_from_cloud, skeletons_from_cloud
+    from skobj_ros.messages.errors import CloudError
     from skobj_ros.core.sync import Synchronizer
     from skobj_ros.layout import IKEA_OBJECT_CLASSES, NUM_JOINTS
     size = (options.image_width, options.image_height)

@@ -172,6 +172,7 @@ def main(argv=None):
 
     import torch
     from skobj_ros.networks.checkpoint import CheckpointError, load_checkpoint
+    from skobj_ros.networks.provenance import training_summary
     from skobj_ros.paths import default_model_path
     torch.set_num_threads(max(1, args.threads))
     model_path = args.model or default_model_path()
@@ -195,7 +196,8 @@ def main(argv=None):
     summary.update({'model': cid, 'model_path': str(model_path), 'data': str(args.data),
                     'split': args.split, 'model_type': meta.model_type,
                     'modality': meta.modality,
-                    'object_mode': args.object_mode or meta.object_mode})
+                    'object_mode': args.object_mode or meta.object_mode,
+                    'trained_on': training_summary(meta)})
     if args.confusion:
         save_confusion_png(args.confusion, summary,
                            f'{cid} on {Path(args.data).name}:{args.split}')
@@ -205,6 +207,7 @@ def main(argv=None):
     else:
         print(format_summary(summary, f'{cid} on {args.data} [{args.split}], {meta.model_type} '
                                       f'{meta.modality} / {summary["object_mode"]}'))
+        print(f'model: {summary["trained_on"]}')
         if args.confusion:
             print(f'confusion matrix: {args.confusion}')
     return 0

@@ -479,20 +479,14 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
     total_steps = config.epochs * batches.steps_per_epoch
 
     model = build_model(meta, dropout=config.dropout)
+    init_head = None
     if state is not None:
         loaded, _, _ = load_checkpoint(resume)
         model.load_state_dict(loaded.state_dict())
     elif init is not None:
-        # Fine-tuning: the weights of a trained checkpoint, a fresh optimizer and schedule.
-        loaded, init_meta, _ = load_checkpoint(str(init))
-        same = {k: (getattr(init_meta, k), getattr(meta, k)) for k in (
-            'model_type', 'class_names', 'object_classes', 'modality', 'clip_len', 'heatmap_size',
-            'base_channels', 'stage_blocks')}
-        for key, (theirs, ours) in same.items():
-            if tuple(np.ravel(theirs)) != tuple(np.ravel(ours)):
-                raise TrainError(f'--init {init}: its {key} {theirs!r} differs from this '
-                                 f"run's {ours!r}")
-        model.load_state_dict(loaded.state_dict())
+        # Fine-tuning: a trained backbone (a new head for other classes), a fresh schedule.
+        from skobj_ros.training.finetune import init_from
+        init_head = init_from(model, meta, init, stream)
     model.to(dev).to(memory_format=memory_format(meta))
     optimizer, scheduler = make_optimizer(model, config, total_steps)
     loss_fn = torch.nn.CrossEntropyLoss(label_smoothing=config.label_smoothing)
@@ -513,14 +507,16 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
                     'generator_version': data.get('generator', {}).get('version'),
                     'generator_seed': data.get('generator', {}).get('seed'),
                     'generator_parameters': _json_safe(
-                        data.get('generator', {}).get('parameters'))}
+                        data.get('generator', {}).get('parameters')),
+                    # Who the clips show: the node's person_selection 'auto' reads it back.
+                    'person_selection': data.get('person_selection', 'all')}
 
     def provenance(metrics, epoch, wall):
         return {'command': command, 'seed': config.seed, 'dataset': dataset_info,
                 'epochs': epoch, 'epochs_planned': config.epochs, 'steps': step,
                 'metrics': metrics, 'config': config.to_dict(), 'wall_time_s': round(wall, 1),
                 'device': str(dev), 'threads': torch.get_num_threads(), 'resumed': resumed,
-                'init': None if init is None else str(init),
+                'init': None if init is None else str(init), 'init_head': init_head,
                 **_versions()}
 
     bar = _Progress(progress, stream)
@@ -697,8 +693,9 @@ def _parser():
     p.add_argument('--threads', type=int, default=2, help='torch CPU threads (default 2)')
     p.add_argument('--device', default='auto', help="'auto' (CUDA if available), 'cpu', 'cuda'")
     p.add_argument('--init', metavar='CHECKPOINT',
-                   help='fine-tune: start from these weights (same classes, input and width) '
-                        'with a fresh optimizer and schedule')
+                   help='fine-tune: start from these weights (same network, input and width; '
+                        'other classes get a new head, the backbone is kept) with a fresh '
+                        'optimizer and schedule')
     p.add_argument('--resume', metavar='LAST', help='continue the run of this last.safetensors '
                                                     '(its stored settings win)')
     p.add_argument('--stop-after', type=int, metavar='EPOCHS',
