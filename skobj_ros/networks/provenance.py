@@ -33,13 +33,12 @@ def training_summary(meta):
              f'{dataset.get("train_clips", "?")} train / {dataset.get("test_clips", "?")} '
              f'held-out clips', f'{len(meta.class_names)} classes',
              f'persons {dataset.get("person_selection") or "all"}',
-             f'{prov.get("epochs", "?")} epochs']
+             f'epoch {prov.get("epochs", "?")} of {prov.get("epochs_planned", "?")}']
     init = prov.get('init')
     if init:
         head = prov.get('init_head')
         parts.append(f'fine-tuned from {PurePath(str(init)).name}'
                      + (f' ({head})' if head else ''))
     metrics = prov.get('metrics') or {}
-    parts.append(f'held-out mAcc {_pct(metrics.get("mAcc"))}, top-1 {_pct(metrics.get("top1"))}'
-                 + (f' (epoch {metrics["epoch"]})' if metrics.get('epoch') else ''))
+    parts.append(f'held-out mAcc {_pct(metrics.get("mAcc"))}, top-1 {_pct(metrics.get("top1"))}')
     return ', '.join(parts)
