@@ -25,6 +25,8 @@ COMMANDS = {
               'generate a synthetic assembly data set (pickle)'),
     'import-ikea-asm': ('skobj_ros.datasets.ikea_asm', 'main',
                         'import the IKEA ASM release (annotation pickle, or one scan as a bag)'),
+    'make-dataset': ('skobj_ros.datasets.make_dataset', 'main',
+                     'bags of your own cell + their labels (CSV or topic) -> annotation pickle'),
     'train': ('skobj_ros.training.train', 'main',
               'train a model (PC3D or 2D-CNN) on an annotation pickle'),
     'evaluate': ('skobj_ros.training.evaluate', 'main',

@@ -215,15 +215,18 @@ class CameraSet:
         return out, fused, imgs, run_ms, latency
 
     def describe(self):
-        """Return the one start-up line: model, backend, window and cameras."""
+        """Return the one start-up line: model, backend, window, cameras, classes, training."""
+        from skobj_ros.networks.provenance import training_summary
         core = self.first
         meta, config = core.meta, core.config
         return (f'model {core.checkpoint_id} ({meta.modality}, {len(meta.class_names)} classes, '
                 f'{meta.model_type} {meta.input_text}, '
-                f'objects {core.object_mode}), backend {core.backend.describe()}, '
+                f'objects {core.object_mode}, persons {core.person_selection}), backend '
+                f'{core.backend.describe()}, '
                 f'window {config.window_sec} s every {config.stride_sec} s'
                 + (f', cameras {list(self.names)} (one batch per tick, fused on action_fused)'
-                   if self.multi else ''))
+                   if self.multi else '')
+                + f'; classes {list(meta.class_names)}; {training_summary(meta)}')
 
     def run(self, ready, keep_input=False):
         """

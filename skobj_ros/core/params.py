@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import difflib
 from pathlib import Path
 
+from skobj_ros.core.persons import PERSON_SELECTION_CHOICES
 from skobj_ros.layout import OBJECT_MODES
 
 
@@ -89,6 +90,10 @@ PARAMS = (
     Param('image_height', 1080, 'camera image height, pixels', bounds=(1, 100000)),
     Param('max_persons', 8, 'persons per window encoded (the most persistent tracks)',
           bounds=(1, 64)),
+    Param('person_selection', 'auto',
+          "persons encoded: all (up to max_persons tracks), active (each frame's active worker, "
+          "IKEA ASM's rule) or auto = what the checkpoint was trained with",
+          choices=PERSON_SELECTION_CHOICES),
     Param('smoothing_windows', 2,
           "action publishes the mean of the last k windows' probabilities (restarted on a "
           'window reset or a stream gap); 1 = raw labels', bounds=(1, 100)),
