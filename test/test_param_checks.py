@@ -234,8 +234,9 @@ def test_the_command_line_reader_finds_what_rcl_would_give_the_node(tmp_path):
         'qos': ['fast', 'reliable'], 'backend': ['gpu'], 'window_sec': [3],
         'cameras': [['a', 'b']]}
     # qos has a good value too (rcl's precedence decides): only backend is surely bad.
+    backends = next(p.choices for p in PARAMS if p.name == 'backend')
     assert preflight(argv, 'recognizer', PARAMS) == \
-        "bad parameter backend='gpu': must be one of ('auto', 'eager', 'fp32', 'bf16')"
+        f"bad parameter backend='gpu': must be one of {backends}"
     assert preflight(['prog', '--ros-args', '-p', 'window_sec:=0'], 'recognizer', PARAMS) \
         == 'bad parameter window_sec=0.0: must be in [0.05, 60.0]'
     assert preflight(['prog', '-p', 'qos:=fast'], 'recognizer', PARAMS) is None  # no --ros-args
