@@ -20,8 +20,9 @@ the earliest window of the unbroken run of windows whose own label is the
 new decision, counted back from the window where the decision changed (the
 first window of the stream when it never changed).
 
-The history restarts whenever the windows stop being one stream -- the sliding window was reset (stamps went back, or an input gap
-longer than the window emptied it: the owner calls :meth:`LabelSmoother.reset`),
+The history restarts whenever the windows stop being one stream -- the
+sliding window was reset (stamps went back, or an input gap longer than the
+window emptied it: the owner calls :meth:`LabelSmoother.reset`),
 or a window ends at or before the previous one -- so a label never carries
 over a gap or a bag loop. Ticks skipped while the node was busy are no gap
 in the input and do not restart it; ``max_gap_sec`` (off by default) would
