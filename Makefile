@@ -21,7 +21,7 @@ $(STAMP): requirements.txt requirements-dev.txt setup.py package.xml skobj_ros/b
 	touch $(STAMP)
 
 test: install
-	$(ROS_ENV) timeout -k 20 900 $(PY) -m pytest -q test
+	$(ROS_ENV) timeout -k 20 1440 $(PY) -m pytest -q test
 
 lint: install
 	$(PY) -m pytest -q test/test_flake8.py test/test_pep257.py

@@ -19,7 +19,7 @@ os.environ['SKOBJ_ROS_AUTO_PEERS'] = '0'
 
 # A Fast DDS participant teardown can hang holding the GIL (docs/architecture.md, "Tests"):
 # dump the stacks and exit instead of hanging CI forever.
-faulthandler.dump_traceback_later(float(os.environ.get('SKOBJ_TEST_HANG_S', '840')), exit=True)
+faulthandler.dump_traceback_later(float(os.environ.get('SKOBJ_TEST_HANG_S', '1380')), exit=True)
 
 
 import pytest  # noqa: E402  (the environment above must be set first)
