@@ -387,3 +387,36 @@ def test_play_loop_restarts_and_the_clock_jumps_back(tmp_path):
     jumps = [i for i in range(1, len(clocks)) if clocks[i] < clocks[i - 1]]
     assert len(jumps) == passes - 1
     assert all(clocks[i] == T0_NS - round(CLOCK_LAG_SEC * 1e9) for i in jumps)
+
+
+def test_infer_bag_scores_a_segments_csv_like_the_truth_topic(tmp_path, labelled_checkpoint,
+                                                               capsys):
+    n = write_stream(tmp_path / 'b.mcap', seconds=3.0)
+    # The truth topic's labels (a new one every 25 frames = 1 s) as make-dataset's CSV rows,
+    # seconds from the first skeleton stamp, with another bag's row that must be left out.
+    rows = [f'b.mcap,{j / FPS:g},{min(j + 25, n) / FPS:g},{LABELS[(j // 25) % 3]}'
+            for j in range(0, n, 25)]
+    csv_path = tmp_path / 'segments.csv'
+    csv_path.write_text('bag,start_sec,end_sec,label\nother.mcap,0,1,x\n' + '\n'.join(rows)
+                        + '\n')
+    by_topic, by_csv = tmp_path / 'topic.json', tmp_path / 'csv.json'
+    args = [str(tmp_path / 'b.mcap'), '--model', str(labelled_checkpoint),
+            '-p', 'window_sec:=1.0', '-p', 'min_frames:=5', '-p', 'stride_sec:=0.5',
+            '-p', 'num_threads:=1', '--out', str(tmp_path / 'r.jsonl')]
+    assert infer_cli.main(args + ['--metrics-json', str(by_topic)]) == 0
+    assert infer_cli.main(args + ['--metrics-json', str(by_csv), '--segments',
+                                  str(csv_path)]) == 0
+    topic, csv = json.loads(by_topic.read_text()), json.loads(by_csv.read_text())
+    assert csv['windows'] == topic['windows'] > 0
+    for key in ('top1', 'mean_class_accuracy', 'f1_25', 'smoothed_f1_25', 'edit',
+                'delay_median_s', 'missed_segments'):
+        assert csv[key] == pytest.approx(topic[key]), key
+    # Only the first second labelled: the rest of the bag is not scored (the CSV, not the topic).
+    (tmp_path / 'first.csv').write_text('bag,start_sec,end_sec,label\n' + rows[0] + '\n')
+    assert infer_cli.main(args + ['--metrics-json', str(by_csv), '--segments',
+                                  str(tmp_path / 'first.csv')]) == 0
+    assert 0 < json.loads(by_csv.read_text())['windows'] < topic['windows']
+    capsys.readouterr()
+    (tmp_path / 'none.csv').write_text('bag,start_sec,end_sec,label\nother.mcap,0,1,x\n')
+    assert infer_cli.main(args + ['--segments', str(tmp_path / 'none.csv')]) == 2
+    assert "no row names the bag 'b'" in capsys.readouterr().err

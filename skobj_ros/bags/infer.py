@@ -106,9 +106,15 @@ def build_recognizer(params):
 
 
 # -- inference ------------------------------------------------------------------------------------
-def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wrap=None):
+def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wrap=None,
+              segments=None):
     """
     Run ``recognizer`` over an open bag; return an InferReport (results in window order).
+
+    ``segments`` is the truth as ``[(start_s, end_s, label)]`` in seconds from
+    the bag's first accepted skeleton stamp (a segments CSV, as make-dataset
+    reads it); it replaces a ground-truth topic, and time outside every
+    segment is not scored.
 
     ``roles`` defaults to ``bag.pick_roles()``.  ``on_result(result)`` is
     called for each window as it is produced (to stream JSON lines out);
@@ -123,7 +129,7 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wr
     topics = [t for t in (roles.skeletons, roles.objects, roles.ground_truth) if t]
     t_start = time.perf_counter()
     next_k = None
-    newest = -math.inf
+    newest, oldest = -math.inf, math.inf
 
     def tick(k):
         now = k * stride
@@ -159,20 +165,31 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wr
         got = inputs.receive(role, msg, received=time.monotonic())
         if got.accepted and role == 'skeletons':
             newest = max(newest, got.frame.stamp)
+            oldest = min(oldest, got.frame.stamp)
     if next_k is not None:
         # Flush: tick until the grid passes the newest frame (online, the clock stops earlier).
         while next_k * stride < max(newest, (bag.end_ns or 0) * 1e-9) + stride - 1e-9:
             tick(next_k)
             next_k += 1
     report.seconds = time.perf_counter() - t_start
-    if report.ground_truth:
-        report.metrics = score_windows(report.results, report.ground_truth)
-        report.metrics['smoothed'] = score_windows(report.results, report.ground_truth,
-                                                   key='smoothed_label')
-        from skobj_ros.training.metrics import segments_from_timeline
-        report.metrics.update(stream_scores(
-            report.results, segments_from_timeline(report.ground_truth), stride))
+    from skobj_ros.training.metrics import segments_from_timeline
+    if segments is not None and math.isfinite(oldest):
+        truth = [(oldest + a, oldest + b, label) for a, b, label in segments]
+        timeline = segments_timeline(truth)
+    elif report.ground_truth:
+        truth, timeline = segments_from_timeline(report.ground_truth), report.ground_truth
+    else:
+        return report
+    report.metrics = score_windows(report.results, timeline)
+    report.metrics['smoothed'] = score_windows(report.results, timeline, key='smoothed_label')
+    report.metrics.update(stream_scores(report.results, truth, stride))
     return report
+
+
+def segments_timeline(segments):
+    """Return ``[(stamp_s, label or None)]`` of truth segments: None where none is in force."""
+    points = [(a, 1, label) for a, _, label in segments] + [(b, 0, None) for _, b, _ in segments]
+    return [(t, label) for t, _, label in sorted(points, key=lambda p: (p[0], p[1]))]
 
 
 def stream_scores(results, segments, step=None):

@@ -32,6 +32,9 @@ def build_parser():
     parser.add_argument('--params-file', help='ROS 2 params file (as the node takes)')
     parser.add_argument('-p', dest='params', action='append', default=[], metavar='NAME:=VALUE',
                         help='recognizer parameter (repeatable), e.g. -p stride_sec:=0.25')
+    parser.add_argument('--segments', metavar='CSV',
+                        help='truth as a bag,start_sec,end_sec,label file (as make-dataset '
+                             "reads it; this bag's rows) instead of a ground-truth topic")
     parser.add_argument('--metrics-json', metavar='FILE',
                         help='with ground truth: write the scores (top-1, mAcc, segment '
                              'metrics raw and smoothed_) to FILE as one JSON object')
@@ -74,6 +77,7 @@ def main(argv=None):
             raise ValueError(reason)
         check_out(args.out)
         resolve_bag_path(args.bag)
+        segments = read_truth_segments(args.segments, args.bag) if args.segments else None
         # Only now the heavy part: rosbags and numpy here, torch with the model.
         from skobj_ros.bags.bagio import CLOCK_LAG_SEC, open_bag
         from skobj_ros.bags.infer import build_recognizer, infer_bag
@@ -92,7 +96,8 @@ def main(argv=None):
                 from skobj_ros.cli import progress
                 report = infer_bag(bag, recognizer, roles, lag=lag, wrap=lambda it, n: progress(
                     it, total=n, desc='infer-bag', unit='msg', quiet=args.quiet),
-                                   on_result=lambda r: out.write(json.dumps(r) + '\n'))
+                                   on_result=lambda r: out.write(json.dumps(r) + '\n'),
+                                   segments=segments)
             finally:
                 if args.out:
                     out.close()
@@ -106,6 +111,28 @@ def main(argv=None):
             json.dump(report.metrics, f, indent=1)
             f.write('\n')
     return 0
+
+
+def read_truth_segments(csv_path, bag):
+    """
+    Return ``bag``'s ``(start_s, end_s, label)`` rows of a segments CSV; ValueError if none.
+
+    The file may be a whole cell's (make-dataset's): rows of other bags are
+    checked the same way and left out.
+    """
+    import csv
+    from skobj_ros.datasets.segments import bag_name, read_segments_csv
+    try:
+        with open(csv_path, encoding='utf-8-sig', newline='') as f:
+            named = {row[0].strip() for row in csv.reader(f) if row and row[0].strip()}
+    except OSError:
+        named = set()  # read_segments_csv says why
+    names = {bag_name(value): value for value in named}
+    names[bag_name(bag)] = bag
+    rows = [s for s in read_segments_csv(csv_path, names) if s.bag == bag_name(bag)]
+    if not rows:
+        raise ValueError(f'--segments {csv_path}: no row names the bag {bag_name(bag)!r}')
+    return [(s.start, s.end, s.label) for s in rows]
 
 
 def format_summary(report):
