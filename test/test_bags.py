@@ -389,8 +389,8 @@ def test_play_loop_restarts_and_the_clock_jumps_back(tmp_path):
     assert all(clocks[i] == T0_NS - round(CLOCK_LAG_SEC * 1e9) for i in jumps)
 
 
-def test_infer_bag_scores_a_segments_csv_like_the_truth_topic(tmp_path, labelled_checkpoint,
-                                                               capsys):
+def test_infer_bag_scores_a_segments_csv_like_the_truth_topic(
+        tmp_path, labelled_checkpoint, capsys):
     n = write_stream(tmp_path / 'b.mcap', seconds=3.0)
     # The truth topic's labels (a new one every 25 frames = 1 s) as make-dataset's CSV rows,
     # seconds from the first skeleton stamp, with another bag's row that must be left out.
