@@ -260,6 +260,13 @@ class Recognizer:
 
 NO_MODEL = 'no model: model_path is empty and this install has no bundled default model'
 
+#: The node's NO_MODEL, with the two ways out.
+NO_MODEL_HELP = (
+    f'{NO_MODEL}. '
+    'Train one with `python -m skobj_ros train ...`, or for a bring-up with random weights run '
+    '`python -m skobj_ros make-checkpoint /tmp/random.safetensors` and pass '
+    '`-p model_path:=/tmp/random.safetensors`.')
+
 
 #: Checkpoint fields checked at build time -> the parameters that set the expectation.
 EXPECT_PARAMS = {'class_names': 'expected_classes', 'object_classes': 'expected_object_classes'}

@@ -9,6 +9,11 @@ the request first (:func:`skobj_ros.core.lifecycle.resolve_request`), answers
 an invalid one with ``success: false`` and one WARN line, and runs a valid
 one through rclpy's public ``trigger_*`` methods, so the transition
 callbacks, managed entities and state notifications stay rclpy's.
+
+:class:`ConfiguredLifecycleNode` adds the transitions every node with one
+``configure`` step and one ``release`` step writes the same way: a failed
+configure releases what it built and leaves the node up and unconfigured;
+shutdown and error release from any state.
 """
 
 import threading
@@ -16,7 +21,9 @@ import threading
 from lifecycle_msgs.msg import Transition
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.task import Future
 from skobj_ros.core.lifecycle import resolve_request
+from skobj_ros.nodes.runner import StartupError
 
 _SHUTDOWNS = (Transition.TRANSITION_UNCONFIGURED_SHUTDOWN,
               Transition.TRANSITION_INACTIVE_SHUTDOWN, Transition.TRANSITION_ACTIVE_SHUTDOWN)
@@ -71,3 +78,60 @@ class GuardedLifecycleNode(LifecycleNode):
             self.get_logger().error(f'change_state id {tid} from {state!r} failed: '
                                     f'{str(exc).split(", at ")[0]}')
             return False
+
+
+class ConfiguredLifecycleNode(GuardedLifecycleNode):
+    """
+    Guarded lifecycle node built by ``configure()`` and freed by ``release()``.
+
+    A subclass provides ``configure()`` (build everything from the
+    parameters; raise to fail the transition) and ``release()`` (free it;
+    safe to call twice and after a failed configure).
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        #: Done once the node has shut down (the lifecycle ``shutdown`` transition).
+        self.finished = Future()
+        #: Why the last configure failed (None after a success).
+        self.configure_error = None
+        self._quiet = False
+
+    def autostart(self):
+        """Configure and activate now; on failure destroy the node and raise StartupError."""
+        self._quiet = True  # the caller reports a failure (main: one line, exit 2)
+        try:
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise self.configure_error
+            if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+                raise StartupError('activation failed')
+        except BaseException:
+            self.destroy_node()
+            raise
+        finally:
+            self._quiet = False
+
+    def on_configure(self, state):
+        """Run ``configure``; on failure release what it built and stay unconfigured."""
+        self.configure_error = None
+        try:
+            self.configure()
+        except Exception as exc:  # noqa: BLE001 - the transition fails, the node stays up
+            self.release()
+            self.configure_error = exc
+            if not self._quiet:
+                self.get_logger().error(f'configure failed: {exc}')
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state):
+        """Stop everything, from any state; ``finished`` completes."""
+        self.release()
+        if not self.finished.done():
+            self.finished.set_result(True)
+        return super().on_shutdown(state)
+
+    def on_error(self, state):
+        """Drop what a failed transition left; back to unconfigured."""
+        self.release()
+        return super().on_error(state)

@@ -15,14 +15,13 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, PointCloud2
 from skobj_ros.core.diagnostics import CentersDiagnostics, CentersState, parameters_status
 from skobj_ros.core.masks import find_instances, MaskPeriod, MaskSettings, pair_key, ScorePairer
-from skobj_ros.core.params import check_value, MASK_CENTERS_PARAMS, MASK_CENTERS_PARAMS_BY_NAME
+from skobj_ros.core.params import MASK_CENTERS_PARAMS, MASK_CENTERS_PARAMS_BY_NAME
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
 from skobj_ros.messages import topics
 from skobj_ros.messages.clouds import objects_to_cloud
@@ -30,7 +29,7 @@ from skobj_ros.messages.errors import ImageError
 from skobj_ros.messages.images import decode_image, decode_scores, image_stamp
 from skobj_ros.messages.qos import input_profile
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
-from skobj_ros.nodes.params import declare_all, fixed_now, read_all
+from skobj_ros.nodes.params import check_changes, declare_all, read_all
 from skobj_ros.nodes.runner import reject_input
 
 PARAMS, PARAMS_BY_NAME = MASK_CENTERS_PARAMS, MASK_CENTERS_PARAMS_BY_NAME
@@ -179,19 +178,13 @@ class MaskCentersNode(Node):
     # -- parameters ------------------------------------------------------------------------------
     def on_set_parameters(self, params):
         """Validate runtime changes; a rejected change leaves the old values in force."""
+        return check_changes(params, self._check_together, True, PARAMS_BY_NAME, lifecycle=False)
+
+    def _check_together(self, params):
+        """Raise ValueError when ``params`` with the values in force make no settings."""
         values = read_all(self, PARAMS)
-        for param in params:
-            reason = (fixed_now(param.name, True, PARAMS_BY_NAME, lifecycle=False)
-                      or check_value(param.name, param.value, PARAMS_BY_NAME))
-            if reason:
-                return SetParametersResult(successful=False, reason=reason)
-            if param.name in values:
-                values[param.name] = param.value
-        try:
-            self._settings(values)
-        except ValueError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
+        values.update({p.name: p.value for p in params if p.name in values})
+        self._settings(values)
 
     def after_set_parameters(self, params):
         """Apply accepted changes."""

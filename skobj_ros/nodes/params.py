@@ -6,7 +6,7 @@ The table itself (names, defaults, ranges, docs) is ROS-free and lives in
 """
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType)
+                                ParameterType, SetParametersResult)
 from rclpy.exceptions import ParameterException
 from rclpy.lifecycle import LifecycleNode
 from rclpy.parameter import Parameter
@@ -33,6 +33,32 @@ def fixed_now(name, configured, table=None, lifecycle=True):
         return (f'{name} is read when the node is configured: deactivate and clean up, '
                 'set it, then configure again')
     return None
+
+
+def check_changes(params, validate, configured=True, table=None, lifecycle=True):
+    """
+    Answer an ``on_set_parameters`` request: each change alone, then all together.
+
+    Each parameter must be changeable now (:func:`fixed_now`) and in its
+    range (``check_value``); then ``validate(params)`` checks the changes
+    together with the values in force and raises ValueError to reject them.
+    A rejected request leaves every old value in force.
+    """
+    for param in params:
+        reason = (fixed_now(param.name, configured, table, lifecycle)
+                  or check_value(param.name, param.value, table))
+        if reason:
+            return SetParametersResult(successful=False, reason=reason)
+    try:
+        validate(params)
+    except ValueError as exc:
+        return SetParametersResult(successful=False, reason=str(exc))
+    return SetParametersResult(successful=True)
+
+
+def uses_sim_time(node):
+    """Return whether ``node`` runs on /clock (its ``use_sim_time`` parameter)."""
+    return bool(node.get_parameter('use_sim_time').value)
 
 
 def declared_default(param):

@@ -83,6 +83,21 @@ def reject_input(node, topic, exc, reason=None):
     log_rejected(node.get_logger(), topic, exc, reason)
 
 
+def log_arrival(logger, kind, got):
+    """Log what one input message did (an :class:`~skobj_ros.core.inputs.Arrival`)."""
+    if not got.accepted:
+        log_rejected(logger, kind, got.error, got.reason)
+        return
+    if got.reset == 'backwards':
+        what = 'window' if kind == 'skeletons' else 'object buffer'
+        logger.info(f'{kind} stamps went back by more than 1 s (bag loop or clock reset): '
+                    f'{what} reset ({got.resets} so far)', throttle_duration_sec=1.0)
+    elif got.reset:
+        logger.debug(f'{kind} window reset ({got.reset})')
+    if got.objects_back:
+        logger.info('object stream is back: object channels restored')
+
+
 def log_rejected(logger, topic, exc, reason):
     """
     Warn, throttled, that one ``topic`` message was dropped, with the exception's one line.
