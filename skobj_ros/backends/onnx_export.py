@@ -27,10 +27,10 @@ import json
 import os
 from pathlib import Path
 import sys
-import tempfile
 import warnings
 
 import numpy as np
+from skobj_ros.networks.checkfile import write_atomic
 import torch
 from torch import nn
 
@@ -200,26 +200,6 @@ def weights_key(model, *extra):
     for item in extra + (torch.__version__, OPSET):
         digest.update(repr(item).encode())
     return digest.hexdigest()
-
-
-def write_atomic(path, data):
-    """Write ``data`` to ``path`` through a temporary file and a rename (never half-written)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
-    try:
-        with os.fdopen(fd, 'wb') as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def cached_export(model, input_shape, part='full', directory=None):

@@ -31,8 +31,8 @@ import tempfile
 import time
 
 import numpy as np
-from skobj_ros.backends.onnx_export import (cached_export, INPUT, read_metadata,
-                                            with_metadata, write_atomic)
+from skobj_ros.backends.onnx_export import cached_export, INPUT, read_metadata, with_metadata
+from skobj_ros.networks.checkfile import write_atomic
 import torch
 
 #: ``auto`` refuses an int8 model whose top-1 agreement with fp32 (held-out) is below this.

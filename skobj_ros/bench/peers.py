@@ -74,7 +74,8 @@ def _checkpoints(tmp):
 
 def _int8(path, model, meta, checkpoint_id, windows, calibration, log):
     """Return ``(int8 path or None, source, figures)`` for a model: shipped, else made here."""
-    from skobj_ros.backends.onnx_export import read_metadata, with_metadata, write_atomic
+    from skobj_ros.backends.onnx_export import read_metadata, with_metadata
+    from skobj_ros.networks.checkfile import write_atomic
     from skobj_ros.backends.quantize import find_int8, quantize_model
     found, _ = find_int8(path, checkpoint_id, 0.0)
     if found is not None:

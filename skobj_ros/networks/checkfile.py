@@ -8,7 +8,9 @@ the same functions, so the message is the same whichever finds it first.
 """
 
 import json
+import os
 from pathlib import Path
+import tempfile
 
 from skobj_ros.networks.metafields import CheckpointError, is_int  # noqa: F401 (stdlib only)
 
@@ -88,3 +90,29 @@ def parse_header(path, data):
             f'checkpoint file is truncated (tensor data needs {max(ends)} bytes, '
             f'{payload} present): {path}')
     return header
+
+
+def write_atomic(path, data):
+    """
+    Write ``data`` to ``path`` through a temporary file and a rename: never half-written.
+
+    Models (checkpoints, ONNX exports) are read by running nodes; a reader
+    sees the old file or the new one. mkstemp makes 0600; a model is a
+    shareable file, so it gets the usual umask-based mode.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
+    try:
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise

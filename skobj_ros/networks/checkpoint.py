@@ -18,9 +18,7 @@ from dataclasses import asdict, dataclass, field, fields
 import hashlib
 import json
 import math
-import os
 from pathlib import Path
-import tempfile
 
 import safetensors.torch
 from skobj_ros import families
@@ -28,7 +26,7 @@ from skobj_ros.errors import one_line
 from skobj_ros.layout import COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES, OBJECT_MODES
 from skobj_ros.networks.checkfile import (MAX_HEADER_BYTES,  # noqa: F401
                                           parse_header as _parse_header, PICKLE_SUFFIXES,
-                                          read_file as _read_file, SUFFIX)
+                                          read_file as _read_file, SUFFIX, write_atomic)
 from skobj_ros.networks.metafields import (CheckpointError, choice_field, fail, float_field,
                                            int_field, ints_field, is_int, names_field)
 import torch
@@ -250,22 +248,7 @@ def save_checkpoint(path, model, meta):
     # would come out in a random order and the same weights would get different ids.
     header = {METADATA_KEY: json.dumps(meta.to_dict(), sort_keys=True)}
     data = safetensors.torch.save(tensors, metadata=header)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
-    try:
-        with os.fdopen(fd, 'wb') as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        # mkstemp creates 0600; a model is a shareable file: the usual umask-based mode.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_atomic(path, data)
     return checkpoint_id(path, data)
 
 
