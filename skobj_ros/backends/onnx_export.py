@@ -249,9 +249,9 @@ def export_checkpoint(path, out, part='full', window=None):
 
 def main(argv=None):
     """Run ``python -m skobj_ros export-onnx CHECKPOINT --out MODEL.onnx``."""
-    import argparse
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros export-onnx',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'export-onnx',
         description='Export a checkpoint (PC3D or 2D-CNN) to ONNX (opset 17, dynamic batch, '
                     'the checkpoint metadata in metadata_props), checked against eager '
                     'PyTorch on a real encoded window before it is written.')

@@ -202,9 +202,9 @@ def quantize_checkpoint(checkpoint, data_path, out=None, count=CALIBRATION_WINDO
 
 def main(argv=None):
     """Run ``python -m skobj_ros quantize CHECKPOINT --data ANNOTATIONS.pkl``."""
-    import argparse
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros quantize',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'quantize',
         description='Post-training int8 quantization of a checkpoint, calibrated on encoded '
                     'windows of the train split, scored (top-1 agreement with fp32, mAcc) on '
                     'the held-out split; writes CHECKPOINT.int8.onnx, which the node uses '

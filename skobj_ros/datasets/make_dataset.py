@@ -44,7 +44,6 @@ written at ``--out`` (the pickle is renamed into place only at the end).
 No torch and no ROS are imported: the checks are cheap.
 """
 
-import argparse
 from collections import Counter
 from dataclasses import dataclass, field
 import hashlib
@@ -470,9 +469,10 @@ def format_report(data, stats):
 
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros make-dataset``."""
+    from skobj_ros.cli import command_parser
     from skobj_ros.core.params import default
-    p = argparse.ArgumentParser(
-        prog='python -m skobj_ros make-dataset',
+    p = command_parser(
+        'make-dataset',
         description='Turn recorded bags of your own cell and their labels (a segments CSV or a '
                     'label topic) into the annotation pickle train / evaluate read. See '
                     'docs/your-own-cell.md.')

@@ -17,7 +17,6 @@ side cameras of ``demo --cameras 3``, :data:`DEFAULT_SECONDS` each.
 ``--bag-dir DIR`` keeps them there and reuses them on the next run.
 """
 
-import argparse
 import json
 from pathlib import Path
 import sys
@@ -104,8 +103,9 @@ def format_table(rows):
 
 def main(argv=None):
     """Run ``python -m skobj_ros stream-report [BAG...]``; exit 2 with one line on bad input."""
-    parser = argparse.ArgumentParser(
-        prog='python -m skobj_ros stream-report',
+    from skobj_ros.cli import command_parser
+    parser = command_parser(
+        'stream-report',
         description='Score the recognizer on labelled streams: window top-1, segmental F1, '
                     'edit, delay to a new action, missed actions and switches per minute, per '
                     'bag and pooled (raw and smoothed). Without BAG: demo bags of '
