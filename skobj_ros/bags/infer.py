@@ -172,7 +172,7 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wr
             tick(next_k)
             next_k += 1
     report.seconds = time.perf_counter() - t_start
-    from skobj_ros.training.metrics import segments_from_timeline
+    from skobj_ros.training.metrics import segments_from_timeline, segments_timeline
     if segments is not None and math.isfinite(oldest):
         truth = [(oldest + a, oldest + b, label) for a, b, label in segments]
         timeline = segments_timeline(truth)
@@ -184,12 +184,6 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wr
     report.metrics['smoothed'] = score_windows(report.results, timeline, key='smoothed_label')
     report.metrics.update(stream_scores(report.results, truth, stride))
     return report
-
-
-def segments_timeline(segments):
-    """Return ``[(stamp_s, label or None)]`` of truth segments: None where none is in force."""
-    points = [(a, 1, label) for a, _, label in segments] + [(b, 0, None) for _, b, _ in segments]
-    return [(t, label) for t, _, label in sorted(points, key=lambda p: (p[0], p[1]))]
 
 
 def stream_scores(results, segments, step=None):

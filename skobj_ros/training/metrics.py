@@ -186,6 +186,16 @@ def segments_from_timeline(timeline, end=None):
     return merge_segments((t, b, lab) for (t, lab), b in zip(points, bounds) if b > t)
 
 
+def segments_timeline(segments):
+    """
+    Return ``[(stamp_s, label or None)]`` points of truth segments (the inverse of the above).
+
+    None marks time no segment covers, so it is not scored.
+    """
+    points = [(a, 1, label) for a, _, label in segments] + [(b, 0, None) for _, b, _ in segments]
+    return [(t, label) for t, _, label in sorted(points, key=lambda p: (p[0], p[1]))]
+
+
 def _clip(segments, lo, hi):
     return [(max(a, lo), min(b, hi), lab) for a, b, lab in segments if min(b, hi) > max(a, lo)]
 
