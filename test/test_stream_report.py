@@ -33,3 +33,29 @@ def test_a_missing_bag_is_one_line_and_exit_2(tmp_path, capsys):
     assert stream_report.main([str(tmp_path / 'none.mcap')]) == 2
     err = capsys.readouterr().err
     assert err.startswith('stream-report:') and err.count('\n') == 1
+
+
+def test_sweep_rows_equal_a_run_at_that_setting(tmp_path, capsys):
+    base = ['--seeds', '5', '--seconds', '4', '--views', 'top', '--bag-dir', str(tmp_path),
+            '-p', 'num_threads:=1', '-p', 'stride_sec:=0.25', '--json']
+    assert stream_report.main(base + ['--sweep', '--modes', 'agree,mean', '--windows',
+                                      '1,3']) == 0
+    rows = json.loads(capsys.readouterr().out)['sweep']
+    assert [(r['smoothing_mode'], r['smoothing_windows']) for r in rows] == [
+        ('agree', 1), ('agree', 3), ('mean', 1), ('mean', 3)]
+    # k = 1 is the raw label whatever the mode
+    assert {k: v for k, v in rows[0].items() if k != 'smoothing_mode'} == \
+        {k: v for k, v in rows[2].items() if k != 'smoothing_mode'}
+    for row in (rows[1], rows[3]):  # a replayed row is what the node publishes at that setting
+        assert stream_report.main(base + ['-p', f'smoothing_mode:={row["smoothing_mode"]}',
+                                          '-p', 'smoothing_windows:=3']) == 0
+        pooled = json.loads(capsys.readouterr().out)['pooled']
+        for key in ('window_top1', 'f1_25', 'delay_median_s', 'switches_per_min',
+                    'missed_segments'):
+            assert row[key] == pooled[f'smoothed_{key}'], key
+
+
+def test_a_bad_sweep_value_is_one_line_and_exit_2(tmp_path, capsys):
+    assert stream_report.main(['--sweep', '--windows', '0', str(tmp_path / 'x.mcap')]) == 2
+    err = capsys.readouterr().err
+    assert 'smoothing_windows=0' in err and err.count('\n') == 1

@@ -15,6 +15,14 @@ Without BAG arguments it scores a fixed set of demo bags it writes itself:
 the demo's 0 and 7, not a training seed) each filmed by the top, front and
 side cameras of ``demo --cameras 3``, :data:`DEFAULT_SECONDS` each.
 ``--bag-dir DIR`` keeps them there and reuses them on the next run.
+
+``--sweep`` picks the smoothing settings by measurement: each bag is run
+once with raw labels, then every ``--modes`` x ``--windows`` x
+``--min-scores`` setting replays the windows' probabilities through the
+core's own :class:`~skobj_ros.core.smoothing.LabelSmoother` (a causal
+function of probabilities and stamps, so this equals one node run per
+setting at the cost of one inference pass) and one pooled row is printed
+per setting, scored by the same metrics.
 """
 
 import json
@@ -57,10 +65,11 @@ def default_bags(bag_dir, seeds=DEFAULT_SEEDS, seconds=DEFAULT_SECONDS, views=No
 
 def score_bag(path, params, lag=CLOCK_LAG_SEC):
     """
-    Run a fresh recognizer over one bag; return ``(metrics, counts, results)``.
+    Run a fresh recognizer over one bag; return ``(metrics, counts, results, truth)``.
 
     ``counts`` are the raw and smoothed :func:`~skobj_ros.training.metrics.stream_counts`
-    that pooling sums; ValueError when the bag has no ground truth.
+    that pooling sums, ``truth`` the bag's segments; ValueError when the bag
+    has no ground truth.
     """
     from skobj_ros.bags.infer import build_recognizer, infer_bag
     from skobj_ros.training.metrics import segments_from_timeline, stream_counts
@@ -74,7 +83,59 @@ def score_bag(path, params, lag=CLOCK_LAG_SEC):
               for prefix, key in (('', 'label'), ('smoothed_', 'smoothed_label'))}
     metrics = {k: v for k, v in report.metrics.items()
                if k not in ('windows', 'top1', 'mean_class_accuracy', 'per_class', 'smoothed')}
-    return metrics, counts, report.results
+    return metrics, counts, report.results, truth
+
+
+def replay_smoothing(results, mode, windows, min_score=0.0, unknown_label='unknown'):
+    """Return the ``(stamp, label)`` decisions the core smoother makes from ``results``' scores."""
+    from skobj_ros.core.smoothing import LabelSmoother
+    if not results:
+        return []
+    names = list(results[0]['scores'])
+    smoother = LabelSmoother(names, windows=windows, min_score=min_score,
+                             unknown_label=unknown_label, mode=mode)
+    return [(r['stamp'], smoother.update([r['scores'][n] for n in names], r['stamp']).label)
+            for r in results]
+
+
+def sweep(runs, settings, step):
+    """
+    Return one pooled metrics row per ``(mode, windows, min_score)`` of ``settings``.
+
+    ``runs``: ``[(results, truth)]`` per bag, each run with raw labels.
+    """
+    from skobj_ros.training.metrics import pool_counts, stream_counts
+    rows = []
+    for mode, windows, min_score in settings:
+        counts = [stream_counts(truth, replay_smoothing(results, mode, windows, min_score), step)
+                  for results, truth in runs]
+        rows.append({'smoothing_mode': mode, 'smoothing_windows': windows,
+                     'min_score': min_score, **pool_counts(counts)})
+    return rows
+
+
+def format_sweep(rows):
+    """Return the sweep as a Markdown table (the scores of the published label per setting)."""
+    lines = ['| mode | k | min_score | window top-1 | F1@25 | F1@50 | edit | delay median / p90 '
+             '| missed | switches/min (truth) |', '|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|']
+    for r in rows:
+        def f(key, fmt):
+            return 'n/a' if r[key] is None else fmt.format(r[key])
+        lines.append(
+            f'| {r["smoothing_mode"]} | {r["smoothing_windows"]} | {r["min_score"]:g} | '
+            f'{f("window_top1", "{:.1%}")} | {f("f1_25", "{:.2f}")} | {f("f1_50", "{:.2f}")} | '
+            f'{f("edit", "{:.2f}")} | {f("delay_median_s", "{:.2f}")} / '
+            f'{f("delay_p90_s", "{:.2f}")} s | {r["missed_segments"]} of {r["segments"]} | '
+            f'{f("switches_per_min", "{:.1f}")} ({f("truth_switches_per_min", "{:.1f}")}) |')
+    return '\n'.join(lines)
+
+
+def _values(kind, text):
+    """Parse a comma-separated ``--modes`` / ``--windows`` / ``--min-scores`` value."""
+    try:
+        return [kind(v) for v in text.split(',') if v.strip()]
+    except ValueError:
+        raise ValueError(f'{text!r}: expected comma-separated {kind.__name__} values') from None
 
 
 def pool(counts_per_bag):
@@ -126,6 +187,13 @@ def main(argv=None):
     parser.add_argument('--results', metavar='DIR',
                         help="write each bag's window results (JSON lines) here")
     parser.add_argument('--json', action='store_true', help='print one JSON object')
+    parser.add_argument('--sweep', action='store_true',
+                        help='score every smoothing setting of --modes x --windows x '
+                             '--min-scores from one raw-label pass (a row each, pooled)')
+    parser.add_argument('--modes', default='mean,agree', help='smoothing_mode values (--sweep)')
+    parser.add_argument('--windows', default='1,2,3,4',
+                        help='smoothing_windows values (--sweep)')
+    parser.add_argument('--min-scores', default='0', help='min_score values (--sweep)')
     args = parser.parse_args(argv)
     from skobj_ros.bags.infer import parse_assignments, read_params_file, resolve_params
     from skobj_ros.networks.checkpoint import CheckpointError
@@ -134,15 +202,26 @@ def main(argv=None):
         overrides.update(parse_assignments(args.params))
         if args.model:
             overrides['model_path'] = args.model
+        if args.sweep:
+            from skobj_ros.core.smoothing import check_settings
+            settings = [(m, k, s) for m in _values(str, args.modes)
+                        for k in _values(int, args.windows)
+                        for s in _values(float, args.min_scores)]
+            why = next(filter(None, (check_settings(k, s, 'unknown', m)
+                                     for m, k, s in settings)), None)
+            if why:
+                raise ValueError(why)
+            overrides['smoothing_windows'] = 1  # raw labels: the sweep smooths them itself
         params = resolve_params(overrides)
         with tempfile.TemporaryDirectory() as tmp:
             bags = args.bags or default_bags(args.bag_dir or tmp, args.seeds, args.seconds,
                                              args.views)
-            per_bag, counts = [], []
+            per_bag, counts, runs = [], [], []
             for path in bags:
-                metrics, c, results = score_bag(path, params)
+                metrics, c, results, truth = score_bag(path, params)
                 per_bag.append({'bag': Path(path).name, **metrics})
                 counts.append(c)
+                runs.append((results, truth))
                 if args.results:
                     Path(args.results).mkdir(parents=True, exist_ok=True)
                     with open(Path(args.results) / f'{Path(path).stem}.jsonl', 'w') as f:
@@ -152,9 +231,20 @@ def main(argv=None):
     except (BagError, CheckpointError, ValueError, OSError) as exc:
         print(f'stream-report: {exc}', file=sys.stderr)
         return 2
+    keys = ('model_path', 'window_sec', 'stride_sec', 'smoothing_mode', 'smoothing_windows',
+            'min_score')
+    if args.sweep:
+        rows = sweep(runs, settings, float(params['stride_sec']))
+        fixed = {k: params[k] for k in keys[:3]}
+        if args.json:
+            print(json.dumps({'settings': fixed, 'bags': [b['bag'] for b in per_bag],
+                              'sweep': rows}))
+        else:
+            print(', '.join(f'{k} {v!r}' for k, v in fixed.items()) + f', {len(bags)} bags')
+            print(format_sweep(rows))
+        return 0
     pooled = pool(counts)
-    settings = {k: params[k] for k in ('model_path', 'window_sec', 'stride_sec',
-                                       'smoothing_windows', 'min_score')}
+    settings = {k: params[k] for k in keys}
     if args.json:
         print(json.dumps({'settings': settings, 'bags': per_bag, 'pooled': pooled}))
         return 0
