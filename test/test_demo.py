@@ -8,22 +8,30 @@ import sys
 
 import pytest
 from skobj_ros.paths import default_model_path
-from skobj_ros.tools.demo import window_truth
+from skobj_ros.tools.demo import label_at_end, stream_summary
 
 pytestmark = pytest.mark.ros
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_window_truth_is_the_majority_label_inside_the_window():
-    truth = [(0.0, 'a'), (0.1, 'a'), (0.2, 'b'), (0.3, 'b'), (0.4, 'b')]
-    assert window_truth(truth, 0.0, 0.4) == 'b'
-    assert window_truth(truth, 0.0, 0.15) == 'a'
-    assert window_truth(truth, 5.0, 6.0) is None
+def test_a_window_is_scored_by_the_action_at_its_end_as_on_every_stream():
+    truth = [(0.0, 'a'), (0.1, 'a'), (0.2, 'b'), (0.3, 'b'), (0.4, 'b'), (1.0, 'c'), (1.4, 'c')]
+    results = [{'stamp': 0.15, 'label': 'a', 'smoothed_label': 'a'},
+               {'stamp': 0.25, 'label': 'b', 'smoothed_label': 'a'},  # b began at 0.2
+               {'stamp': 0.75, 'label': 'b', 'smoothed_label': 'b'},
+               {'stamp': 1.25, 'label': 'b', 'smoothed_label': 'b'}]
+    assert label_at_end(truth, results) == [('a', 'a'), ('b', 'b'), ('b', 'b'), ('c', 'b')]
+    assert label_at_end(truth, results, 'smoothed_label')[1] == ('b', 'a')
+    top1, stream = stream_summary(truth, results, 0.5)
+    assert top1.startswith('accuracy 75.0% over 4 windows (') and top1.endswith(
+        'smoothed, as published on action: 50.0%)')
+    # published: b first named at 0.75 (0.55 s late), c never named
+    assert 'delay to a new action 0.55 s median' in stream and 'missed 1 of 2 actions' in stream
 
 
-#: The bundled model (pc3d_synth-4cabed202cd6) scored 79.7 % and 76.7 % over the first 30 s of two
-#: 60 s runs (59 and 60 windows) on the demo's default seed; chance is about 7 %. The floor leaves
-#: room for a loaded CI machine (busy ticks skipped, windows cut short) but fails a broken model.
+#: The bundled model is right on about three of four windows of the demo's default seed; chance is
+#: about 7 %. The floor leaves room for a loaded CI machine (busy ticks skipped, windows cut short)
+#: but fails a broken model.
 ACCURACY_FLOOR = 50.0
 
 
@@ -36,8 +44,8 @@ def test_demo_runs_headless_and_the_bundled_model_beats_the_floor(small_checkpoi
         cwd=ROOT, env=dict(os.environ), stdin=subprocess.DEVNULL, capture_output=True, text=True,
         timeout=240)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    found = re.search(r'^accuracy (\d+\.\d)% over (\d+) windows \(smoothed, as published on '
-                      r'action: (\d+\.\d)%\)$', proc.stdout, re.M)
+    found = re.search(r'^accuracy (\d+\.\d)% over (\d+) windows \(.*; smoothed, as published '
+                      r'on action: (\d+\.\d)%\)$', proc.stdout, re.M)
     assert found, proc.stdout
     assert 'Traceback' not in proc.stderr
     if bundled:  # a random small checkpoint only has to run
@@ -54,8 +62,9 @@ def test_demo_with_masks_runs_segmenter_masks_through_mask_centers(small_checkpo
     assert proc.returncode == 0, proc.stdout + proc.stderr
     found = re.search(r'^objects in (\d+) of (\d+) windows \(masks\)$', proc.stdout, re.M)
     assert found and int(found.group(1)) > 0, proc.stdout
-    assert re.search(r'^accuracy \d+\.\d% over \d+ windows \(smoothed, as published on action: '
-                     r'\d+\.\d%\)$', proc.stdout, re.M), proc.stdout
+    assert re.search(r'^accuracy \d+\.\d% over \d+ windows \(.*; smoothed, as published on '
+                     r'action: \d+\.\d%\)$', proc.stdout, re.M), proc.stdout
+    assert re.search(r'^on the stream \(published label\): F1@25 ', proc.stdout, re.M)
 
 
 def test_demo_fails_when_the_recognizer_cannot_start(tmp_path):

@@ -10,8 +10,13 @@ everything on Ctrl-C, and exits non-zero if the recognizer fails.
 
 Ground truth travels on ``ground_truth`` (``std_msgs/String``, the label
 name), one message right after each skeleton frame, as in the demo bag; the
-label is in force from the message's time (its arrival time here, its log
-time in a bag), which on one machine is the frame's stamp to a millisecond.
+label is in force from the message's time (its arrival time here, less
+:data:`TRUTH_ARRIVAL_SEC`; its log time in a bag), which on one machine is
+the frame's stamp to a few milliseconds. Windows are scored as on every
+stream (:mod:`skobj_ros.training.metrics`, as ``stream-report`` and
+``infer-bag`` score them): against the label in force at the window's end,
+the action a cobot must know about now, plus segmental F1, delay to each new
+action and missed actions of the published (smoothed) label.
 
 ``demo --cameras N`` (1-3) films the same scene (one 3D body, one set of
 parts) through the generator's top, front and side cameras: the source
@@ -24,7 +29,6 @@ stride on the stream's clock, so every tick is served whatever the CPU:
 the reproducible single-view vs fused comparison.
 """
 
-from collections import Counter
 import json
 import os
 import signal
@@ -40,6 +44,9 @@ OBJECT_SOURCES = ('centers', 'masks')
 MASK_SCALE = 0.25
 #: Camera namespaces of ``demo --cameras N``: the generator's views, in this order.
 CAMERA_VIEWS = ('top', 'front', 'side')
+#: A frame's ground-truth message arrives at most this long after the frame's stamp (under
+#: half a frame at 15 fps, so it is never taken for the previous frame's).
+TRUTH_ARRIVAL_SEC = 0.03
 
 
 def _ensure_local_dds():
@@ -49,10 +56,35 @@ def _ensure_local_dds():
     os.environ.setdefault('ROS_LOG_DIR', tempfile.mkdtemp(prefix='skobj_ros_demo_log_'))
 
 
-def window_truth(truth, start, end):
-    """Return the majority ground-truth label over frames stamped in [start, end], or None."""
-    labels = [label for stamp, label in truth if start - 1e-6 <= stamp <= end + 1e-6]
-    return Counter(labels).most_common(1)[0][0] if labels else None
+def label_at_end(truth, results, key='label'):
+    """Return ``(truth at each result's end stamp or None, its decision under key)`` pairs."""
+    from skobj_ros.bags.infer import label_at
+    gts = label_at(truth, [r['stamp'] for r in results])
+    return [(gt, r.get(key, r['label'])) for gt, r in zip(gts, results)]
+
+
+def stream_summary(truth, results, stride):
+    """Return the demo's closing lines: window top-1 and the published label's stream scores."""
+    from skobj_ros.training.metrics import segments_from_timeline, stream_metrics
+    m = stream_metrics(segments_from_timeline(truth),
+                       [(r['stamp'], r['label']) for r in results],
+                       [(r['stamp'], r.get('smoothed_label', r['label'])) for r in results],
+                       stride)
+
+    def pct(key):
+        return 'n/a' if m[key] is None else f'{100.0 * m[key]:.1f}%'
+
+    def num(key, fmt):
+        return 'n/a' if m[key] is None else fmt.format(m[key])
+    return [f'accuracy {pct("window_top1")} over {m["scored_windows"]} windows (the action '
+            f'in force at the end of each; smoothed, as published on action: '
+            f'{pct("smoothed_window_top1")})',
+            f'on the stream (published label): F1@25 {num("smoothed_f1_25", "{:.2f}")}, '
+            f'delay to a new action {num("smoothed_delay_median_s", "{:.2f}")} s median, '
+            f'{num("smoothed_delay_p90_s", "{:.2f}")} s p90, missed '
+            f'{m["smoothed_missed_segments"]} of {m["smoothed_segments"]} actions, '
+            f'{num("smoothed_switches_per_min", "{:.1f}")} switches/min (truth '
+            f'{num("smoothed_truth_switches_per_min", "{:.1f}")})']
 
 
 # -- the source process -----------------------------------------------------------------------
@@ -203,6 +235,8 @@ def offline_accuracy(model='', views=CAMERA_VIEWS, seconds=60.0, seed=7, stride=
     """
     Return {view: (correct, windows)} plus 'fused', for the stream filmed by ``views``.
 
+    A window is correct when it names the action in force at its end.
+
     Messages go through the topic contract (``clouds``) into one
     :class:`~skobj_ros.core.cameras.CameraSet`; each stride tick on the
     stream's clock cuts every camera's window (frames up to the tick, as
@@ -222,7 +256,7 @@ def offline_accuracy(model='', views=CAMERA_VIEWS, seconds=60.0, seed=7, stride=
     fps = float(stream['fps'])
     n = min(len(stream['stamp']), int(seconds * fps))
     truth = [(i / fps, stream['classes'][int(stream['label'][i])]) for i in range(n)]
-    score = {name: [0, 0] for name in (*views, 'fused')}
+    got = {name: [] for name in (*views, 'fused')}
     tick = stride
     for i in range(n):
         stamp = i / fps
@@ -245,12 +279,14 @@ def offline_accuracy(model='', views=CAMERA_VIEWS, seconds=60.0, seed=7, stride=
             continue
         out, fused, _ = cams.run(ready)
         for name, result in out + [('fused', fused)]:
-            gt = window_truth(truth, result['window_start'], result['stamp'])
-            score[name][0] += gt == result['label']
-            score[name][1] += 1
-    for name, (right, total) in score.items():
+            got[name].append(result)
+    score = {}
+    for name, results in got.items():
+        pairs = [(gt, lab) for gt, lab in label_at_end(truth, results) if gt is not None]
+        score[name] = (sum(gt == lab for gt, lab in pairs), len(pairs))
         log(f'accuracy {name}{"" if name == "fused" else " camera alone"} '
-            f'{100.0 * right / max(total, 1):.1f}% over {total} windows (offline)')
+            f'{100.0 * score[name][0] / max(score[name][1], 1):.1f}% over {score[name][1]} '
+            'windows (offline)')
     return score
 
 
@@ -273,14 +309,17 @@ def _stop(proc, timeout=5.0):
 def main(argv=None):
     """Run ``python -m skobj_ros demo``; return 0 on success, non-zero if the recognizer failed."""
     from skobj_ros.cli import command_parser
+    from skobj_ros.core.params import default
     parser = command_parser(
         'demo',
         description='Live demo: the recognizer against a synthetic assembly cell over DDS.')
     parser.add_argument('--seconds', type=float, default=60.0)
     parser.add_argument('--seed', type=int, default=7)
     parser.add_argument('--model', default='', help='checkpoint (default: the bundled model)')
-    parser.add_argument('--stride', type=float, default=0.5)
-    parser.add_argument('--window', type=float, default=2.0)
+    parser.add_argument('--stride', type=float, default=default('stride_sec'),
+                        help='stride_sec of the recognizer')
+    parser.add_argument('--window', type=float, default=default('window_sec'),
+                        help='window_sec of the recognizer')
     parser.add_argument('--objects', choices=OBJECT_SOURCES, default='centers',
                         help='centers: the cell publishes object centers; masks: it publishes '
                              'segmentation masks and mask_centers turns them into centers')
@@ -331,7 +370,8 @@ def main(argv=None):
                           reliability=ReliabilityPolicy.RELIABLE)
     truth, results = [], []
     node.create_subscription(String, 'ground_truth',
-                             lambda m: truth.append((time.time(), m.data)), reliable)
+                             lambda m: truth.append((time.time() - TRUTH_ARRIVAL_SEC, m.data)),
+                             reliable)
     shown_topic = 'action_result_fused' if views else 'action_result'
     node.create_subscription(String, shown_topic,
                              lambda m: results.append(json.loads(m.data)), reliable)
@@ -340,7 +380,7 @@ def main(argv=None):
         node.create_subscription(String, f'{view}/action_result',
                                  lambda m, v=view: per_view[v].append(json.loads(m.data)),
                                  reliable)
-    correct = smoothed_correct = shown = 0
+    shown = 0
     code = 0
     print(f'skobj_ros demo: starting the recognizer and a {args.seconds:.0f} s synthetic cell '
           f'(objects from {args.objects}) ...', flush=True)
@@ -366,10 +406,8 @@ def main(argv=None):
                 r = results[shown]
                 shown += 1
                 t_start = t_start or r['window_start']
-                gt = window_truth(truth, r['window_start'], r['stamp'])
+                gt = label_at_end(truth, [r])[0][0]
                 ok = gt == r['label']
-                correct += ok
-                smoothed_correct += gt == r.get('smoothed_label', r['label'])
                 took = f'  [{"+".join(r["cameras"])}]' if views else ''
                 print(f'{r["stamp"] - t_start:6.1f}  {r["label"]:<36} {r["score"]:5.2f}   '
                       f'{gt or "?":<36} {"ok" if ok else "--"}{took}', flush=True)
@@ -399,17 +437,17 @@ def main(argv=None):
         print(err.strip().splitlines()[-1], file=sys.stderr)
     for view in views:
         got = per_view[view]
-        right = sum(window_truth(truth, r['window_start'], r['stamp']) == r['label'] for r in got)
-        if got:
-            print(f'accuracy {view} camera alone {100.0 * right / len(got):.1f}% over '
-                  f'{len(got)} windows', flush=True)
-    if shown and views:
-        print(f'fused accuracy {100.0 * correct / shown:.1f}% over {shown} windows', flush=True)
-    elif shown:
-        with_objects = sum(1 for r in results[:shown] if r.get('object_frames'))
-        print(f'objects in {with_objects} of {shown} windows ({args.objects})', flush=True)
-        print(f'accuracy {100.0 * correct / shown:.1f}% over {shown} windows (smoothed, as '
-              f'published on action: {100.0 * smoothed_correct / shown:.1f}%)', flush=True)
+        pairs = [(gt, lab) for gt, lab in label_at_end(truth, got) if gt is not None]
+        if pairs:
+            print(f'accuracy {view} camera alone '
+                  f'{100.0 * sum(gt == lab for gt, lab in pairs) / len(pairs):.1f}% over '
+                  f'{len(pairs)} windows', flush=True)
+    if shown:
+        if not views:
+            with_objects = sum(1 for r in results[:shown] if r.get('object_frames'))
+            print(f'objects in {with_objects} of {shown} windows ({args.objects})', flush=True)
+        lines = stream_summary(truth, results[:shown], args.stride)
+        print(('fused ' if views else '') + '\n'.join(lines), flush=True)
     elif code == 0:
         print('demo: the recognizer published no result', file=sys.stderr)
         code = 1
