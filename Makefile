@@ -5,6 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.skobj_ros-installed
 # DDS stays on this machine; logs go to a temp dir (see README "Development").
+# The tests run on two pytest-xdist workers, each in a domain of its own (test/conftest.py).
 ROS_ENV := ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
 	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( $$$$ % 90 + 5 ))} \
 	ROS_LOG_DIR=$${ROS_LOG_DIR:-$$(mktemp -d)}
@@ -21,7 +22,7 @@ $(STAMP): requirements.txt requirements-dev.txt setup.py package.xml skobj_ros/b
 	touch $(STAMP)
 
 test: install
-	$(ROS_ENV) timeout -k 20 1440 $(PY) -m pytest -q test
+	$(ROS_ENV) timeout -k 20 1440 $(PY) -m pytest -q -n 2 --dist worksteal test
 
 lint: install
 	$(PY) -m pytest -q test/test_flake8.py test/test_pep257.py
