@@ -103,10 +103,11 @@ def run_online(model_path, seconds=60.0, backend='auto', stride=0.2, rate=30.0, 
             stop.set()
             spinner.join(timeout=10)
             executor.shutdown(timeout_sec=2.0)
+        inputs = node.inputs  # the node's one set of counters (core/inputs.InputMonitor)
         with node.lock:
-            received = dict(node.received)
-            rejected = sum(node.rejected.values())
-            skipped = dict(node.skipped)
+            received = dict(inputs.received)
+            rejected = sum(inputs.rejected.values())
+            skipped = dict(inputs.skipped)
         backend_name = node.core.backend.name
         client.destroy_node()
         node.destroy_node()
