@@ -106,6 +106,24 @@ def test_agree_holds_through_a_flicker_and_switches_when_the_newest_k_agree():
         s.configure(mode='median')
 
 
+def test_agree_believes_a_confident_window_at_once_and_waits_for_unsure_ones():
+    s = LabelSmoother(NAMES, windows=3, mode='agree', switch_score=0.7)
+    steps = [(0, 0.8), (1, 0.6), (1, 0.6), (0, 0.8), (2, 0.9), (1, 0.5), (1, 0.5), (1, 0.5)]
+    got = [s.update(onehot(i, p), 0.25 * (t + 1)) for t, (i, p) in enumerate(steps)]
+    # b at 0.6 (< 0.7) twice is not enough for k = 3; c at 0.9 is believed alone;
+    # b at 0.5 needs all three newest windows
+    assert [d.label for d in got] == ['a', 'a', 'a', 'a', 'c', 'c', 'c', 'b']
+    assert got[4].started == pytest.approx(1.25)
+    # 1 = off: the same windows under agreement only never publish c
+    off = LabelSmoother(NAMES, windows=3, mode='agree')
+    assert 'c' not in [off.update(onehot(i, p), 0.25 * (t + 1)).label
+                       for t, (i, p) in enumerate(steps)]
+    assert 'switch_score' in check_settings(3, 0.0, 'unknown', 'agree', 1.5)
+    with pytest.raises(ValueError, match='switch_score'):
+        s.configure(switch_score=-0.1)
+    assert s.switch_score == 0.7
+
+
 def test_action_started_for_the_mean_and_after_a_reset():
     s = LabelSmoother(NAMES, windows=2)
     got = [s.update(onehot(i), float(t)) for t, i in enumerate([0, 0, 1, 1, 1])]

@@ -50,6 +50,7 @@ class RecognizerConfig:
     person_selection: str = default('person_selection')  # 'auto' = the checkpoint's
     smoothing_windows: int = default('smoothing_windows')  # 1 = raw labels
     smoothing_mode: str = default('smoothing_mode')  # mean | agree (core/smoothing.py)
+    switch_score: float = default('switch_score')  # agree: switch at once from here; 1 = off
     min_score: float = default('min_score')  # 0 = no threshold
     unknown_label: str = default('unknown_label')
 
@@ -57,7 +58,7 @@ class RecognizerConfig:
         """Raise ValueError naming the first setting out of range (the table's ranges)."""
         validate(vars(self))
         why = check_settings(self.smoothing_windows, self.min_score, self.unknown_label,
-                             self.smoothing_mode)
+                             self.smoothing_mode, self.switch_score)
         if why:
             raise ValueError(why)
 
@@ -91,7 +92,7 @@ class Recognizer:
         self.smoother = LabelSmoother(
             meta.class_names, windows=self.config.smoothing_windows,
             min_score=self.config.min_score, unknown_label=self.config.unknown_label,
-            mode=self.config.smoothing_mode)
+            mode=self.config.smoothing_mode, switch_score=self.config.switch_score)
         self._build_pipeline()
 
     # -- configuration -------------------------------------------------------------------------
@@ -129,7 +130,8 @@ class Recognizer:
         self.smoother.configure(windows=candidate.smoothing_windows,
                                 min_score=candidate.min_score,
                                 unknown_label=candidate.unknown_label,
-                                mode=candidate.smoothing_mode)
+                                mode=candidate.smoothing_mode,
+                                switch_score=candidate.switch_score)
         self.pipeline = pipeline
 
     # -- input -----------------------------------------------------------------------------------

@@ -9,7 +9,11 @@ Two rules over the last ``k`` windows (``smoothing_mode``):
 * ``agree``: change-aware -- the decision holds while the windows do not
   agree on a new class, and switches as soon as the newest ``k`` windows'
   own labels all name the same new class (k = 1 is the raw label).  A one-window
-  flicker never goes out, a real change costs k - 1 strides.
+  flicker never goes out, a real change costs k - 1 strides.  With
+  ``switch_score`` below 1 it also switches at once when the newest window
+  alone names a new class with at least that probability: a confident
+  window is believed without waiting, an unsure one needs the others to agree
+  (the measured best of both: ``docs/streaming.md``).
 
 The published score is the decision's mean probability over those windows;
 when it is below ``min_score`` the decision is ``unknown_label``.
@@ -56,12 +60,14 @@ MODES = ('mean', 'agree')
 _RUN_HISTORY = 256
 
 
-def check_settings(windows, min_score, unknown_label, mode='mean'):
+def check_settings(windows, min_score, unknown_label, mode='mean', switch_score=1.0):
     """Return None if the settings are usable, else a one-line reason naming the field."""
     if isinstance(windows, bool) or not isinstance(windows, (int, np.integer)) or windows < 1:
         return f'smoothing_windows={windows!r}: must be an integer >= 1 (1 = no smoothing)'
     if mode not in MODES:
         return f'smoothing_mode={mode!r}: must be one of {", ".join(MODES)}'
+    if not 0.0 <= float(switch_score) <= 1.0:
+        return f'switch_score={switch_score!r}: must be in [0, 1] (1 = off)'
     if not 0.0 <= float(min_score) <= 1.0:
         return f'min_score={min_score!r}: must be in [0, 1] (0 = no threshold)'
     if not isinstance(unknown_label, str) or not unknown_label.strip():
@@ -79,7 +85,7 @@ class LabelSmoother:
     """
 
     def __init__(self, class_names, windows=1, min_score=0.0, unknown_label='unknown',
-                 max_gap_sec=None, mode='mean'):
+                 max_gap_sec=None, mode='mean', switch_score=1.0):
         self.class_names = tuple(class_names)
         self._lock = threading.Lock()
         self._history = deque()
@@ -90,11 +96,12 @@ class LabelSmoother:
         self._last_stamp = None
         self.max_gap_sec = None
         self.mode = 'mean'
+        self.switch_score = 1.0
         self.configure(windows=windows, min_score=min_score, unknown_label=unknown_label,
-                       max_gap_sec=max_gap_sec, mode=mode)
+                       max_gap_sec=max_gap_sec, mode=mode, switch_score=switch_score)
 
     def configure(self, windows=None, min_score=None, unknown_label=None, max_gap_sec=None,
-                  mode=None):
+                  mode=None, switch_score=None):
         """
         Change settings (None = keep); raise ValueError and keep the old ones if bad.
 
@@ -103,7 +110,8 @@ class LabelSmoother:
         new = (self.windows if windows is None else windows,
                self.min_score if min_score is None else min_score,
                self.unknown_label if unknown_label is None else unknown_label,
-               self.mode if mode is None else mode)
+               self.mode if mode is None else mode,
+               self.switch_score if switch_score is None else switch_score)
         why = check_settings(*new)
         gap = self.max_gap_sec if max_gap_sec is None else (float(max_gap_sec) or None)
         if why is None and gap is not None and not gap > 0:
@@ -112,7 +120,7 @@ class LabelSmoother:
             raise ValueError(why)
         with self._lock:
             self.windows, self.min_score, self.unknown_label = int(new[0]), float(new[1]), new[2]
-            self.mode = new[3]
+            self.mode, self.switch_score = new[3], float(new[4])
             self.max_gap_sec = gap
             while len(self._history) > self.windows:  # a smaller k applies at once
                 self._history.popleft()
@@ -154,8 +162,12 @@ class LabelSmoother:
             count = len(self._history)
             if self.mode == 'agree':
                 own = {c for _, c in list(self._raw)[-count:]}
+                newest = int(np.argmax(probs))
                 if self._held is None or (len(own) == 1 and self._held not in own):
                     self._held = own.pop() if len(own) == 1 else int(np.argmax(mean))
+                elif (newest != self._held and self.switch_score < 1.0
+                      and probs[newest] >= self.switch_score):
+                    self._held = newest  # a confident window is believed at once
                 best = self._held
             else:
                 best = int(np.argmax(mean))

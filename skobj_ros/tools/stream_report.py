@@ -18,7 +18,7 @@ side cameras of ``demo --cameras 3``, :data:`DEFAULT_SECONDS` each.
 
 ``--sweep`` picks the smoothing settings by measurement: each bag is run
 once with raw labels, then every ``--modes`` x ``--windows`` x
-``--min-scores`` setting replays the windows' probabilities through the
+``--switch-scores`` x ``--min-scores`` setting replays the windows' probabilities through the
 core's own :class:`~skobj_ros.core.smoothing.LabelSmoother` (a causal
 function of probabilities and stamps, so this equals one node run per
 setting at the cost of one inference pass) and one pooled row is printed
@@ -86,43 +86,47 @@ def score_bag(path, params, lag=CLOCK_LAG_SEC):
     return metrics, counts, report.results, truth
 
 
-def replay_smoothing(results, mode, windows, min_score=0.0, unknown_label='unknown'):
+def replay_smoothing(results, mode, windows, switch_score=1.0, min_score=0.0,
+                     unknown_label='unknown'):
     """Return the ``(stamp, label)`` decisions the core smoother makes from ``results``' scores."""
     from skobj_ros.core.smoothing import LabelSmoother
     if not results:
         return []
     names = list(results[0]['scores'])
     smoother = LabelSmoother(names, windows=windows, min_score=min_score,
-                             unknown_label=unknown_label, mode=mode)
+                             unknown_label=unknown_label, mode=mode, switch_score=switch_score)
     return [(r['stamp'], smoother.update([r['scores'][n] for n in names], r['stamp']).label)
             for r in results]
 
 
 def sweep(runs, settings, step):
     """
-    Return one pooled metrics row per ``(mode, windows, min_score)`` of ``settings``.
+    Return one pooled metrics row per ``(mode, windows, switch_score, min_score)``.
 
     ``runs``: ``[(results, truth)]`` per bag, each run with raw labels.
     """
     from skobj_ros.training.metrics import pool_counts, stream_counts
     rows = []
-    for mode, windows, min_score in settings:
-        counts = [stream_counts(truth, replay_smoothing(results, mode, windows, min_score), step)
+    for mode, windows, switch, min_score in settings:
+        counts = [stream_counts(truth, replay_smoothing(results, mode, windows, switch,
+                                                        min_score), step)
                   for results, truth in runs]
         rows.append({'smoothing_mode': mode, 'smoothing_windows': windows,
-                     'min_score': min_score, **pool_counts(counts)})
+                     'switch_score': switch, 'min_score': min_score, **pool_counts(counts)})
     return rows
 
 
 def format_sweep(rows):
     """Return the sweep as a Markdown table (the scores of the published label per setting)."""
-    lines = ['| mode | k | min_score | window top-1 | F1@25 | F1@50 | edit | delay median / p90 '
-             '| missed | switches/min (truth) |', '|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|']
+    lines = ['| mode | k | switch_score | min_score | window top-1 | F1@25 | F1@50 | edit | '
+             'delay median / p90 | missed | switches/min (truth) |',
+             '|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|']
     for r in rows:
         def f(key, fmt):
             return 'n/a' if r[key] is None else fmt.format(r[key])
         lines.append(
-            f'| {r["smoothing_mode"]} | {r["smoothing_windows"]} | {r["min_score"]:g} | '
+            f'| {r["smoothing_mode"]} | {r["smoothing_windows"]} | {r["switch_score"]:g} | '
+            f'{r["min_score"]:g} | '
             f'{f("window_top1", "{:.1%}")} | {f("f1_25", "{:.2f}")} | {f("f1_50", "{:.2f}")} | '
             f'{f("edit", "{:.2f}")} | {f("delay_median_s", "{:.2f}")} / '
             f'{f("delay_p90_s", "{:.2f}")} s | {r["missed_segments"]} of {r["segments"]} | '
@@ -193,6 +197,8 @@ def main(argv=None):
     parser.add_argument('--modes', default='mean,agree', help='smoothing_mode values (--sweep)')
     parser.add_argument('--windows', default='1,2,3,4',
                         help='smoothing_windows values (--sweep)')
+    parser.add_argument('--switch-scores', default='1',
+                        help='switch_score values (--sweep; used by agree)')
     parser.add_argument('--min-scores', default='0', help='min_score values (--sweep)')
     args = parser.parse_args(argv)
     from skobj_ros.bags.infer import parse_assignments, read_params_file, resolve_params
@@ -204,11 +210,12 @@ def main(argv=None):
             overrides['model_path'] = args.model
         if args.sweep:
             from skobj_ros.core.smoothing import check_settings
-            settings = [(m, k, s) for m in _values(str, args.modes)
+            settings = [(m, k, w, s) for m in _values(str, args.modes)
                         for k in _values(int, args.windows)
+                        for w in (_values(float, args.switch_scores) if m == 'agree' else [1.0])
                         for s in _values(float, args.min_scores)]
-            why = next(filter(None, (check_settings(k, s, 'unknown', m)
-                                     for m, k, s in settings)), None)
+            why = next(filter(None, (check_settings(k, s, 'unknown', m, w)
+                                     for m, k, w, s in settings)), None)
             if why:
                 raise ValueError(why)
             overrides['smoothing_windows'] = 1  # raw labels: the sweep smooths them itself
@@ -232,7 +239,7 @@ def main(argv=None):
         print(f'stream-report: {exc}', file=sys.stderr)
         return 2
     keys = ('model_path', 'window_sec', 'stride_sec', 'smoothing_mode', 'smoothing_windows',
-            'min_score')
+            'switch_score', 'min_score')
     if args.sweep:
         rows = sweep(runs, settings, float(params['stride_sec']))
         fixed = {k: params[k] for k in keys[:3]}
