@@ -12,7 +12,7 @@
     qos: sensor_data            # sensor_data (best effort) | reliable
     qos_depth: 100
     window_sec: 2.0
-    stride_sec: 0.5
+    stride_sec: 0.25
     early_cut: true             # live: a window goes out when its last frame is in
     min_frames: 8
     sync_slop: 0.05
@@ -23,8 +23,9 @@
     image_height: 1080
     max_persons: 8
     person_selection: auto      # auto = the model's | all | active (one worker per frame)
-    smoothing_windows: 2        # action = mean of the last k windows; 1 = raw labels
-    smoothing_mode: mean        # mean | agree (switch when the newest k windows agree)
+    smoothing_windows: 3        # action is decided over the last k windows; 1 = raw labels
+    smoothing_mode: agree       # agree (switch when the newest k agree) | mean (of their probabilities)
+    switch_score: 0.5           # agree: a window this sure of a new class switches at once; 1 = off
     min_score: 0.0              # smoothed top-1 below this -> unknown_label; 0 = off
     unknown_label: unknown
     expected_classes: []        # checkpoint must have these action classes; [] = any

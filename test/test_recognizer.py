@@ -71,9 +71,10 @@ def test_backwards_stamps_reset_and_recognition_resumes(core):
 
 
 def test_reconfigure_rejects_bad_values_and_keeps_old(core):
+    before = core.config.stride_sec
     with pytest.raises(ValueError, match='stride_sec'):
         core.reconfigure(stride_sec=0.0)
-    assert core.config.stride_sec == 0.5
+    assert core.config.stride_sec == before > 0
     core.reconfigure(object_mode='most_relevant', window_sec=0.5)
     assert core.object_mode == 'most_relevant' and core.config.window_sec == 0.5
 

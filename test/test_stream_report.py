@@ -2,6 +2,7 @@
 
 import json
 
+from skobj_ros.core.params import default
 from skobj_ros.tools import stream_report
 
 
@@ -12,7 +13,7 @@ def test_report_on_tiny_demo_bags_pools_the_bags(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     bags = out['bags']
     assert [b['bag'] for b in bags] == ['stream_s5_top_4s.mcap', 'stream_s5_side_4s.mcap']
-    assert out['settings']['smoothing_windows'] == 2
+    assert out['settings']['smoothing_windows'] == default('smoothing_windows')
     pooled = out['pooled']
     for key in ('scored_windows', 'segments', 'smoothed_missed_segments'):
         assert pooled[key] == sum(b[key] for b in bags) and pooled[key] >= 0
@@ -39,16 +40,18 @@ def test_sweep_rows_equal_a_run_at_that_setting(tmp_path, capsys):
     base = ['--seeds', '5', '--seconds', '4', '--views', 'top', '--bag-dir', str(tmp_path),
             '-p', 'num_threads:=1', '-p', 'stride_sec:=0.25', '--json']
     assert stream_report.main(base + ['--sweep', '--modes', 'agree,mean', '--windows',
-                                      '1,3']) == 0
+                                      '1,3', '--switch-scores', '1,0.5']) == 0
     rows = json.loads(capsys.readouterr().out)['sweep']
-    assert [(r['smoothing_mode'], r['smoothing_windows']) for r in rows] == [
-        ('agree', 1), ('agree', 3), ('mean', 1), ('mean', 3)]
+    assert [(r['smoothing_mode'], r['smoothing_windows'], r['switch_score']) for r in rows] == [
+        ('agree', 1, 1.0), ('agree', 1, 0.5), ('agree', 3, 1.0), ('agree', 3, 0.5),
+        ('mean', 1, 1.0), ('mean', 3, 1.0)]
     # k = 1 is the raw label whatever the mode
     assert {k: v for k, v in rows[0].items() if k != 'smoothing_mode'} == \
-        {k: v for k, v in rows[2].items() if k != 'smoothing_mode'}
-    for row in (rows[1], rows[3]):  # a replayed row is what the node publishes at that setting
+        {k: v for k, v in rows[4].items() if k != 'smoothing_mode'}
+    for row in (rows[3], rows[5]):  # a replayed row is what the node publishes at that setting
         assert stream_report.main(base + ['-p', f'smoothing_mode:={row["smoothing_mode"]}',
-                                          '-p', 'smoothing_windows:=3']) == 0
+                                          '-p', 'smoothing_windows:=3',
+                                          '-p', f'switch_score:={row["switch_score"]}']) == 0
         pooled = json.loads(capsys.readouterr().out)['pooled']
         for key in ('window_top1', 'f1_25', 'delay_median_s', 'switches_per_min',
                     'missed_segments'):

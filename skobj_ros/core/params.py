@@ -70,7 +70,7 @@ PARAMS = (
           read_only=True, bounds=(1, 10000)),
     Param('window_sec', 2.0, 'sliding window length, seconds of skeleton frames',
           bounds=(0.05, 60.0)),
-    Param('stride_sec', 0.5, 'inference period on the ROS clock (use_sim_time works)',
+    Param('stride_sec', 0.25, 'inference period on the ROS clock (use_sim_time works)',
           bounds=(0.01, 60.0)),
     Param('early_cut', True,
           'live: cut a window as soon as its last frame (with its objects) is in, instead of at '
@@ -94,13 +94,16 @@ PARAMS = (
           "persons encoded: all (up to max_persons tracks), active (each frame's active worker, "
           "IKEA ASM's rule) or auto = what the checkpoint was trained with",
           choices=PERSON_SELECTION_CHOICES),
-    Param('smoothing_windows', 2,
-          "action publishes the mean of the last k windows' probabilities (restarted on a "
+    Param('smoothing_windows', 3,
+          'k: action is decided over the last k windows by smoothing_mode (restarted on a '
           'window reset or a stream gap); 1 = raw labels', bounds=(1, 100)),
-    Param('smoothing_mode', 'mean',
+    Param('smoothing_mode', 'agree',
           "mean: action is the argmax of the last k windows' mean probabilities; agree: it holds "
           'until the newest k windows all name one new class, then switches at once',
           choices=('mean', 'agree')),
+    Param('switch_score', 0.5,
+          'agree: also switch at once when the newest window alone names a new class with at '
+          'least this probability; 1 = off (agreement only)', bounds=(0.0, 1.0)),
     Param('min_score', 0.0,
           'a smoothed top-1 probability below this publishes unknown_label on action; 0 = off',
           bounds=(0.0, 1.0)),
