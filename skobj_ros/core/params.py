@@ -101,7 +101,7 @@ PARAMS = (
           "mean: action is the argmax of the last k windows' mean probabilities; agree: it holds "
           'until the newest k windows all name one new class, then switches at once',
           choices=('mean', 'agree')),
-    Param('switch_score', 0.5,
+    Param('switch_score', 0.6,
           'agree: also switch at once when the newest window alone names a new class with at '
           'least this probability; 1 = off (agreement only)', bounds=(0.0, 1.0)),
     Param('min_score', 0.0,
