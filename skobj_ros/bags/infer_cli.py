@@ -5,7 +5,7 @@ from pathlib import Path
 import sys
 
 from skobj_ros.bags.locate import BagError, resolve_bag_path
-from skobj_ros.core.params import check_overrides, parse_assignments, read_params_file, resolve
+from skobj_ros.core.params import check_overrides, command_overrides, resolve
 
 #: What --out may be called: it gets JSON lines (a bag is read here, never written).
 OUT_SUFFIXES = ('.jsonl', '.ndjson', '.json')
@@ -65,12 +65,8 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
         # Everything a typo can break is checked before torch is imported (seconds).
-        overrides = read_params_file(args.params_file) if args.params_file else {}
-        overrides.update(parse_assignments(args.params))
-        if args.model:
-            overrides['model_path'] = args.model
-        if args.backend:
-            overrides['backend'] = args.backend
+        overrides = command_overrides(args.params_file, args.params, model_path=args.model,
+                                      backend=args.backend)
         params = resolve(overrides)
         reason = check_overrides({'model_path': params['model_path']})
         if reason:

@@ -303,6 +303,19 @@ def parse_assignments(pairs):
     return out
 
 
+def command_overrides(params_file=None, assignments=(), **named):
+    """
+    Return the parameter overrides of a command line: params file, then ``-p``, then named flags.
+
+    ``named`` are flags such as ``--model`` (``model_path=...``); a None or
+    empty value is not given.  One order for every command that runs the core.
+    """
+    out = read_params_file(params_file) if params_file else {}
+    out.update(parse_assignments(assignments))
+    out.update({name: value for name, value in named.items() if value})
+    return out
+
+
 def read_params_file(path):
     """
     Return the recognizer parameters of a ROS 2 params file (``/**`` or ``recognizer`` entries).

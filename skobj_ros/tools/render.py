@@ -272,7 +272,7 @@ def build_parser():
 def main(argv=None):
     """Run ``python -m skobj_ros render``; exit 2 with one line on a bad bag or setting."""
     args = build_parser().parse_args(argv)
-    from skobj_ros.bags.infer import parse_assignments
+    from skobj_ros.core.params import command_overrides
     if not 16 <= args.width <= 7680:
         print(f'render: --width {args.width}: must be in [16, 7680]', file=sys.stderr)
         return 2
@@ -282,11 +282,8 @@ def main(argv=None):
         print(f'render: {exc}', file=sys.stderr)
         return 2
     try:
-        overrides = parse_assignments(args.params)
-        if args.model:
-            overrides['model_path'] = args.model
-        if args.backend:
-            overrides['backend'] = args.backend
+        overrides = command_overrides(assignments=args.params, model_path=args.model,
+                                      backend=args.backend)
         with open_bag(args.bag) as bag:
             roles = bag.pick_roles(args.skeletons, args.objects, args.ground_truth)
             summary = render(bag, args.out, width=args.width, params=overrides, roles=roles,

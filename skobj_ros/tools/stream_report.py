@@ -201,13 +201,11 @@ def main(argv=None):
                         help='switch_score values (--sweep; used by agree)')
     parser.add_argument('--min-scores', default='0', help='min_score values (--sweep)')
     args = parser.parse_args(argv)
-    from skobj_ros.bags.infer import parse_assignments, read_params_file, resolve_params
+    from skobj_ros.bags.infer import resolve_params
+    from skobj_ros.core.params import command_overrides
     from skobj_ros.networks.checkpoint import CheckpointError
     try:
-        overrides = read_params_file(args.params_file) if args.params_file else {}
-        overrides.update(parse_assignments(args.params))
-        if args.model:
-            overrides['model_path'] = args.model
+        overrides = command_overrides(args.params_file, args.params, model_path=args.model)
         if args.sweep:
             from skobj_ros.core.smoothing import check_settings
             settings = [(m, k, w, s) for m in _values(str, args.modes)
