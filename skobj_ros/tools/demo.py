@@ -63,6 +63,12 @@ def label_at_end(truth, results, key='label'):
     return [(gt, r.get(key, r['label'])) for gt, r in zip(gts, results)]
 
 
+def right_at_end(truth, results):
+    """Return ``(windows naming the action at their end, windows with a truth)``."""
+    pairs = [(gt, lab) for gt, lab in label_at_end(truth, results) if gt is not None]
+    return sum(gt == lab for gt, lab in pairs), len(pairs)
+
+
 def stream_summary(truth, results, stride):
     """Return the demo's closing lines: window top-1 and the published label's stream scores."""
     from skobj_ros.training.metrics import segments_from_timeline, stream_metrics
@@ -282,8 +288,7 @@ def offline_accuracy(model='', views=CAMERA_VIEWS, seconds=60.0, seed=7, stride=
             got[name].append(result)
     score = {}
     for name, results in got.items():
-        pairs = [(gt, lab) for gt, lab in label_at_end(truth, results) if gt is not None]
-        score[name] = (sum(gt == lab for gt, lab in pairs), len(pairs))
+        score[name] = right_at_end(truth, results)
         log(f'accuracy {name}{"" if name == "fused" else " camera alone"} '
             f'{100.0 * score[name][0] / max(score[name][1], 1):.1f}% over {score[name][1]} '
             'windows (offline)')
@@ -437,11 +442,10 @@ def main(argv=None):
         print(err.strip().splitlines()[-1], file=sys.stderr)
     for view in views:
         got = per_view[view]
-        pairs = [(gt, lab) for gt, lab in label_at_end(truth, got) if gt is not None]
-        if pairs:
-            print(f'accuracy {view} camera alone '
-                  f'{100.0 * sum(gt == lab for gt, lab in pairs) / len(pairs):.1f}% over '
-                  f'{len(pairs)} windows', flush=True)
+        right, total = right_at_end(truth, got)
+        if total:
+            print(f'accuracy {view} camera alone {100.0 * right / total:.1f}% over {total} '
+                  'windows', flush=True)
     if shown:
         if not views:
             with_objects = sum(1 for r in results[:shown] if r.get('object_frames'))
