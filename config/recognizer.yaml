@@ -26,6 +26,8 @@
     smoothing_windows: 3        # action is decided over the last k windows; 1 = raw labels
     smoothing_mode: agree       # agree (switch when the newest k agree) | mean (of their probabilities)
     switch_score: 0.6           # agree: a window this sure of a new class switches at once; 1 = off
+    evidence_weight: 3.0        # task: exponent on window probabilities (higher = quicker)
+    task_model_path: ''         # task: fit-task-model JSON; '' = the model's NAME.task.json
     min_score: 0.0              # smoothed top-1 below this -> unknown_label; 0 = off
     unknown_label: unknown
     expected_classes: []        # checkpoint must have these action classes; [] = any

@@ -43,6 +43,8 @@ COMMANDS = {
                   'recognize a bag offline (JSON lines; top-1/mAcc with ground truth)'),
     'stream-report': ('skobj_ros.tools.stream_report', 'main',
                       'stream scores per bag and pooled: top-1, segment F1, delay, switches'),
+    'fit-task-model': ('skobj_ros.tools.fit_task_model', 'main',
+                       "the station's task model (next action, durations) from labelled bags"),
     'make-demo-bag': ('skobj_ros.bags.demo_bag', 'main',
                       'write the synthetic demo bag (skeletons, objects, ground truth)'),
     'export-onnx': ('skobj_ros.backends.onnx_export', 'main',

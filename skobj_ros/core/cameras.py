@@ -139,7 +139,8 @@ class CameraSet:
         self.cores = {self.names[0]: first}
         for name in self.names[1:]:
             self.cores[name] = Recognizer(first.backend, first.meta, first.checkpoint_id,
-                                          RecognizerConfig(**vars(first.config)))
+                                          RecognizerConfig(**vars(first.config)),
+                                          task=first.smoother.task)
         self.fusion = Fusion(first.meta.class_names, first.config.stride_sec)
         #: {camera: reason} of the cameras the last :meth:`snapshot` found no window for.
         self.last_skipped = {}

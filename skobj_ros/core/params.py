@@ -99,11 +99,19 @@ PARAMS = (
           'window reset or a stream gap); 1 = raw labels', bounds=(1, 100)),
     Param('smoothing_mode', 'agree',
           "mean: action is the argmax of the last k windows' mean probabilities; agree: it holds "
-          'until the newest k windows all name one new class, then switches at once',
-          choices=('mean', 'agree')),
+          'until the newest k windows all name one new class, then switches at once; task: a '
+          "forward filter through the station's task model (task_model_path; k unused)",
+          choices=('mean', 'agree', 'task')),
     Param('switch_score', 0.6,
           'agree: also switch at once when the newest window alone names a new class with at '
           'least this probability; 1 = off (agreement only)', bounds=(0.0, 1.0)),
+    Param('evidence_weight', 3.0,
+          "task: exponent on each window's probabilities in the filter (higher = quicker, "
+          'more switches)', bounds=(0.1, 100.0)),
+    Param('task_model_path', '',
+          "task: the station's task model (JSON from fit-task-model); empty = the checkpoint's "
+          'NAME.task.json if there is one, else any action may follow any',
+          read_only=True, file='task_model'),
     Param('min_score', 0.0,
           'a smoothed top-1 probability below this publishes unknown_label on action; 0 = off',
           bounds=(0.0, 1.0)),
@@ -261,7 +269,12 @@ def _check_checkpoint(path):
 
 
 #: Param.file -> a function raising ValueError (one line) when the path is no such file.
-FILE_CHECKS = {'checkpoint': _check_checkpoint}
+def _check_task_model(path):
+    from skobj_ros.core.task_model import load
+    load(path)
+
+
+FILE_CHECKS = {'checkpoint': _check_checkpoint, 'task_model': _check_task_model}
 
 
 def check_overrides(overrides, table=PARAMS, files=True):

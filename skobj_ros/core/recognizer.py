@@ -51,6 +51,7 @@ class RecognizerConfig:
     smoothing_windows: int = default('smoothing_windows')  # 1 = raw labels
     smoothing_mode: str = default('smoothing_mode')  # mean | agree (core/smoothing.py)
     switch_score: float = default('switch_score')  # agree: switch at once from here; 1 = off
+    evidence_weight: float = default('evidence_weight')  # task: exponent on window probabilities
     min_score: float = default('min_score')  # 0 = no threshold
     unknown_label: str = default('unknown_label')
 
@@ -58,7 +59,7 @@ class RecognizerConfig:
         """Raise ValueError naming the first setting out of range (the table's ranges)."""
         validate(vars(self))
         why = check_settings(self.smoothing_windows, self.min_score, self.unknown_label,
-                             self.smoothing_mode, self.switch_score)
+                             self.smoothing_mode, self.switch_score, self.evidence_weight)
         if why:
             raise ValueError(why)
 
@@ -79,7 +80,7 @@ class Snapshot:
 class Recognizer:
     """Synchronizer + sliding window + encoder + model for one camera stream."""
 
-    def __init__(self, backend, meta, checkpoint_id, config=None):
+    def __init__(self, backend, meta, checkpoint_id, config=None, task=None):
         self.config = config or RecognizerConfig()
         self.config.validate()
         self.backend = backend
@@ -92,7 +93,8 @@ class Recognizer:
         self.smoother = LabelSmoother(
             meta.class_names, windows=self.config.smoothing_windows,
             min_score=self.config.min_score, unknown_label=self.config.unknown_label,
-            mode=self.config.smoothing_mode, switch_score=self.config.switch_score)
+            mode=self.config.smoothing_mode, switch_score=self.config.switch_score,
+            evidence_weight=self.config.evidence_weight, task=task)
         self._build_pipeline()
 
     # -- configuration -------------------------------------------------------------------------
@@ -131,7 +133,8 @@ class Recognizer:
                                 min_score=candidate.min_score,
                                 unknown_label=candidate.unknown_label,
                                 mode=candidate.smoothing_mode,
-                                switch_score=candidate.switch_score)
+                                switch_score=candidate.switch_score,
+                                evidence_weight=candidate.evidence_weight)
         self.pipeline = pipeline
 
     # -- input -----------------------------------------------------------------------------------
@@ -284,6 +287,7 @@ def build_recognizer(params, no_model=NO_MODEL):
     """
     from dataclasses import fields
     from skobj_ros.backends import set_threads
+    from skobj_ros.core.task_model import for_checkpoint
     from skobj_ros.networks.checkpoint import load_checkpoint
     from skobj_ros.paths import default_model_path
     config = RecognizerConfig(**{f.name: params[f.name] for f in fields(RecognizerConfig)})
@@ -293,9 +297,10 @@ def build_recognizer(params, no_model=NO_MODEL):
         raise ValueError(no_model)
     expect = {key: tuple(params.get(name) or ()) or None for key, name in EXPECT_PARAMS.items()}
     model, meta, checkpoint_id = load_checkpoint(str(model_path), expect=expect)
+    task, _ = for_checkpoint(params.get('task_model_path', ''), model_path, meta.class_names)
     set_threads(params['num_threads'])
     return Recognizer(_backend(params, model, meta, model_path, checkpoint_id), meta,
-                      checkpoint_id, config)
+                      checkpoint_id, config, task=task)
 
 
 def _backend(params, model, meta, model_path, checkpoint_id):

@@ -13,10 +13,20 @@ Two rules over the last ``k`` windows (``smoothing_mode``):
   ``switch_score`` below 1 it also switches at once when the newest window
   alone names a new class with at least that probability: a confident
   window is believed without waiting, an unsure one needs the others to agree
-  (the measured best of both: ``docs/streaming.md``).
+  (the measured best of both: ``docs/streaming.md``);
+* ``task``: a causal forward filter through the station's task model
+  (:mod:`skobj_ros.core.task_model`: which action follows which, how long
+  each lasts). Each window's probabilities, raised to ``evidence_weight``
+  (overlapping windows are not independent observations), update a belief
+  over the classes that the model's transitions carry from one window to
+  the next; the decision is the belief's argmax. An action the script
+  expects next is believed on little evidence, one it does not needs more,
+  and the belief never has to wait for k windows. ``smoothing_windows`` is
+  not used.
 
-The published score is the decision's mean probability over those windows;
-when it is below ``min_score`` the decision is ``unknown_label``.
+The published score is the decision's mean probability over those windows
+(``task``: its belief); when it is below ``min_score`` the decision is
+``unknown_label``.
 
 ``action_started`` (:attr:`SmoothedDecision.started`) estimates when the
 current decision's action began, from the window history: the end stamp of
@@ -55,12 +65,15 @@ class SmoothedDecision:
 
 
 #: Decision rules over the last k windows (see the module docstring).
-MODES = ('mean', 'agree')
+MODES = ('mean', 'agree', 'task')
+#: Floor on a window's probabilities in ``task`` mode: no class is ever ruled out.
+_TASK_FLOOR = 1e-4
 #: Windows of label history kept to date an action's start (older runs are cut there).
 _RUN_HISTORY = 256
 
 
-def check_settings(windows, min_score, unknown_label, mode='mean', switch_score=1.0):
+def check_settings(windows, min_score, unknown_label, mode='mean', switch_score=1.0,
+                   evidence_weight=1.0):
     """Return None if the settings are usable, else a one-line reason naming the field."""
     if isinstance(windows, bool) or not isinstance(windows, (int, np.integer)) or windows < 1:
         return f'smoothing_windows={windows!r}: must be an integer >= 1 (1 = no smoothing)'
@@ -68,6 +81,8 @@ def check_settings(windows, min_score, unknown_label, mode='mean', switch_score=
         return f'smoothing_mode={mode!r}: must be one of {", ".join(MODES)}'
     if not 0.0 <= float(switch_score) <= 1.0:
         return f'switch_score={switch_score!r}: must be in [0, 1] (1 = off)'
+    if not 0.0 < float(evidence_weight) <= 100.0:
+        return f'evidence_weight={evidence_weight!r}: must be in (0, 100]'
     if not 0.0 <= float(min_score) <= 1.0:
         return f'min_score={min_score!r}: must be in [0, 1] (0 = no threshold)'
     if not isinstance(unknown_label, str) or not unknown_label.strip():
@@ -85,8 +100,13 @@ class LabelSmoother:
     """
 
     def __init__(self, class_names, windows=1, min_score=0.0, unknown_label='unknown',
-                 max_gap_sec=None, mode='mean', switch_score=1.0):
+                 max_gap_sec=None, mode='mean', switch_score=1.0, evidence_weight=1.0,
+                 task=None):
+        from skobj_ros.core.task_model import uniform
         self.class_names = tuple(class_names)
+        if task is not None:
+            task.check_classes(self.class_names)
+        self.task = task or uniform(self.class_names)  # the task mode's TaskModel
         self._lock = threading.Lock()
         self._history = deque()
         self._raw = deque(maxlen=_RUN_HISTORY)  # (stamp, own argmax) of recent windows
@@ -94,14 +114,18 @@ class LabelSmoother:
         self._label = None  # the decided label (a class name or the unknown label)
         self._started = None
         self._last_stamp = None
+        self._belief = None  # task mode: the filtered class probabilities
+        self._count = 0  # windows since the last restart
         self.max_gap_sec = None
         self.mode = 'mean'
         self.switch_score = 1.0
+        self.evidence_weight = 1.0
         self.configure(windows=windows, min_score=min_score, unknown_label=unknown_label,
-                       max_gap_sec=max_gap_sec, mode=mode, switch_score=switch_score)
+                       max_gap_sec=max_gap_sec, mode=mode, switch_score=switch_score,
+                       evidence_weight=evidence_weight)
 
     def configure(self, windows=None, min_score=None, unknown_label=None, max_gap_sec=None,
-                  mode=None, switch_score=None):
+                  mode=None, switch_score=None, evidence_weight=None):
         """
         Change settings (None = keep); raise ValueError and keep the old ones if bad.
 
@@ -111,7 +135,8 @@ class LabelSmoother:
                self.min_score if min_score is None else min_score,
                self.unknown_label if unknown_label is None else unknown_label,
                self.mode if mode is None else mode,
-               self.switch_score if switch_score is None else switch_score)
+               self.switch_score if switch_score is None else switch_score,
+               self.evidence_weight if evidence_weight is None else evidence_weight)
         why = check_settings(*new)
         gap = self.max_gap_sec if max_gap_sec is None else (float(max_gap_sec) or None)
         if why is None and gap is not None and not gap > 0:
@@ -120,7 +145,10 @@ class LabelSmoother:
             raise ValueError(why)
         with self._lock:
             self.windows, self.min_score, self.unknown_label = int(new[0]), float(new[1]), new[2]
+            if new[3] != self.mode:
+                self._belief = None  # a mode change starts the task filter afresh
             self.mode, self.switch_score = new[3], float(new[4])
+            self.evidence_weight = float(new[5])
             self.max_gap_sec = gap
             while len(self._history) > self.windows:  # a smaller k applies at once
                 self._history.popleft()
@@ -134,7 +162,8 @@ class LabelSmoother:
         self._history.clear()
         self._raw.clear()
         self._held = self._label = self._started = None
-        self._last_stamp = None
+        self._last_stamp = self._belief = None
+        self._count = 0
 
     def update(self, probs, stamp):
         """
@@ -157,10 +186,19 @@ class LabelSmoother:
             while len(self._history) > self.windows:
                 self._history.popleft()
             self._raw.append((stamp, int(np.argmax(probs))))
+            dt = None if last is None or self._belief is None else stamp - last
             self._last_stamp = stamp
+            self._count += 1
             mean = np.mean(self._history, axis=0)
             count = len(self._history)
-            if self.mode == 'agree':
+            if self.mode == 'task':
+                belief = np.maximum(probs, _TASK_FLOOR) ** self.evidence_weight
+                if dt is not None:
+                    belief *= self._belief @ self.task.step(dt)
+                self._belief = belief / belief.sum()
+                best, count = int(np.argmax(self._belief)), self._count
+                mean = self._belief
+            elif self.mode == 'agree':
                 own = {c for _, c in list(self._raw)[-count:]}
                 newest = int(np.argmax(probs))
                 if self._held is None or (len(own) == 1 and self._held not in own):
@@ -169,7 +207,7 @@ class LabelSmoother:
                       and probs[newest] >= self.switch_score):
                     self._held = newest  # a confident window is believed at once
                 best = self._held
-            else:
+            elif self.mode == 'mean':
                 best = int(np.argmax(mean))
             score = float(mean[best])
             label = self.class_names[best] if score >= self.min_score else self.unknown_label

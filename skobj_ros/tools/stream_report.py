@@ -18,7 +18,8 @@ side cameras of ``demo --cameras 3``, :data:`DEFAULT_SECONDS` each.
 
 ``--sweep`` picks the smoothing settings by measurement: each bag is run
 once with raw labels, then every ``--modes`` x ``--windows`` x
-``--switch-scores`` x ``--min-scores`` setting replays the windows' probabilities through the
+``--switch-scores`` (agree) x ``--evidence-weights`` (task) x
+``--min-scores`` setting replays the windows' probabilities through the
 core's own :class:`~skobj_ros.core.smoothing.LabelSmoother` (a causal
 function of probabilities and stamps, so this equals one node run per
 setting at the cost of one inference pass) and one pooled row is printed
@@ -87,46 +88,81 @@ def score_bag(path, params, lag=CLOCK_LAG_SEC):
 
 
 def replay_smoothing(results, mode, windows, switch_score=1.0, min_score=0.0,
-                     unknown_label='unknown'):
+                     unknown_label='unknown', evidence_weight=1.0, task=None):
     """Return the ``(stamp, label)`` decisions the core smoother makes from ``results``' scores."""
     from skobj_ros.core.smoothing import LabelSmoother
     if not results:
         return []
     names = list(results[0]['scores'])
     smoother = LabelSmoother(names, windows=windows, min_score=min_score,
-                             unknown_label=unknown_label, mode=mode, switch_score=switch_score)
+                             unknown_label=unknown_label, mode=mode, switch_score=switch_score,
+                             evidence_weight=evidence_weight, task=task)
     return [(r['stamp'], smoother.update([r['scores'][n] for n in names], r['stamp']).label)
             for r in results]
 
 
-def sweep(runs, settings, step):
-    """
-    Return one pooled metrics row per ``(mode, windows, switch_score, min_score)``.
+#: A sweep setting's fields, in the order of its tuples.
+SETTING_KEYS = ('smoothing_mode', 'smoothing_windows', 'switch_score', 'min_score',
+                'evidence_weight')
 
-    ``runs``: ``[(results, truth)]`` per bag, each run with raw labels.
+
+def sweep(runs, settings, step, task=None):
+    """
+    Return one pooled metrics row per setting (a tuple of :data:`SETTING_KEYS`' values).
+
+    ``runs``: ``[(results, truth)]`` per bag, each run with raw labels;
+    ``task``: the task model of the ``task`` mode.
     """
     from skobj_ros.training.metrics import pool_counts, stream_counts
     rows = []
-    for mode, windows, switch, min_score in settings:
+    for mode, windows, switch, min_score, weight in settings:
         counts = [stream_counts(truth, replay_smoothing(results, mode, windows, switch,
-                                                        min_score), step)
+                                                        min_score, evidence_weight=weight,
+                                                        task=task), step)
                   for results, truth in runs]
-        rows.append({'smoothing_mode': mode, 'smoothing_windows': windows,
-                     'switch_score': switch, 'min_score': min_score, **pool_counts(counts)})
+        rows.append({**dict(zip(SETTING_KEYS, (mode, windows, switch, min_score, weight))),
+                     **pool_counts(counts)})
     return rows
+
+
+def task_for(params, runs):
+    """Return the task model the recognizer built from ``params`` uses (None without runs)."""
+    from skobj_ros.core.task_model import for_checkpoint
+    from skobj_ros.paths import default_model_path
+    names = next((list(r[0]['scores']) for r, _ in runs if r), None)
+    if names is None:
+        return None
+    return for_checkpoint(params['task_model_path'], params['model_path'] or default_model_path(),
+                          names)[0]
+
+
+def sweep_settings(modes, windows, switch_scores, min_scores, evidence_weights):
+    """
+    Return the settings of a sweep: each mode with the values its rule reads.
+
+    ``agree`` takes every switch score, ``task`` every evidence weight and no
+    k (it does not read one); the others take neither.
+    """
+    out = []
+    for m in modes:
+        for k in (windows[:1] if m == 'task' else windows):
+            for w in (switch_scores if m == 'agree' else [1.0]):
+                for e in (evidence_weights if m == 'task' else [1.0]):
+                    out += [(m, k, w, s, e) for s in min_scores]
+    return out
 
 
 def format_sweep(rows):
     """Return the sweep as a Markdown table (the scores of the published label per setting)."""
-    lines = ['| mode | k | switch_score | min_score | window top-1 | F1@25 | F1@50 | edit | '
-             'delay median / p90 | missed | switches/min (truth) |',
-             '|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|']
+    lines = ['| mode | k | switch_score | evidence_weight | min_score | window top-1 | F1@25 | '
+             'F1@50 | edit | delay median / p90 | missed | switches/min (truth) |',
+             '|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|']
     for r in rows:
         def f(key, fmt):
             return 'n/a' if r[key] is None else fmt.format(r[key])
         lines.append(
             f'| {r["smoothing_mode"]} | {r["smoothing_windows"]} | {r["switch_score"]:g} | '
-            f'{r["min_score"]:g} | '
+            f'{r["evidence_weight"]:g} | {r["min_score"]:g} | '
             f'{f("window_top1", "{:.1%}")} | {f("f1_25", "{:.2f}")} | {f("f1_50", "{:.2f}")} | '
             f'{f("edit", "{:.2f}")} | {f("delay_median_s", "{:.2f}")} / '
             f'{f("delay_p90_s", "{:.2f}")} s | {r["missed_segments"]} of {r["segments"]} | '
@@ -194,11 +230,14 @@ def main(argv=None):
     parser.add_argument('--sweep', action='store_true',
                         help='score every smoothing setting of --modes x --windows x '
                              '--min-scores from one raw-label pass (a row each, pooled)')
-    parser.add_argument('--modes', default='mean,agree', help='smoothing_mode values (--sweep)')
+    parser.add_argument('--modes', default='mean,agree,task',
+                        help='smoothing_mode values (--sweep)')
     parser.add_argument('--windows', default='1,2,3,4',
                         help='smoothing_windows values (--sweep)')
     parser.add_argument('--switch-scores', default='1',
                         help='switch_score values (--sweep; used by agree)')
+    parser.add_argument('--evidence-weights', default='3',
+                        help='evidence_weight values (--sweep; used by task)')
     parser.add_argument('--min-scores', default='0', help='min_score values (--sweep)')
     args = parser.parse_args(argv)
     from skobj_ros.bags.infer import resolve_params
@@ -208,12 +247,12 @@ def main(argv=None):
         overrides = command_overrides(args.params_file, args.params, model_path=args.model)
         if args.sweep:
             from skobj_ros.core.smoothing import check_settings
-            settings = [(m, k, w, s) for m in _values(str, args.modes)
-                        for k in _values(int, args.windows)
-                        for w in (_values(float, args.switch_scores) if m == 'agree' else [1.0])
-                        for s in _values(float, args.min_scores)]
-            why = next(filter(None, (check_settings(k, s, 'unknown', m, w)
-                                     for m, k, w, s in settings)), None)
+            settings = sweep_settings(_values(str, args.modes), _values(int, args.windows),
+                                      _values(float, args.switch_scores),
+                                      _values(float, args.min_scores),
+                                      _values(float, args.evidence_weights))
+            why = next(filter(None, (check_settings(k, s, 'unknown', m, w, e)
+                                     for m, k, w, s, e in settings)), None)
             if why:
                 raise ValueError(why)
             overrides['smoothing_windows'] = 1  # raw labels: the sweep smooths them itself
@@ -233,13 +272,14 @@ def main(argv=None):
                         f.writelines(json.dumps(r) + '\n' for r in results)
                 if not args.json:
                     print(f'scored {Path(path).name}', file=sys.stderr)
+            task = task_for(params, runs) if args.sweep else None
     except (BagError, CheckpointError, ValueError, OSError) as exc:
         print(f'stream-report: {exc}', file=sys.stderr)
         return 2
     keys = ('model_path', 'window_sec', 'stride_sec', 'smoothing_mode', 'smoothing_windows',
-            'switch_score', 'min_score')
+            'switch_score', 'evidence_weight', 'task_model_path', 'min_score')
     if args.sweep:
-        rows = sweep(runs, settings, float(params['stride_sec']))
+        rows = sweep(runs, settings, float(params['stride_sec']), task)
         fixed = {k: params[k] for k in keys[:3]}
         if args.json:
             print(json.dumps({'settings': fixed, 'bags': [b['bag'] for b in per_bag],
