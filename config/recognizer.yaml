@@ -24,7 +24,7 @@
     max_persons: 8
     person_selection: auto      # auto = the model's | all | active (one worker per frame)
     smoothing_windows: 3        # action is decided over the last k windows; 1 = raw labels
-    smoothing_mode: agree       # agree (switch when the newest k agree) | mean (of their probabilities)
+    smoothing_mode: task        # task (filter through the task model) | agree (newest k agree) | mean
     switch_score: 0.6           # agree: a window this sure of a new class switches at once; 1 = off
     evidence_weight: 3.0        # task: exponent on window probabilities (higher = quicker)
     task_model_path: ''         # task: fit-task-model JSON; '' = the model's NAME.task.json

@@ -167,7 +167,7 @@ def test_runtime_parameters_are_validated(cell):
 
 
 def test_action_publishes_the_smoothed_decision(cell):
-    c = cell(smoothing_windows=3)
+    c = cell(smoothing_windows=3, smoothing_mode='mean')  # the formula below is mean's
     _, _, n, _ = stream(c, 3.0)
     results = settle(c, n)
     assert len(results) >= 4  # fewer than 15 ticks when busy; the test holds for any count

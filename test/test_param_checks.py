@@ -64,6 +64,17 @@ def test_model_path_is_checked_as_a_checkpoint_file(tmp_path, small_checkpoint):
     assert check_overrides({'model_path': ''}) is None  # the bundled model
 
 
+def test_task_model_path_is_checked_as_a_task_model_file(tmp_path):
+    assert 'no such task model file' in check_overrides(
+        {'task_model_path': str(tmp_path / 'none.task.json')})
+    text = tmp_path / 'notes.json'
+    text.write_text('[1, 2]')
+    assert check_overrides({'task_model_path': str(text)}) == (
+        f"bad parameter task_model_path: {text}: schema 'list', expected "
+        "'skobj_ros/task_model/1'")
+    assert check_overrides({'task_model_path': str(ROOT / 'models/pc3d_synth.task.json')}) is None
+
+
 def _params_file(tmp_path):
     path = tmp_path / 'shared.yaml'
     path.write_text('/**:\n  ros__parameters:\n    window_secs: 3.0\n    stride: 1\n'

@@ -215,18 +215,20 @@ def test_replay_with_clock_gives_the_windows_of_infer_bag(sim_cell, tools, demo,
         assert (r['label'], r['window_start'], r['frames'], r['object_frames']) == (
             o['label'], o['window_start'], o['frames'], o['object_frames'])
         assert max(abs(r['scores'][k] - o['scores'][k]) for k in o['scores']) < 1e-5
-    # Smoothing is the core's, so both smooth alike: wherever online had the same last three
-    # windows as offline, the smoothed decision agrees (and is what `action` carried).
+    # Smoothing is the core's, so both smooth alike: wherever online had the windows the
+    # decision reads (the default task filter: all since the start; k-window modes: the last
+    # three), the smoothed decision agrees (and is what `action` carried).
+    task = params['smoothing_mode'] == 'task'
     offline_stamps = [o['stamp'] for o in report.results]
     online_stamps = {r['stamp'] for r in online}
     compared = 0
     for r in online:
         j = offline_stamps.index(r['stamp'])
-        if all(s in online_stamps for s in offline_stamps[max(0, j - 2):j + 1]):
+        if all(s in online_stamps for s in offline_stamps[0 if task else max(0, j - 2):j + 1]):
             o = report.results[j]
             assert (r['smoothed_label'], r['smoothing_windows']) == (
                 o['smoothed_label'], o['smoothing_windows']) == (
-                o['smoothed_label'], min(3, j + 1))
+                o['smoothed_label'], j + 1 if task else min(3, j + 1))
             assert abs(r['smoothed_score'] - o['smoothed_score']) < 1e-5
             compared += 1
     assert compared >= 3

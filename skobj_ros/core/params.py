@@ -97,7 +97,7 @@ PARAMS = (
     Param('smoothing_windows', 3,
           'k: action is decided over the last k windows by smoothing_mode (restarted on a '
           'window reset or a stream gap); 1 = raw labels', bounds=(1, 100)),
-    Param('smoothing_mode', 'agree',
+    Param('smoothing_mode', 'task',
           "mean: action is the argmax of the last k windows' mean probabilities; agree: it holds "
           'until the newest k windows all name one new class, then switches at once; task: a '
           "forward filter through the station's task model (task_model_path; k unused)",

@@ -1,7 +1,7 @@
 """
 Smoothed labels: what a cobot acts on should not flicker from one window to the next.
 
-Two rules over the last ``k`` windows (``smoothing_mode``):
+Three rules (``smoothing_mode``), the first two over the last ``k`` windows:
 
 * ``mean``: as in MMAction2's webcam demo, the decision is the argmax of the
   mean of their class probabilities -- every change waits for the new class
@@ -60,7 +60,7 @@ class SmoothedDecision:
     label: str            # class name, or the unknown label below ``min_score``
     label_index: int      # argmax of the mean probabilities (also when ``label`` is unknown)
     score: float          # the mean probability of that class
-    windows: int          # windows averaged (fewer than k right after a reset)
+    windows: int          # windows used: the last k (fewer after a reset); task: since the reset
     started: float = None  # estimated stamp at which the decided action began
 
 
@@ -92,7 +92,7 @@ def check_settings(windows, min_score, unknown_label, mode='mean', switch_score=
 
 class LabelSmoother:
     """
-    Running mean of the last ``windows`` probability vectors of one stream.
+    The decision over one stream's window probabilities, by ``mode`` (module docstring).
 
     ``update`` and ``reset`` may be called from different threads (the node
     resets from its message callbacks while its inference thread updates);
