@@ -145,6 +145,11 @@ def test_fit_task_model_from_a_bag_is_what_the_recognizer_uses(tmp_path, capsys)
     core = build_recognizer(resolve_params({'model_path': str(ckpt), 'smoothing_mode': 'task',
                                             'num_threads': 1, 'backend': 'eager'}))
     np.testing.assert_allclose(core.smoother.task.transitions, fitted.transitions)
+    core.reconfigure(evidence_weight=2.0)  # a runtime parameter, as the node applies it
+    assert core.smoother.evidence_weight == 2.0
+    with pytest.raises(ValueError, match='evidence_weight'):
+        core.reconfigure(evidence_weight=0.0)
+    assert core.smoother.evidence_weight == 2.0
     # a checkpoint of other classes: one line naming the label, exit 2, no file
     other = tmp_path / 'other.safetensors'
     make_random_checkpoint(other, class_names=['x', 'y'])
@@ -152,3 +157,15 @@ def test_fit_task_model_from_a_bag_is_what_the_recognizer_uses(tmp_path, capsys)
     err = capsys.readouterr().err
     assert err.startswith('fit-task-model: label ') and err.count('\n') == 1
     assert not sidecar_path(other).exists()
+
+
+def test_a_file_of_rounded_rows_loads_with_rows_that_sum_to_one(tmp_path):
+    rows = np.random.default_rng(0).random((15, 15))
+    np.fill_diagonal(rows, 0.0)
+    rows /= rows.sum(1, keepdims=True)
+    names = tuple(f'c{i}' for i in range(15))
+    path = tmp_path / 'r.task.json'
+    save(path, TaskModel(names, (2.0,) * 15, tuple(map(tuple, rows))))  # 6 decimals written
+    back = np.asarray(load(path).transitions)
+    np.testing.assert_allclose(back.sum(1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(back, rows, atol=1e-5)

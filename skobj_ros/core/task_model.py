@@ -69,9 +69,12 @@ class TaskModel:
         rows = np.asarray(self.transitions, np.float64)
         if rows.shape != (n, n) or not np.all(np.isfinite(rows)) or np.any(rows < 0):
             raise TaskModelError(f'transitions: must be {n} rows of {n} non-negative numbers')
-        if np.any(np.diag(rows) > 1e-9) or not np.allclose(rows.sum(1), 1.0, atol=1e-6):
+        if np.any(np.diag(rows) > 1e-9) or not np.allclose(rows.sum(1), 1.0, atol=1e-4):
             raise TaskModelError('transitions: each row must sum to 1 with a zero diagonal '
                                  '(the next action is another one)')
+        # a file holds rounded numbers: the rows the filter uses sum to 1 exactly
+        rows = rows / rows.sum(1, keepdims=True)
+        object.__setattr__(self, 'transitions', tuple(map(tuple, rows)))
         if not 0.0 <= float(self.deviation) <= 1.0:
             raise TaskModelError(f'deviation={self.deviation!r}: must be in [0, 1]')
         object.__setattr__(self, '_cache', {})
