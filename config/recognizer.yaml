@@ -11,7 +11,7 @@
     warmup: true
     qos: sensor_data            # sensor_data (best effort) | reliable
     qos_depth: 100
-    window_sec: 2.0
+    window_sec: 1.5
     stride_sec: 0.25
     early_cut: true             # live: a window goes out when its last frame is in
     min_frames: 8

@@ -40,7 +40,7 @@ def test_readme_parameter_tables_are_the_code_tables():
         'README parameter table(s) differ from the code; run '
         'python -m skobj_ros.tools.params_doc --write')
     # the check is real: a changed default is caught
-    assert params_doc.differences(text.replace('| `window_sec` | `2.0` |',
+    assert params_doc.differences(text.replace('| `window_sec` | `1.5` |',
                                                '| `window_sec` | `3.0` |')) == ['recognizer']
 
 

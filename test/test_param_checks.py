@@ -17,8 +17,8 @@ import pytest
 import rclpy
 from rclpy.parameter import Parameter
 from rosharness import RELIABLE, SpinThread, wait_until
-from skobj_ros.core.params import (check_overrides, check_value, MASK_CENTERS_PARAMS, PARAMS,
-                                   resolve, TABLES, unknown_parameter)
+from skobj_ros.core.params import (check_overrides, check_value, default, MASK_CENTERS_PARAMS,
+                                   PARAMS, resolve, TABLES, unknown_parameter)
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -117,7 +117,8 @@ def test_recognizer_warns_each_unknown_override_and_reports_them(ros_context, sm
             "unknown parameter 'qos_dept' (did you mean 'qos_depth'?)",
             "unknown parameter 'stride' (did you mean 'stride_sec'?)",
             "unknown parameter 'window_secs' (did you mean 'window_sec'?)"]
-        assert node.get_parameter('window_sec').value == 2.0  # the default, and now we say so
+        # the default, and now we say so
+        assert node.get_parameter('window_sec').value == default('window_sec')
         assert wait_until(lambda: diag.last, timeout=20)
         status = next(iter(diag.last.values()))
         assert status.level == b'\x01' and 'window_secs' in status.message

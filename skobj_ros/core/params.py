@@ -68,7 +68,7 @@ PARAMS = (
           read_only=True, choices=('sensor_data', 'reliable')),
     Param('qos_depth', 100, 'input queue depth (messages kept per topic while busy)',
           read_only=True, bounds=(1, 10000)),
-    Param('window_sec', 2.0, 'sliding window length, seconds of skeleton frames',
+    Param('window_sec', 1.5, 'sliding window length, seconds of skeleton frames',
           bounds=(0.05, 60.0)),
     Param('stride_sec', 0.25, 'inference period on the ROS clock (use_sim_time works)',
           bounds=(0.01, 60.0)),
