@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 from skobj_ros.backends.onnx_export import cached_export, INPUT, read_metadata, with_metadata
-from skobj_ros.networks.checkfile import write_atomic
+from skobj_ros.networks.checkfile import beside, write_atomic
 import torch
 
 #: ``auto`` refuses an int8 model whose top-1 agreement with fp32 (held-out) is below this.
@@ -45,9 +45,7 @@ SUFFIX = '.int8.onnx'
 
 def int8_path(checkpoint_path):
     """Return where the int8 model of a checkpoint lives: ``<stem>.int8.onnx`` beside it."""
-    path = Path(checkpoint_path)
-    return path.with_name(path.name[:-len(path.suffix)] + SUFFIX if path.suffix else
-                          path.name + SUFFIX)
+    return beside(checkpoint_path, SUFFIX)
 
 
 def find_int8(checkpoint_path, checkpoint_id, min_agreement=MIN_AGREEMENT):

@@ -49,7 +49,7 @@ class RecognizerConfig:
     max_persons: int = default('max_persons')
     person_selection: str = default('person_selection')  # 'auto' = the checkpoint's
     smoothing_windows: int = default('smoothing_windows')  # 1 = raw labels
-    smoothing_mode: str = default('smoothing_mode')  # mean | agree (core/smoothing.py)
+    smoothing_mode: str = default('smoothing_mode')  # mean | agree | task (core/smoothing.py)
     switch_score: float = default('switch_score')  # agree: switch at once from here; 1 = off
     evidence_weight: float = default('evidence_weight')  # task: exponent on window probabilities
     min_score: float = default('min_score')  # 0 = no threshold

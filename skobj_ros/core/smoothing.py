@@ -51,6 +51,7 @@ from dataclasses import dataclass
 import threading
 
 import numpy as np
+from skobj_ros.core.task_model import uniform
 
 
 @dataclass(frozen=True)
@@ -102,7 +103,6 @@ class LabelSmoother:
     def __init__(self, class_names, windows=1, min_score=0.0, unknown_label='unknown',
                  max_gap_sec=None, mode='mean', switch_score=1.0, evidence_weight=1.0,
                  task=None):
-        from skobj_ros.core.task_model import uniform
         self.class_names = tuple(class_names)
         if task is not None:
             task.check_classes(self.class_names)

@@ -34,6 +34,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from skobj_ros.networks.checkfile import beside  # stdlib only: no torch
 
 SCHEMA = 'skobj_ros/task_model/1'
 SUFFIX = '.task.json'
@@ -182,9 +183,7 @@ def fit(recordings, class_names, deviation=DEFAULT_DEVIATION, source=''):
 
 def sidecar_path(checkpoint_path):
     """Return where a checkpoint's task model lives: ``<stem>.task.json`` beside it."""
-    path = Path(checkpoint_path)
-    stem = path.name[:-len(path.suffix)] if path.suffix else path.name
-    return path.with_name(stem + SUFFIX)
+    return beside(checkpoint_path, SUFFIX)
 
 
 def load(path):

@@ -92,6 +92,19 @@ def parse_header(path, data):
     return header
 
 
+def beside(checkpoint_path, suffix):
+    """
+    Return the file a checkpoint carries beside it: ``<stem><suffix>`` in its folder.
+
+    The one naming rule for a checkpoint's companions (its ``.int8.onnx``,
+    its ``.task.json``), so the tools that write them and the node that
+    finds them agree.
+    """
+    path = Path(checkpoint_path)
+    stem = path.name[:-len(path.suffix)] if path.suffix else path.name
+    return path.with_name(stem + suffix)
+
+
 def write_atomic(path, data):
     """
     Write ``data`` to ``path`` through a temporary file and a rename: never half-written.

@@ -25,18 +25,12 @@ from skobj_ros.core.task_model import (DEFAULT_DEVIATION, fit, save, sidecar_pat
 
 
 def class_names_of(model=None, classes=None):
-    """Return the class names of a checkpoint (read without torch) or a classes file."""
+    """Return the class names of a checkpoint (its metadata, no weights) or a classes file."""
     if classes:
         from skobj_ros.datasets.segments import read_classes
         return read_classes(classes)
-    import json
-    from skobj_ros.networks.checkfile import parse_header, read_file
-    meta = parse_header(model, read_file(model)).get('__metadata__', {})
-    try:
-        return tuple(json.loads(meta['skobj_ros'])['class_names'])
-    except (KeyError, TypeError, ValueError):
-        raise TaskModelError(f'{model}: no skobj_ros class names in its metadata (give '
-                             '--classes FILE)') from None
+    from skobj_ros.networks.checkpoint import read_checkpoint_meta
+    return tuple(read_checkpoint_meta(model)[0].class_names)
 
 
 def bag_recordings(bags, labels=None, topic=None):

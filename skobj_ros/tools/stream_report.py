@@ -66,16 +66,18 @@ def default_bags(bag_dir, seeds=DEFAULT_SEEDS, seconds=DEFAULT_SECONDS, views=No
 
 def score_bag(path, params, lag=CLOCK_LAG_SEC):
     """
-    Run a fresh recognizer over one bag; return ``(metrics, counts, results, truth)``.
+    Run a fresh recognizer over one bag; return ``(metrics, counts, results, truth, task)``.
 
     ``counts`` are the raw and smoothed :func:`~skobj_ros.training.metrics.stream_counts`
-    that pooling sums, ``truth`` the bag's segments; ValueError when the bag
-    has no ground truth.
+    that pooling sums, ``truth`` the bag's segments, ``task`` the task model
+    the recognizer filtered with (what a sweep replays); ValueError when the
+    bag has no ground truth.
     """
     from skobj_ros.bags.infer import build_recognizer, infer_bag
     from skobj_ros.training.metrics import segments_from_timeline, stream_counts
+    core = build_recognizer(params)
     with open_bag(path) as bag:
-        report = infer_bag(bag, build_recognizer(params), lag=lag)
+        report = infer_bag(bag, core, lag=lag)
     if not report.ground_truth:
         raise ValueError(f'{path}: no ground-truth topic to score against')
     truth = segments_from_timeline(report.ground_truth)
@@ -84,7 +86,7 @@ def score_bag(path, params, lag=CLOCK_LAG_SEC):
               for prefix, key in (('', 'label'), ('smoothed_', 'smoothed_label'))}
     metrics = {k: v for k, v in report.metrics.items()
                if k not in ('windows', 'top1', 'mean_class_accuracy', 'per_class', 'smoothed')}
-    return metrics, counts, report.results, truth
+    return metrics, counts, report.results, truth, core.smoother.task
 
 
 def replay_smoothing(results, mode, windows, switch_score=1.0, min_score=0.0,
@@ -123,17 +125,6 @@ def sweep(runs, settings, step, task=None):
         rows.append({**dict(zip(SETTING_KEYS, (mode, windows, switch, min_score, weight))),
                      **pool_counts(counts)})
     return rows
-
-
-def task_for(params, runs):
-    """Return the task model the recognizer built from ``params`` uses (None without runs)."""
-    from skobj_ros.core.task_model import for_checkpoint
-    from skobj_ros.paths import default_model_path
-    names = next((list(r[0]['scores']) for r, _ in runs if r), None)
-    if names is None:
-        return None
-    return for_checkpoint(params['task_model_path'], params['model_path'] or default_model_path(),
-                          names)[0]
 
 
 def sweep_settings(modes, windows, switch_scores, min_scores, evidence_weights):
@@ -260,9 +251,9 @@ def main(argv=None):
         with tempfile.TemporaryDirectory() as tmp:
             bags = args.bags or default_bags(args.bag_dir or tmp, args.seeds, args.seconds,
                                              args.views)
-            per_bag, counts, runs = [], [], []
+            per_bag, counts, runs, task = [], [], [], None
             for path in bags:
-                metrics, c, results, truth = score_bag(path, params)
+                metrics, c, results, truth, task = score_bag(path, params)
                 per_bag.append({'bag': Path(path).name, **metrics})
                 counts.append(c)
                 runs.append((results, truth))
@@ -272,7 +263,6 @@ def main(argv=None):
                         f.writelines(json.dumps(r) + '\n' for r in results)
                 if not args.json:
                     print(f'scored {Path(path).name}', file=sys.stderr)
-            task = task_for(params, runs) if args.sweep else None
     except (BagError, CheckpointError, ValueError, OSError) as exc:
         print(f'stream-report: {exc}', file=sys.stderr)
         return 2
