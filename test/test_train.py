@@ -155,7 +155,9 @@ def test_presets_and_explicit_flags():
         TrainConfig(modality='audio')
 
 
-def test_init_fine_tunes_from_a_checkpoint_and_checks_it_fits(tiny_run, tiny_data, tmp_path):
+def test_init_fine_tunes_from_a_checkpoint_and_checks_it_fits(tiny_run, tiny_data, tmp_path,
+                                                              capsys):
+    import sys
     out, _ = tiny_run
     start, _, _ = load_checkpoint(out / 'last.safetensors')
     # a learning rate too small to move the weights: the run starts where the checkpoint ends
@@ -167,9 +169,19 @@ def test_init_fine_tunes_from_a_checkpoint_and_checks_it_fits(tiny_run, tiny_dat
         if 'running' not in name and 'num_batches' not in name:  # BatchNorm stats do move
             assert torch.allclose(a, b, atol=1e-6), name
     assert result['history'][0]['train_mAcc'] is not None
-    with pytest.raises(TrainError, match='heatmap_size'):
-        train(tiny_data, tmp_path / 'bad', tiny_config(size=16), progress=False, threads=1,
-              device='cpu', init=out / 'last.safetensors')
+    # another heatmap size keeps every weight: the network ends in global pooling
+    resized = train(tiny_data, tmp_path / 'resized', tiny_config(epochs=1, lr=1e-12, size=16),
+                    progress=False, threads=1, device='cpu', init=out / 'last.safetensors',
+                    stream=sys.stdout)
+    assert 'fine-tuning at a new input size (heatmap_size 24x24 -> 16x16)' in \
+        capsys.readouterr().out
+    small, small_meta, _ = load_checkpoint(resized['last'])
+    assert tuple(small_meta.heatmap_size) == (16, 16)
+    assert torch.allclose(small.state_dict()['cls_head.fc_cls.weight'],
+                          start.state_dict()['cls_head.fc_cls.weight'], atol=1e-6)
+    with pytest.raises(TrainError, match='base_channels'):  # another width does not fit
+        train(tiny_data, tmp_path / 'bad', tiny_config(base_channels=8), progress=False,
+              threads=1, device='cpu', init=out / 'last.safetensors')
 
 
 def test_init_with_other_classes_keeps_the_backbone_and_makes_a_new_head(tiny_run, tiny_data,

@@ -2,8 +2,9 @@
 ``train --init``: start from a trained checkpoint, also one that knows other classes.
 
 A team starts from the bundled PC3D or 2D-CNN instead of from scratch. The
-network must be the same (family, input, width, depth, object classes): its
-backbone is what carries over. When the action classes differ, the backbone
+network must be the same (family, input channels, width, depth, object
+classes): its backbone is what carries over; the input size may differ (both
+networks end in global pooling). When the action classes differ, the backbone
 is kept and the classifier head (the network's last linear layer) is made
 new for the run's classes; a class whose name the checkpoint also has keeps
 its row of the old head, so fine-tuning onto a subset or a superset of the
@@ -14,7 +15,10 @@ import numpy as np
 
 #: Checkpoint settings that fix the backbone: they must agree for --init.
 BACKBONE_FIELDS = ('model_type', 'object_classes', 'joint_names', 'modality', 'clip_len',
-                   'heatmap_size', 'input_size', 'base_channels', 'stage_blocks')
+                   'base_channels', 'stage_blocks')
+#: Input sizes that may differ: both networks end in global pooling, so their weights fit any
+#: size, and fine-tuning at a new one is how a network moves to it (FixRes).
+SIZE_FIELDS = ('heatmap_size', 'input_size')
 
 
 def head_name(model):
@@ -29,6 +33,10 @@ def head_name(model):
 def _same(a, b):
     return tuple(np.ravel(a)) == tuple(np.ravel(b)) if a is not None and b is not None \
         else a is b
+
+
+def _size(value):
+    return 'x'.join(str(int(v)) for v in np.ravel(value)) if value is not None else 'none'
 
 
 def init_from(model, meta, path, stream=None):
@@ -47,6 +55,11 @@ def init_from(model, meta, path, stream=None):
         if not _same(getattr(theirs, key), getattr(meta, key)):
             raise TrainError(f'--init {path}: its {key} {getattr(theirs, key)!r} differs from '
                              f"this run's {getattr(meta, key)!r} (the backbone must be the same)")
+    resized = [f'{key} {_size(getattr(theirs, key))} -> {_size(getattr(meta, key))}'
+               for key in SIZE_FIELDS if not _same(getattr(theirs, key), getattr(meta, key))]
+    if resized and stream is not None:
+        print(f"--init {path}: fine-tuning at a new input size ({', '.join(resized)})",
+              file=stream, flush=True)
     state = loaded.state_dict()
     if tuple(theirs.class_names) == tuple(meta.class_names):
         model.load_state_dict(state)
