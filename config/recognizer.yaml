@@ -15,6 +15,7 @@
     stride_sec: 0.25
     early_cut: true             # live: a window goes out when its last frame is in
     min_frames: 8
+    min_window_fill: 0.9        # first label after a start or reset waits for 90 % of a window
     sync_slop: 0.05
     object_mode: ""             # "" = the model's | all | most_relevant
     object_score_threshold: 0.1
@@ -27,6 +28,7 @@
     smoothing_mode: task        # task (filter through the task model) | agree (newest k agree) | mean
     switch_score: 0.6           # agree: a window this sure of a new class switches at once; 1 = off
     evidence_weight: 3.0        # task: exponent on window probabilities (higher = quicker)
+    switch_ratio: 1.5           # task: switch when the new belief is 1.5x the current one
     task_model_path: ''         # task: fit-task-model JSON; '' = the model's NAME.task.json
     min_score: 0.0              # smoothed top-1 below this -> unknown_label; 0 = off
     unknown_label: unknown

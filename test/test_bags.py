@@ -233,8 +233,9 @@ def test_infer_bag_cuts_windows_on_the_stride_grid_and_scores_ground_truth(
     results = report.results
     stamps = [frame_ns(i) * 1e-9 for i in range(n)]
     # Grid points k * 0.5 s from the first frame to one stride past the last; each window
-    # ends at the newest frame at or before its grid point and holds window_sec of frames.
-    grid = np.arange(1, 7) * 0.5 + stamps[0]
+    # ends at the newest frame at or before its grid point and holds window_sec of frames
+    # (the first point's half window is skipped: min_window_fill).
+    grid = np.arange(2, 7) * 0.5 + stamps[0]
     ends = [max(s for s in stamps if s <= g + 1e-9) for g in grid]
     assert [r['stamp'] for r in results] == pytest.approx(ends, abs=1e-6)
     for r in results:
@@ -267,8 +268,9 @@ def test_infer_bag_cuts_windows_on_the_stride_grid_and_scores_ground_truth(
     expect = segment_metrics(segments, [(r['stamp'], s) for r, s in zip(results, smoothed)],
                              step=0.5)
     assert {k: m[f'smoothed_{k}'] for k in SEGMENT_KEYS} == pytest.approx(expect)
-    # a new label every second: two boundaries inside the scored span (first window to end)
-    assert m['truth_switches_per_min'] * m['span_s'] / 60 == pytest.approx(2.0)
+    # a new label every second: one boundary inside the scored span (the first window, at
+    # 1 s when it is full, to the end)
+    assert m['truth_switches_per_min'] * m['span_s'] / 60 == pytest.approx(1.0)
 
 
 def test_infer_bag_command_writes_one_json_line_per_window(
@@ -411,8 +413,9 @@ def test_infer_bag_scores_a_segments_csv_like_the_truth_topic(
     for key in ('top1', 'mean_class_accuracy', 'f1_25', 'smoothed_f1_25', 'edit',
                 'delay_median_s', 'missed_segments'):
         assert csv[key] == pytest.approx(topic[key]), key
-    # Only the first second labelled: the rest of the bag is not scored (the CSV, not the topic).
-    (tmp_path / 'first.csv').write_text('bag,start_sec,end_sec,label\n' + rows[0] + '\n')
+    # Only the first 2 s labelled: the rest of the bag is not scored (the CSV, not the topic).
+    (tmp_path / 'first.csv').write_text('bag,start_sec,end_sec,label\n' + '\n'.join(rows[:2])
+                                        + '\n')
     assert infer_cli.main(args + ['--metrics-json', str(by_csv), '--segments',
                                   str(tmp_path / 'first.csv')]) == 0
     assert 0 < json.loads(by_csv.read_text())['windows'] < topic['windows']

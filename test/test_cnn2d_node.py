@@ -22,8 +22,8 @@ from skobj_ros.nodes.recognizer_node import RecognizerNode
 
 pytestmark = pytest.mark.ros
 ROOT = Path(__file__).resolve().parent.parent
-PARAMS = {'stride_sec': 0.5, 'window_sec': 1.0, 'min_frames': 5, 'qos': 'reliable',
-          'num_threads': 1, 'warmup': False}
+PARAMS = {'stride_sec': 0.5, 'window_sec': 1.0, 'min_frames': 5, 'min_window_fill': 0.0,
+          'qos': 'reliable', 'num_threads': 1, 'warmup': False}
 
 
 @pytest.fixture(scope='module')

@@ -493,6 +493,7 @@ def fuzz_node(ros_context, small_checkpoint):
     node = RecognizerNode(context=ros_context, namespace='fuzz', parameter_overrides=[
         Parameter('model_path', value=str(small_checkpoint)), Parameter('warmup', value=False),
         Parameter('min_frames', value=1), Parameter('window_sec', value=1.0),
+        Parameter('min_window_fill', value=0.0),  # a window from any one frame on
         Parameter('early_cut', value=False)])  # windows only when the checker asks for one
     yield node
     node.destroy_node()
@@ -553,7 +554,8 @@ def test_huge_point_step_is_a_layout_rejection(fuzz_node):
 def test_a_fuzzed_sample_over_dds_is_counted_the_same(ros_context, small_checkpoint):
     node = RecognizerNode(context=ros_context, namespace='fuzz_dds', parameter_overrides=[
         Parameter('model_path', value=str(small_checkpoint)), Parameter('warmup', value=False),
-        Parameter('min_frames', value=1), Parameter('qos', value='reliable'),
+        Parameter('min_frames', value=1), Parameter('min_window_fill', value=0.0),
+        Parameter('qos', value='reliable'),
         Parameter('qos_depth', value=1000)])
     client = rclpy.create_node('fuzz_dds_client', namespace='fuzz_dds', context=ros_context)
     pubs = {t: client.create_publisher(PointCloud2, t, RELIABLE)

@@ -12,9 +12,9 @@ from std_msgs.msg import String
 
 pytestmark = pytest.mark.ros
 
-SIM = {'stride_sec': 0.5, 'window_sec': 1.0, 'min_frames': 5, 'qos': 'reliable',
-       'use_sim_time': True, 'max_stamp_ahead_sec': 0.0, 'object_timeout_sec': 3600.0,
-       'backend': 'fp32'}
+SIM = {'stride_sec': 0.5, 'window_sec': 1.0, 'min_frames': 5, 'min_window_fill': 0.0,
+       'qos': 'reliable', 'use_sim_time': True, 'max_stamp_ahead_sec': 0.0,
+       'object_timeout_sec': 3600.0, 'backend': 'fp32'}
 
 
 class FusedCollector(ResultCollector):

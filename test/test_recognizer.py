@@ -66,8 +66,28 @@ def test_backwards_stamps_reset_and_recognition_resumes(core):
     assert core.add_skeletons(frame(5.0, rng)) == 'backwards'
     for i in range(1, 10):
         core.add_skeletons(frame(5.0 + i / 30, rng))
+    # a reset starts a new window: no label until it is 90 % full (min_window_fill)
+    assert core.snapshot() == (None, 'window_filling')
+    for i in range(10, 28):
+        core.add_skeletons(frame(5.0 + i / 30, rng))
     snap, why = core.snapshot()
-    assert why is None and snap.window_start == 5.0 and snap.frames == 10
+    assert why is None and snap.window_start == 5.0 and snap.frames == 28
+
+
+def test_first_window_waits_until_nearly_full(core):
+    rng = np.random.default_rng(0)
+    for i in range(20):  # 0.63 s of a 1.0 s window
+        core.add_skeletons(frame(i / 30, rng))
+    assert core.snapshot() == (None, 'window_filling')
+    core.reconfigure(min_window_fill=0.5)
+    snap, why = core.snapshot()
+    assert why is None and snap.frames == 20 and snap.window_start == 0.0
+    # stamps denser than the window can hold (max_frames): it is as full as it gets
+    core.reconfigure(min_window_fill=0.9)
+    for i in range(1000):
+        core.add_skeletons(frame(10.0 + i / 1000, rng))
+    snap, why = core.snapshot()
+    assert why is None and snap.frames == core.window.max_frames
 
 
 def test_reconfigure_rejects_bad_values_and_keeps_old(core):

@@ -89,10 +89,11 @@ def make_node(ros_context, small_checkpoint, request):
     def make(**params):
         # These tests drive the callbacks by hand on a fake clock, while the (unspun) stride
         # timer keeps real time: early cuts would come at random, so they are off but where
-        # a test turns them on.
+        # a test turns them on. They feed a few frames at a time: a window from the first
+        # frames on (min_window_fill 0; test_recognizer checks the fill rule).
         params = {'model_path': str(small_checkpoint), 'stride_sec': 0.2, 'window_sec': 1.0,
                   'min_frames': 5, 'warmup': False, 'object_timeout_sec': 0.5,
-                  'early_cut': False, **params}
+                  'early_cut': False, 'min_window_fill': 0.0, **params}
         node = RecognizerNode(
             context=ros_context, namespace=f'rel_{request.node.name[5:30]}_{len(made)}',
             parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])

@@ -207,9 +207,10 @@ def test_replay_with_clock_gives_the_windows_of_infer_bag(sim_cell, tools, demo,
     with open_bag(demo) as bag:
         report = offline.infer_bag(bag, offline.build_recognizer(params))
     offline_by_stamp = {r['stamp']: r for r in report.results}
-    # 4 s at a 0.5 s stride: 7 windows online (the clock stops at the last frame), one more
-    # offline (the tick after it); a busy or late tick could only remove online windows.
-    assert len(report.results) == 8 and len(online) >= 5, [r['stamp'] for r in online]
+    # 4 s at a 0.5 s stride, the first tick's half window skipped (min_window_fill): 6 windows
+    # online (the clock stops at the last frame), one more offline (the tick after it); a
+    # busy or late tick could only remove online windows.
+    assert len(report.results) == 7 and len(online) >= 4, [r['stamp'] for r in online]
     for r in online:
         o = offline_by_stamp[r['stamp']]
         assert (r['label'], r['window_start'], r['frames'], r['object_frames']) == (

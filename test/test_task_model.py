@@ -116,6 +116,19 @@ def test_task_mode_restarts_on_reset_and_a_mode_change():
     assert s.update(probs(c=0.6), 10.25).label == 'c'  # no belief carried over
 
 
+def test_switch_ratio_holds_a_wavering_belief_and_follows_a_clear_change():
+    windows = [probs(a=0.6, b=0.3), probs(a=0.2, b=0.7), probs(a=0.7, b=0.2),
+               probs(a=0.2, b=0.7), probs(b=0.9), probs(b=0.9)]
+    plain = run(LabelSmoother(NAMES, mode='task'), windows)
+    held = run(LabelSmoother(NAMES, mode='task', switch_ratio=2.0), windows)
+    assert [d.label for d in plain] == ['a', 'b', 'a', 'b', 'b', 'b']  # flickers
+    assert [d.label for d in held] == ['a', 'a', 'a', 'a', 'b', 'b']  # one switch
+    assert held[1].score < 0.5 < plain[1].score  # the score published is the held one's belief
+    assert held[4].started == pytest.approx(0.25 * 4)  # b's own run since the held windows
+    with pytest.raises(ValueError, match='switch_ratio=0.5'):
+        LabelSmoother(NAMES, mode='task', switch_ratio=0.5)
+
+
 def test_evidence_weight_and_task_classes_are_checked():
     with pytest.raises(ValueError, match='evidence_weight=0'):
         LabelSmoother(NAMES, mode='task', evidence_weight=0)

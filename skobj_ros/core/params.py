@@ -76,6 +76,10 @@ PARAMS = (
           'live: cut a window as soon as its last frame (with its objects) is in, instead of at '
           'the next stride tick, when that tick comes first (lower latency; off under sim time)'),
     Param('min_frames', 8, 'windows with fewer skeleton frames are skipped', bounds=(1, 10000)),
+    Param('min_window_fill', 0.9,
+          'windows whose frames span less than this fraction of window_sec are skipped: after a '
+          'start or a reset the first label waits for a nearly full window; 0 = off',
+          bounds=(0.0, 1.0)),
     Param('sync_slop', 0.05, 'max |stamp difference| pairing a skeleton frame with objects, s',
           bounds=(0.0, 10.0)),
     Param('object_mode', '', "'' = the model's mode, all, or most_relevant",
@@ -108,6 +112,10 @@ PARAMS = (
     Param('evidence_weight', 3.0,
           "task: exponent on each window's probabilities in the filter (higher = quicker, "
           'more switches)', bounds=(0.1, 100.0)),
+    Param('switch_ratio', 1.5,
+          "task: action changes only when the new class's belief is at least this many times "
+          "the current action's (hysteresis against flicker); 1 = the belief's argmax",
+          bounds=(1.0, 100.0)),
     Param('task_model_path', '',
           "task: the station's task model (JSON from fit-task-model); empty = the checkpoint's "
           'NAME.task.json if there is one, else any action may follow any',

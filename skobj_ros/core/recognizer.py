@@ -41,6 +41,7 @@ class RecognizerConfig:
     window_sec: float = default('window_sec')
     stride_sec: float = default('stride_sec')
     min_frames: int = default('min_frames')
+    min_window_fill: float = default('min_window_fill')  # fraction of window_sec the frames span
     sync_slop: float = default('sync_slop')
     object_mode: str = default('object_mode')  # '' = the checkpoint's mode
     object_score_threshold: float = default('object_score_threshold')
@@ -52,6 +53,7 @@ class RecognizerConfig:
     smoothing_mode: str = default('smoothing_mode')  # mean | agree | task (core/smoothing.py)
     switch_score: float = default('switch_score')  # agree: switch at once from here; 1 = off
     evidence_weight: float = default('evidence_weight')  # task: exponent on window probabilities
+    switch_ratio: float = default('switch_ratio')  # task: hysteresis on the belief; 1 = off
     min_score: float = default('min_score')  # 0 = no threshold
     unknown_label: str = default('unknown_label')
 
@@ -59,7 +61,8 @@ class RecognizerConfig:
         """Raise ValueError naming the first setting out of range (the table's ranges)."""
         validate(vars(self))
         why = check_settings(self.smoothing_windows, self.min_score, self.unknown_label,
-                             self.smoothing_mode, self.switch_score, self.evidence_weight)
+                             self.smoothing_mode, self.switch_score, self.evidence_weight,
+                             self.switch_ratio)
         if why:
             raise ValueError(why)
 
@@ -94,7 +97,8 @@ class Recognizer:
             meta.class_names, windows=self.config.smoothing_windows,
             min_score=self.config.min_score, unknown_label=self.config.unknown_label,
             mode=self.config.smoothing_mode, switch_score=self.config.switch_score,
-            evidence_weight=self.config.evidence_weight, task=task)
+            evidence_weight=self.config.evidence_weight, task=task,
+            switch_ratio=self.config.switch_ratio)
         self._build_pipeline()
 
     # -- configuration -------------------------------------------------------------------------
@@ -134,7 +138,8 @@ class Recognizer:
                                 unknown_label=candidate.unknown_label,
                                 mode=candidate.smoothing_mode,
                                 switch_score=candidate.switch_score,
-                                evidence_weight=candidate.evidence_weight)
+                                evidence_weight=candidate.evidence_weight,
+                                switch_ratio=candidate.switch_ratio)
         self.pipeline = pipeline
 
     # -- input -----------------------------------------------------------------------------------
@@ -191,6 +196,12 @@ class Recognizer:
         frames = frames[window_start([f.stamp for f in frames], end, self.config.window_sec):]
         if len(frames) < self.config.min_frames:
             return None, 'too_few_frames'
+        capped = len(self.window) >= self.window.max_frames  # dense stamps: as full as it gets
+        if not capped and (end - frames[0].stamp
+                           < self.config.min_window_fill * self.config.window_sec - 1e-6):
+            # the network was trained on full windows: a stream's first fraction of one
+            # is guessed at, and the guess would be published and smoothed in
+            return None, 'window_filling'
         self._last_end = end
         paired = self.sync.pair(frames, until=now)
         clip = frames_to_clip(

@@ -19,7 +19,9 @@ Three rules (``smoothing_mode``), the first two over the last ``k`` windows:
   each lasts). Each window's probabilities, raised to ``evidence_weight``
   (overlapping windows are not independent observations), update a belief
   over the classes that the model's transitions carry from one window to
-  the next; the decision is the belief's argmax. An action the script
+  the next; the decision is the belief's argmax, kept until another class's
+  belief is ``switch_ratio`` times the decided one's (a belief that wavers
+  between two classes at a boundary does not flicker). An action the script
   expects next is believed on little evidence, one it does not needs more,
   and the belief never has to wait for k windows. ``smoothing_windows`` is
   not used.
@@ -74,7 +76,7 @@ _RUN_HISTORY = 256
 
 
 def check_settings(windows, min_score, unknown_label, mode='mean', switch_score=1.0,
-                   evidence_weight=1.0):
+                   evidence_weight=1.0, switch_ratio=1.0):
     """Return None if the settings are usable, else a one-line reason naming the field."""
     if isinstance(windows, bool) or not isinstance(windows, (int, np.integer)) or windows < 1:
         return f'smoothing_windows={windows!r}: must be an integer >= 1 (1 = no smoothing)'
@@ -84,6 +86,8 @@ def check_settings(windows, min_score, unknown_label, mode='mean', switch_score=
         return f'switch_score={switch_score!r}: must be in [0, 1] (1 = off)'
     if not 0.0 < float(evidence_weight) <= 100.0:
         return f'evidence_weight={evidence_weight!r}: must be in (0, 100]'
+    if not 1.0 <= float(switch_ratio) <= 100.0:
+        return f"switch_ratio={switch_ratio!r}: must be in [1, 100] (1 = the belief's argmax)"
     if not 0.0 <= float(min_score) <= 1.0:
         return f'min_score={min_score!r}: must be in [0, 1] (0 = no threshold)'
     if not isinstance(unknown_label, str) or not unknown_label.strip():
@@ -102,7 +106,7 @@ class LabelSmoother:
 
     def __init__(self, class_names, windows=1, min_score=0.0, unknown_label='unknown',
                  max_gap_sec=None, mode='mean', switch_score=1.0, evidence_weight=1.0,
-                 task=None):
+                 task=None, switch_ratio=1.0):
         self.class_names = tuple(class_names)
         if task is not None:
             task.check_classes(self.class_names)
@@ -120,12 +124,13 @@ class LabelSmoother:
         self.mode = 'mean'
         self.switch_score = 1.0
         self.evidence_weight = 1.0
+        self.switch_ratio = 1.0
         self.configure(windows=windows, min_score=min_score, unknown_label=unknown_label,
                        max_gap_sec=max_gap_sec, mode=mode, switch_score=switch_score,
-                       evidence_weight=evidence_weight)
+                       evidence_weight=evidence_weight, switch_ratio=switch_ratio)
 
     def configure(self, windows=None, min_score=None, unknown_label=None, max_gap_sec=None,
-                  mode=None, switch_score=None, evidence_weight=None):
+                  mode=None, switch_score=None, evidence_weight=None, switch_ratio=None):
         """
         Change settings (None = keep); raise ValueError and keep the old ones if bad.
 
@@ -136,7 +141,8 @@ class LabelSmoother:
                self.unknown_label if unknown_label is None else unknown_label,
                self.mode if mode is None else mode,
                self.switch_score if switch_score is None else switch_score,
-               self.evidence_weight if evidence_weight is None else evidence_weight)
+               self.evidence_weight if evidence_weight is None else evidence_weight,
+               self.switch_ratio if switch_ratio is None else switch_ratio)
         why = check_settings(*new)
         gap = self.max_gap_sec if max_gap_sec is None else (float(max_gap_sec) or None)
         if why is None and gap is not None and not gap > 0:
@@ -146,9 +152,9 @@ class LabelSmoother:
         with self._lock:
             self.windows, self.min_score, self.unknown_label = int(new[0]), float(new[1]), new[2]
             if new[3] != self.mode:
-                self._belief = None  # a mode change starts the task filter afresh
+                self._belief = self._held = None  # a mode change starts the rule afresh
             self.mode, self.switch_score = new[3], float(new[4])
-            self.evidence_weight = float(new[5])
+            self.evidence_weight, self.switch_ratio = float(new[5]), float(new[6])
             self.max_gap_sec = gap
             while len(self._history) > self.windows:  # a smaller k applies at once
                 self._history.popleft()
@@ -196,7 +202,10 @@ class LabelSmoother:
                 if dt is not None:
                     belief *= self._belief @ self.task.step(dt)
                 self._belief = belief / belief.sum()
-                best, count = int(np.argmax(self._belief)), self._count
+                top, held = int(np.argmax(self._belief)), self._held
+                if held is None or self._belief[top] >= self.switch_ratio * self._belief[held]:
+                    self._held = top
+                best, count = self._held, self._count
                 mean = self._belief
             elif self.mode == 'agree':
                 own = {c for _, c in list(self._raw)[-count:]}

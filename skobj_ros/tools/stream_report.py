@@ -90,7 +90,7 @@ def score_bag(path, params, lag=CLOCK_LAG_SEC):
 
 
 def replay_smoothing(results, mode, windows, switch_score=1.0, min_score=0.0,
-                     unknown_label='unknown', evidence_weight=1.0, task=None):
+                     unknown_label='unknown', evidence_weight=1.0, task=None, switch_ratio=1.0):
     """Return the ``(stamp, label)`` decisions the core smoother makes from ``results``' scores."""
     from skobj_ros.core.smoothing import LabelSmoother
     if not results:
@@ -98,14 +98,15 @@ def replay_smoothing(results, mode, windows, switch_score=1.0, min_score=0.0,
     names = list(results[0]['scores'])
     smoother = LabelSmoother(names, windows=windows, min_score=min_score,
                              unknown_label=unknown_label, mode=mode, switch_score=switch_score,
-                             evidence_weight=evidence_weight, task=task)
+                             evidence_weight=evidence_weight, task=task,
+                             switch_ratio=switch_ratio)
     return [(r['stamp'], smoother.update([r['scores'][n] for n in names], r['stamp']).label)
             for r in results]
 
 
 #: A sweep setting's fields, in the order of its tuples.
 SETTING_KEYS = ('smoothing_mode', 'smoothing_windows', 'switch_score', 'min_score',
-                'evidence_weight')
+                'evidence_weight', 'switch_ratio')
 
 
 def sweep(runs, settings, step, task=None):
@@ -117,43 +118,47 @@ def sweep(runs, settings, step, task=None):
     """
     from skobj_ros.training.metrics import pool_counts, stream_counts
     rows = []
-    for mode, windows, switch, min_score, weight in settings:
+    for setting in settings:
+        mode, windows, switch, min_score, weight, ratio = setting
         counts = [stream_counts(truth, replay_smoothing(results, mode, windows, switch,
                                                         min_score, evidence_weight=weight,
-                                                        task=task), step)
+                                                        task=task, switch_ratio=ratio), step)
                   for results, truth in runs]
-        rows.append({**dict(zip(SETTING_KEYS, (mode, windows, switch, min_score, weight))),
-                     **pool_counts(counts)})
+        rows.append({**dict(zip(SETTING_KEYS, setting)), **pool_counts(counts)})
     return rows
 
 
-def sweep_settings(modes, windows, switch_scores, min_scores, evidence_weights):
+def sweep_settings(modes, windows, switch_scores, min_scores, evidence_weights,
+                   switch_ratios=(1.0,)):
     """
     Return the settings of a sweep: each mode with the values its rule reads.
 
-    ``agree`` takes every switch score, ``task`` every evidence weight and no
-    k (it does not read one); the others take neither.
+    ``agree`` takes every switch score, ``task`` every evidence weight and
+    switch ratio and no k (it does not read one); the others take none.
     """
     out = []
     for m in modes:
-        for k in (windows[:1] if m == 'task' else windows):
+        task = m == 'task'
+        for k in (windows[:1] if task else windows):
             for w in (switch_scores if m == 'agree' else [1.0]):
-                for e in (evidence_weights if m == 'task' else [1.0]):
-                    out += [(m, k, w, s, e) for s in min_scores]
+                for e in (evidence_weights if task else [1.0]):
+                    for r in (switch_ratios if task else [1.0]):
+                        out += [(m, k, w, s, e, r) for s in min_scores]
     return out
 
 
 def format_sweep(rows):
     """Return the sweep as a Markdown table (the scores of the published label per setting)."""
-    lines = ['| mode | k | switch_score | evidence_weight | min_score | window top-1 | F1@25 | '
-             'F1@50 | edit | delay median / p90 | missed | switches/min (truth) |',
-             '|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|']
+    lines = ['| mode | k | switch_score | evidence_weight | switch_ratio | min_score | '
+             'window top-1 | F1@25 | F1@50 | edit | delay median / p90 | missed | '
+             'switches/min (truth) |',
+             '|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|']
     for r in rows:
         def f(key, fmt):
             return 'n/a' if r[key] is None else fmt.format(r[key])
         lines.append(
             f'| {r["smoothing_mode"]} | {r["smoothing_windows"]} | {r["switch_score"]:g} | '
-            f'{r["evidence_weight"]:g} | {r["min_score"]:g} | '
+            f'{r["evidence_weight"]:g} | {r["switch_ratio"]:g} | {r["min_score"]:g} | '
             f'{f("window_top1", "{:.1%}")} | {f("f1_25", "{:.2f}")} | {f("f1_50", "{:.2f}")} | '
             f'{f("edit", "{:.2f}")} | {f("delay_median_s", "{:.2f}")} / '
             f'{f("delay_p90_s", "{:.2f}")} s | {r["missed_segments"]} of {r["segments"]} | '
@@ -229,6 +234,8 @@ def main(argv=None):
                         help='switch_score values (--sweep; used by agree)')
     parser.add_argument('--evidence-weights', default='3',
                         help='evidence_weight values (--sweep; used by task)')
+    parser.add_argument('--switch-ratios', default='1.5',
+                        help='switch_ratio values (--sweep; used by task)')
     parser.add_argument('--min-scores', default='0', help='min_score values (--sweep)')
     args = parser.parse_args(argv)
     from skobj_ros.bags.infer import resolve_params
@@ -241,9 +248,10 @@ def main(argv=None):
             settings = sweep_settings(_values(str, args.modes), _values(int, args.windows),
                                       _values(float, args.switch_scores),
                                       _values(float, args.min_scores),
-                                      _values(float, args.evidence_weights))
-            why = next(filter(None, (check_settings(k, s, 'unknown', m, w, e)
-                                     for m, k, w, s, e in settings)), None)
+                                      _values(float, args.evidence_weights),
+                                      _values(float, args.switch_ratios))
+            why = next(filter(None, (check_settings(k, s, 'unknown', m, w, e, r)
+                                     for m, k, w, s, e, r in settings)), None)
             if why:
                 raise ValueError(why)
             overrides['smoothing_windows'] = 1  # raw labels: the sweep smooths them itself
@@ -267,7 +275,7 @@ def main(argv=None):
         print(f'stream-report: {exc}', file=sys.stderr)
         return 2
     keys = ('model_path', 'window_sec', 'stride_sec', 'smoothing_mode', 'smoothing_windows',
-            'switch_score', 'evidence_weight', 'task_model_path', 'min_score')
+            'switch_score', 'evidence_weight', 'switch_ratio', 'task_model_path', 'min_score')
     if args.sweep:
         rows = sweep(runs, settings, float(params['stride_sec']), task)
         fixed = {k: params[k] for k in keys[:3]}
