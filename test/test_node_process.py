@@ -41,7 +41,7 @@ def test_process_recognizes_over_dds_and_stops_cleanly_on_sigint(ros_context,
                           timeout=60), proc.poll()
         rng = np.random.default_rng(0)
         t0 = time.time()
-        for i in range(45):
+        for i in range(75):  # 2.5 s: windows from 0.9 s on (min_window_fill), every 0.2 s
             pub_sk.publish(skeleton_msg(t0 + i / 30, rng=rng))
             pub_obj.publish(objects_msg(t0 + i / 30, rng=rng))
             time.sleep(max(0.0, t0 + (i + 1) / 30 - time.time()))
