@@ -32,6 +32,7 @@ import sys
 import tempfile
 
 from skobj_ros.bags.bagio import BagError, CLOCK_LAG_SEC, open_bag
+from skobj_ros.core.params import default
 
 #: The default report's scenes and length: unseen by every bundled model's training.
 DEFAULT_SEEDS = (3101, 3102, 3103)
@@ -232,9 +233,9 @@ def main(argv=None):
                         help='smoothing_windows values (--sweep)')
     parser.add_argument('--switch-scores', default='1',
                         help='switch_score values (--sweep; used by agree)')
-    parser.add_argument('--evidence-weights', default='3',
+    parser.add_argument('--evidence-weights', default=f"{default('evidence_weight'):g}",
                         help='evidence_weight values (--sweep; used by task)')
-    parser.add_argument('--switch-ratios', default='1.5',
+    parser.add_argument('--switch-ratios', default=f"{default('switch_ratio'):g}",
                         help='switch_ratio values (--sweep; used by task)')
     parser.add_argument('--min-scores', default='0', help='min_score values (--sweep)')
     args = parser.parse_args(argv)
