@@ -7,6 +7,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from rosharness import objects_msg, RELIABLE, ResultCollector, skeleton_msg, SpinThread, wait_until
 from sensor_msgs.msg import PointCloud2
+from skobj_ros.core.scheduler import SIM_INPUT_WAIT
 from skobj_ros.nodes.recognizer_node import RecognizerNode, StartupError
 from std_msgs.msg import String
 
@@ -67,7 +68,8 @@ def test_cameras_equal_single_camera_nodes_and_fuse(ros_context, small_checkpoin
         assert wait_until(lambda: multi.inputs.received['skeletons'] == 120
                           and single.inputs.received['skeletons'] == 60
                           and multi.inputs.received['objects'] == 120, timeout=30)
-        for k, t in enumerate((2.0, 2.5, 3.0)):
+        # The clock passes 3.0 by SIM_INPUT_WAIT of a stride, as the frames stop before it.
+        for k, t in enumerate((2.0, 2.5, 3.0 + SIM_INPUT_WAIT * SIM['stride_sec'])):
             msg = Clock()
             msg.clock.sec, msg.clock.nanosec = int(t), int(round((t % 1) * 1e9))
             clock.publish(msg)

@@ -8,11 +8,13 @@ import sys
 import threading
 import time
 
+from builtin_interfaces.msg import Time
 import numpy as np
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 from rosharness import (objects_msg, RELIABLE, ResultCollector, skeleton_msg, SpinThread,
                         wait_until)
 from sensor_msgs.msg import PointCloud2
@@ -264,3 +266,49 @@ def test_loop_jumps_the_clock_back_and_the_recognizer_keeps_going(sim_cell, tool
             b['label'], b['frames'], b['window_start'])
         assert max(abs(a['scores'][k] - b['scores'][k]) for k in a['scores']) < 1e-5
     assert sim_cell.node.inputs.skipped['error'] == 0
+
+
+def test_a_grid_point_the_clock_passes_before_its_frames_arrive_waits_for_them(
+        sim_cell, ros_context):
+    # On a loaded machine the tick that sees /clock pass a grid point can run before the
+    # callbacks of the frames stamped just before it (another topic): the window must still
+    # hold them, as infer-bag's does, or replays of one bag cut different windows.
+    ns = sim_cell.node.get_namespace()
+    node = rclpy.create_node('clock_first', context=ros_context)
+    pub_clock = node.create_publisher(Clock, '/clock', RELIABLE)
+    pub_sk = node.create_publisher(PointCloud2, f'{ns}/skeletons', RELIABLE)
+    pub_obj = node.create_publisher(PointCloud2, f'{ns}/objects', RELIABLE)
+    spin = SpinThread(node)
+    rng = np.random.default_rng(0)
+
+    def clock_to(t):
+        pub_clock.publish(Clock(clock=Time(sec=int(t), nanosec=round((t % 1) * 1e9))))
+        assert wait_until(lambda: sim_cell.node.get_clock().now().nanoseconds * 1e-9
+                          >= t - 1e-6)
+
+    def frame(t):
+        pub_sk.publish(skeleton_msg(t, rng=rng))
+        pub_obj.publish(objects_msg(t, rng=rng))
+        assert wait_until(lambda: sim_cell.node.core.window.newest_stamp == pytest.approx(t)
+                          and sim_cell.node.core.sync.newest_stamp == pytest.approx(t))
+
+    try:
+        assert wait_until(lambda: pub_sk.get_subscription_count() == 1
+                          and pub_obj.get_subscription_count() == 1, timeout=20)
+        stamps = 1000.0 + 0.04 * np.arange(39)  # 1000.00 .. 1001.52
+        for t in stamps[:-3]:  # up to 1001.40, each frame before the clock reaches it
+            frame(t)
+            clock_to(t + 0.02)
+        clock_to(1001.53)  # past 1001.5 while its last two frames are still on their way
+        for t in stamps[-3:]:
+            frame(t)
+        clock_to(1001.56)
+        results = sim_cell.settled()
+        ends = [r['stamp'] for r in results]
+        assert len(ends) >= 2, ends
+        assert ends[-1] == pytest.approx(1001.48), ends  # not 1001.40: the window waited
+        assert results[-1]['frames'] == results[-2]['frames'] == 26
+        assert results[-1]['object_frames'] == 26
+    finally:
+        spin.stop()
+        node.destroy_node()

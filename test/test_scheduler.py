@@ -3,7 +3,7 @@
 from types import SimpleNamespace
 
 import pytest
-from skobj_ros.core.scheduler import EARLY_CUT_PERIODS, Scheduler, SIM_SUBTICKS
+from skobj_ros.core.scheduler import EARLY_CUT_PERIODS, Scheduler, SIM_INPUT_WAIT, SIM_SUBTICKS
 
 
 class FakeRecognizer:
@@ -59,6 +59,54 @@ def test_sim_time_ticks_cut_each_grid_point_once_even_after_the_clock_jumps_back
     assert sched.tick(1.27, idle=True) == (None, None)
     # A grid point that is a float away from a multiple still counts as that point.
     assert sched.tick(1.5 - 1e-9, idle=True)[0] and core.calls[-1] == pytest.approx(1.5)
+
+
+def test_sim_time_grid_point_waits_until_its_frames_and_objects_are_in():
+    core = FakeRecognizer(stride_sec=0.5)
+    sched = Scheduler(core, sim_time=True)
+    # The clock passed 2.5 but the frame stamped 2.48 is still in flight (a loaded machine runs
+    # the tick first): cutting now would give a window one frame short of infer-bag's.
+    core.window.newest_stamp, core.sync.newest_stamp = 2.44, 2.44
+    assert sched.tick(2.52, idle=True) == (None, None) and core.calls == []
+    core.window.newest_stamp = 2.52  # skeletons passed the grid point, objects not yet
+    assert sched.tick(2.53, idle=True) == (None, None) and core.calls == []
+    assert sched.tick(2.54, idle=True, objects_expected=False)[0] == 'snap1'
+    assert core.calls == [pytest.approx(2.5)]  # the window still ends at the grid point
+    assert sched.tick(2.55, idle=True) == (None, None)  # cut once
+    # Objects expected: both streams must pass it.
+    core.window.newest_stamp, core.sync.newest_stamp = 3.04, 2.96
+    assert sched.tick(3.05, idle=True) == (None, None)
+    core.sync.newest_stamp = 3.04
+    assert sched.tick(3.06, idle=True)[0] and core.calls[-1] == pytest.approx(3.0)
+    # A stream that stops holds the cut SIM_INPUT_WAIT of a stride at most; one silent for
+    # over a stride does not hold it at all.
+    core.window.newest_stamp = core.sync.newest_stamp = 3.48
+    late = 3.5 + SIM_INPUT_WAIT * 0.5
+    assert sched.tick(late - 0.01, idle=True) == (None, None)
+    assert sched.tick(late, idle=True)[0] and core.calls[-1] == pytest.approx(3.5)
+    assert sched.tick(4.01, idle=True)[0] and core.calls[-1] == pytest.approx(4.0)
+    # The bag loops: until the new pass's first frames reset the buffers, their newest stamps
+    # are the old pass's, and they do not count as past the grid point.
+    core.window.newest_stamp = core.sync.newest_stamp = 4.2
+    assert sched.tick(1.01, idle=True) == (None, None)
+    assert sched.tick(1.011, idle=True) == (None, None)
+    core.window.newest_stamp = core.sync.newest_stamp = 1.04
+    assert sched.tick(1.02, idle=True)[0] and core.calls[-1] == pytest.approx(1.0)
+    # A grid point never cut (the tick ran late) gives way to the newer one.
+    core.window.newest_stamp = core.sync.newest_stamp = 1.48
+    assert sched.tick(1.52, idle=True) == (None, None)
+    core.window.newest_stamp = core.sync.newest_stamp = 2.04
+    assert sched.tick(2.03, idle=True)[0] and core.calls[-1] == pytest.approx(2.0)
+    # A busy worker: the grid point is spent and counted as busy.
+    core.window.newest_stamp = core.sync.newest_stamp = 2.52
+    assert sched.tick(2.53, idle=False) == (None, 'busy')
+    assert sched.tick(2.54, idle=True) == (None, None)
+    # Frames delivered far ahead of the clock are past its grid points (no jump back here).
+    core.window.newest_stamp = core.sync.newest_stamp = 9.0
+    assert sched.tick(3.01, idle=True)[0] and core.calls[-1] == pytest.approx(3.0)
+    # ... as is the second pass's own 4.2, once the streams were fresh after the jump.
+    core.window.newest_stamp = core.sync.newest_stamp = 4.2
+    assert sched.tick(3.51, idle=True)[0] and core.calls[-1] == pytest.approx(3.5)
 
 
 def test_frame_period_is_a_smoothed_estimate_that_ignores_gaps():

@@ -71,7 +71,7 @@ class Runtime:
 
     def tick(self, clock):
         """Cut the tick's window and hand it to the worker if the scheduler says so; count it."""
-        snap, why = self.scheduler.tick(clock, self.worker.idle())
+        snap, why = self.scheduler.tick(clock, self.worker.idle(), self.inputs.objects_expected)
         if snap is not None:
             self.worker.submit(snap)  # several cameras: their windows, one batch
         # Several cameras: those without a window this tick count too.

@@ -14,6 +14,16 @@ below is unit-tested without rclpy (``test/test_scheduler.py``).
   stride and each grid point is cut once, so ticks stay on the grid after a
   backwards clock jump (bag loop), where rclpy re-arms the timer one period
   after the jump, off the grid.
+- [bags] A grid point is cut once its inputs are in: the clock and the
+  frames come on different topics, and a loaded machine runs the tick
+  that sees the clock pass a grid point before the callbacks of the frames
+  stamped just before it. So the cut waits until every stream that is
+  flowing (skeletons, and objects when expected) has a message stamped
+  after the grid point, or until :data:`SIM_INPUT_WAIT` of a stride of sim
+  time has passed (a stream that stops). Each topic arrives in order, so a
+  later stamp means the window is complete, and the window is the one
+  infer-bag cuts, however the machine is loaded. After the clock jumps
+  back, stamps of the previous pass do not count.
 - A tick that finds the inference thread busy is skipped (``busy``): a
   window is never cut only to be dropped.
 """
@@ -23,6 +33,9 @@ import threading
 
 #: [bags] Timer callbacks per stride under sim time (each grid point is still cut once).
 SIM_SUBTICKS = 10
+
+#: [bags] The longest a grid point waits for its inputs, as a fraction of the stride (sim time).
+SIM_INPUT_WAIT = 0.5
 
 #: An early cut happens when the next tick is due within this many frame periods.
 EARLY_CUT_PERIODS = 1.1
@@ -47,6 +60,9 @@ class Scheduler:
         #: True between an early cut and the tick whose window it took.
         self.early_pending = False
         self._sim_tick = None  # the grid point last cut under sim time
+        self._sim_pending = None  # the grid point waiting for its inputs under sim time
+        self._clock = None  # the sim-time clock of the last tick
+        self._stale = None  # the newest input stamps when the clock last jumped back
         self._last_arrival = None
 
     def tick_period(self, stride_sec=None):
@@ -57,7 +73,7 @@ class Scheduler:
     def restart(self):
         """Forget the tick state (when the timer starts again after being stopped)."""
         self.early_pending = False
-        self._sim_tick = None
+        self._sim_tick = self._sim_pending = self._clock = self._stale = None
 
     def frame_arrived(self, received):
         """Update the frame period estimate with one skeleton arrival (steady seconds)."""
@@ -66,7 +82,7 @@ class Scheduler:
             period = self.frame_period or received - last
             self.frame_period = 0.9 * period + 0.1 * (received - last)
 
-    def tick(self, clock_sec, idle):
+    def tick(self, clock_sec, idle, objects_expected=True):
         """
         Handle one stride timer callback at ROS-clock time ``clock_sec``.
 
@@ -74,15 +90,27 @@ class Scheduler:
         ``(snapshot, None)`` to submit, ``(None, reason)`` for a skip to count
         (``busy``, or the recognizer's reason), or ``(None, None)`` when the
         tick passes without counting (a sim-time sub-tick on a grid point
-        already cut, or the tick whose window an early cut took).
+        already cut or still waiting for its inputs, or the tick whose window
+        an early cut took).
         """
         now = None
         if self.sim_time:
             stride = self.recognizer.config.stride_sec
-            now = math.floor(clock_sec / stride + 1e-6) * stride
-            if now == self._sim_tick:
+            newest = self._newest_stamps()
+            if self._clock is not None and clock_sec < self._clock - 1e-9:
+                self._stale = newest  # the clock jumped back (bag loop)
+            elif self._stale:  # a stream is fresh again from its first message after the jump
+                self._stale = [tuple(b if b == n else None for n, b in zip(now, before))
+                               for now, before in zip(newest, self._stale)]
+            self._clock = clock_sec
+            grid = math.floor(clock_sec / stride + 1e-6) * stride
+            if grid != self._sim_tick:
+                self._sim_pending = grid  # a newer grid point replaces one never cut
+            if self._sim_pending is None or not (
+                    clock_sec >= self._sim_pending + SIM_INPUT_WAIT * stride
+                    or self._inputs_past(self._sim_pending, newest, objects_expected)):
                 return None, None
-            self._sim_tick = now
+            now, self._sim_tick, self._sim_pending = self._sim_pending, self._sim_pending, None
         elif self.early_pending:
             self.early_pending = False  # this tick's window went out already
             return None, None
@@ -90,6 +118,25 @@ class Scheduler:
             return None, 'busy'
         with self.lock:
             return self.recognizer.snapshot(now)
+
+    def _newest_stamps(self):
+        """[bags] Return the newest skeleton and object stamp of every camera, in one order."""
+        cores = getattr(self.recognizer, 'cores', None)
+        return [(core.window.newest_stamp, core.sync.newest_stamp)
+                for core in (cores.values() if cores else [self.recognizer])]
+
+    def _inputs_past(self, grid, newest, objects_expected):
+        """[bags] Return whether no flowing stream (``newest`` stamps) can bring one <= grid."""
+        stride = self.recognizer.config.stride_sec
+        stale = self._stale or [(None, None)] * len(newest)
+        for stamps, before in zip(newest, stale):
+            for stamp, old in list(zip(stamps, before))[:2 if objects_expected else 1]:
+                # Flowing (a message within a stride before the grid point) and not past it,
+                # or not one message since the clock jumped back (the bag's previous pass,
+                # before the new pass's first frames reset the buffers): its next one is due.
+                if stamp is not None and (grid - stride < stamp <= grid + 1e-9 or stamp == old):
+                    return False
+        return True
 
     def cut_early(self, until_tick_sec, idle, objects_expected=True):
         """
