@@ -16,7 +16,7 @@ import numpy as np
 
 from skobj_ros.core.params import default, validate
 from skobj_ros.core.persons import resolve_selection
-from skobj_ros.core.smoothing import check_settings, LabelSmoother
+from skobj_ros.core.smoothing import check_settings, LabelSmoother, settings_of
 from skobj_ros.core.sync import Synchronizer
 from skobj_ros.core.window import frames_to_clip, SlidingWindow, window_start
 from skobj_ros.encoding import pipeline_for
@@ -60,9 +60,7 @@ class RecognizerConfig:
     def validate(self):
         """Raise ValueError naming the first setting out of range (the table's ranges)."""
         validate(vars(self))
-        why = check_settings(self.smoothing_windows, self.min_score, self.unknown_label,
-                             self.smoothing_mode, self.switch_score, self.evidence_weight,
-                             self.switch_ratio)
+        why = check_settings(**settings_of(self))
         if why:
             raise ValueError(why)
 
@@ -93,12 +91,7 @@ class Recognizer:
         self.sync = Synchronizer(self.config.sync_slop,
                                  buffer_sec=max(10.0, 2 * self.config.window_sec))
         self._last_end = float('-inf')  # stamp of the newest frame already classified
-        self.smoother = LabelSmoother(
-            meta.class_names, windows=self.config.smoothing_windows,
-            min_score=self.config.min_score, unknown_label=self.config.unknown_label,
-            mode=self.config.smoothing_mode, switch_score=self.config.switch_score,
-            evidence_weight=self.config.evidence_weight, task=task,
-            switch_ratio=self.config.switch_ratio)
+        self.smoother = LabelSmoother(meta.class_names, task=task, **settings_of(self.config))
         self._build_pipeline()
 
     # -- configuration -------------------------------------------------------------------------
@@ -133,13 +126,7 @@ class Recognizer:
         self.config = candidate
         self.window.window_sec = candidate.window_sec + LOOKAHEAD_SEC
         self.sync.slop = candidate.sync_slop
-        self.smoother.configure(windows=candidate.smoothing_windows,
-                                min_score=candidate.min_score,
-                                unknown_label=candidate.unknown_label,
-                                mode=candidate.smoothing_mode,
-                                switch_score=candidate.switch_score,
-                                evidence_weight=candidate.evidence_weight,
-                                switch_ratio=candidate.switch_ratio)
+        self.smoother.configure(**settings_of(candidate))
         self.pipeline = pipeline
 
     # -- input -----------------------------------------------------------------------------------

@@ -75,6 +75,24 @@ _TASK_FLOOR = 1e-4
 _RUN_HISTORY = 256
 
 
+#: The smoother's settings under their parameter names (RecognizerConfig, the node's table):
+#: parameter name -> LabelSmoother / check_settings keyword. A new setting is added here once.
+SETTING_NAMES = {'smoothing_windows': 'windows', 'min_score': 'min_score',
+                 'unknown_label': 'unknown_label', 'smoothing_mode': 'mode',
+                 'switch_score': 'switch_score', 'evidence_weight': 'evidence_weight',
+                 'switch_ratio': 'switch_ratio'}
+
+
+def keywords(values):
+    """Return LabelSmoother / check_settings keywords for parameter-named ``values``."""
+    return {SETTING_NAMES[name]: value for name, value in values.items()}
+
+
+def settings_of(config):
+    """Return the smoother keywords of a config object (RecognizerConfig)."""
+    return keywords({name: getattr(config, name) for name in SETTING_NAMES})
+
+
 def check_settings(windows, min_score, unknown_label, mode='mean', switch_score=1.0,
                    evidence_weight=1.0, switch_ratio=1.0):
     """Return None if the settings are usable, else a one-line reason naming the field."""

@@ -90,17 +90,18 @@ def score_bag(path, params, lag=CLOCK_LAG_SEC):
     return metrics, counts, report.results, truth, core.smoother.task
 
 
-def replay_smoothing(results, mode, windows, switch_score=1.0, min_score=0.0,
-                     unknown_label='unknown', evidence_weight=1.0, task=None, switch_ratio=1.0):
-    """Return the ``(stamp, label)`` decisions the core smoother makes from ``results``' scores."""
-    from skobj_ros.core.smoothing import LabelSmoother
+def replay_smoothing(results, setting, task=None):
+    """
+    Return the ``(stamp, label)`` decisions the core smoother makes from ``results``' scores.
+
+    ``setting``: smoothing parameters by their names (``smoothing_mode``, ...;
+    the others at the smoother's own defaults), ``task`` the task model.
+    """
+    from skobj_ros.core.smoothing import keywords, LabelSmoother
     if not results:
         return []
     names = list(results[0]['scores'])
-    smoother = LabelSmoother(names, windows=windows, min_score=min_score,
-                             unknown_label=unknown_label, mode=mode, switch_score=switch_score,
-                             evidence_weight=evidence_weight, task=task,
-                             switch_ratio=switch_ratio)
+    smoother = LabelSmoother(names, task=task, **keywords(setting))
     return [(r['stamp'], smoother.update([r['scores'][n] for n in names], r['stamp']).label)
             for r in results]
 
@@ -120,12 +121,10 @@ def sweep(runs, settings, step, task=None):
     from skobj_ros.training.metrics import pool_counts, stream_counts
     rows = []
     for setting in settings:
-        mode, windows, switch, min_score, weight, ratio = setting
-        counts = [stream_counts(truth, replay_smoothing(results, mode, windows, switch,
-                                                        min_score, evidence_weight=weight,
-                                                        task=task, switch_ratio=ratio), step)
+        named = dict(zip(SETTING_KEYS, setting))
+        counts = [stream_counts(truth, replay_smoothing(results, named, task), step)
                   for results, truth in runs]
-        rows.append({**dict(zip(SETTING_KEYS, setting)), **pool_counts(counts)})
+        rows.append({**named, **pool_counts(counts)})
     return rows
 
 
@@ -245,14 +244,15 @@ def main(argv=None):
     try:
         overrides = command_overrides(args.params_file, args.params, model_path=args.model)
         if args.sweep:
-            from skobj_ros.core.smoothing import check_settings
+            from skobj_ros.core.smoothing import check_settings, keywords
             settings = sweep_settings(_values(str, args.modes), _values(int, args.windows),
                                       _values(float, args.switch_scores),
                                       _values(float, args.min_scores),
                                       _values(float, args.evidence_weights),
                                       _values(float, args.switch_ratios))
-            why = next(filter(None, (check_settings(k, s, 'unknown', m, w, e, r)
-                                     for m, k, w, s, e, r in settings)), None)
+            why = next(filter(None, (check_settings(unknown_label='unknown',
+                                                    **keywords(dict(zip(SETTING_KEYS, s))))
+                                     for s in settings)), None)
             if why:
                 raise ValueError(why)
             overrides['smoothing_windows'] = 1  # raw labels: the sweep smooths them itself
