@@ -168,23 +168,32 @@ def source_main(argv=None):
     else:
         pub_obj = node.create_publisher(PointCloud2, 'objects', qos_profile_sensor_data)
     pub_gt = node.create_publisher(String, 'ground_truth', 100)
+
+    def publish(i, stamp):
+        skeletons, objects, label = frame_messages(stream, i, stamp, present_only=False)
+        pub_sk.publish(skeletons)
+        if masks:
+            pixels, scores = render_masks(
+                stream['object_xy'][i], stream['object_score'][i], stream['object_class'][i],
+                image_size, px_per_m, scale=args.mask_scale)
+            pub_score.publish(image_msg(scores, '32FC1', stamp))
+            pub_mask.publish(image_msg(pixels, '8UC2' if pixels.dtype == np.uint8
+                                       else '16UC2', stamp))
+        else:
+            pub_obj.publish(objects)
+        pub_gt.publish(label)
+    return _publish_in_real_time(
+        node, [pub_sk, pub_gt] + ([pub_mask] if masks else []), args.wait, n, fps, publish)
+
+
+def _publish_in_real_time(node, publishers, wait, frames, fps, publish):
+    """Wait for subscribers, call ``publish(i, stamp)`` at ``fps``; shut down at the end."""
+    import rclpy
     try:
-        _wait_for_subscribers(node, [pub_sk, pub_gt] + ([pub_mask] if masks else []), args.wait)
+        _wait_for_subscribers(node, publishers, wait)
         t0 = time.time()
-        for i in range(n):
-            stamp = t0 + i / fps
-            skeletons, objects, label = frame_messages(stream, i, stamp, present_only=False)
-            pub_sk.publish(skeletons)
-            if masks:
-                pixels, scores = render_masks(
-                    stream['object_xy'][i], stream['object_score'][i], stream['object_class'][i],
-                    image_size, px_per_m, scale=args.mask_scale)
-                pub_score.publish(image_msg(scores, '32FC1', stamp))
-                pub_mask.publish(image_msg(pixels, '8UC2' if pixels.dtype == np.uint8
-                                           else '16UC2', stamp))
-            else:
-                pub_obj.publish(objects)
-            pub_gt.publish(label)
+        for i in range(frames):
+            publish(i, t0 + i / fps)
             time.sleep(max(0.0, t0 + (i + 1) / fps - time.time()))
     except KeyboardInterrupt:
         pass
@@ -216,23 +225,15 @@ def _source_cameras(args, ros_args):
              node.create_publisher(PointCloud2, names.objects, qos_profile_sensor_data), view)
             for names, view in cams]
     pub_gt = node.create_publisher(String, 'ground_truth', 100)
-    try:
-        _wait_for_subscribers(node, [p[0] for p in pubs] + [pub_gt], args.wait)
-        t0 = time.time()
-        for i in range(n):
-            stamp = t0 + i / fps
-            for pub_sk, pub_obj, view in pubs:  # every camera sees the same instant
-                skeletons, objects, label = frame_messages(view, i, stamp, present_only=False)
-                pub_sk.publish(skeletons)
-                pub_obj.publish(objects)
-            pub_gt.publish(label)
-            time.sleep(max(0.0, t0 + (i + 1) / fps - time.time()))
-    except KeyboardInterrupt:
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+
+    def publish(i, stamp):
+        for pub_sk, pub_obj, view in pubs:  # every camera sees the same instant
+            skeletons, objects, label = frame_messages(view, i, stamp, present_only=False)
+            pub_sk.publish(skeletons)
+            pub_obj.publish(objects)
+        pub_gt.publish(label)
+    return _publish_in_real_time(node, [p[0] for p in pubs] + [pub_gt], args.wait, n, fps,
+                                 publish)
 
 
 # -- offline: the same stream and core, without ROS -------------------------------------------
