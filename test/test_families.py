@@ -148,10 +148,16 @@ def test_every_family_runs_end_to_end_from_its_registry_entry(name, tmp_path, cl
     assert window.shape == meta.input_shape and window.ndim == family.window_ndim
     eager = make_backend('eager', model)
     assert isinstance(eager, family.eager)
+    name_of_input = 'skeleton image' if family.window_ndim == 3 else 'window'
     for kind in ('fp32', 'auto'):
         backend = make_backend(kind, model, meta.input_shape)
         assert backend.engine in family.auto_engines
         np.testing.assert_allclose(backend(window), eager(window), atol=backend.tolerance)
+        # A wrong input is refused naming what the family takes, before any engine sees it.
+        for bad, why in ((window[None], f'expected one {name_of_input} '),
+                         (window[:-1], f'{name_of_input} has {window.shape[0] - 1} channels')):
+            with pytest.raises(ValueError, match=why):
+                backend(bad)
     # The training encoder is the same family's, with augmentation.
     train_window = pipeline_for(meta, train=True, rng=np.random.default_rng(1))(dict(clip))
     assert train_window['imgs'].shape == meta.input_shape

@@ -25,6 +25,10 @@ DTYPE_PRECISION = {torch.float32: ('fp32', 1e-4), torch.bfloat16: ('bf16', 2e-2)
 PRECISION_DTYPE = {name: dtype for dtype, (name, _) in DTYPE_PRECISION.items()}
 
 
+#: One network input by its rank, as the shape checks name it.
+INPUT_NAMES = {4: ('window', '[C, T, H, W]'), 3: ('skeleton image', '[3, H, W]')}
+
+
 class BackendUnavailable(ValueError):
     """A backend cannot run on this machine or model; ``str(e)`` says why in one line."""
 
@@ -84,14 +88,30 @@ class Backend:
         if input_shape is not None:
             self.warmup(input_shape)
 
+    #: The rank of one input: 4 for PC3D's window, 3 for the 2D-CNN's image (INPUT_NAMES).
+    input_ndim = 4
+
     def _check(self, imgs):
         imgs = np.asarray(imgs)
-        if imgs.ndim != 4:
-            raise ValueError(f'expected one window [C, T, H, W], got shape {imgs.shape}')
+        name, layout = INPUT_NAMES[self.input_ndim]
+        if imgs.ndim != self.input_ndim:
+            raise ValueError(f'expected one {name} {layout}, got shape {imgs.shape}')
         if self.in_channels is not None and imgs.shape[0] != self.in_channels:
-            raise ValueError(f'window has {imgs.shape[0]} channels, the model takes '
+            raise ValueError(f'{name} has {imgs.shape[0]} channels, the model takes '
                              f'{self.in_channels}')
         return imgs
+
+    def _pack_blocks(self, blocks, size):
+        """Pack the bottleneck blocks of a folded plan with ``_pack``; return them and the size."""
+        packed = []
+        for blk in blocks:
+            c1, mid = self._pack(blk['conv1'], size)
+            c2, mid = self._pack(blk['conv2'], mid)
+            c3, out = self._pack(blk['conv3'], mid)
+            ds = self._pack(blk['downsample'], size)[0] if blk['downsample'] else None
+            packed.append((c1, c2, c3, ds))
+            size = out
+        return packed, size
 
     def _ensure(self, shape):
         if shape not in self._prepared:

@@ -42,14 +42,7 @@ _CL = torch.channels_last
 class _ImageInput:
     """Shape checks for one skeleton image ``[3, H, W]`` (PC3D's backends take 4-D windows)."""
 
-    def _check(self, imgs):
-        imgs = np.asarray(imgs)
-        if imgs.ndim != 3:
-            raise ValueError(f'expected one skeleton image [3, H, W], got shape {imgs.shape}')
-        if self.in_channels is not None and imgs.shape[0] != self.in_channels:
-            raise ValueError(f'image has {imgs.shape[0]} channels, the model takes '
-                             f'{self.in_channels}')
-        return imgs
+    input_ndim = 3
 
 
 class EagerCNN2D(_ImageInput, EagerBackend):
@@ -152,15 +145,7 @@ class OneDNNCNN2D(_ImageInput, Backend):
         size = [1] + list(shape)
         stem, size = self._pack(self.plan['stem'], size)
         size = _pool_size(size, self.plan['pool'])
-        blocks = []
-        for blk in self.plan['blocks']:
-            c1, mid = self._pack(blk['conv1'], size)
-            c2, mid = self._pack(blk['conv2'], mid)
-            c3, out = self._pack(blk['conv3'], mid)
-            ds = self._pack(blk['downsample'], size)[0] if blk['downsample'] else None
-            blocks.append((c1, c2, c3, ds))
-            size = out
-        self._packed[shape] = (stem, blocks)
+        self._packed[shape] = (stem, self._pack_blocks(self.plan['blocks'], size)[0])
 
     def _logits(self, x):
         conv = torch.ops.mkldnn._convolution_pointwise

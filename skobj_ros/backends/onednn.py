@@ -149,17 +149,6 @@ class OneDNNBackend(Backend):
         bias = spec['bias'].to(self.dtype)
         return (packed, bias) + args, _out_size(size, spec, weight.shape[0])
 
-    def _pack_blocks(self, blocks, size):
-        packed = []
-        for blk in blocks:
-            c1, mid = self._pack(blk['conv1'], size)
-            c2, mid = self._pack(blk['conv2'], mid)
-            c3, out = self._pack(blk['conv3'], mid)
-            ds = self._pack(blk['downsample'], size)[0] if blk['downsample'] else None
-            packed.append((c1, c2, c3, ds))
-            size = out
-        return packed, size
-
     def _front_sizes(self, size):
         """Return the output sizes of the stem, pool and every front conv for input ``size``."""
         stem = self.plan['stem']

@@ -71,7 +71,7 @@ class PeerBackend(Backend):
         self.name = self.precision
         self.onnx_path = onnx_path
         self.cache_dir = cache_dir
-        self._ndim = families.of_network(model).window_ndim
+        self.input_ndim = families.of_network(model).window_ndim
         part = 'full'
         if onnx_path is not None:
             meta = read_metadata(onnx_path)
@@ -118,16 +118,6 @@ class PeerBackend(Backend):
     def describe(self):
         """Return a one-line summary for logs: precision, engine, stem, start-up time."""
         return f'{self.name} ({self.engine}, {self.stem_note}, start-up {self.startup_s:.2f} s)'
-
-    def _check(self, imgs):
-        imgs = np.asarray(imgs)
-        if imgs.ndim != self._ndim:
-            what = 'skeleton image [3, H, W]' if self._ndim == 3 else 'window [C, T, H, W]'
-            raise ValueError(f'expected one {what}, got shape {imgs.shape}')
-        if self.in_channels is not None and imgs.shape[0] != self.in_channels:
-            raise ValueError(f'window has {imgs.shape[0]} channels, the model takes '
-                             f'{self.in_channels}')
-        return imgs
 
     def _path(self, shape):
         if self.onnx_path is not None:
