@@ -149,8 +149,10 @@ def test_record_then_replay_round_trip(ros_context, tools, tmp_path, storage, si
                        f'{ns}/objects': ReliabilityPolicy.BEST_EFFORT}
 
 
+# A warm model: a cold first window can take longer than a stride on a loaded machine and the
+# tick after it is skipped as busy.
 PARAMS = {'stride_sec': 0.5, 'window_sec': 1.0, 'min_frames': 5, 'qos': 'reliable',
-          'num_threads': 1, 'warmup': False, 'smoothing_windows': 3}
+          'num_threads': 1, 'warmup': True, 'smoothing_windows': 3}
 
 
 @pytest.fixture(scope='module')
@@ -238,8 +240,13 @@ def test_replay_with_clock_gives_the_windows_of_infer_bag(sim_cell, tools, demo,
     assert sim_cell.results.labels[:len(online)] == [r['smoothed_label'] for r in online]
 
 
-def test_loop_jumps_the_clock_back_and_the_recognizer_keeps_going(sim_cell, tools, demo):
+def test_loop_jumps_the_clock_back_and_the_recognizer_keeps_going(sim_cell, tools, demo,
+                                                                  small_checkpoint):
     ns = sim_cell.node.get_namespace().strip('/')
+    params = offline.resolve_params(dict(PARAMS, model_path=str(small_checkpoint)))
+    with open_bag(demo) as bag:
+        # infer-bag also cuts the tick after the last message; online the clock stops before it
+        last_window = offline.infer_bag(bag, offline.build_recognizer(params)).results[-2]
     play = tools(*replay_args(demo, ns, '--loop', '--rate', '2'))
 
     def after_jump():
@@ -258,7 +265,7 @@ def test_loop_jumps_the_clock_back_and_the_recognizer_keeps_going(sim_cell, tool
     # ... to the end of the bag: ticks stay on the stride grid after the jump (rclpy re-arms a
     # sim-time timer one period after a backwards jump, which would cut each window late and
     # lose the pass's last one).
-    assert second[-1]['stamp'] == max(first)
+    assert second[-1]['stamp'] == last_window['stamp'], [r['stamp'] for r in results]
     matched = [(first[r['stamp']], r) for r in second if r['stamp'] in first]
     assert len(matched) >= 4
     for a, b in matched:
