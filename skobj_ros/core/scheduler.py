@@ -100,8 +100,9 @@ class Scheduler:
             if self._clock is not None and clock_sec < self._clock - 1e-9:
                 self._stale = newest  # the clock jumped back (bag loop)
             elif self._stale:  # a stream is fresh again from its first message after the jump
-                self._stale = [tuple(b if b == n else None for n, b in zip(now, before))
-                               for now, before in zip(newest, self._stale)]
+                self._stale = [tuple(old if old == stamp else None
+                                     for stamp, old in zip(stamps, before))
+                               for stamps, before in zip(newest, self._stale)]
             self._clock = clock_sec
             grid = math.floor(clock_sec / stride + 1e-6) * stride
             if grid != self._sim_tick:
