@@ -8,7 +8,8 @@ import safetensors.torch
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
 from skobj_ros.networks.checkpoint import (build_model, CheckpointError, load_checkpoint,
                                            make_random_checkpoint, METADATA_KEY, ModelMeta,
-                                           read_checkpoint_meta, save_checkpoint)
+                                           read_checkpoint_meta, save_checkpoint,
+                                           SCHEMA_VERSION)
 from skobj_ros.networks.pc3d import PC3D
 import torch
 
@@ -255,7 +256,8 @@ def test_corrupt_and_missing_metadata(tmp_path, small_ckpt):
     (lambda m: m.update(provenance=[1]), ['provenance']),
     (lambda m: m.pop('sigma'), ['sigma', 'missing']),
     (lambda m: m.update(extra=1), ['unknown field', 'extra']),
-    (lambda m: m.update(schema=3, extra=1), ['schema 3', 'newer']),
+    (lambda m: m.update(schema=SCHEMA_VERSION + 1, extra=1),
+     [f'schema {SCHEMA_VERSION + 1}', 'newer']),
 ])
 def test_invalid_metadata_fields_are_named(tmp_path, small_ckpt, edit, words):
     path = _rewrite(small_ckpt[0], tmp_path / 'm.safetensors', edit_meta=edit)
@@ -304,3 +306,16 @@ def test_meta_derives_channels_and_round_trips_dict():
         ModelMeta(class_names=[])
     with pytest.raises(CheckpointError, match='object_classes'):
         ModelMeta(class_names=['x'], modality='objects', object_classes=[])
+
+
+def test_a_schema_2_file_samples_frames_uniformly_and_end_density_round_trips(tmp_path):
+    meta = ModelMeta(class_names=('a', 'b'), clip_len=16, heatmap_size=(24, 24),
+                     end_density=1.5)
+    assert ModelMeta.from_dict(meta.to_dict()).end_density == 1.5
+    old = {k: v for k, v in meta.to_dict().items() if k != 'end_density'}
+    loaded = ModelMeta.from_dict(dict(old, schema=2))  # written before end_density existed
+    assert loaded.end_density == 1.0 and loaded.schema == SCHEMA_VERSION
+    with pytest.raises(CheckpointError, match='end_density'):
+        ModelMeta(class_names=('a', 'b'), end_density=0.5)
+    with pytest.raises(CheckpointError, match='end_density'):  # a pc3d setting only
+        ModelMeta(class_names=('a', 'b'), model_type='cnn2d', end_density=1.5)

@@ -157,6 +157,26 @@ def test_sampling_test_mode_is_deterministic_and_leaves_global_rng_alone():
     assert not np.array_equal(first, other_seed)
 
 
+def test_end_density_moves_the_sampled_frames_toward_the_window_end():
+    uniform = UniformSampleFrames(16).frame_indices(37)  # a 1.5 s window at 25 fps
+    dense = UniformSampleFrames(16, end_density=1.5).frame_indices(37)
+    assert np.all(np.diff(dense) >= 0) and dense.min() >= 0 and dense.max() == 36
+    # The newest third of the window gets more of the 16 frames, the oldest fewer.
+    assert np.sum(dense >= 25) > np.sum(uniform >= 25) and np.sum(dense < 12) < np.sum(
+        uniform < 12)
+    # The same mapping of PYSKL's indices: frame u of n -> 1 - (1 - u)^1.5.
+    u = (uniform + 0.5) / 37
+    np.testing.assert_array_equal(dense, np.floor((1 - (1 - u) ** 1.5) * 37))
+    train = UniformSampleFrames(16, test_mode=False, rng=np.random.default_rng(0),
+                                end_density=2.0).frame_indices(37)
+    assert np.mean(train) > 18
+    # Short clips keep PYSKL's sampling (no frame to spare); 1 is PYSKL's everywhere.
+    np.testing.assert_array_equal(UniformSampleFrames(16, end_density=2.0).frame_indices(20),
+                                  UniformSampleFrames(16).frame_indices(20))
+    with pytest.raises(ValueError, match='end_density'):
+        UniformSampleFrames(16, end_density=0.5)
+
+
 def test_sampling_train_mode_uses_the_given_generator():
     draws = [UniformSampleFrames(8, test_mode=False, rng=np.random.default_rng(7))
              .frame_indices(100) for _ in range(2)]

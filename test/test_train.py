@@ -153,6 +153,11 @@ def test_presets_and_explicit_flags():
         PRESETS['cpu']['clip_len']
     with pytest.raises(TrainError, match='modality'):
         TrainConfig(modality='audio')
+    assert config_from_args(argparse.Namespace(preset='cpu', end_density=1.5)).end_density == 1.5
+    with pytest.raises(TrainError, match='end_density.*pc3d setting'):
+        TrainConfig(model='cnn2d', end_density=1.5)
+    with pytest.raises(TrainError, match=r'end_density=9.0: must be in \[1, 8\]'):
+        TrainConfig(end_density=9.0)
 
 
 def test_init_fine_tunes_from_a_checkpoint_and_checks_it_fits(tiny_run, tiny_data, tmp_path,

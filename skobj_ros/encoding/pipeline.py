@@ -215,15 +215,24 @@ class UniformSampleFrames:
     ``p_interval=1``), so the same clip length always gives the same indices
     and they are PYSKL's own (the tests pin indices produced by PYSKL's code).
     Train mode draws from ``rng`` (a ``np.random.Generator``; None seeds a
-    fresh one).  The per-frame arrays (``keypoint`` and ``keypoint_score`` on
-    axis 1, ``object_*`` on axis 0) are gathered; ``frame_inds`` keeps the
+    fresh one).  ``end_density`` above 1 (not PYSKL's) moves those frames
+    toward the clip's end, a frame at fraction ``u`` of it to
+    ``1 - (1 - u) ** end_density`` (clips of ``2 * clip_len`` frames or
+    more): on a stream the window's newest part, the action to name, gets
+    more of the ``clip_len`` frames and its oldest part fewer.  The
+    per-frame arrays (``keypoint`` and ``keypoint_score`` on axis 1,
+    ``object_*`` on axis 0) are gathered; ``frame_inds`` keeps the
     chosen source indices and ``total_frames`` becomes ``num_clips *
     clip_len``, the new length of those arrays.
     """
 
-    def __init__(self, clip_len, num_clips=1, test_mode=True, seed=255, rng=None):
+    def __init__(self, clip_len, num_clips=1, test_mode=True, seed=255, rng=None,
+                 end_density=1.0):
         if int(clip_len) < 1 or int(num_clips) < 1:
             raise ValueError('clip_len and num_clips must be positive')
+        if not 1.0 <= float(end_density) <= 8.0:
+            raise ValueError(f'end_density must be in [1, 8], got {end_density!r}')
+        self.end_density = float(end_density)
         self.clip_len = int(clip_len)
         self.num_clips = int(num_clips)
         self.test_mode = bool(test_mode)
@@ -264,7 +273,12 @@ class UniformSampleFrames:
                 state.rand()
                 state.randint(1)
             parts.append(self._one_clip(num_frames, index, state))
-        return np.mod(np.concatenate(parts), num_frames).astype(np.int64)
+        inds = np.mod(np.concatenate(parts), num_frames).astype(np.int64)
+        if self.end_density != 1.0 and num_frames >= 2 * self.clip_len:
+            u = (inds + 0.5) / num_frames
+            inds = np.floor((1.0 - (1.0 - u) ** self.end_density) * num_frames)
+            inds = np.clip(inds, 0, num_frames - 1).astype(np.int64)
+        return inds
 
     def __call__(self, clip):
         inds = self.frame_indices(_num_frames(clip))
@@ -590,7 +604,8 @@ class GenerateHeatmaps:
 
 def build_pipeline(clip_len, heatmap_size, modality='both', object_mode='all',
                    object_score_threshold=0.1, sigma=0.6, train=False, rng=None,
-                   num_joints=NUM_JOINTS, num_object_classes=len(IKEA_OBJECT_CLASSES)):
+                   num_joints=NUM_JOINTS, num_object_classes=len(IKEA_OBJECT_CLASSES),
+                   end_density=1.0):
     """
     Build the encoder used everywhere, as a :class:`Compose`.
 
@@ -603,7 +618,8 @@ def build_pipeline(clip_len, heatmap_size, modality='both', object_mode='all',
     box is already square.  ``heatmap_size`` is an int or ``(H, W)``.  All
     random transforms share one generator: ``rng`` (a Generator or a seed;
     None for a fresh unseeded one).  PYSKL evaluates at 64 pixels while
-    training at 56; pass the test size you want explicitly.
+    training at 56; pass the test size you want explicitly.  ``end_density``:
+    see :class:`UniformSampleFrames` (1 = PYSKL's sampling).
     """
     if modality not in MODALITIES:
         raise ValueError(f'modality must be one of {MODALITIES}, got {modality!r}')
@@ -613,12 +629,13 @@ def build_pipeline(clip_len, heatmap_size, modality='both', object_mode='all',
                                 num_object_classes=num_object_classes, modality=modality)
     select = SelectObjects(mode=object_mode, score_threshold=object_score_threshold)
     if not train:
-        return Compose([UniformSampleFrames(clip_len, test_mode=True), select, PoseCompact(),
-                        Resize(size), heatmaps])
+        return Compose([UniformSampleFrames(clip_len, test_mode=True, end_density=end_density),
+                        select, PoseCompact(), Resize(size), heatmaps])
     rng = _as_rng(rng)
     upscaled = tuple(int(round(s * _TRAIN_UPSCALE)) for s in size)
-    return Compose([UniformSampleFrames(clip_len, test_mode=False, rng=rng), select,
-                    PoseCompact(), Resize(upscaled), RandomResizedCrop(rng=rng), Resize(size),
+    return Compose([UniformSampleFrames(clip_len, test_mode=False, rng=rng,
+                                        end_density=end_density), select, PoseCompact(),
+                    Resize(upscaled), RandomResizedCrop(rng=rng), Resize(size),
                     Flip(rng=rng), heatmaps])
 
 

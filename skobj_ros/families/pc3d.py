@@ -26,6 +26,7 @@ def _check_settings(meta, put):
     int_field('clip_len', meta.clip_len, 1, 1024)
     put('heatmap_size', ints_field('heatmap_size', meta.heatmap_size, 2, 8, 1024))
     put('sigma', float_field('sigma', meta.sigma, 0.0, 100.0, low_open=True))
+    put('end_density', float_field('end_density', meta.end_density, 1.0, 8.0))
     choice_field('object_mode', meta.object_mode, OBJECT_MODES)
 
 
@@ -34,15 +35,16 @@ def _encoder(meta, object_mode, object_score_threshold, train, rng):
         clip_len=meta.clip_len, heatmap_size=tuple(meta.heatmap_size), modality=meta.modality,
         object_mode=object_mode, object_score_threshold=object_score_threshold,
         sigma=meta.sigma, train=train, rng=rng, num_joints=len(meta.joint_names),
-        num_object_classes=len(meta.object_classes))
+        num_object_classes=len(meta.object_classes), end_density=meta.end_density)
 
 
 FAMILY = Family(
     name='pc3d', title='PC3D', paper_column=1,
     network=PC3D, build_network=_build_network, window_ndim=4,
-    settings=('clip_len', 'heatmap_size', 'sigma'),
-    defaults={'clip_len': 48, 'heatmap_size': (56, 56), 'sigma': 0.6, 'base_channels': 32,
-              'stage_blocks': (4, 6, 3), 'object_mode': 'all'},
+    settings=('clip_len', 'heatmap_size', 'sigma', 'end_density'),
+    # end_density 1: files written before it existed sample as PYSKL does
+    defaults={'clip_len': 48, 'heatmap_size': (56, 56), 'sigma': 0.6, 'end_density': 1.0,
+              'base_channels': 32, 'stage_blocks': (4, 6, 3), 'object_mode': 'all'},
     check_settings=_check_settings,
     in_channels=lambda meta: num_channels(meta.modality, len(meta.joint_names),
                                           len(meta.object_classes)),
@@ -50,7 +52,9 @@ FAMILY = Family(
     input_text=lambda meta: f'clip {meta.clip_len}x{meta.heatmap_size[0]}x'
                             f'{meta.heatmap_size[1]}',
     size_field='heatmap_size', bringup={},
-    cli_only={'clip_len': '--clip-len is a pc3d setting (the 2D-CNN takes whole windows)'},
+    cli_only={'clip_len': '--clip-len is a pc3d setting (the 2D-CNN takes whole windows)',
+              'end_density': '--end-density is a pc3d setting (the 2D-CNN takes whole '
+                             'windows)'},
     encoder=_encoder, object_modes=OBJECT_MODES,
     eager=EagerBackend,
     engines={'onednn': OneDNNBackend, 'channels_last': ChannelsLastBackend,
@@ -67,5 +71,5 @@ FAMILY = Family(
     fit_input=lambda train_clips: {},
     settings_of=lambda config: {'clip_len': config.clip_len,
                                 'heatmap_size': (config.size, config.size),
-                                'sigma': config.sigma},
+                                'sigma': config.sigma, 'end_density': config.end_density},
 )

@@ -34,7 +34,7 @@ from torch import nn
 
 #: Version of the metadata layout; bumped when a field changes meaning.  Schema 2 added
 #: the model type and the 2D-CNN's encoding settings; schema-1 files are PC3D.
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 #: The model families (:mod:`skobj_ros.families`): PoseConv3D's SlowOnly (heatmaps) and
 #: VA-CNN's ResNet-50, the two classifiers of the paper.
 MODEL_TYPES = families.NAMES
@@ -42,6 +42,9 @@ MODEL_TYPES = families.NAMES
 #: existed, so a PC3D one) implies.
 _SCHEMA_2_FIELDS = {'model_type': families.pc3d.FAMILY.name, 'c_min': None, 'c_max': None,
                     'input_size': None}
+#: Fields schema 3 added (the frame sampling), with the value a schema-2 file means: None, the
+#: family's default (pc3d: end_density 1, uniform sampling as before).
+_SCHEMA_3_FIELDS = {'end_density': None}
 #: Header-metadata key holding the ModelMeta JSON.
 METADATA_KEY = 'skobj_ros'
 
@@ -64,7 +67,8 @@ class ModelMeta:
     so an invalid description can neither be saved nor loaded.  Sequences are
     stored as tuples.  ``model_type`` picks the network and its encoder:
 
-    * ``pc3d``: heatmap volumes (``clip_len``, ``heatmap_size``, ``sigma``);
+    * ``pc3d``: heatmap volumes (``clip_len``, ``heatmap_size``, ``sigma``,
+      ``end_density``: how the window's frames are sampled);
       ``in_channels`` = joints and/or object classes.
     * ``cnn2d``: VA-CNN skeleton images (``c_min``, ``c_max``: the training
       set's joint coordinate range; ``input_size``: the network's image),
@@ -83,6 +87,7 @@ class ModelMeta:
     clip_len: int = None
     heatmap_size: tuple = None
     sigma: float = None
+    end_density: float = None
     object_mode: str = None
     object_score_threshold: float = 0.1
     base_channels: int = None
@@ -175,7 +180,9 @@ class ModelMeta:
         if unknown:
             raise CheckpointError(f'metadata has unknown field {unknown[0]!r}')
         if d.get('schema') == 1:  # written before the 2D-CNN existed: a PC3D checkpoint
-            d = {**_SCHEMA_2_FIELDS, **d, 'schema': SCHEMA_VERSION}
+            d = {**_SCHEMA_2_FIELDS, **d, 'schema': 2}
+        if d.get('schema') == 2:  # written before end_density existed: uniform sampling
+            d = {**_SCHEMA_3_FIELDS, **d, 'schema': SCHEMA_VERSION}
         missing = [n for n in names if n not in d]
         if missing:
             raise CheckpointError(f'metadata field {missing[0]!r} is missing')

@@ -93,6 +93,7 @@ class TrainConfig:
     temporal_crop: float = 0.0  # seconds; 0 = whole clips
     temporal_crop_prob: float = 0.5
     sigma: float = 0.6
+    end_density: float = None   # pc3d: None = 1, PYSKL's uniform frame sampling
     object_score_threshold: float = 0.1
     train_split: str = 'train'
     test_split: str = 'test'
@@ -138,6 +139,12 @@ class TrainConfig:
                 raise TrainError(f'{name}={getattr(self, name)!r}: must be {why}')
         if self.object_mode not in family.object_modes:
             raise TrainError(f'object_mode={self.object_mode!r}: {family.object_mode_note}')
+        if self.end_density is not None:
+            if 'end_density' not in family.settings:
+                raise TrainError(f'end_density={self.end_density!r}: a pc3d setting (the '
+                                 f'{family.title} takes whole windows)')
+            if not 1.0 <= self.end_density <= 8.0:
+                raise TrainError(f'end_density={self.end_density!r}: must be in [1, 8]')
 
     def to_dict(self):
         """Return a JSON-ready dict."""
@@ -683,6 +690,9 @@ def _parser():
     p.add_argument('--weight-decay', type=float)
     p.add_argument('--precision', choices=PRECISIONS,
                    help='bf16 autocast (default; 2-2.5x faster on this CPU) or fp32')
+    p.add_argument('--end-density', type=float, metavar='GAMMA',
+                   help="pc3d: sample the window's frames denser toward its end (frame at "
+                        "fraction u -> 1 - (1 - u)^GAMMA; default 1 = uniform, PYSKL's)")
     p.add_argument('--label-smoothing', type=float, metavar='EPS',
                    help='cross-entropy label smoothing (default 0 = off)')
     p.add_argument('--seed', type=int)
