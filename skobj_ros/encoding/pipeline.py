@@ -202,6 +202,10 @@ class Compose:
         return f'Compose([{inner}])'
 
 
+#: The range of ``end_density`` (1 = PYSKL's uniform sampling), checked wherever it is set.
+END_DENSITY_RANGE = (1.0, 8.0)
+
+
 class UniformSampleFrames:
     """
     Pick ``clip_len`` frames spread evenly over the clip, PYSKL's way.
@@ -230,8 +234,9 @@ class UniformSampleFrames:
                  end_density=1.0):
         if int(clip_len) < 1 or int(num_clips) < 1:
             raise ValueError('clip_len and num_clips must be positive')
-        if not 1.0 <= float(end_density) <= 8.0:
-            raise ValueError(f'end_density must be in [1, 8], got {end_density!r}')
+        low, high = END_DENSITY_RANGE
+        if not low <= float(end_density) <= high:
+            raise ValueError(f'end_density must be in [{low:g}, {high:g}], got {end_density!r}')
         self.end_density = float(end_density)
         self.clip_len = int(clip_len)
         self.num_clips = int(num_clips)

@@ -10,7 +10,7 @@ the sparse stem), folded channels-last PyTorch, and ``torch.compile`` on request
 from skobj_ros.backends.base import EagerBackend
 from skobj_ros.backends.engines import ChannelsLastBackend, CompiledBackend
 from skobj_ros.backends.onednn import OneDNNBackend
-from skobj_ros.encoding.pipeline import build_pipeline
+from skobj_ros.encoding.pipeline import build_pipeline, END_DENSITY_RANGE
 from skobj_ros.families.base import Family
 from skobj_ros.layout import num_channels, OBJECT_MODES
 from skobj_ros.networks.metafields import choice_field, float_field, int_field, ints_field
@@ -26,7 +26,7 @@ def _check_settings(meta, put):
     int_field('clip_len', meta.clip_len, 1, 1024)
     put('heatmap_size', ints_field('heatmap_size', meta.heatmap_size, 2, 8, 1024))
     put('sigma', float_field('sigma', meta.sigma, 0.0, 100.0, low_open=True))
-    put('end_density', float_field('end_density', meta.end_density, 1.0, 8.0))
+    put('end_density', float_field('end_density', meta.end_density, *END_DENSITY_RANGE))
     choice_field('object_mode', meta.object_mode, OBJECT_MODES)
 
 
@@ -52,9 +52,7 @@ FAMILY = Family(
     input_text=lambda meta: f'clip {meta.clip_len}x{meta.heatmap_size[0]}x'
                             f'{meta.heatmap_size[1]}',
     size_field='heatmap_size', bringup={},
-    cli_only={'clip_len': '--clip-len is a pc3d setting (the 2D-CNN takes whole windows)',
-              'end_density': '--end-density is a pc3d setting (the 2D-CNN takes whole '
-                             'windows)'},
+    cli_only={'clip_len': '--clip-len is a pc3d setting (the 2D-CNN takes whole windows)'},
     encoder=_encoder, object_modes=OBJECT_MODES,
     eager=EagerBackend,
     engines={'onednn': OneDNNBackend, 'channels_last': ChannelsLastBackend,

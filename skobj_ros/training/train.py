@@ -49,6 +49,7 @@ import numpy as np
 from skobj_ros import families
 from skobj_ros.datasets.annotations import (check_modality, class_names_of, DataError,
                                             load_annotations, split_clips)
+from skobj_ros.encoding.pipeline import END_DENSITY_RANGE
 from skobj_ros.layout import COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES, OBJECT_MODES
 from skobj_ros.training.evaluate import (autocast, evaluate_model, file_sha256, memory_format,
                                          PRECISIONS, resolve_device, to_input)
@@ -143,8 +144,10 @@ class TrainConfig:
             if 'end_density' not in family.settings:
                 raise TrainError(f'end_density={self.end_density!r}: a pc3d setting (the '
                                  f'{family.title} takes whole windows)')
-            if not 1.0 <= self.end_density <= 8.0:
-                raise TrainError(f'end_density={self.end_density!r}: must be in [1, 8]')
+            low, high = END_DENSITY_RANGE
+            if not low <= self.end_density <= high:
+                raise TrainError(f'end_density={self.end_density!r}: must be in '
+                                 f'[{low:g}, {high:g}]')
 
     def to_dict(self):
         """Return a JSON-ready dict."""
