@@ -20,9 +20,15 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def start(*ros_args):
-    """Start the recognizer process with ``--ros-args ros_args`` (same DDS domain as tests)."""
+    """
+    Start the recognizer process with ``--ros-args ros_args`` (same DDS domain as tests).
+
+    A crash of the child (one SIGSEGV at SIGINT was seen once in CI, never
+    reproduced) prints every thread's stack to the stderr the tests show.
+    """
     cmd = [sys.executable, '-m', 'skobj_ros', 'recognizer', '--ros-args', *ros_args]
-    return subprocess.Popen(cmd, cwd=ROOT, env=dict(os.environ), stdin=subprocess.DEVNULL,
+    env = dict(os.environ, PYTHONFAULTHANDLER='1')
+    return subprocess.Popen(cmd, cwd=ROOT, env=env, stdin=subprocess.DEVNULL,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

@@ -41,22 +41,26 @@ def test_sweep_rows_equal_a_run_at_that_setting(tmp_path, capsys):
             '-p', 'num_threads:=1', '-p', 'stride_sec:=0.25', '--json']
     assert stream_report.main(base + ['--sweep', '--modes', 'agree,mean,task', '--windows',
                                       '1,3', '--switch-scores', '1,0.5',
-                                      '--evidence-weights', '2', '--switch-ratios', '1,3']) == 0
+                                      '--evidence-weights', '2', '--switch-ratios', '1,3',
+                                      '--switch-margins', '1,5']) == 0
     rows = json.loads(capsys.readouterr().out)['sweep']
     assert [(r['smoothing_mode'], r['smoothing_windows'], r['switch_score'],
-             r['evidence_weight'], r['switch_ratio']) for r in rows] == [
-        ('agree', 1, 1.0, 1.0, 1.0), ('agree', 1, 0.5, 1.0, 1.0), ('agree', 3, 1.0, 1.0, 1.0),
-        ('agree', 3, 0.5, 1.0, 1.0), ('mean', 1, 1.0, 1.0, 1.0), ('mean', 3, 1.0, 1.0, 1.0),
-        ('task', 1, 1.0, 2.0, 1.0), ('task', 1, 1.0, 2.0, 3.0)]  # task reads no k, switch_score
+             r['evidence_weight'], r['switch_ratio'], r['switch_margin']) for r in rows] == [
+        ('agree', 1, 1.0, 1.0, 1.0, 1.0), ('agree', 1, 0.5, 1.0, 1.0, 1.0),
+        ('agree', 3, 1.0, 1.0, 1.0, 1.0), ('agree', 3, 0.5, 1.0, 1.0, 1.0),
+        ('mean', 1, 1.0, 1.0, 1.0, 1.0), ('mean', 3, 1.0, 1.0, 1.0, 1.0),
+        ('task', 1, 1.0, 2.0, 1.0, 1.0), ('task', 1, 1.0, 2.0, 1.0, 5.0),
+        ('task', 1, 1.0, 2.0, 3.0, 1.0), ('task', 1, 1.0, 2.0, 3.0, 5.0)]  # task: no k
     # k = 1 is the raw label whatever the mode
     assert {k: v for k, v in rows[0].items() if k != 'smoothing_mode'} == \
         {k: v for k, v in rows[4].items() if k != 'smoothing_mode'}
-    for row in (rows[3], rows[5], rows[6], rows[7]):  # a replayed row is what the node publishes
+    for row in (rows[3], rows[5], rows[6], rows[7], rows[9]):  # replayed = what the node does
         assert stream_report.main(base + ['-p', f'smoothing_mode:={row["smoothing_mode"]}',
                                           '-p', 'smoothing_windows:=3',
                                           '-p', f'switch_score:={row["switch_score"]}',
                                           '-p', f'evidence_weight:={row["evidence_weight"]}',
-                                          '-p', f'switch_ratio:={row["switch_ratio"]}']) == 0
+                                          '-p', f'switch_ratio:={row["switch_ratio"]}',
+                                          '-p', f'switch_margin:={row["switch_margin"]}']) == 0
         pooled = json.loads(capsys.readouterr().out)['pooled']
         for key in ('window_top1', 'f1_25', 'delay_median_s', 'switches_per_min',
                     'missed_segments'):

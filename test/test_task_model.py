@@ -182,3 +182,20 @@ def test_a_file_of_rounded_rows_loads_with_rows_that_sum_to_one(tmp_path):
     back = np.asarray(load(path).transitions)
     np.testing.assert_allclose(back.sum(1), 1.0, atol=1e-12)
     np.testing.assert_allclose(back, rows, atol=1e-5)
+
+
+def test_switch_margin_waits_for_one_of_two_new_candidates():
+    # a ends; b and c share the belief for two windows, then c wins
+    windows = [probs(a=0.9)] * 4 + [probs(a=0.1, b=0.47, c=0.4), probs(a=0.05, b=0.45, c=0.48),
+                                    probs(a=0.05, c=0.9), probs(c=0.9)]
+    plain = run(LabelSmoother(NAMES, mode='task'), windows)
+    held = run(LabelSmoother(NAMES, mode='task', switch_margin=2.0), windows)
+    assert [d.label for d in plain[4:]] == ['a', 'b', 'c', 'c']  # names b, switches again
+    assert [d.label for d in held[4:]] == ['a', 'a', 'c', 'c']  # one switch, to c
+    # a clear change goes on the same window, margin or not
+    clear = [probs(a=0.9)] * 4 + [probs(a=0.05, b=0.9)] * 3
+    assert ([d.label for d in run(LabelSmoother(NAMES, mode='task', switch_margin=5.0), clear)]
+            == [d.label for d in run(LabelSmoother(NAMES, mode='task'), clear)]
+            == ['a'] * 5 + ['b'] * 2)
+    with pytest.raises(ValueError, match='switch_margin=0.5'):
+        LabelSmoother(NAMES, mode='task', switch_margin=0.5)

@@ -54,6 +54,7 @@ class RecognizerConfig:
     switch_score: float = default('switch_score')  # agree: switch at once from here; 1 = off
     evidence_weight: float = default('evidence_weight')  # task: exponent on window probabilities
     switch_ratio: float = default('switch_ratio')  # task: hysteresis on the belief; 1 = off
+    switch_margin: float = default('switch_margin')  # task: and over every other class; 1 = off
     min_score: float = default('min_score')  # 0 = no threshold
     unknown_label: str = default('unknown_label')
 

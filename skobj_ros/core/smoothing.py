@@ -21,7 +21,11 @@ Three rules (``smoothing_mode``), the first two over the last ``k`` windows:
   over the classes that the model's transitions carry from one window to
   the next; the decision is the belief's argmax, kept until another class's
   belief is ``switch_ratio`` times the decided one's (a belief that wavers
-  between two classes at a boundary does not flicker). An action the script
+  between two classes at a boundary does not flicker) and ``switch_margin``
+  times every other class's (while the belief is split between two new
+  candidates -- after "tighten", "pick up leg" or the pause before it --
+  the decision waits for one of them instead of naming the wrong one and
+  switching again a window later). An action the script
   expects next is believed on little evidence, one it does not needs more,
   and the belief never has to wait for k windows. ``smoothing_windows`` is
   not used.
@@ -80,7 +84,7 @@ _RUN_HISTORY = 256
 SETTING_NAMES = {'smoothing_windows': 'windows', 'min_score': 'min_score',
                  'unknown_label': 'unknown_label', 'smoothing_mode': 'mode',
                  'switch_score': 'switch_score', 'evidence_weight': 'evidence_weight',
-                 'switch_ratio': 'switch_ratio'}
+                 'switch_ratio': 'switch_ratio', 'switch_margin': 'switch_margin'}
 
 
 def keywords(values):
@@ -94,7 +98,7 @@ def settings_of(config):
 
 
 def check_settings(windows, min_score, unknown_label, mode='mean', switch_score=1.0,
-                   evidence_weight=1.0, switch_ratio=1.0):
+                   evidence_weight=1.0, switch_ratio=1.0, switch_margin=1.0):
     """Return None if the settings are usable, else a one-line reason naming the field."""
     if isinstance(windows, bool) or not isinstance(windows, (int, np.integer)) or windows < 1:
         return f'smoothing_windows={windows!r}: must be an integer >= 1 (1 = no smoothing)'
@@ -106,6 +110,8 @@ def check_settings(windows, min_score, unknown_label, mode='mean', switch_score=
         return f'evidence_weight={evidence_weight!r}: must be in (0, 100]'
     if not 1.0 <= float(switch_ratio) <= 100.0:
         return f"switch_ratio={switch_ratio!r}: must be in [1, 100] (1 = the belief's argmax)"
+    if not 1.0 <= float(switch_margin) <= 100.0:
+        return f'switch_margin={switch_margin!r}: must be in [1, 100] (1 = off)'
     if not 0.0 <= float(min_score) <= 1.0:
         return f'min_score={min_score!r}: must be in [0, 1] (0 = no threshold)'
     if not isinstance(unknown_label, str) or not unknown_label.strip():
@@ -124,7 +130,7 @@ class LabelSmoother:
 
     def __init__(self, class_names, windows=1, min_score=0.0, unknown_label='unknown',
                  max_gap_sec=None, mode='mean', switch_score=1.0, evidence_weight=1.0,
-                 task=None, switch_ratio=1.0):
+                 task=None, switch_ratio=1.0, switch_margin=1.0):
         self.class_names = tuple(class_names)
         if task is not None:
             task.check_classes(self.class_names)
@@ -142,13 +148,15 @@ class LabelSmoother:
         self.mode = 'mean'
         self.switch_score = 1.0
         self.evidence_weight = 1.0
-        self.switch_ratio = 1.0
+        self.switch_ratio = self.switch_margin = 1.0
         self.configure(windows=windows, min_score=min_score, unknown_label=unknown_label,
                        max_gap_sec=max_gap_sec, mode=mode, switch_score=switch_score,
-                       evidence_weight=evidence_weight, switch_ratio=switch_ratio)
+                       evidence_weight=evidence_weight, switch_ratio=switch_ratio,
+                       switch_margin=switch_margin)
 
     def configure(self, windows=None, min_score=None, unknown_label=None, max_gap_sec=None,
-                  mode=None, switch_score=None, evidence_weight=None, switch_ratio=None):
+                  mode=None, switch_score=None, evidence_weight=None, switch_ratio=None,
+                  switch_margin=None):
         """
         Change settings (None = keep); raise ValueError and keep the old ones if bad.
 
@@ -160,7 +168,8 @@ class LabelSmoother:
                self.mode if mode is None else mode,
                self.switch_score if switch_score is None else switch_score,
                self.evidence_weight if evidence_weight is None else evidence_weight,
-               self.switch_ratio if switch_ratio is None else switch_ratio)
+               self.switch_ratio if switch_ratio is None else switch_ratio,
+               self.switch_margin if switch_margin is None else switch_margin)
         why = check_settings(*new)
         gap = self.max_gap_sec if max_gap_sec is None else (float(max_gap_sec) or None)
         if why is None and gap is not None and not gap > 0:
@@ -173,6 +182,7 @@ class LabelSmoother:
                 self._belief = self._held = None  # a mode change starts the rule afresh
             self.mode, self.switch_score = new[3], float(new[4])
             self.evidence_weight, self.switch_ratio = float(new[5]), float(new[6])
+            self.switch_margin = float(new[7])
             self.max_gap_sec = gap
             while len(self._history) > self.windows:  # a smaller k applies at once
                 self._history.popleft()
@@ -220,9 +230,8 @@ class LabelSmoother:
                 if dt is not None:
                     belief *= self._belief @ self.task.step(dt)
                 self._belief = belief / belief.sum()
-                top, held = int(np.argmax(self._belief)), self._held
-                if held is None or self._belief[top] >= self.switch_ratio * self._belief[held]:
-                    self._held = top
+                if self._held is None or self._switches(self._belief):
+                    self._held = int(np.argmax(self._belief))
                 best, count = self._held, self._count
                 mean = self._belief
             elif self.mode == 'agree':
@@ -243,6 +252,14 @@ class LabelSmoother:
             started = self._started
         return SmoothedDecision(label=label, label_index=best, score=score, windows=count,
                                 started=started)
+
+    def _switches(self, belief):
+        """Return whether the task decision moves to the argmax (switch_ratio, switch_margin)."""
+        top, held = int(np.argmax(belief)), self._held
+        if top == held or belief[top] < self.switch_ratio * belief[held]:
+            return False
+        others = np.delete(belief, [top, held])
+        return others.size == 0 or belief[top] >= self.switch_margin * others.max()
 
     def _run_start(self, index, stamp):
         """Return the end stamp of the earliest window of the run naming ``index`` up to now."""

@@ -108,7 +108,7 @@ def replay_smoothing(results, setting, task=None):
 
 #: A sweep setting's fields, in the order of its tuples.
 SETTING_KEYS = ('smoothing_mode', 'smoothing_windows', 'switch_score', 'min_score',
-                'evidence_weight', 'switch_ratio')
+                'evidence_weight', 'switch_ratio', 'switch_margin')
 
 
 def sweep(runs, settings, step, task=None):
@@ -129,12 +129,13 @@ def sweep(runs, settings, step, task=None):
 
 
 def sweep_settings(modes, windows, switch_scores, min_scores, evidence_weights,
-                   switch_ratios=(1.0,)):
+                   switch_ratios=(1.0,), switch_margins=(1.0,)):
     """
     Return the settings of a sweep: each mode with the values its rule reads.
 
-    ``agree`` takes every switch score, ``task`` every evidence weight and
-    switch ratio and no k (it does not read one); the others take none.
+    ``agree`` takes every switch score, ``task`` every evidence weight,
+    switch ratio and switch margin and no k (it does not read one); the
+    others take none.
     """
     out = []
     for m in modes:
@@ -143,22 +144,24 @@ def sweep_settings(modes, windows, switch_scores, min_scores, evidence_weights,
             for w in (switch_scores if m == 'agree' else [1.0]):
                 for e in (evidence_weights if task else [1.0]):
                     for r in (switch_ratios if task else [1.0]):
-                        out += [(m, k, w, s, e, r) for s in min_scores]
+                        for g in (switch_margins if task else [1.0]):
+                            out += [(m, k, w, s, e, r, g) for s in min_scores]
     return out
 
 
 def format_sweep(rows):
     """Return the sweep as a Markdown table (the scores of the published label per setting)."""
-    lines = ['| mode | k | switch_score | evidence_weight | switch_ratio | min_score | '
-             'window top-1 | F1@25 | F1@50 | edit | delay median / p90 | missed | '
+    lines = ['| mode | k | switch_score | evidence_weight | switch_ratio | switch_margin | '
+             'min_score | window top-1 | F1@25 | F1@50 | edit | delay median / p90 | missed | '
              'switches/min (truth) |',
-             '|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|']
+             '|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|']
     for r in rows:
         def f(key, fmt):
             return 'n/a' if r[key] is None else fmt.format(r[key])
         lines.append(
             f'| {r["smoothing_mode"]} | {r["smoothing_windows"]} | {r["switch_score"]:g} | '
-            f'{r["evidence_weight"]:g} | {r["switch_ratio"]:g} | {r["min_score"]:g} | '
+            f'{r["evidence_weight"]:g} | {r["switch_ratio"]:g} | {r["switch_margin"]:g} | '
+            f'{r["min_score"]:g} | '
             f'{f("window_top1", "{:.1%}")} | {f("f1_25", "{:.2f}")} | {f("f1_50", "{:.2f}")} | '
             f'{f("edit", "{:.2f}")} | {f("delay_median_s", "{:.2f}")} / '
             f'{f("delay_p90_s", "{:.2f}")} s | {r["missed_segments"]} of {r["segments"]} | '
@@ -236,6 +239,8 @@ def main(argv=None):
                         help='evidence_weight values (--sweep; used by task)')
     parser.add_argument('--switch-ratios', default=f"{default('switch_ratio'):g}",
                         help='switch_ratio values (--sweep; used by task)')
+    parser.add_argument('--switch-margins', default=f"{default('switch_margin'):g}",
+                        help='switch_margin values (--sweep; used by task)')
     parser.add_argument('--min-scores', default='0', help='min_score values (--sweep)')
     args = parser.parse_args(argv)
     from skobj_ros.bags.infer import resolve_params
@@ -249,7 +254,8 @@ def main(argv=None):
                                       _values(float, args.switch_scores),
                                       _values(float, args.min_scores),
                                       _values(float, args.evidence_weights),
-                                      _values(float, args.switch_ratios))
+                                      _values(float, args.switch_ratios),
+                                      _values(float, args.switch_margins))
             why = next(filter(None, (check_settings(unknown_label='unknown',
                                                     **keywords(dict(zip(SETTING_KEYS, s))))
                                      for s in settings)), None)
@@ -276,7 +282,8 @@ def main(argv=None):
         print(f'stream-report: {exc}', file=sys.stderr)
         return 2
     keys = ('model_path', 'window_sec', 'stride_sec', 'smoothing_mode', 'smoothing_windows',
-            'switch_score', 'evidence_weight', 'switch_ratio', 'task_model_path', 'min_score')
+            'switch_score', 'evidence_weight', 'switch_ratio', 'switch_margin', 'task_model_path',
+            'min_score')
     if args.sweep:
         rows = sweep(runs, settings, float(params['stride_sec']), task)
         fixed = {k: params[k] for k in keys[:3]}
