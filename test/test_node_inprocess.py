@@ -187,9 +187,12 @@ def test_action_publishes_the_smoothed_decision(cell):
     assert c.results.labels[:len(results)] == [r['smoothed_label'] for r in results]
     # runtime: a threshold no window reaches publishes the unknown label on action only
     res = c.node.set_parameters([Parameter('min_score', value=1.0),
-                                 Parameter('unknown_label', value='idle')])[0]
+                                 Parameter('unknown_label', value='idle'),
+                                 Parameter('switch_margin', value=2.0)])[0]
     assert res.successful, res.reason
-    for name, bad in (('smoothing_windows', 0), ('min_score', 1.5), ('unknown_label', ' ')):
+    assert c.node.core.smoother.switch_margin == 2.0  # every smoother setting reaches the core
+    for name, bad in (('smoothing_windows', 0), ('min_score', 1.5), ('unknown_label', ' '),
+                      ('switch_margin', 0.5)):
         res = c.node.set_parameters([Parameter(name, value=bad)])[0]
         assert not res.successful and name in res.reason
     _, _, m, _ = stream(c, 1.5)

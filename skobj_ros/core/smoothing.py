@@ -23,7 +23,7 @@ Three rules (``smoothing_mode``), the first two over the last ``k`` windows:
   belief is ``switch_ratio`` times the decided one's (a belief that wavers
   between two classes at a boundary does not flicker) and ``switch_margin``
   times every other class's (while the belief is split between two new
-  candidates -- after "tighten", "pick up leg" or the pause before it --
+  candidates -- after "tighten leg": "pick up leg" or the pause before it --
   the decision waits for one of them instead of naming the wrong one and
   switching again a window later). An action the script
   expects next is believed on little evidence, one it does not needs more,
