@@ -6,12 +6,28 @@ order. Every torch op of the process runs on this thread (see
 :class:`InferenceWorker` for the measured reason).
 """
 
+import atexit
 import queue
 import threading
+import weakref
 
 #: Seconds the inference thread may take to finish its window at shutdown (SIGINT/SIGTERM must
 #: end the process within 2 s; a window is well under a second on the default model).
 STOP_TIMEOUT_SEC = 1.0
+#: Seconds the interpreter's exit waits, beyond that, for a window still in flight: exiting
+#: under a running torch op aborts the process ("terminate called without an active
+#: exception", SIGABRT; or SIGSEGV), so a slow last window (a loaded CPU) is waited for.
+EXIT_TIMEOUT_SEC = 5.0
+
+#: Workers whose thread may still run (weak: a stopped, dropped worker is gone).
+_LIVE = weakref.WeakSet()
+
+
+@atexit.register
+def _stop_live_workers():
+    """Stop every worker still running and wait for its window before the interpreter exits."""
+    for worker in list(_LIVE):
+        worker.stop(EXIT_TIMEOUT_SEC)
 
 
 class _Call:
@@ -58,6 +74,7 @@ class InferenceWorker:
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._loop, name='skobj_inference', daemon=True)
         self._thread.start()
+        _LIVE.add(self)
 
     def idle(self):
         """Return whether nothing is running or queued."""
@@ -98,7 +115,12 @@ class InferenceWorker:
                     self._pending -= 1
 
     def stop(self, timeout=STOP_TIMEOUT_SEC):
-        """Drop a queued window, let the one in progress finish (``timeout`` s), end the thread."""
+        """
+        Drop a queued window, let the one in progress finish (``timeout`` s), end the thread.
+
+        Return whether the thread has ended; if not, it ends after its window,
+        and the interpreter's exit waits for that (:data:`EXIT_TIMEOUT_SEC`).
+        """
         while True:
             try:
                 self._queue.put_nowait(None)
@@ -109,3 +131,7 @@ class InferenceWorker:
                 except queue.Empty:
                     pass
         self._thread.join(timeout)
+        if self._thread.is_alive():
+            return False
+        _LIVE.discard(self)
+        return True

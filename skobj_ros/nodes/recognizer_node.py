@@ -239,8 +239,8 @@ class RecognizerNode(ConfiguredLifecycleNode):
         """Stop the inference thread before the node's entities go away."""
         self._closing = True
         self.active = False
-        if hasattr(self, 'worker'):
-            self.worker.stop()
+        if hasattr(self, 'worker') and not self.worker.stop():
+            self.get_logger().warning('a window is still running: the exit waits for it')
         return super().destroy_node()
 
     def _check_object_stream(self):
