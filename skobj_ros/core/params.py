@@ -117,9 +117,9 @@ PARAMS = (
           "the current action's (hysteresis against flicker); 1 = the belief's argmax",
           bounds=(1.0, 100.0)),
     Param('switch_margin', 5.0,
-          "task: ...and also at least this many times every other class's but the current "
-          "action's (while the belief is split between two new candidates, the action holds "
-          'until one of them wins); 1 = off',
+          "task: action changes only when the new class's belief is also at least this many "
+          "times every other class's but the current action's (while the belief is split "
+          'between two new candidates, the action holds until one of them wins); 1 = off',
           bounds=(1.0, 100.0)),
     Param('task_model_path', '',
           "task: the station's task model (JSON from fit-task-model); empty = the checkpoint's "

@@ -230,8 +230,7 @@ class LabelSmoother:
                 if dt is not None:
                     belief *= self._belief @ self.task.step(dt)
                 self._belief = belief / belief.sum()
-                if self._held is None or self._switches(self._belief):
-                    self._held = int(np.argmax(self._belief))
+                self._held = self._task_decision(self._belief)
                 best, count = self._held, self._count
                 mean = self._belief
             elif self.mode == 'agree':
@@ -253,13 +252,16 @@ class LabelSmoother:
         return SmoothedDecision(label=label, label_index=best, score=score, windows=count,
                                 started=started)
 
-    def _switches(self, belief):
-        """Return whether the task decision moves to the argmax (switch_ratio, switch_margin)."""
+    def _task_decision(self, belief):
+        """Return the class the task decision holds: the argmax once it clears both ratios."""
         top, held = int(np.argmax(belief)), self._held
+        if held is None:
+            return top
         if top == held or belief[top] < self.switch_ratio * belief[held]:
-            return False
+            return held
         others = np.delete(belief, [top, held])
-        return others.size == 0 or belief[top] >= self.switch_margin * others.max()
+        clear = others.size == 0 or belief[top] >= self.switch_margin * others.max()
+        return top if clear else held
 
     def _run_start(self, index, stamp):
         """Return the end stamp of the earliest window of the run naming ``index`` up to now."""
