@@ -27,7 +27,7 @@ COMMANDS = {
                         'import the IKEA ASM release (annotation pickle, or one scan as a bag)'),
     'make-dataset': ('skobj_ros.datasets.make_dataset', 'main',
                      'bags of your own cell + their labels (CSV or topic) -> annotation pickle'),
-    'train': ('skobj_ros.training.train', 'main',
+    'train': ('skobj_ros.tools.train', 'main',
               'train a model (PC3D or 2D-CNN) on an annotation pickle'),
     'evaluate': ('skobj_ros.training.evaluate', 'main',
                  'mAcc / top-1 / confusion matrix of a model'),

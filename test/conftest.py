@@ -56,9 +56,9 @@ def small_checkpoint(tmp_path_factory):
 #: The longest files (up to a minute or two each on 2 busy cores), run first: under `-n 2 --dist
 #: worksteal` (make test) an idle worker steals from the end of the other's queue, so the two
 #: finish together rather than one waiting on a long test handed out last.
-LONGEST_FIRST = ('test_your_own_cell.py', 'test_demo.py', 'test_reliability.py',
-                 'test_flake8.py', 'test_replay.py', 'test_lifecycle.py', 'test_fuzz.py',
-                 'test_peers.py')
+LONGEST_FIRST = ('test_your_own_cell.py', 'test_demo.py', 'test_distributed.py',
+                 'test_reliability.py', 'test_flake8.py', 'test_replay.py', 'test_lifecycle.py',
+                 'test_fuzz.py', 'test_peers.py')
 
 
 def pytest_collection_modifyitems(items):

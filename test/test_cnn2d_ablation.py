@@ -4,7 +4,7 @@ import json
 
 from skobj_ros.datasets.verbs import VERBS
 from skobj_ros.training.ablation import format_table, main, relabel_by_verb, ROWS, run_ablation
-from skobj_ros.training.train import TrainConfig
+from skobj_ros.training.config import TrainConfig
 
 #: The paper's Table 1 (IKEA ASM, ground-truth objects): (2D-CNN, PC3D) (mAcc, top1).
 PAPER = {'skeleton': ((0.377, 0.703), (0.395, 0.750)),

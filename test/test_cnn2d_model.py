@@ -13,8 +13,9 @@ from skobj_ros.networks.checkpoint import (build_model, CheckpointError, load_ch
                                            METADATA_KEY, ModelMeta, read_checkpoint_meta,
                                            save_checkpoint)
 from skobj_ros.networks.cnn2d import CNN2D
+from skobj_ros.training.config import TrainConfig, TrainError
 from skobj_ros.training.evaluate import evaluate_model
-from skobj_ros.training.train import train, TrainConfig, TrainError
+from skobj_ros.training.loop import train
 import torch
 
 torch.set_num_threads(1)
@@ -159,7 +160,7 @@ def tiny_run(tiny_data, tmp_path_factory):
 def test_short_training_run_lowers_the_loss(tiny_run):
     _, result = tiny_run
     losses = [row['loss'] for row in result['history']]
-    assert len(losses) == 4 and result['config']['precision'] == 'fp32'
+    assert len(losses) == 4 and result['config']['precision'] == 'auto'
     assert losses[-1] < losses[0] - 0.05, losses
 
 

@@ -11,7 +11,8 @@ from skobj_ros.datasets.synth import generate_clip
 from skobj_ros.encoding import pipeline_for
 from skobj_ros.networks.checkpoint import load_checkpoint, main as make_checkpoint, ModelMeta
 from skobj_ros.training.ablation import rows_of
-from skobj_ros.training.train import config_from_args, make_meta, TrainConfig
+from skobj_ros.training.config import config_from_args, TrainConfig
+from skobj_ros.training.loop import make_meta
 
 PACKAGE = Path(families.__file__).resolve().parent.parent
 REGISTRY = PACKAGE / 'families'

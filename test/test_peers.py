@@ -217,3 +217,33 @@ def test_the_node_parameters_pick_int8_and_auto(small_checkpoint, monkeypatch):
     core = build_recognizer(dict(params, backend='auto'))
     assert core.backend.timing.startswith('auto: ')
     assert any(n.startswith('int8: no int8 model') for n in core.backend.notes)
+
+
+def test_auto_times_at_the_node_cadence_and_gives_the_close_ones_more_rounds(monkeypatch):
+    """A fake clock: each call costs its backend's ms, each pause what the cadence leaves."""
+    from skobj_ros.backends import timing
+    clock = {'now': 0.0}
+    pauses = []
+
+    class Fake:
+        def __init__(self, ms):
+            self.ms, self.calls = ms, 0
+
+        def logits(self, window):
+            self.calls += 1
+            clock['now'] += self.ms / 1e3
+
+    def sleep(seconds):
+        pauses.append(seconds)
+        clock['now'] += seconds
+    monkeypatch.setattr(timing.time, 'perf_counter', lambda: clock['now'])
+    backends = {'slow': Fake(40.0), 'a': Fake(10.0), 'b': Fake(10.5)}
+    ms = timing.cadence_times(backends, None, cadence_s=0.25, sleep=sleep)
+    assert ms == pytest.approx({'slow': 40.0, 'a': 10.0, 'b': 10.5})
+    # every call after the idle gap the node leaves: the stride less the call, >= MIN_PAUSE_S
+    assert pauses[:3] == pytest.approx([0.25, 0.25, 0.25])
+    assert pauses[3:6] == pytest.approx([0.21, 0.24, 0.2395])
+    assert backends['slow'].calls == timing.MIN_ROUNDS  # clearly slower: no more rounds
+    assert backends['a'].calls == backends['b'].calls > timing.MIN_ROUNDS  # close: ranked longer
+    fast = timing.cadence_times({'x': Fake(300.0)}, None, cadence_s=0.2, sleep=sleep)
+    assert fast == pytest.approx({'x': 300.0}) and pauses[-1] == timing.MIN_PAUSE_S

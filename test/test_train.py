@@ -2,15 +2,18 @@
 
 import argparse
 import json
+import re
 
 import numpy as np
 import pytest
 from skobj_ros.datasets import synth
 from skobj_ros.datasets.annotations import DataError
 from skobj_ros.networks.checkpoint import load_checkpoint
+from skobj_ros.training.config import config_from_args, PRESETS, TrainConfig, TrainError
+from skobj_ros.training.data import temporal_crop
 from skobj_ros.training.evaluate import file_sha256
-from skobj_ros.training.train import (config_from_args, PRESETS, read_state, temporal_crop, train,
-                                      TrainConfig, TrainError)
+from skobj_ros.training.loop import train
+from skobj_ros.training.state import read_state
 import torch
 
 #: Three classes of different motion and object, so a few steps can learn something.
@@ -220,3 +223,32 @@ def test_init_with_other_classes_keeps_the_backbone_and_makes_a_new_head(tiny_ru
     head = 'cls_head.fc_cls.weight'
     assert torch.allclose(new[head][1], old[head][flip], atol=1e-6)
     assert new[head].shape[0] == 2
+
+
+def test_no_default_precision_resolves_to_emulated_bf16(monkeypatch):
+    """On a CPU without native bf16 every default trains and scores in fp32."""
+    from skobj_ros import families
+    from skobj_ros.backends import cpu
+    from skobj_ros.tools.train import _parser
+    from skobj_ros.training.device import precision_text, resolve_device, resolve_precision
+    real = cpu.cpu_features()
+    monkeypatch.setattr(cpu, 'cpu_features', lambda: dict(real, native_bf16=False))
+    device = resolve_device('cpu')
+    for name in families.NAMES:
+        assert TrainConfig(model=name).precision == 'auto'
+        args = _parser().parse_args(['--data', 'd.pkl', '--model', name])
+        assert resolve_precision(device, config_from_args(args).precision) == 'fp32', name
+    assert precision_text(device, 'auto') == 'fp32 (auto: no native bf16 on this cpu)'
+    assert 'EMULATED' in precision_text(device, 'bf16')
+    monkeypatch.setattr(cpu, 'cpu_features', lambda: dict(real, native_bf16=True))
+    assert resolve_precision(device, 'auto') == 'bf16'
+
+
+def test_a_run_first_says_device_precision_and_threads(tiny_data, tmp_path):
+    import io
+    stream = io.StringIO()
+    train(tiny_data, tmp_path, tiny_config(epochs=1, precision='auto'), progress=False,
+          threads=1, device='cpu', stream=stream)
+    first = stream.getvalue().splitlines()[0]
+    assert re.match(r'train: device cpu, precision (fp32|bf16) \(auto: [^)]*\), 1 threads, '
+                    r'world size 1, 0 loader workers$', first), first

@@ -144,7 +144,8 @@ class AutoBackend:
         return text + (f'; passed over: {"; ".join(self.notes)}' if self.notes else '')
 
 
-def make_backend(kind, model, input_shape=None, engine=None, window=None, int8_model=None):
+def make_backend(kind, model, input_shape=None, engine=None, window=None, int8_model=None,
+                 cadence_s=0.0):
     """
     Return the backend called ``kind``; ``auto`` picks the fastest that works here.
 
@@ -161,8 +162,9 @@ def make_backend(kind, model, input_shape=None, engine=None, window=None, int8_m
     ``onnxruntime``, ``openvino`` and ``int8`` run the exported network in a
     peer runtime (``int8``: OpenVINO on ``int8_model``, a file made by
     ``quantize``). ``auto`` given a real encoded ``window`` times its own
-    backend against the peers and keeps the fastest
-    (:mod:`skobj_ros.backends.timing`; int8 only when ``int8_model`` is given).
+    backend against the peers and keeps the fastest at the node's cadence
+    (``cadence_s``: its stride; :mod:`skobj_ros.backends.timing`; int8 only
+    when ``int8_model`` is given).
     """
     if kind not in BACKENDS:
         raise ValueError(f'backend={kind!r}: must be one of {BACKENDS}')
@@ -175,7 +177,7 @@ def make_backend(kind, model, input_shape=None, engine=None, window=None, int8_m
             window = np.asarray(window, np.float32)
             auto = make_backend('auto', model, tuple(window.shape), engine)
             pick_fastest(auto, model, tuple(window.shape), window, int8_model,
-                         cpu_features()['native_bf16'])
+                         cpu_features()['native_bf16'], cadence_s)
             return auto
     engine = engine or os.environ.get(ENGINE_ENV) or None
     if engine is not None and engine not in ENGINES:

@@ -1,18 +1,26 @@
 """
-``auto`` measures instead of assuming: its candidates timed on this CPU for this model.
+``auto`` measures instead of assuming: its candidates timed here, the way the node calls them.
 
 Which engine is fastest depends on the CPU (AVX2, AVX-512, AMX), the
 model (the paper's PC3D gains most from the sparse stem, a small 2D-CNN
 from OpenVINO's fused kernels) and even the window's density, so ``auto``
 builds every candidate that can run here (the package's own plan, ONNX
 Runtime, OpenVINO with and without the sparse stem in front, int8 where
-allowed), times them on a real encoded window, interleaved round by round
-with a pause between engines (a runtime's idle threads must not slow the
-next one), within a time budget, and keeps the one with the fastest round. One log line says
-what it measured: ``auto: fp32 11.6 ms, openvino 5.4 ms, onnxruntime
-4.5 ms -> onnxruntime``. A candidate that fails to build or to run is
-dropped with one line in the notes; the package's own chain stays behind
-the winner as its fallback.
+allowed) and times them on a real encoded window at the node's cadence:
+one window, then the rest of the stride idle (``cadence_s``, the node's
+``stride_sec``; at least :data:`MIN_PAUSE_S`, since ONNX Runtime's and
+OpenVINO's pools idle-spin after a call), candidates interleaved round by
+round.  A window after an idle gap is what the node pays -- threads asleep,
+caches cold -- and engines differ in how much that costs, so a candidate is
+ranked by its median at that cadence, not by its best back-to-back call.
+After :data:`MIN_ROUNDS` rounds only the contenders (within
+:data:`CONTENDER_RATIO` of the best median) go on, for up to
+:data:`MAX_ROUNDS` rounds or :data:`BUDGET_S` more seconds, so engines a few
+milliseconds apart get the rounds that rank them and clearly slower ones
+no more.  One log line says what it measured: ``auto: fp32 11.6 ms,
+openvino 5.4 ms, onnxruntime 4.5 ms -> onnxruntime``.  A candidate that
+fails to build or to run is dropped with one line in the notes; the
+package's own chain stays behind the winner as its fallback.
 
 ``SKOBJ_ROS_AUTO_PEERS=0`` leaves the peers out (the own chain only, as
 before they existed): the test suite sets it so that every node it starts
@@ -21,25 +29,31 @@ does not pay the timing; tests of the timing itself turn it back on.
 
 import os
 import time
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from skobj_ros.errors import one_line
 
 #: Environment switch: ``0`` keeps ``auto`` to the package's own chain.
 PEERS_ENV = 'SKOBJ_ROS_AUTO_PEERS'
-#: Seconds of timing after the first rounds (more rounds only while within it).
-BUDGET_S = 2.0
-MIN_ROUNDS, MAX_ROUNDS = 3, 15
-#: Pause before each timed call: ONNX Runtime's and OpenVINO's pools idle-spin after a call.
-PAUSE_S = 0.07
+#: Rounds every candidate gets; the contenders get more, up to MAX_ROUNDS.
+MIN_ROUNDS, MAX_ROUNDS = 5, 15
+#: Seconds of timing the contenders may take after the first MIN_ROUNDS rounds.
+BUDGET_S = 6.0
+#: A candidate whose median is more than this times the best one's stops being timed.
+CONTENDER_RATIO = 1.15
+#: Shortest idle gap before a timed call: ONNX Runtime's and OpenVINO's pools idle-spin
+#: ~65 ms after a call, which must not slow the next candidate.
+MIN_PAUSE_S = 0.07
 
 
-def peers_enabled():
+def peers_enabled() -> bool:
     """Return whether ``auto`` times the peer engines (``SKOBJ_ROS_AUTO_PEERS``, default on)."""
     return os.environ.get(PEERS_ENV, '1').strip().lower() not in ('0', 'false', 'no', 'off')
 
 
-def peer_candidates(model, input_shape, native_bf16, int8_model=None):
+def peer_candidates(model: Any, input_shape: Sequence[int], native_bf16: bool,
+                    int8_model: Any = None) -> List[Tuple[str, Callable[[], Any]]]:
     """
     Return ``[(label, builder)]`` of the peer engines ``auto`` times for ``model``.
 
@@ -66,54 +80,64 @@ def peer_candidates(model, input_shape, native_bf16, int8_model=None):
     return out
 
 
-def best_times(backends, window, budget_s=BUDGET_S, min_rounds=MIN_ROUNDS,
-               max_rounds=MAX_ROUNDS, pause_s=PAUSE_S, notes=None):
+def cadence_times(backends: Dict[str, Any], window: np.ndarray, cadence_s: float = 0.0,
+                  min_rounds: int = MIN_ROUNDS, max_rounds: int = MAX_ROUNDS,
+                  budget_s: float = BUDGET_S, contender_ratio: float = CONTENDER_RATIO,
+                  notes: Optional[List[str]] = None,
+                  sleep: Callable[[float], None] = time.sleep) -> Dict[str, float]:
     """
-    Return ``{label: fastest ms}`` of ``backends`` on ``window``, interleaved round by round.
+    Return ``{label: median ms}`` of ``backends`` on ``window``, timed at the node's cadence.
 
-    The fastest round, not the median: other processes' load only adds
-    time, so on a shared machine the minimum of a few rounds ranks engines
-    by their own speed where a median of so few still carries the load
-    (measured on a 2-core machine at load 11-14: medians of 3-5 rounds
-    ranked OpenVINO int8 behind fp32 OpenVINO on the bundled PC3D, which the
-    bench's nine rounds then put first). A backend that raises is dropped
-    (a line in ``notes``). At least ``min_rounds`` rounds, more while within
-    ``budget_s``.
+    Each call follows an idle gap of ``cadence_s`` less that candidate's last
+    call (at least :data:`MIN_PAUSE_S`): the node's stride.  Every candidate
+    gets ``min_rounds`` rounds; then only those within ``contender_ratio`` of
+    the best median go on, until one is left, ``max_rounds`` or ``budget_s``.
+    A backend that raises is dropped (a line in ``notes``).
     """
-    times = {label: [] for label in backends}
-    alive = dict(backends)
-    end = time.perf_counter() + budget_s
+    times: Dict[str, List[float]] = {label: [] for label in backends}
+    contenders = list(backends)
+    deadline = None
     for rounds in range(1, max_rounds + 1):
-        for label, backend in list(alive.items()):
-            time.sleep(pause_s)
+        for label in list(contenders):
+            last = times[label][-1] / 1e3 if times[label] else 0.0
+            sleep(max(MIN_PAUSE_S, cadence_s - last))
             t0 = time.perf_counter()
             try:
-                backend.logits(window)
+                backends[label].logits(window)
             except Exception as exc:  # noqa: BLE001 - a failing candidate is dropped
                 if notes is not None:
                     notes.append(f'{label}: {one_line(exc)}')
-                del alive[label]
+                contenders.remove(label)
                 times.pop(label)
                 continue
             times[label].append(1e3 * (time.perf_counter() - t0))
-        if rounds >= min_rounds and time.perf_counter() >= end:
+        if rounds < min_rounds or not contenders:
+            continue
+        deadline = deadline or time.perf_counter() + budget_s
+        medians = {label: float(np.median(times[label])) for label in contenders}
+        best = min(medians.values())
+        contenders = [label for label in contenders if medians[label] <= best * contender_ratio]
+        if len(contenders) <= 1 or time.perf_counter() >= deadline:
             break
-    return {label: float(np.min(v)) for label, v in times.items() if v}
+    return {label: float(np.median(v)) for label, v in times.items() if v}
 
 
-def timing_line(ms, winner):
+def timing_line(ms: Dict[str, float], winner: str) -> str:
     """Return the one log line: ``auto: fp32 11.6 ms, openvino 5.4 ms -> openvino``."""
     return 'auto: ' + ', '.join(f'{k} {v:.1f} ms' for k, v in ms.items()) + f' -> {winner}'
 
 
-def pick_fastest(auto, model, input_shape, window, int8_model=None, native_bf16=False,
-                 budget_s=BUDGET_S):
+def pick_fastest(auto: Any, model: Any, input_shape: Sequence[int], window: np.ndarray,
+                 int8_model: Any = None, native_bf16: bool = False, cadence_s: float = 0.0,
+                 budget_s: float = BUDGET_S) -> Optional[str]:
     """
     Time ``auto``'s own backend against the peers; put the fastest first in ``auto``.
 
     ``auto`` is the package's own chain (an
     :class:`~skobj_ros.backends.auto.AutoBackend`), already warmed up on
-    ``input_shape``. Returns the timing line (also ``auto.timing``).
+    ``input_shape``; ``cadence_s`` is the node's stride (0: windows back to
+    back, as offline inference runs them). Returns the timing line (also
+    ``auto.timing``).
     """
     own = auto.current
     label = own.name if own.engine in ('onednn', 'eager') else f'{own.name}/{own.engine}'
@@ -125,7 +149,7 @@ def pick_fastest(auto, model, input_shape, window, int8_model=None, native_bf16=
             built[name] = backend
         except Exception as exc:  # noqa: BLE001 - a peer that cannot run here is passed over
             auto.notes.append(f'{name}: {one_line(exc)}')
-    ms = best_times(built, window, budget_s, notes=auto.notes)
+    ms = cadence_times(built, window, cadence_s, budget_s=budget_s, notes=auto.notes)
     if not ms:
         return None
     winner = min(ms, key=ms.get)

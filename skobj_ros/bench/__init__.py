@@ -26,7 +26,8 @@ GOALS = (
     ('fp32', 'fp32 >= 3x eager, |probs - eager| and |logits - eager| <= 1e-4'),
     ('bf16', 'bf16 >= 10x eager, top-1 agreement with fp32 >= 99%'),
     ('encoder', 'encoder >= 10x per-point reference, equal to 1e-6'),
-    ('online', '0 dropped/rejected, >= 4.5 Hz, p95 latency <= window compute + 50 ms'),
+    ('online', 'backend auto: 0 dropped/rejected, every stride tick served (no busy skip, rate '
+               '>= 99 % of 1 / stride: 5 Hz at 0.2 s), p95 latency <= window compute + 50 ms'),
     ('cli_error', 'every cheap start-up mistake (bad bag, backend, model file, --out, a node '
                   "parameter's choice) reported in < 1.5 s"),
     ('mask_centers', 'mask_centers <= 5 ms CPU per 1920x1080 class map (7 classes, '
@@ -39,7 +40,8 @@ GOALS = (
 
 #: Sections ``--skip`` / ``--only`` name, in the order they run.
 SECTIONS = ('machine', 'inference', 'profile', 'bundled', 'compile', 'encoder', 'micro', 'cli',
-            'images', 'cnn2d', 'peers', 'scaling', 'online', 'online_cameras', 'bag')
+            'images', 'cnn2d', 'peers', 'scaling', 'training', 'online', 'online_cameras',
+            'bag')
 
 #: The several-camera online run (issue goal): three cameras at 30 Hz, stride 0.5 s.
 ONLINE_CAMERAS = ('top', 'front', 'side')
@@ -131,17 +133,19 @@ def derive(r):
     if r.get('encoder_speedup') is not None:
         goals['encoder'] = r['encoder_speedup'] >= 10.0 and r['encoder_max_abs_diff'] <= 1e-6
     if 'inference_hz' in r:
-        goals['online'] = (r['dropped'] == 0 and r['rejected'] == 0 and r['inference_hz'] >= 4.5
+        goals['online'] = (r['dropped'] == 0 and r['rejected'] == 0 and r['busy_skips'] == 0
+                           and r['inference_hz'] >= 0.99 * r['target_hz']
                            and r['latency_p95_ms'] <= r['online_window_ms'] + 50.0)
     if 'mask_centers_cpu_ms' in r:
         goals['mask_centers'] = r['mask_centers_cpu_ms'] <= 5.0
     if r.get('cli_error_ms') is not None:
         goals['cli_error'] = r['cli_error_ms'] < 1500.0
-    from skobj_ros.bench import cnn2d, peers
+    from skobj_ros.bench import cnn2d, peers, training
     cnn2d.derive(r)
     goals.update(cnn2d.goals(r))
     peers.derive(r)
     goals.update(peers.goals(r))
+    goals.update(training.goals(r))
     if r.get('fp32_peak_fraction') is not None:
         goals['fp32_peak'] = r['fp32_peak_fraction'] >= 0.65
     if r.get('camera_batch_gain') is not None:
@@ -244,7 +248,8 @@ def table(r):
         note=f'rejected {r.get("rejected")}; sent {r.get("sent_skeletons")} + '
         f'{r.get("sent_objects")} msgs; skipped {r.get("skipped")}')
     add('online: inference rate', 'inference_hz', 'Hz', 2,
-        note=f'target {_fmt(r.get("target_hz"))} Hz, {r.get("windows")} windows')
+        note=f'target {_fmt(r.get("target_hz"))} Hz, {r.get("windows")} windows, '
+        f'{r.get("busy_skips")} ticks skipped busy; int8: {r.get("online_int8")}')
     add('online: latency p50 / p95', 'latency_p95_ms', 'ms (p95)', 1,
         note=f'p50 {_fmt(r.get("latency_p50_ms"))} ms; window compute '
         f'{_fmt(r.get("online_window_ms"))} ms (encode {_fmt(r.get("online_encode_ms"))})')
@@ -267,10 +272,11 @@ def table(r):
     add('camera batch gain (3 cameras)', 'camera_batch_gain', 'x', 2,
         note=f'{r.get("camera_batch_gain_model")} model, windows per CPU-second, batched / '
         'one at a time')
-    from skobj_ros.bench import cnn2d, peers
+    from skobj_ros.bench import cnn2d, peers, training
     rows += cnn2d.rows(r)
     rows += peers.rows(r)
-    for key, text in GOALS + cnn2d.GOALS + peers.GOALS:
+    rows += training.rows(r)
+    for key, text in GOALS + cnn2d.GOALS + peers.GOALS + training.GOALS:
         if key in r.get('goals', {}):
             rows.append((f'GOAL {key}', 'met' if r['goals'][key] else 'MISSED', '', text))
     for key, value in r.items():
@@ -405,10 +411,21 @@ def main(argv=None):
             from skobj_ros.bench.scaling import bench_scaling
             _section(report, 'scaling', lambda: bench_scaling(
                 {'paper': model_path, 'bundled': bundled}, quick=args.quick, log=_log, tmp=tmp))
+        if 'training' not in skip:
+            from skobj_ros.bench.training import bench_training
+            _section(report, 'training', lambda: bench_training(
+                quick=args.quick, threads=args.threads or 2, log=_log))
         if 'online' not in skip:
-            from skobj_ros.bench.online import run_fresh
-            _section(report, 'online', lambda: run_fresh(
-                model_path, seconds=online_seconds, num_threads=args.threads))
+            from skobj_ros.bench.online import prepare_int8, run_fresh
+
+            def online_section():
+                out = {}
+                if not args.model:  # a user's --model is run with the int8 file it has
+                    out.update(prepare_int8(model_path, tmp, log=_log))
+                out.update(run_fresh(model_path, seconds=online_seconds,
+                                     num_threads=args.threads))
+                return out
+            _section(report, 'online', online_section)
         if 'online_cameras' not in skip:
             from skobj_ros.bench.online import run_fresh as run_cameras
             _section(report, 'online_cameras', lambda: run_cameras(

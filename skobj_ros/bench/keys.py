@@ -36,6 +36,11 @@ def _peers_keys():
     return report_keys()
 
 
+def _training_keys():
+    from skobj_ros.bench.training import report_keys
+    return report_keys()
+
+
 def _scaling_keys():
     from skobj_ros.bench.scaling import report_keys
     return report_keys()
@@ -86,7 +91,8 @@ SECTION_KEYS = {
                'received_objects', 'dropped', 'rejected', 'skipped', 'windows', 'inference_hz',
                'target_hz', 'latency_p50_ms', 'latency_p95_ms', 'latency_max_ms',
                'online_window_ms', 'online_inference_ms', 'online_encode_ms', 'node_startup_s',
-               'publisher_max_late_ms', 'node_max_rss_mb'),
+               'publisher_max_late_ms', 'node_max_rss_mb', 'busy_skips', 'online_int8',
+               'online_int8_agreement'),
     'online_cameras': tuple(f'online_cameras_{k}' for k in (
         'count', 'backend', 'stride_sec', 'sent', 'dropped', 'rejected', 'skipped',
         'ticks_expected', 'ticks_served', 'windows_per_camera', 'batch_ms_p50',
@@ -95,6 +101,7 @@ SECTION_KEYS = {
                  + [f'bag_{k}_{w}' for k in _BAG_KINDS
                     for w in ('windows', 'windows_per_s', 'label_agreement')]),
     'scaling': _scaling_keys,
+    'training': _training_keys,
     'peers': _peers_keys,
 }
 

@@ -9,6 +9,12 @@ received by the node; rejected = the node's rejection counters. The
 caller must have set the ROS environment (localhost only, a private
 domain, a log dir) before calling :func:`run_online` or :func:`run_fresh`.
 
+The node runs its default backend, ``auto``, which takes the checkpoint's
+int8 model where its held-out agreement allows (>= 99 %): for the
+paper-size network with random weights the bench makes that file first
+with the ``quantize`` command's own function (:func:`prepare_int8`), on
+synthetic windows, as a user makes it for their checkpoint.
+
 The benchmark runs the node with :func:`run_fresh`, in a process of its
 own, as ``ros2 run`` starts it: a main thread that has run torch ops has
 its own OpenMP team, which makes the inference thread's team sleep
@@ -138,6 +144,7 @@ def _figures(collector, sent, received, rejected, skipped, startup, backend_name
         'dropped': int(dropped), 'rejected': int(rejected),
         'skipped': skipped, 'windows': len(results),
         'inference_hz': (len(results) - 1) / span if len(results) > 1 else 0.0,
+        'busy_skips': int(skipped.get('busy', 0)),
         'target_hz': 1.0 / stride,
         'latency_p50_ms': pct(latency, 50), 'latency_p95_ms': pct(latency, 95),
         'latency_max_ms': pct(latency, 100),
@@ -195,6 +202,33 @@ def _peak_rss_mb():
     except OSError:
         pass
     return None
+
+
+def prepare_int8(model_path, tmp, log=print, calibration=64, held_out=100):
+    """
+    Make ``<model>.int8.onnx`` beside a checkpoint that has no usable one; return its figures.
+
+    Calibrated on synthetic windows and scored on held-out ones, as
+    ``python -m skobj_ros quantize MODEL --data SYNTH.pkl`` does; the node
+    then uses it under ``auto`` only if its top-1 agreement is >= 99 %.
+    """
+    from skobj_ros.backends.quantize import find_int8, quantize_checkpoint
+    from skobj_ros.datasets import synth
+    from skobj_ros.networks.checkpoint import read_checkpoint_meta
+    _, checkpoint_id = read_checkpoint_meta(str(model_path))
+    found, why = find_int8(str(model_path), checkpoint_id)
+    if found is not None:
+        return {'online_int8': f'found {found.name}'}
+    data = os.path.join(tmp, 'online_int8_windows.pkl')
+    synth.save_annotations(data, synth.generate_dataset(calibration, held_out, seed=11))
+    log(f'  quantizing {os.path.basename(model_path)} for the node ({why}) ...')
+    figures = quantize_checkpoint(str(model_path), data, count=calibration,
+                                  log=lambda text: log('  ' + text))
+    log(f'  int8: top-1 agreement with fp32 {100 * figures["top1_agreement"]:.1f} % on '
+        f'{figures["windows"]} held-out windows')
+    return {'online_int8': f'made here: {figures["windows"]} held-out windows, agreement '
+                           f'{100 * figures["top1_agreement"]:.1f} %',
+            'online_int8_agreement': figures['top1_agreement']}
 
 
 def run_fresh(model_path, seconds=60.0, num_threads=0, cameras=(), stride=None):

@@ -7,9 +7,10 @@ random weights, the two bundled models) times six engines
 OpenVINO int8 and what ``auto`` picks), plus OpenVINO on the whole PC3D
 network (``openvino_full``: the dense stem inside OpenVINO) to show where the
 sparse stem in front wins. Per model every engine runs the same real
-encoded windows one at a time, interleaved round by round with a pause
-before each call (ONNX Runtime's and OpenVINO's idle threads must not slow
-the next engine), medians reported.
+encoded windows one at a time, interleaved round by round, each call after
+the idle gap the node leaves (its default ``stride_sec`` less the call's
+time, at least the pause ONNX Runtime's and OpenVINO's idle threads need),
+medians reported: the cost of a window as the node pays it.
 
 int8 uses the shipped ``<model>.int8.onnx`` of a bundled model when it
 belongs to it, else quantizes here on synthetic windows (the figure then
@@ -17,9 +18,10 @@ includes no held-out mAcc); its top-1 agreement with the fp32 plan is
 measured on this run's windows. ``auto`` is built as the node builds it
 (timing at configure, int8 allowed when agreement >= 99 %).
 
-Keys: ``peers_<model>_<engine>_ms``, ``auto_vs_best_peer_<model>`` (fastest
-fp32 peer's ms / auto's ms: >= 1 means auto is never slower than the best
-peer), ``int8_speedup_<model>`` (the fastest fp32 engine / int8),
+Keys: ``peers_<model>_<engine>_ms``, ``auto_vs_best_engine_<model>`` (the
+fastest engine auto may choose -- the own plan, the fp32 peers, int8 where
+its agreement allows -- over auto's ms; goal >= 0.95), ``auto_vs_best_peer_<model>``
+(fastest fp32 peer's ms / auto's ms), ``int8_speedup_<model>`` (the fastest fp32 engine / int8),
 ``int8_top1_agreement_<model>``, ``peers_<model>_auto_choice``,
 ``peers_<model>_auto_startup_s`` (building and timing every candidate, the
 exports already cached); a figure
@@ -31,6 +33,7 @@ import tempfile
 import time
 
 import numpy as np
+from skobj_ros.backends.timing import MIN_PAUSE_S
 
 MODELS = ('paper_pc3d', 'bundled_pc3d', 'paper_cnn2d', 'bundled_cnn2d')
 ENGINES = ('eager', 'fp32', 'onnxruntime', 'openvino', 'openvino_int8', 'auto')
@@ -38,9 +41,9 @@ ENGINES = ('eager', 'fp32', 'onnxruntime', 'openvino', 'openvino_int8', 'auto')
 EXTRA = ('openvino_full',)
 #: The fp32 peers ``auto_vs_best_peer`` compares with.
 FP32_PEERS = ('onnxruntime', 'openvino', 'openvino_full')
-PAUSE_S = 0.1
 GOALS = (
-    ('peers_auto', 'auto_vs_best_peer >= 1.0 for all four models'),
+    ('peers_auto', 'auto >= 0.95x the best engine it may choose (auto_vs_best_engine), all four '
+                   'models'),
     ('peers_int8', 'int8 >= 1.6x the fp32 auto on both PC3D models, top-1 agreement >= 99 %'),
 )
 
@@ -49,7 +52,8 @@ def report_keys():
     """Return every key :func:`bench_peers` reports (see :mod:`skobj_ros.bench.keys`)."""
     keys = []
     for m in MODELS:
-        keys += [f'auto_vs_best_peer_{m}', f'int8_speedup_{m}', f'int8_top1_agreement_{m}',
+        keys += [f'auto_vs_best_peer_{m}', f'auto_vs_best_engine_{m}',
+                 f'peers_{m}_auto_may_choose', f'int8_speedup_{m}', f'int8_top1_agreement_{m}',
                  f'peers_{m}_auto_choice', f'peers_{m}_auto_timing', f'peers_{m}_windows',
                  f'peers_{m}_window_shape', f'peers_{m}_int8_source', f'peers_{m}_unavailable',
                  f'peers_{m}_int8_macc_fp32', f'peers_{m}_int8_macc_int8',
@@ -154,11 +158,14 @@ def bench_model(name, path, rounds, log=print, calibration_count=32, agreement_c
     else:
         allow = int8_path if agreement is not None and agreement >= MIN_AGREEMENT else None
     os.environ.setdefault('SKOBJ_ROS_AUTO_PEERS', '1')
+    cadence = node_cadence_s()
     t0 = time.perf_counter()
-    auto = make_backend('auto', model, window=windows[0], int8_model=allow)
+    auto = make_backend('auto', model, window=windows[0], int8_model=allow, cadence_s=cadence)
     out[f'{p}_auto_startup_s'] = time.perf_counter() - t0
     built['auto'] = auto
     out[f'{p}_auto_choice'] = f'{auto.name}/{auto.engine}'
+    out[f'{p}_auto_may_choose'] = ','.join(
+        k for k in built if k not in ('eager', 'auto') and (k != 'openvino_int8' or allow))
     out[f'{p}_auto_timing'] = auto.timing
     log(f'  {auto.timing}')
     ref = [built['eager'](w) for w in windows[:2]]
@@ -171,7 +178,8 @@ def bench_model(name, path, rounds, log=print, calibration_count=32, agreement_c
         for key, backend in built.items():
             if key == 'eager' and i >= max(3, rounds // 2):
                 continue
-            time.sleep(PAUSE_S)
+            last = times[key][-1] / 1e3 if times[key] else 0.0
+            time.sleep(max(MIN_PAUSE_S, cadence - last))
             t0 = time.perf_counter()
             backend.logits(window)
             times[key].append(1e3 * (time.perf_counter() - t0))
@@ -182,10 +190,21 @@ def bench_model(name, path, rounds, log=print, calibration_count=32, agreement_c
     return out
 
 
+def node_cadence_s():
+    """Return the node's default stride: the cadence at which the section times every engine."""
+    from skobj_ros.core.params import PARAMS_BY_NAME
+    return float(PARAMS_BY_NAME['stride_sec'].default)
+
+
 def derive(r):
-    """Add ``auto_vs_best_peer_*`` and ``int8_speedup_*`` to the report ``r`` (in place)."""
+    """Add ``auto_vs_best_*`` and ``int8_speedup_*`` to the report ``r`` (in place)."""
     for m in MODELS:
         auto = r.get(f'peers_{m}_auto_ms')
+        allowed = [r.get(f'peers_{m}_{e}_ms')
+                   for e in (r.get(f'peers_{m}_auto_may_choose') or '').split(',') if e]
+        allowed = [v for v in allowed if v]
+        if auto and allowed:
+            r[f'auto_vs_best_engine_{m}'] = min(allowed) / auto
         peers = [r[f'peers_{m}_{e}_ms'] for e in FP32_PEERS if r.get(f'peers_{m}_{e}_ms')]
         if auto and peers:
             r[f'auto_vs_best_peer_{m}'] = min(peers) / auto
@@ -200,9 +219,9 @@ def derive(r):
 def goals(r):
     """Return ``{goal key: met}`` of the section's figures present in ``r``."""
     met = {}
-    ratios = [r.get(f'auto_vs_best_peer_{m}') for m in MODELS]
+    ratios = [r.get(f'auto_vs_best_engine_{m}') for m in MODELS]
     if all(v is not None for v in ratios):
-        met['peers_auto'] = min(ratios) >= 1.0
+        met['peers_auto'] = min(ratios) >= 0.95
     pc3d = [(r.get(f'int8_speedup_{m}'), r.get(f'int8_top1_agreement_{m}'))
             for m in ('paper_pc3d', 'bundled_pc3d')]
     if all(s is not None and a is not None for s, a in pc3d):
@@ -220,11 +239,11 @@ def rows(r):
         def ms(e):
             v = r.get(f'peers_{m}_{e}_ms')
             return '-' if v is None else f'{v:.1f}'
-        ratio = r.get(f'auto_vs_best_peer_{m}')
+        ratio = r.get(f'auto_vs_best_engine_{m}')
         agreement = r.get(f'int8_top1_agreement_{m}')
         out.append((f'peers {m} ({r.get(f"peers_{m}_window_shape")})',
                     f'auto {ms("auto")} ms',
-                    '' if ratio is None else f'{ratio:.2f}x best peer',
+                    '' if ratio is None else f'{ratio:.2f}x best engine',
                     ', '.join(f'{e} {ms(e)}' for e in ENGINES[:-1] + EXTRA)
                     + f' ms; int8 {_fmt(r.get(f"int8_speedup_{m}"))}x fp32, top-1 = fp32 on '
                     + ('-' if agreement is None else f'{100 * agreement:.1f}')

@@ -324,7 +324,8 @@ def _backend(params, model, meta, model_path, checkpoint_id):
         if peers_enabled():
             from skobj_ros.backends.onnx_export import example_window
             window = example_window(meta)
-    backend = make_backend(kind, model, window=window, int8_model=int8)
+    backend = make_backend(kind, model, window=window, int8_model=int8,
+                           cadence_s=float(params['stride_sec']))
     if why and kind == 'auto' and window is not None:
         backend.notes.append(f'int8: {why}')
     return backend

@@ -75,7 +75,8 @@ class Family:
     # ------------------------------------------------------------------ training
     #: ``train --preset`` values (input size, width, batch size).
     train_presets: dict = field(default_factory=dict)
-    #: Training defaults of settings left None (``stage_blocks``, ``precision``, ``object_mode``).
+    #: Training defaults of settings left None (``stage_blocks``, ``object_mode``); the
+    #: precision is every family's ``auto`` (:mod:`skobj_ros.training.device`).
     train_defaults: dict = field(default_factory=dict)
     #: ``fit_input(train_clips)``: metadata fields fitted on the training split (may be {}).
     fit_input: Callable = None

@@ -70,8 +70,7 @@ FAMILY = Family(
     # core here); ``full``: ResNet-50 at 224x224, VA-CNN's network.
     train_presets={'cpu': {'size': 112, 'base_channels': 16, 'batch_size': 16},
                    'full': {'size': 224, 'base_channels': 64, 'batch_size': 32}},
-    # bf16 autocast is ~10x slower for 2D convolutions without native bf16.
-    train_defaults={'stage_blocks': (3, 4, 6, 3), 'precision': 'fp32',
+    train_defaults={'stage_blocks': (3, 4, 6, 3),
                     'object_mode': 'most_relevant'},
     fit_input=_fit_input,
     settings_of=lambda config: {'input_size': (config.size, config.size)},

@@ -64,8 +64,8 @@ FAMILY = Family(
     # network and input.
     train_presets={'cpu': {'clip_len': 16, 'size': 24, 'base_channels': 16, 'batch_size': 16},
                    'full': {'clip_len': 48, 'size': 56, 'base_channels': 32}},
-    # bf16 autocast trains PC3D 2-2.5x faster here.
-    train_defaults={'stage_blocks': (4, 6, 3), 'precision': 'bf16', 'object_mode': 'all'},
+    # No precision here: every family trains at TrainConfig's 'auto' (bf16 only where native).
+    train_defaults={'stage_blocks': (4, 6, 3), 'object_mode': 'all'},
     fit_input=lambda train_clips: {},
     settings_of=lambda config: {'clip_len': config.clip_len,
                                 'heatmap_size': (config.size, config.size),

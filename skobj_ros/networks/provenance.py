@@ -3,7 +3,7 @@ What a checkpoint says it was trained on, in one line for logs.
 
 ``train`` stores the data file, its sha256, the clip counts, the person
 selection, the epochs, the init checkpoint and the held-out metrics in the
-checkpoint's provenance (:mod:`skobj_ros.training.train`). The node's
+checkpoint's provenance (:mod:`skobj_ros.training.loop`). The node's
 start-up line and ``evaluate`` print :func:`training_summary` of it, so a
 user sees which recording a running model came from without opening the
 file.

@@ -3,7 +3,7 @@ The paper's modality ablation: train and score the five input rows with one reci
 
 Rows, in the order and layout of the paper's tables: skeleton only; objects
 only with the most relevant / all objects; skeleton and objects with the
-most relevant / all objects.  Every row is trained by :func:`skobj_ros.training.train.train`
+most relevant / all objects.  Every row is trained by :func:`skobj_ros.training.loop.train`
 with the same configuration apart from its modality and object mode, and
 reported at its last epoch: the schedule is fixed in advance, so no figure
 is picked on the test split (the best epoch is kept in the JSON too).
@@ -160,7 +160,7 @@ def run_ablation(data_path, out_dir, base_config, rows=None, train_fn=None, stre
     """
     Train and score each row; write ``table.md`` and ``results.json``; return the rows.
 
-    ``train_fn`` defaults to :func:`skobj_ros.training.train.train` (tests inject a
+    ``train_fn`` defaults to :func:`skobj_ros.training.loop.train` (tests inject a
     stub); it gets ``(data_path, run_dir, config, **train_kwargs)`` and
     returns a dict with ``last_metrics`` and ``best_metrics``.  ``configs``
     (model type -> base TrainConfig) runs several models, in that order;
@@ -168,7 +168,7 @@ def run_ablation(data_path, out_dir, base_config, rows=None, train_fn=None, stre
     """
     stream = stream or sys.stderr
     if train_fn is None:
-        from skobj_ros.training.train import train as train_fn
+        from skobj_ros.training.loop import train as train_fn
     configs = configs or {base_config.model: base_config}
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -207,7 +207,8 @@ def run_ablation(data_path, out_dir, base_config, rows=None, train_fn=None, stre
 def main(argv=None):
     """Run ``python -m skobj_ros ablation``."""
     import argparse as _argparse
-    from skobj_ros.training.train import config_from_args, PRESETS, TrainError
+    from skobj_ros.training.config import config_from_args, PRESETS, TrainError
+    from skobj_ros.training.device import PRECISIONS
     argv = list(sys.argv[1:] if argv is None else argv)
     from skobj_ros.cli import command_parser
     p = command_parser(
@@ -239,7 +240,8 @@ def main(argv=None):
                        ('--seed', int), ('--temporal-crop', float), ('--weight-decay', float)):
         p.add_argument(flag, type=kind)
     p.add_argument('--optimizer', choices=('adamw', 'sgd'))
-    p.add_argument('--precision', choices=('bf16', 'fp32'))
+    p.add_argument('--precision', choices=PRECISIONS,
+                   help='auto (default): bf16 only where the hardware computes it, else fp32')
     p.add_argument('--threads', type=int, default=2)
     p.add_argument('--device', default='auto')
     p.add_argument('--no-progress', action='store_true')

@@ -13,10 +13,9 @@ the checkpoint (:func:`skobj_ros.encoding.pipeline_for`, ``train=False``),
 so the figures describe what the node would output on the same windows.
 
 The metric functions are pure numpy; the data and model helpers here are
-shared with :mod:`skobj_ros.training.train`.
+shared with :mod:`skobj_ros.training.loop`.
 """
 
-import contextlib
 import hashlib
 import json
 from pathlib import Path
@@ -25,9 +24,9 @@ import sys
 import numpy as np
 from skobj_ros.datasets.annotations import (check_modality, DataError, load_annotations,
                                             split_clips)
+from skobj_ros.training.device import (autocast, memory_format, PRECISIONS, resolve_device,
+                                       run_line, to_input)
 from skobj_ros.training.metrics import format_summary, summarize
-
-PRECISIONS = ('auto', 'bf16', 'fp32')
 
 
 def save_confusion_png(path, summary, title='confusion matrix'):
@@ -68,55 +67,6 @@ def file_sha256(path):
 
 
 # --------------------------------------------------------------------------- model
-
-def resolve_device(name='auto'):
-    """Return a torch device: CUDA when asked for or available under 'auto', else CPU."""
-    import torch
-    if name == 'auto':
-        name = 'cuda' if torch.cuda.is_available() else 'cpu'
-    return torch.device(name)
-
-
-def resolve_precision(device, precision):
-    """
-    Return 'bf16' or 'fp32' for ``precision`` on ``device``.
-
-    'auto' is bf16 only where the hardware computes it natively (CUDA, or a CPU
-    with AMX / AVX512-BF16): elsewhere bf16 is emulated and several times
-    slower than fp32, for no accuracy gain.
-    """
-    if precision not in PRECISIONS:
-        raise ValueError(f'precision must be one of {PRECISIONS}, got {precision!r}')
-    if precision != 'auto':
-        return precision
-    if device.type != 'cpu':
-        return 'bf16'
-    from skobj_ros.backends import cpu_features
-    return 'bf16' if cpu_features()['native_bf16'] else 'fp32'
-
-
-def autocast(device, precision):
-    """Return the autocast context of ``precision`` ('auto', 'bf16' or 'fp32') on ``device``."""
-    import torch
-    if resolve_precision(device, precision) == 'fp32':
-        return contextlib.nullcontext()
-    return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
-
-
-def memory_format(meta_or_ndim):
-    """Return the channels-last format of a model's input: 3d for PC3D, 2d for the 2D-CNN."""
-    import torch
-    ndim = meta_or_ndim if isinstance(meta_or_ndim, int) else \
-        meta_or_ndim.family.window_ndim + 1
-    return torch.channels_last if ndim == 4 else torch.channels_last_3d
-
-
-def to_input(batch, device):
-    """Move a ``[N, C, T, H, W]`` (2D-CNN ``[N, 3, H, W]``) batch to ``device``, channels-last."""
-    import torch
-    x = torch.from_numpy(np.ascontiguousarray(batch)).to(device)
-    return x.contiguous(memory_format=memory_format(x.dim()))
-
 
 def predict(model, clips, pipeline, device, precision='auto', batch_size=16, quiet=True):
     """
@@ -170,7 +120,8 @@ def main(argv=None):
     parser.add_argument('--object-mode', choices=('all', 'most_relevant'),
                         help="override the checkpoint's object mode")
     parser.add_argument('--precision', choices=PRECISIONS, default='auto',
-                        help='auto = bf16 where native (AMX, AVX512-BF16, CUDA), else fp32')
+                        help='auto = bf16 where the hardware computes it (CUDA, AMX, '
+                             'AVX512-BF16), else fp32 (bf16 is emulated and far slower there)')
     parser.add_argument('--batch-size', type=int, default=16)
     parser.add_argument('--threads', type=int, default=2, help='torch CPU threads')
     parser.add_argument('--device', default='auto', help="'auto', 'cpu' or 'cuda'")
@@ -195,6 +146,7 @@ def main(argv=None):
             raise DataError('the classes of the data set differ from the class names of the '
                             'checkpoint')
         device = resolve_device(args.device)
+        print(run_line('evaluate', device, args.precision), file=sys.stderr, flush=True)
         model.to(device).to(memory_format=memory_format(meta))
         summary = evaluate_model(model, meta, clips, device, args.precision, args.batch_size,
                                  args.object_mode, quiet=args.quiet)

@@ -12,6 +12,7 @@ old classes loses nothing it learned. Either way the log says which.
 """
 
 import numpy as np
+from skobj_ros.training.config import TrainError
 
 #: Checkpoint settings that fix the backbone: they must agree for --init.
 BACKBONE_FIELDS = ('model_type', 'object_classes', 'joint_names', 'modality', 'clip_len',
@@ -49,7 +50,6 @@ def init_from(model, meta, path, stream=None):
     """
     import torch
     from skobj_ros.networks.checkpoint import load_checkpoint
-    from skobj_ros.training.train import TrainError
     loaded, theirs, _ = load_checkpoint(str(path))
     for key in BACKBONE_FIELDS:
         if not _same(getattr(theirs, key), getattr(meta, key)):
