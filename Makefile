@@ -25,10 +25,10 @@ test: install
 	$(ROS_ENV) timeout -k 20 1440 $(PY) -m pytest -q -n 2 --dist worksteal test
 
 lint: install
-	$(PY) -m pytest -q test/test_flake8.py test/test_pep257.py
+	$(PY) -m pytest -q test/test_flake8.py test/test_pep257.py test/test_mypy.py
 
 demo: install
 	$(ROS_ENV) $(PY) -m skobj_ros demo
 
 clean:
-	rm -rf $(VENV) build install log *.egg-info skobj_ros/*.so skobj_ros/*/*.so
+	rm -rf $(VENV) build install log *.egg-info skobj_ros/*.so skobj_ros/*/*.so .mypy_cache

@@ -25,7 +25,7 @@ BIN = Path(sys.executable).parent
 COLCON = shutil.which('colcon') or (str(BIN / 'colcon') if (BIN / 'colcon').exists() else None)
 # What a source tree may hold that is no part of the package.
 IGNORE = shutil.ignore_patterns('.venv', '.git', 'build', 'install', 'log', '__pycache__',
-                                '*.egg-info', '*.so', '.pytest_cache')
+                                '*.egg-info', '*.so', '.pytest_cache', '.mypy_cache')
 
 
 @pytest.fixture(scope='module')

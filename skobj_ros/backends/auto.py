@@ -7,13 +7,22 @@ same way for every family.
 """
 
 import os
+from pathlib import Path
 import threading
+from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
+from numpy.typing import ArrayLike
 from skobj_ros import families
-from skobj_ros.backends.base import BackendUnavailable, PRECISION_DTYPE
+from skobj_ros.backends.base import Backend, BackendUnavailable, PRECISION_DTYPE
 from skobj_ros.backends.cpu import cpu_features
+from skobj_ros.backends.peers import make_peer_backend
+from skobj_ros.backends.timing import peers_enabled, pick_fastest
 from skobj_ros.errors import one_line
+from torch import nn
+
+#: A candidate of the chain: its label and how to build it.
+Builder = Tuple[str, Callable[[], Backend]]
 
 BACKENDS = ('auto', 'eager', 'fp32', 'bf16', 'onnxruntime', 'openvino', 'int8')
 #: Backends run by a peer runtime on the exported network (:mod:`skobj_ros.backends.peers`).
@@ -37,30 +46,30 @@ class AutoBackend:
     propagate as usual.
     """
 
-    def __init__(self, builders, input_shape=None):
+    def __init__(self, builders: Iterable[Builder],
+                 input_shape: Optional[Sequence[int]] = None) -> None:
         self._builders = list(builders)
         self._lock = threading.Lock()
         self._proven = False
-        self.notes = []
-        self.current = None
+        self.notes: List[str] = []
+        self.current: Backend = self._next()
         #: The timing line of :func:`~skobj_ros.backends.timing.pick_fastest` (None: not timed).
-        self.timing = None
-        self.timings = {}
-        self._next()
+        self.timing: Optional[str] = None
+        self.timings: Dict[str, float] = {}
         if input_shape is not None:
             self.warmup(input_shape)
 
-    def _next(self):
+    def _next(self) -> Backend:
+        """Build and return the next candidate that builds (the caller makes it ``current``)."""
         while self._builders:
             kind, build = self._builders.pop(0)
             try:
-                self.current = build()
-                return
+                return build()
             except Exception as exc:  # noqa: BLE001 - fall back to the next candidate
                 self.notes.append(f'{kind}: {one_line(exc)}')
         raise BackendUnavailable('no backend works here: ' + '; '.join(self.notes))
 
-    def put_first(self, backend):
+    def put_first(self, backend: Backend) -> None:
         """Run ``backend`` from now on; the current one becomes the first fallback."""
         with self._lock:
             previous = self.current
@@ -69,26 +78,26 @@ class AutoBackend:
             self._proven = False
 
     @property
-    def name(self):
+    def name(self) -> str:
         """Name of the backend in use (``bf16``, ``fp32`` or ``eager``)."""
         return self.current.name
 
     @property
-    def engine(self):
+    def engine(self) -> str:
         """Engine of the backend in use."""
         return self.current.engine
 
     @property
-    def tolerance(self):
+    def tolerance(self) -> float:
         """Tolerance of the backend in use against eager."""
         return self.current.tolerance
 
     @property
-    def startup_s(self):
+    def startup_s(self) -> float:
         """Start-up seconds of the backend in use."""
         return self.current.startup_s
 
-    def _first(self, run):
+    def _first(self, run: Callable[[Backend], Any]) -> Any:
         with self._lock:
             while True:
                 try:
@@ -100,43 +109,43 @@ class AutoBackend:
                 except Exception as exc:  # noqa: BLE001 - fall back to the next candidate
                     self.notes.append(f'{self.current.name}/{self.current.engine}: '
                                       f'{one_line(exc)}')
-                    self._next()
+                    self.current = self._next()
 
-    def __call__(self, imgs):
+    def __call__(self, imgs: ArrayLike) -> np.ndarray:
         """Classify one window with the current backend, falling back on a first failure."""
         if self._proven:
             return self.current(imgs)
 
-        def run(backend):
+        def run(backend: Backend) -> np.ndarray:
             probs = backend(imgs)
             if not np.all(np.isfinite(probs)):
                 raise RuntimeError('non-finite output')
             return probs
         return self._first(run)
 
-    def warmup(self, shape):
+    def warmup(self, shape: Sequence[int]) -> float:
         """Prepare and run one window of ``shape``; return its seconds."""
         return self._first(lambda backend: backend.warmup(shape))
 
-    def logits(self, imgs):
+    def logits(self, imgs: ArrayLike) -> np.ndarray:
         """Return the chosen backend's logits for one window, float64 numpy."""
         if not self._proven:
             self(imgs)
         return self.current.logits(imgs)
 
-    def logits_batch(self, imgs):
+    def logits_batch(self, imgs: ArrayLike) -> np.ndarray:
         """Return the chosen backend's logits for N windows ``[N, C, T, H, W]``."""
         if not self._proven:
             self(np.asarray(imgs)[0])
         return self.current.logits_batch(imgs)
 
-    def probs_batch(self, imgs):
+    def probs_batch(self, imgs: ArrayLike) -> np.ndarray:
         """Classify N windows at once with the chosen backend; return ``[N, K]`` probabilities."""
         if not self._proven:
             self(np.asarray(imgs)[0])
         return self.current.probs_batch(imgs)
 
-    def describe(self):
+    def describe(self) -> str:
         """Return a one-line summary for logs, with the fallbacks taken."""
         text = f'auto -> {self.current.describe()}'
         if self.timing:
@@ -144,8 +153,10 @@ class AutoBackend:
         return text + (f'; passed over: {"; ".join(self.notes)}' if self.notes else '')
 
 
-def make_backend(kind, model, input_shape=None, engine=None, window=None, int8_model=None,
-                 cadence_s=0.0):
+def make_backend(kind: str, model: nn.Module, input_shape: Optional[Sequence[int]] = None,
+                 engine: Optional[str] = None, window: Optional[ArrayLike] = None,
+                 int8_model: Optional[Union[str, Path]] = None,
+                 cadence_s: float = 0.0) -> Union[Backend, 'AutoBackend']:
     """
     Return the backend called ``kind``; ``auto`` picks the fastest that works here.
 
@@ -169,16 +180,14 @@ def make_backend(kind, model, input_shape=None, engine=None, window=None, int8_m
     if kind not in BACKENDS:
         raise ValueError(f'backend={kind!r}: must be one of {BACKENDS}')
     if kind in PEER_KINDS:
-        from skobj_ros.backends.peers import make_peer_backend
         return make_peer_backend(kind, model, input_shape, int8_model)
-    if kind == 'auto' and window is not None:
-        from skobj_ros.backends.timing import peers_enabled, pick_fastest
-        if peers_enabled():
-            window = np.asarray(window, np.float32)
-            auto = make_backend('auto', model, tuple(window.shape), engine)
-            pick_fastest(auto, model, tuple(window.shape), window, int8_model,
-                         cpu_features()['native_bf16'], cadence_s)
-            return auto
+    if kind == 'auto' and window is not None and peers_enabled():
+        timed = np.asarray(window, np.float32)
+        auto = make_backend('auto', model, tuple(timed.shape), engine)
+        assert isinstance(auto, AutoBackend)  # 'auto' is always the chain
+        pick_fastest(auto, model, tuple(timed.shape), timed, int8_model,
+                     cpu_features()['native_bf16'], cadence_s)
+        return auto
     engine = engine or os.environ.get(ENGINE_ENV) or None
     if engine is not None and engine not in ENGINES:
         raise BackendUnavailable(f'engine={engine!r}: must be one of {ENGINES}')
@@ -198,7 +207,8 @@ def make_backend(kind, model, input_shape=None, engine=None, window=None, int8_m
     return auto_chain(family, model, engines, input_shape, features)
 
 
-def _build(kind, family, model, engines, input_shape):
+def _build(kind: str, family: 'families.Family', model: nn.Module, engines: Sequence[str],
+           input_shape: Optional[Sequence[int]]) -> Backend:
     """Build precision ``kind`` with the first of ``engines`` that works."""
     notes = []
     for name in engines:
@@ -209,7 +219,7 @@ def _build(kind, family, model, engines, input_shape):
     raise BackendUnavailable(f'no engine could build the {kind} backend: ' + '; '.join(notes))
 
 
-def refuse_emulated_bf16(features):
+def refuse_emulated_bf16(features: Dict[str, Any]) -> None:
     """Raise BackendUnavailable where bf16 would be emulated (slower than fp32)."""
     if not features['native_bf16']:
         raise BackendUnavailable(
@@ -217,7 +227,8 @@ def refuse_emulated_bf16(features):
             f'{features["capability"]}), where bf16 is slower than fp32; use fp32 or auto')
 
 
-def auto_chain(family, model, engines, input_shape, features):
+def auto_chain(family: 'families.Family', model: nn.Module, engines: Iterable[str],
+               input_shape: Optional[Sequence[int]], features: Dict[str, Any]) -> AutoBackend:
     """
     Return the AutoBackend trying each precision and engine of a family, then eager.
 
@@ -225,7 +236,7 @@ def auto_chain(family, model, engines, input_shape, features):
     order (bf16 only where the CPU has it natively), each with ``engines`` in
     order, then the family's eager reference.
     """
-    builders = []
+    builders: List[Builder] = []
     for candidate in family.precisions:
         if candidate == 'bf16' and not features['native_bf16']:
             continue
@@ -239,5 +250,5 @@ def auto_chain(family, model, engines, input_shape, features):
     return auto
 
 
-def _partial(cls, *args):
+def _partial(cls: Callable[..., Backend], *args: Any) -> Callable[[], Backend]:
     return lambda: cls(*args)

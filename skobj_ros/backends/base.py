@@ -10,9 +10,21 @@ inference thread), or from several.
 
 import threading
 import time
+from typing import Any, Dict, List, Optional, Sequence, Set, Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 import torch
+from torch import nn
+
+#: One window's shape, ``(C, T, H, W)`` or ``(3, H, W)``.
+Shape = Tuple[int, ...]
+#: A folded convolution of a plan (:func:`skobj_ros.backends.fold.plan_of`): ``weight``,
+#: ``bias`` (float64 tensors), ``padding``, ``stride``, ``dilation`` (lists of ints).
+ConvSpec = Dict[str, Any]
+#: A bottleneck block of a plan: ``conv1``, ``conv2``, ``conv3`` and ``downsample`` (a
+#: ConvSpec or None).
+BlockSpec = Dict[str, Any]
 
 #: The activation layout of the fast engines.
 CHANNELS_LAST = torch.channels_last_3d
@@ -33,19 +45,19 @@ class BackendUnavailable(ValueError):
     """A backend cannot run on this machine or model; ``str(e)`` says why in one line."""
 
 
-def precision_of(dtype):
+def precision_of(dtype: torch.dtype) -> Tuple[str, float]:
     """Return ``(name, tolerance)`` of an engine running in ``dtype``."""
     return DTYPE_PRECISION[dtype]
 
 
-def softmax(logits):
+def softmax(logits: ArrayLike) -> np.ndarray:
     """Return softmax probabilities in float64 (stable: the maximum is subtracted first)."""
     logits = np.asarray(logits, np.float64)
     e = np.exp(logits - logits.max())
     return e / e.sum()
 
 
-def onednn_precision(dtype):
+def onednn_precision(dtype: torch.dtype) -> Tuple[str, float]:
     """
     Check that torch's fused oneDNN convolution ops exist; return (name, tolerance) of ``dtype``.
 
@@ -78,11 +90,11 @@ class Backend:
     #: :meth:`logits_batch` runs its windows one at a time).
     batched = False
 
-    def __init__(self, model, input_shape=None):
+    def __init__(self, model: nn.Module, input_shape: Optional[Sequence[int]] = None) -> None:
         self.model = model.eval()
-        self.in_channels = getattr(model, 'in_channels', None)
+        self.in_channels: Optional[int] = getattr(model, 'in_channels', None)
         self._lock = threading.Lock()
-        self._prepared = set()
+        self._prepared: Set[Shape] = set()
         #: Seconds spent preparing (packing, compiling) and in the first window.
         self.startup_s = 0.0
         if input_shape is not None:
@@ -91,7 +103,7 @@ class Backend:
     #: The rank of one input: 4 for PC3D's window, 3 for the 2D-CNN's image (INPUT_NAMES).
     input_ndim = 4
 
-    def _check(self, imgs):
+    def _check(self, imgs: ArrayLike) -> np.ndarray:
         imgs = np.asarray(imgs)
         name, layout = INPUT_NAMES[self.input_ndim]
         if imgs.ndim != self.input_ndim:
@@ -101,9 +113,14 @@ class Backend:
                              f'{self.in_channels}')
         return imgs
 
-    def _pack_blocks(self, blocks, size):
+    def _pack(self, spec: ConvSpec, size: List[int]) -> Tuple[Tuple[Any, ...], List[int]]:
+        """Return a conv spec's weights packed for inputs of ``size`` and its output size."""
+        raise NotImplementedError(f'{type(self).__name__} packs no weights')
+
+    def _pack_blocks(self, blocks: Sequence[BlockSpec], size: List[int]
+                     ) -> Tuple[List[Tuple[Any, ...]], List[int]]:
         """Pack the bottleneck blocks of a folded plan with ``_pack``; return them and the size."""
-        packed = []
+        packed: List[Tuple[Any, ...]] = []
         for blk in blocks:
             c1, mid = self._pack(blk['conv1'], size)
             c2, mid = self._pack(blk['conv2'], mid)
@@ -113,17 +130,21 @@ class Backend:
             size = out
         return packed, size
 
-    def _ensure(self, shape):
+    def _ensure(self, shape: Shape) -> None:
         if shape not in self._prepared:
             t0 = time.perf_counter()
             self._prepare(shape)
             self._prepared.add(shape)
             self.startup_s += time.perf_counter() - t0
 
-    def _prepare(self, shape):
+    def _prepare(self, shape: Shape) -> None:
         pass
 
-    def logits(self, imgs):
+    def _logits(self, x: torch.Tensor) -> torch.Tensor:
+        """Return the logits ``[N, K]`` of windows ``x`` (float32, on this backend's layout)."""
+        raise NotImplementedError(f'{type(self).__name__} must implement _logits')
+
+    def logits(self, imgs: ArrayLike) -> np.ndarray:
         """Return the network's logits for one window ``[C, T, H, W]``, float64 numpy."""
         imgs = self._check(imgs)
         x = torch.from_numpy(np.ascontiguousarray(imgs, dtype=np.float32))[None]
@@ -131,11 +152,11 @@ class Backend:
             self._ensure(tuple(imgs.shape))
             return self._logits(x)[0].double().numpy()
 
-    def __call__(self, imgs):
+    def __call__(self, imgs: ArrayLike) -> np.ndarray:
         """Classify one encoded window; return softmax probabilities as float64 numpy."""
         return softmax(self.logits(imgs))
 
-    def logits_batch(self, imgs):
+    def logits_batch(self, imgs: ArrayLike) -> np.ndarray:
         """
         Return the logits of N windows ``[N, C, T, H, W]`` as ``[N, K]`` float64 numpy.
 
@@ -162,14 +183,14 @@ class Backend:
                 self._prepared.add(tuple(imgs.shape))
             return self._logits(x).double().numpy()
 
-    def probs_batch(self, imgs):
+    def probs_batch(self, imgs: ArrayLike) -> np.ndarray:
         """Classify N windows ``[N, C, T, H, W]`` at once; return ``[N, K]`` probabilities."""
         return np.stack([softmax(row) for row in self.logits_batch(imgs)])
 
-    def _prepare_batch(self, n, shape):
+    def _prepare_batch(self, n: int, shape: Shape) -> None:
         """Prepare for batches of ``n`` windows of ``shape`` (batched backends that pack)."""
 
-    def warmup(self, shape):
+    def warmup(self, shape: Sequence[int]) -> float:
         """Prepare for windows of ``shape`` [C, T, H, W] and run one; return its seconds."""
         shape = tuple(int(s) for s in shape)
         t0 = time.perf_counter()
@@ -182,7 +203,7 @@ class Backend:
             self.startup_s = elapsed
         return elapsed
 
-    def describe(self):
+    def describe(self) -> str:
         """Return a one-line summary for logs: name, engine, start-up time."""
         return f'{self.name} ({self.engine}, start-up {self.startup_s:.2f} s)'
 
@@ -194,5 +215,5 @@ class EagerBackend(Backend):
     engine = 'eager'
     batched = True
 
-    def _logits(self, x):
+    def _logits(self, x: torch.Tensor) -> torch.Tensor:
         return self.model(x)

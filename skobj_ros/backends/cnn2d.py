@@ -26,10 +26,11 @@ that builds them is :func:`skobj_ros.backends.make_backend`:
 """
 
 import copy
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-from skobj_ros.backends.base import (Backend, BackendUnavailable, EagerBackend, onednn_precision,
-                                     precision_of)
+from skobj_ros.backends.base import (Backend, BackendUnavailable, ConvSpec, EagerBackend,
+                                     onednn_precision, precision_of, Shape)
 from skobj_ros.backends.fold import fold_conv_bn
 from skobj_ros.networks.cnn2d import Bottleneck, CNN2D
 import torch
@@ -49,16 +50,16 @@ class EagerCNN2D(_ImageInput, EagerBackend):
     """Plain PyTorch fp32 forward of the 2D-CNN, the numerical reference."""
 
 
-def _is_bn(module):
+def _is_bn(module: Any) -> bool:
     return isinstance(module, nn.BatchNorm2d) and module.track_running_stats
 
 
-def _is_conv(module):
+def _is_conv(module: Any) -> bool:
     return (isinstance(module, nn.Conv2d) and module.groups == 1
             and module.padding_mode == 'zeros' and isinstance(module.padding, tuple))
 
 
-def plan_of(model):
+def plan_of(model: nn.Module) -> Dict[str, Any]:
     """
     Describe the 2D-CNN as folded convolutions; raise BackendUnavailable if it is not one.
 
@@ -84,7 +85,7 @@ def plan_of(model):
     if not ok:
         raise BackendUnavailable('2D-CNN structure differs from what the fused plan implements')
 
-    def conv(c, bn):
+    def conv(c: nn.Conv2d, bn: nn.Module) -> ConvSpec:
         weight, bias = fold_conv_bn(c, bn)
         return {'weight': weight, 'bias': bias, 'padding': list(c.padding),
                 'stride': list(c.stride), 'dilation': list(c.dilation)}
@@ -100,7 +101,7 @@ def plan_of(model):
     }
 
 
-def _out_size(size, spec):
+def _out_size(size: Sequence[int], spec: ConvSpec) -> List[int]:
     """Return ``[N, C_out, H', W']`` of a conv spec applied to ``size``."""
     kernel = spec['weight'].shape[2:]
     spatial = [(size[2 + i] + 2 * spec['padding'][i] - spec['dilation'][i] * (kernel[i] - 1)
@@ -108,8 +109,8 @@ def _out_size(size, spec):
     return [size[0], spec['weight'].shape[0]] + spatial
 
 
-def _pool_size(size, pool):
-    def one(n, i):
+def _pool_size(size: List[int], pool: Dict[str, Any]) -> List[int]:
+    def one(n: int, i: int) -> int:
         k = pool['kernel_size'] if np.ndim(pool['kernel_size']) == 0 else pool['kernel_size'][i]
         s = pool['stride'] if np.ndim(pool['stride']) == 0 else pool['stride'][i]
         p = pool['padding'] if np.ndim(pool['padding']) == 0 else pool['padding'][i]
@@ -128,26 +129,27 @@ class OneDNNCNN2D(_ImageInput, Backend):
 
     engine = 'onednn'
 
-    def __init__(self, model, dtype=torch.float32, input_shape=None):
+    def __init__(self, model: nn.Module, dtype: torch.dtype = torch.float32,
+                 input_shape: Optional[Sequence[int]] = None) -> None:
         self.name, self.tolerance = onednn_precision(dtype)
         self.dtype = dtype
         self.plan = plan_of(model)
-        self._packed = {}
+        self._packed: Dict[Shape, Any] = {}
         super().__init__(model, input_shape)
 
-    def _pack(self, spec, size):
+    def _pack(self, spec: ConvSpec, size: List[int]) -> Tuple[Tuple[Any, ...], List[int]]:
         weight = spec['weight'].to(self.dtype).contiguous(memory_format=_CL)
         args = (spec['padding'], spec['stride'], spec['dilation'], 1)
         packed = torch.ops.mkldnn._reorder_convolution_weight(weight, *args, list(size))
         return (packed, spec['bias'].to(self.dtype)) + args, _out_size(size, spec)
 
-    def _prepare(self, shape):
+    def _prepare(self, shape: Shape) -> None:
         size = [1] + list(shape)
         stem, size = self._pack(self.plan['stem'], size)
         size = _pool_size(size, self.plan['pool'])
         self._packed[shape] = (stem, self._pack_blocks(self.plan['blocks'], size)[0])
 
-    def _logits(self, x):
+    def _logits(self, x: torch.Tensor) -> torch.Tensor:
         conv = torch.ops.mkldnn._convolution_pointwise
         conv_add_relu = torch.ops.mkldnn._convolution_pointwise_.binary
         stem, blocks = self._packed[tuple(x.shape[1:])]
@@ -166,18 +168,18 @@ class OneDNNCNN2D(_ImageInput, Backend):
         return F.linear(features, self.plan['fc_weight'], self.plan['fc_bias'])
 
 
-def folded_module(model):
+def folded_module(model: nn.Module) -> nn.Module:
     """Return a copy of the 2D-CNN with BatchNorm folded into its convolutions, channels-last."""
     plan_of(model)  # refuse models the folding below would get wrong
-    folded = copy.deepcopy(model).eval()
+    folded: Any = copy.deepcopy(model).eval()  # a CNN2D (plan_of checked): read by name
 
-    def fold(conv, bn):
+    def fold(conv: Any, bn: nn.Module) -> nn.Conv2d:
         weight, bias = fold_conv_bn(conv, bn)
         new = nn.Conv2d(conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride,
                         conv.padding, conv.dilation, bias=True)
         with torch.no_grad():
             new.weight.copy_(weight)
-            new.bias.copy_(bias)
+            new.get_parameter('bias').copy_(bias)
         return new
     folded.conv1, folded.bn1 = fold(folded.conv1, folded.bn1), nn.Identity()
     for name in folded.res_layers:
@@ -195,15 +197,16 @@ class ChannelsLastCNN2D(_ImageInput, Backend):
 
     engine = 'channels_last'
 
-    def __init__(self, model, dtype=torch.float32, input_shape=None):
+    def __init__(self, model: nn.Module, dtype: torch.dtype = torch.float32,
+                 input_shape: Optional[Sequence[int]] = None) -> None:
         self.dtype = dtype
         self.name, self.tolerance = precision_of(dtype)
         folded = folded_module(model)
-        self.fc = folded.fc.float()
+        self.fc = folded.get_submodule('fc').float()
         folded.fc = nn.Identity()
         self.body = folded.to(dtype)
         super().__init__(model, input_shape)
 
-    def _logits(self, x):
+    def _logits(self, x: torch.Tensor) -> torch.Tensor:
         features = self.body(x.to(self.dtype).contiguous(memory_format=_CL))
         return self.fc(features.float())

@@ -1,12 +1,13 @@
 """CPU facts and process tuning for inference: features, malloc reuse, thread count."""
 
 from pathlib import Path
+from typing import Any, Dict, Set
 
 from skobj_ros.core.memory import retain_freed_memory  # noqa: F401 (re-exported)
 import torch
 
 
-def _cpuinfo_flags():
+def _cpuinfo_flags() -> Set[str]:
     try:
         text = Path('/proc/cpuinfo').read_text()
     except OSError:
@@ -17,7 +18,7 @@ def _cpuinfo_flags():
     return set()
 
 
-def cpu_features():
+def cpu_features() -> Dict[str, Any]:
     """
     Return what this CPU and torch build offer for inference, as a dict.
 
@@ -28,7 +29,7 @@ def cpu_features():
     flags = _cpuinfo_flags()
     cpu = getattr(torch, 'cpu', None)
 
-    def probe(name):
+    def probe(name: str) -> bool:
         fn = getattr(cpu, name, None)
         try:
             return bool(fn()) if fn else False
@@ -46,7 +47,7 @@ def cpu_features():
     }
 
 
-def set_threads(num_threads):
+def set_threads(num_threads: int) -> None:
     """Set torch's intra-op threads; 0 keeps torch's default (one per core)."""
     if num_threads > 0:
         torch.set_num_threads(int(num_threads))

@@ -13,10 +13,13 @@ PyTorch) is the fallback that needs only stock ops.
 
 import copy
 import os
+import shutil
+from typing import Optional, Sequence
 
 from skobj_ros.backends.base import Backend, BackendUnavailable, CHANNELS_LAST, precision_of
 from skobj_ros.backends.fold import folded_module
 import torch
+from torch import nn
 
 
 class ChannelsLastBackend(Backend):
@@ -30,20 +33,21 @@ class ChannelsLastBackend(Backend):
     engine = 'channels_last'
     batched = True
 
-    def __init__(self, model, dtype=torch.float32, input_shape=None):
+    def __init__(self, model: nn.Module, dtype: torch.dtype = torch.float32,
+                 input_shape: Optional[Sequence[int]] = None) -> None:
         self.dtype = dtype
         self.name, self.tolerance = precision_of(dtype)
         folded = folded_module(model)
-        self.backbone = folded.backbone.to(dtype)
-        self.fc = folded.cls_head.fc_cls.float()
+        self.backbone = folded.get_submodule('backbone').to(dtype)
+        self.fc = folded.get_submodule('cls_head.fc_cls').float()
         super().__init__(model, input_shape)
 
-    def _logits(self, x):
+    def _logits(self, x: torch.Tensor) -> torch.Tensor:
         x = self.backbone(x.to(self.dtype, memory_format=CHANNELS_LAST))
         return self.fc(x.float().mean(dim=(2, 3, 4)))
 
 
-def default_cache_dir():
+def default_cache_dir() -> str:
     """Return the persistent compile cache, ``$XDG_CACHE_HOME/skobj_ros/inductor``."""
     base = os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'), '.cache')
     return os.path.join(base, 'skobj_ros', 'inductor')
@@ -61,21 +65,25 @@ class CompiledBackend(Backend):
 
     engine = 'compile'
 
-    def __init__(self, model, dtype=torch.float32, input_shape=None, cache_dir=None):
-        import shutil
+    def __init__(self, model: nn.Module, dtype: torch.dtype = torch.float32,
+                 input_shape: Optional[Sequence[int]] = None,
+                 cache_dir: Optional[str] = None) -> None:
         if not (shutil.which(os.environ.get('CXX', 'g++')) or shutil.which('c++')):
             raise BackendUnavailable('torch.compile needs a C++ compiler (none found)')
         os.environ.setdefault('TORCHINDUCTOR_CACHE_DIR', cache_dir or default_cache_dir())
+        # Inductor's config loads the compiler stack (seconds): only for this engine.
         import torch._inductor.config as inductor_config
         inductor_config.freezing = True
         inductor_config.fx_graph_cache = True
         self.dtype = dtype
         self.name, self.tolerance = precision_of(dtype)
-        net = copy.deepcopy(model).eval().to(memory_format=CHANNELS_LAST)
+        # torch documents and runs Module.to(memory_format=...); its stubs omit the overload.
+        net = copy.deepcopy(model).eval()
+        net = net.to(memory_format=CHANNELS_LAST)  # type: ignore[call-overload]
         self._compiled = torch.compile(net, backend='inductor', dynamic=False)
         super().__init__(model, input_shape)
 
-    def _logits(self, x):
+    def _logits(self, x: torch.Tensor) -> torch.Tensor:
         x = x.contiguous(memory_format=CHANNELS_LAST)
         if self.dtype == torch.bfloat16:
             with torch.autocast('cpu', dtype=torch.bfloat16):

@@ -7,28 +7,42 @@ which checks every structural assumption it makes and refuses
 """
 
 import copy
+from typing import Any, Dict, List, Sequence, Tuple, Union
 
-from skobj_ros.backends.base import BackendUnavailable, CHANNELS_LAST
+from skobj_ros.backends.base import BackendUnavailable, CHANNELS_LAST, ConvSpec
 import torch
 from torch import nn
 
 
-def _fold(convbn):
+def _fold(convbn: nn.Module) -> Tuple[torch.Tensor, torch.Tensor]:
     """Return (weight, bias) of conv followed by eval BatchNorm, in float64."""
-    return fold_conv_bn(convbn.conv, convbn.bn)
+    return fold_conv_bn(convbn.get_submodule('conv'), convbn.get_submodule('bn'))
 
 
-def fold_conv_bn(conv, bn):
+def _tensor(module: nn.Module, name: str) -> torch.Tensor:
+    """Return ``module.<name>``, which folding needs to be a tensor (affine BN, running stats)."""
+    value = getattr(module, name, None)
+    if not isinstance(value, torch.Tensor):
+        raise BackendUnavailable(f'{type(module).__name__}.{name} is {value!r}, not a tensor: '
+                                 'folding needs affine BatchNorm with running statistics')
+    return value
+
+
+def fold_conv_bn(conv: nn.Module, bn: nn.Module) -> Tuple[torch.Tensor, torch.Tensor]:
     """Return (weight, bias) of ``conv`` (2D or 3D) followed by eval ``bn``, in float64."""
-    scale = bn.weight.detach().double() / torch.sqrt(bn.running_var.detach().double() + bn.eps)
-    weight = conv.weight.detach().double() * scale.view(-1, *[1] * (conv.weight.dim() - 1))
-    bias = bn.bias.detach().double() - bn.running_mean.detach().double() * scale
-    if conv.bias is not None:
-        bias = bias + conv.bias.detach().double() * scale
+    eps = float(getattr(bn, 'eps'))
+    scale = (_tensor(bn, 'weight').detach().double()
+             / torch.sqrt(_tensor(bn, 'running_var').detach().double() + eps))
+    conv_weight = _tensor(conv, 'weight')
+    weight = conv_weight.detach().double() * scale.view(-1, *[1] * (conv_weight.dim() - 1))
+    bias = (_tensor(bn, 'bias').detach().double()
+            - _tensor(bn, 'running_mean').detach().double() * scale)
+    if getattr(conv, 'bias', None) is not None:
+        bias = bias + _tensor(conv, 'bias').detach().double() * scale
     return weight, bias
 
 
-def _is_convbn(module, relu):
+def _is_convbn(module: Any, relu: bool) -> bool:
     conv = getattr(module, 'conv', None)
     bn = getattr(module, 'bn', None)
     return (isinstance(conv, nn.Conv3d) and isinstance(bn, nn.BatchNorm3d)
@@ -38,7 +52,7 @@ def _is_convbn(module, relu):
                  else getattr(module, 'relu', None) is None))
 
 
-def plan_of(model):
+def plan_of(model: nn.Module) -> Dict[str, Any]:
     """
     Describe PC3D as a flat list of folded convolutions; raise BackendUnavailable if not PC3D.
 
@@ -47,8 +61,9 @@ def plan_of(model):
     bottlenecks whose last conv has no ReLU, mean pool + linear head) rather
     than silently computing something else for a changed model.
     """
+    net: Any = model  # any module: this function checks its structure, at run time
     try:
-        backbone, head = model.backbone, model.cls_head
+        backbone, head = net.backbone, net.cls_head
         stem, pool = backbone.conv1, backbone.maxpool
         blocks = [blk for name in backbone.res_layers for blk in getattr(backbone, name)]
         fc = head.fc_cls
@@ -64,7 +79,7 @@ def plan_of(model):
     if not ok:
         raise BackendUnavailable('PC3D structure differs from what the fused plan implements')
 
-    def conv(convbn):
+    def conv(convbn: Any) -> ConvSpec:
         weight, bias = _fold(convbn)
         c = convbn.conv
         return {'weight': weight, 'bias': bias, 'padding': list(c.padding),
@@ -81,30 +96,31 @@ def plan_of(model):
     }
 
 
-def _triple(value):
-    return tuple(value) if isinstance(value, (tuple, list)) else (value,) * 3
+def _triple(value: Union[int, Sequence[int]]) -> Tuple[int, ...]:
+    return (value,) * 3 if isinstance(value, int) else tuple(value)
 
 
-def _out_size(size, spec, out_channels):
+def conv_out_size(size: Sequence[int], spec: ConvSpec, out_channels: int) -> List[int]:
     kernel = spec['weight'].shape[2:]
     spatial = [(size[2 + i] + 2 * spec['padding'][i] - spec['dilation'][i] * (kernel[i] - 1)
                 - 1) // spec['stride'][i] + 1 for i in range(3)]
     return [size[0], out_channels] + spatial
 
 
-def folded_module(model):
+def folded_module(model: nn.Module) -> nn.Module:
     """Return a copy of ``model`` with BatchNorm folded into the convolutions, channels-last."""
     plan_of(model)  # refuse models the folding below would get wrong
     folded = copy.deepcopy(model).eval()
     for module in folded.modules():
         if isinstance(getattr(module, 'bn', None), nn.BatchNorm3d):
             weight, bias = _fold(module)
-            old = module.conv
+            old: Any = module.conv  # a Conv3d: plan_of checked every ConvBN
             conv = nn.Conv3d(old.in_channels, old.out_channels, old.kernel_size, old.stride,
                              old.padding, old.dilation, bias=True)
             with torch.no_grad():
                 conv.weight.copy_(weight)
-                conv.bias.copy_(bias)
+                conv.get_parameter('bias').copy_(bias)
             module.conv = conv
             module.bn = nn.Identity()
-    return folded.to(memory_format=CHANNELS_LAST)
+    # torch documents and runs Module.to(memory_format=...); its stubs omit the overload.
+    return folded.to(memory_format=CHANNELS_LAST)  # type: ignore[call-overload]

@@ -12,18 +12,28 @@ first stage) runs in chunks of frames that fit the L2 caches (see
 :class:`OneDNNBackend`). Equal to eager to ~1e-7 (summation order only).
 """
 
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
 import numpy as np
-from skobj_ros.backends.base import Backend, CHANNELS_LAST, onednn_precision
-from skobj_ros.backends.fold import _out_size, plan_of
+from skobj_ros.backends.base import Backend, CHANNELS_LAST, ConvSpec, onednn_precision, Shape
+from skobj_ros.backends.fold import conv_out_size, plan_of
 from skobj_ros.backends.sparse_stem import SparseStem
 import torch
+from torch import nn
 import torch.nn.functional as F
+
+#: Packed weights of one convolution: the arguments of ``_convolution_pointwise`` after ``x``.
+Packed = Tuple[Any, ...]
+#: Packed bottleneck blocks: ``(conv1, conv2, conv3, downsample or None)``.
+PackedBlocks = List[Tuple[Any, ...]]
+#: The frame ranges ``[start, end)`` the front runs on.
+Chunks = List[Tuple[int, int]]
 
 
 _BITS = {torch.float32: torch.int32, torch.bfloat16: torch.int16}
 
 
-def _max_pool(x, pool):
+def _max_pool(x: torch.Tensor, pool: Dict[str, Any]) -> torch.Tensor:
     """
     Max pool of a ReLU output; separable maxima for PC3D's 1x3x3 / stride 1 pool.
 
@@ -46,7 +56,7 @@ def _max_pool(x, pool):
     return x
 
 
-def _max_along(x, dim, k):
+def _max_along(x: torch.Tensor, dim: int, k: int) -> torch.Tensor:
     """Return the centered running maximum of width ``k`` (odd) along ``dim``, borders clipped."""
     n = x.shape[dim]
     if k == 1:
@@ -77,13 +87,13 @@ def _max_along(x, dim, k):
 CHUNK_BYTES = 3.5e6
 
 
-def _frame_wise(spec):
+def _frame_wise(spec: Dict[str, Any]) -> bool:
     """Return whether a conv (or pool) spec mixes nothing across frames."""
     kernel_t = spec['weight'].shape[2] if 'weight' in spec else spec['kernel_size'][0]
     return kernel_t == 1 and spec['stride'][0] == 1 and spec['padding'][0] == 0
 
 
-def _pool_spec(pool):
+def _pool_spec(pool: Dict[str, Any]) -> ConvSpec:
     return {'weight': torch.empty(1, 1, *pool['kernel_size']), 'padding': list(pool['padding']),
             'stride': list(pool['stride']), 'dilation': [1, 1, 1]}
 
@@ -111,14 +121,16 @@ class OneDNNBackend(Backend):
     engine = 'onednn'
     batched = True
 
-    def __init__(self, model, dtype=torch.float32, input_shape=None, chunk_frames=None,
-                 sparse_stem=True):
+    def __init__(self, model: nn.Module, dtype: torch.dtype = torch.float32,
+                 input_shape: Optional[Sequence[int]] = None,
+                 chunk_frames: Optional[int] = None, sparse_stem: bool = True) -> None:
         self.name, self.tolerance = onednn_precision(dtype)
         self.dtype = dtype
         self.plan = plan_of(model)
         self.chunk_frames = chunk_frames
         #: The sparse stem kernel (None: dense stem only); ``stem_note`` says why not.
-        self.sparse, self.stem_note = None, 'disabled' if not sparse_stem else None
+        self.sparse: Optional[SparseStem] = None
+        self.stem_note: Optional[str] = 'disabled' if not sparse_stem else None
         if sparse_stem:
             try:
                 self.sparse = SparseStem(self.plan['stem'], self.plan['pool'], dtype)
@@ -126,7 +138,7 @@ class OneDNNBackend(Backend):
                 self.stem_note = str(exc)
         #: Windows whose stem ran sparse / dense (a dense input goes dense).
         self.stem_counts = {'sparse': 0, 'dense': 0}
-        self._stem_out = {}
+        self._stem_out: Dict[Shape, torch.Tensor] = {}
         # Leading blocks that mix nothing across frames (the stem and pool must not either).
         self.front = 0
         if _frame_wise(self.plan['stem']) and _frame_wise(self.plan['pool']):
@@ -134,56 +146,57 @@ class OneDNNBackend(Backend):
                 if not all(_frame_wise(c) for c in blk.values() if c is not None):
                     break
                 self.front += 1
-        self._packed = {}
+        self._packed: Dict[Shape, Tuple[Chunks, Dict[int, Tuple[Packed, PackedBlocks]],
+                                        PackedBlocks]] = {}
         super().__init__(model, input_shape)
 
-    def describe(self):
+    def describe(self) -> str:
         """Return a one-line summary for logs: name, engine, stem, start-up time."""
         stem = 'sparse stem' if self.sparse is not None else f'dense stem ({self.stem_note})'
         return f'{self.name} ({self.engine}, {stem}, start-up {self.startup_s:.2f} s)'
 
-    def _pack(self, spec, size):
+    def _pack(self, spec: ConvSpec, size: List[int]) -> Tuple[Packed, List[int]]:
         weight = spec['weight'].to(self.dtype).contiguous(memory_format=CHANNELS_LAST)
         args = (spec['padding'], spec['stride'], spec['dilation'], 1)
         packed = torch.ops.mkldnn._reorder_convolution_weight(weight, *args, list(size))
         bias = spec['bias'].to(self.dtype)
-        return (packed, bias) + args, _out_size(size, spec, weight.shape[0])
+        return (packed, bias) + args, conv_out_size(size, spec, weight.shape[0])
 
-    def _front_sizes(self, size):
+    def _front_sizes(self, size: List[int]) -> List[List[int]]:
         """Return the output sizes of the stem, pool and every front conv for input ``size``."""
         stem = self.plan['stem']
-        sizes = [_out_size(size, stem, stem['weight'].shape[0])]
-        sizes.append(_out_size(sizes[-1], _pool_spec(self.plan['pool']), sizes[-1][1]))
+        sizes = [conv_out_size(size, stem, stem['weight'].shape[0])]
+        sizes.append(conv_out_size(sizes[-1], _pool_spec(self.plan['pool']), sizes[-1][1]))
         for blk in self.plan['blocks'][:self.front]:
             for name in ('conv1', 'conv2', 'conv3'):
-                sizes.append(_out_size(sizes[-1], blk[name], blk[name]['weight'].shape[0]))
+                sizes.append(conv_out_size(sizes[-1], blk[name], blk[name]['weight'].shape[0]))
         return sizes
 
-    def _chunks(self, shape):
+    def _chunks(self, shape: Shape) -> Chunks:
         """Return the frame ranges the front runs on for windows of ``shape``."""
         frames = shape[1]
         limit = self.chunk_frames
         if limit is None:
-            per_frame = max(np.prod(s[1:]) for s in self._front_sizes([1] + list(shape)))
-            per_frame *= torch.empty(0, dtype=self.dtype).element_size() / frames
-            limit = CHUNK_BYTES // per_frame
+            per_frame = (float(max(np.prod(s[1:]) for s in self._front_sizes([1] + list(shape))))
+                         * (torch.empty(0, dtype=self.dtype).element_size() / frames))
+            limit = int(CHUNK_BYTES // per_frame)
         count = -(-frames // max(1, int(limit)))
         bounds = [round(i * frames / count) for i in range(count + 1)]
         return list(zip(bounds[:-1], bounds[1:]))
 
-    def _prepare(self, shape):
+    def _prepare(self, shape: Shape) -> None:
         self._prepare_batch(1, shape)
 
-    def _prepare_batch(self, n, shape):
+    def _prepare_batch(self, n: int, shape: Shape) -> None:
         """Pack the weights for batches of ``n`` windows of ``shape`` (oneDNN picks per size)."""
         chunks = self._chunks(shape)
-        fronts = {}
+        fronts: Dict[int, Tuple[Packed, PackedBlocks]] = {}
         # The dense stem's chunk sizes, and the whole window for the sparse stem.
         sizes = {end - start for start, end in chunks} | ({shape[1]} if self.sparse else set())
         for frames in sizes:
             size = [n, shape[0], frames] + list(shape[2:])
             stem, size = self._pack(self.plan['stem'], size)
-            size = _out_size(size, _pool_spec(self.plan['pool']), size[1])
+            size = conv_out_size(size, _pool_spec(self.plan['pool']), size[1])
             fronts[frames] = (stem, self._pack_blocks(self.plan['blocks'][:self.front], size)[0])
         # The back (from the first block that mixes frames) sees the whole window.
         size = self._front_sizes([n] + list(shape))[-1]
@@ -194,7 +207,7 @@ class OneDNNBackend(Backend):
                 [self.sparse.new_out(*shape[1:]) for _ in range(n)])
 
     @staticmethod
-    def _blocks(x, blocks):
+    def _blocks(x: torch.Tensor, blocks: PackedBlocks) -> torch.Tensor:
         conv = torch.ops.mkldnn._convolution_pointwise
         conv_add_relu = torch.ops.mkldnn._convolution_pointwise_.binary
         for c1, c2, c3, ds in blocks:
@@ -206,12 +219,13 @@ class OneDNNBackend(Backend):
             x = conv_add_relu(identity, y, *c3, 'add', 1.0, 'relu', [], '')
         return x
 
-    def _front(self, x, packed):
+    def _front(self, x: torch.Tensor, packed: Tuple[Packed, PackedBlocks]) -> torch.Tensor:
         stem, blocks = packed
         x = torch.ops.mkldnn._convolution_pointwise(x, *stem, 'relu', [], '')
         return self._blocks(_max_pool(x, self.plan['pool']), blocks)
 
-    def _front_chunks(self, x, chunks, fronts):
+    def _front_chunks(self, x: torch.Tensor, chunks: Chunks,
+                      fronts: Dict[int, Tuple[Packed, PackedBlocks]]) -> torch.Tensor:
         """Run the stem, pool and frame-wise blocks: whole with the sparse stem, else chunked."""
         frames, n = x.shape[2], x.shape[0]
         if self.sparse is not None and all(self.sparse.worth_it(w, 0, frames) for w in x):
@@ -236,7 +250,7 @@ class OneDNNBackend(Backend):
             return outs[0]
         return torch.cat(outs, dim=2).contiguous(memory_format=CHANNELS_LAST)
 
-    def _logits(self, x):
+    def _logits(self, x: torch.Tensor) -> torch.Tensor:
         chunks, fronts, back = self._packed[tuple(x.shape)]
         x = self._blocks(self._front_chunks(x, chunks, fronts), back)
         features = x.float().mean(dim=(2, 3, 4))

@@ -23,12 +23,19 @@ only where the CPU has it natively, and ``int8`` for a quantized export
 are imported when a backend is built, never on the node's import path.
 """
 
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Type, Union
+
 import numpy as np
 from skobj_ros import families
-from skobj_ros.backends.base import Backend, BackendUnavailable
+from skobj_ros.backends.base import Backend, BackendUnavailable, Shape
 from skobj_ros.backends.cpu import cpu_features
-from skobj_ros.backends.onnx_export import cached_export, INPUT, OUTPUT, read_metadata
+from skobj_ros.backends.fold import plan_of
+from skobj_ros.backends.onnx_export import (cached_export, INPUT, OUTPUT, read_metadata,
+                                            stem_output_shape)
+from skobj_ros.backends.sparse_stem import SparseStem
 import torch
+from torch import nn
 import torch.nn.functional as F
 
 #: Largest |difference| to eager on the probabilities, per precision (int8: see quantize).
@@ -37,7 +44,7 @@ TOLERANCE = {'fp32': 1e-4, 'bf16': 2e-2, 'int8': 0.25}
 STEMS = (None, 'sparse', 'dense', 'full')
 
 
-def _precision(dtype, engine):
+def _precision(dtype: torch.dtype, engine: str) -> str:
     if dtype == torch.float32:
         return 'fp32'
     if dtype == torch.bfloat16:
@@ -63,8 +70,10 @@ class PeerBackend(Backend):
     batched = True
     engine = 'peer'
 
-    def __init__(self, model, dtype=torch.float32, input_shape=None, stem=None, onnx_path=None,
-                 cache_dir=None):
+    def __init__(self, model: nn.Module, dtype: torch.dtype = torch.float32,
+                 input_shape: Optional[Sequence[int]] = None, stem: Optional[str] = None,
+                 onnx_path: Optional[Union[str, Path]] = None,
+                 cache_dir: Optional[Union[str, Path]] = None) -> None:
         if stem not in STEMS:
             raise ValueError(f'stem={stem!r}: must be one of {STEMS}')
         self.precision = _precision(dtype, self.engine)
@@ -78,7 +87,9 @@ class PeerBackend(Backend):
             part = meta.get('part', 'full')
             self.name = meta.get('precision', 'int8')
         self.tolerance = TOLERANCE[self.name]
-        self.stem_note, self.sparse, self._stem = 'full network', None, None
+        self.stem_note = 'full network'
+        self.sparse: Optional[SparseStem] = None
+        self._stem: Optional[Tuple[Dict[str, Any], Dict[str, Any]]] = None
         front = families.of_network(model).sparse_stem_front
         if front and (stem != 'full' if onnx_path is None else part == 'after_stem'):
             self._stem_front(model, stem, onnx_path is not None)
@@ -88,14 +99,12 @@ class PeerBackend(Backend):
                                      f'{self.part!r}')
         #: Windows whose stem ran sparse / dense (PC3D behind the stem).
         self.stem_counts = {'sparse': 0, 'dense': 0}
-        self._sessions = {}
-        self._outs = {}
+        self._sessions: Dict[Shape, Any] = {}
+        self._outs: Dict[Shape, torch.Tensor] = {}
         super().__init__(model, input_shape)
 
-    def _stem_front(self, model, stem, forced):
+    def _stem_front(self, model: nn.Module, stem: Optional[str], forced: bool) -> None:
         """Set up the stem in front of the engine: sparse kernel where it fits, else dense."""
-        from skobj_ros.backends.fold import plan_of
-        from skobj_ros.backends.sparse_stem import SparseStem
         try:
             plan = plan_of(model)
         except BackendUnavailable as exc:
@@ -115,25 +124,33 @@ class PeerBackend(Backend):
         else:
             self.stem_note = 'dense stem'
 
-    def describe(self):
+    def describe(self) -> str:
         """Return a one-line summary for logs: precision, engine, stem, start-up time."""
         return f'{self.name} ({self.engine}, {self.stem_note}, start-up {self.startup_s:.2f} s)'
 
-    def _path(self, shape):
+    def _path(self, shape: Shape) -> str:
         if self.onnx_path is not None:
             return str(self.onnx_path)
         return str(cached_export(self.model, shape, self.part, self.cache_dir))
 
-    def _part_shape(self, shape):
+    def _part_shape(self, shape: Shape) -> Shape:
         if self.part == 'full':
             return tuple(shape)
-        from skobj_ros.backends.onnx_export import stem_output_shape
         return stem_output_shape(self.model, shape)
 
-    def _prepare(self, shape):
+    def _prepare(self, shape: Shape) -> None:
         self._prepare_batch(1, shape)
 
-    def _prepare_batch(self, n, shape):
+    def _open(self, path: str, shape: Shape) -> Any:
+        """Return the runtime's session (or request) for ``path`` compiled for inputs ``shape``."""
+        raise NotImplementedError(f'{type(self).__name__} must open a session')
+
+    @staticmethod
+    def _run(session: Any, x: np.ndarray) -> np.ndarray:
+        """Return the logits of inputs ``x`` run by ``session``."""
+        raise NotImplementedError('a peer backend must run its session')
+
+    def _prepare_batch(self, n: int, shape: Shape) -> None:
         key = (n,) + tuple(shape)
         part_shape = self._part_shape(shape)
         self._sessions[key] = self._open(self._path(shape), (n,) + part_shape)
@@ -141,14 +158,14 @@ class PeerBackend(Backend):
             self._outs[key] = torch.stack([self.sparse.new_out(*part_shape[:3])
                                            for _ in range(n)])
 
-    def _dense_stem(self, x):
-        stem, pool = self._stem
+    def _dense_stem(self, x: torch.Tensor, stem: Dict[str, Any], pool: Dict[str, Any]
+                    ) -> torch.Tensor:
         y = F.conv3d(x, self._stem_weight, self._stem_bias, stem['stride'], stem['padding'],
                      stem['dilation'])
         y = F.max_pool3d(torch.relu_(y), pool['kernel_size'], pool['stride'], pool['padding'])
         return y.permute(0, 2, 3, 4, 1).contiguous()
 
-    def _front(self, x, key):
+    def _front(self, x: torch.Tensor, key: Shape) -> torch.Tensor:
         """Return the engine's input for windows ``x``: the stem output, or ``x`` itself."""
         if self._stem is None:
             return x
@@ -160,14 +177,14 @@ class PeerBackend(Backend):
                 self.sparse(w, 0, frames, out=o)
             return out
         self.stem_counts['dense'] += len(x)
-        return self._dense_stem(x)
+        return self._dense_stem(x, *self._stem)
 
-    def _logits(self, x):
+    def _logits(self, x: torch.Tensor) -> torch.Tensor:
         key = tuple(x.shape)
         if key not in self._sessions:  # a batch size the base class prepared as one window
             self._prepare_batch(x.shape[0], tuple(x.shape[1:]))
-        x = np.ascontiguousarray(self._front(x.contiguous(), key).numpy(), np.float32)
-        return torch.from_numpy(np.asarray(self._run(self._sessions[key], x), np.float32))
+        inputs = np.ascontiguousarray(self._front(x.contiguous(), key).numpy(), np.float32)
+        return torch.from_numpy(np.asarray(self._run(self._sessions[key], inputs), np.float32))
 
 
 class OrtBackend(PeerBackend):
@@ -175,8 +192,8 @@ class OrtBackend(PeerBackend):
 
     engine = 'onnxruntime'
 
-    def _open(self, path, shape):
-        try:
+    def _open(self, path: str, shape: Shape) -> Any:
+        try:  # the runtimes load only when a peer backend is built (optional, heavy)
             import onnxruntime as ort
         except ImportError as exc:
             raise BackendUnavailable(f'onnxruntime is not installed ({exc})') from None
@@ -190,16 +207,16 @@ class OrtBackend(PeerBackend):
         return ort.InferenceSession(path, options, providers=['CPUExecutionProvider'])
 
     @staticmethod
-    def _run(session, x):
+    def _run(session: Any, x: np.ndarray) -> np.ndarray:
         return session.run([OUTPUT], {INPUT: x})[0]
 
 
-_OV_CORE = []
+_OV_CORE: List[Any] = []
 
 
-def _ov_core():
+def _ov_core() -> Any:
     if not _OV_CORE:
-        try:
+        try:  # optional and heavy: only when an OpenVINO backend is built
             import openvino
         except ImportError as exc:
             raise BackendUnavailable(f'openvino is not installed ({exc})') from None
@@ -212,7 +229,7 @@ class OpenVINOBackend(PeerBackend):
 
     engine = 'openvino'
 
-    def _open(self, path, shape):
+    def _open(self, path: str, shape: Shape) -> Any:
         core = _ov_core()
         network = core.read_model(path)
         network.reshape({network.inputs[0]: list(shape)})
@@ -222,16 +239,18 @@ class OpenVINOBackend(PeerBackend):
         return core.compile_model(network, 'CPU', config).create_infer_request()
 
     @staticmethod
-    def _run(request, x):
+    def _run(request: Any, x: np.ndarray) -> np.ndarray:
         request.infer({0: x})
         return request.get_output_tensor(0).data.copy()
 
 
 #: Peer engines by name (the ``backend`` / ``engine`` names).
-PEER_ENGINES = {'onnxruntime': OrtBackend, 'openvino': OpenVINOBackend}
+PEER_ENGINES: Dict[str, Type[PeerBackend]] = {'onnxruntime': OrtBackend,
+                                              'openvino': OpenVINOBackend}
 
 
-def make_peer_backend(kind, model, input_shape=None, int8_model=None):
+def make_peer_backend(kind: str, model: nn.Module, input_shape: Optional[Sequence[int]] = None,
+                      int8_model: Optional[Union[str, Path]] = None) -> PeerBackend:
     """Return the peer backend ``kind`` (``onnxruntime``, ``openvino`` fp32, or ``int8``)."""
     if kind == 'int8':
         if int8_model is None:

@@ -18,10 +18,12 @@ compiler it is missing, :data:`UNAVAILABLE` says why, and the dense stem
 runs.
 """
 
+from typing import Any, Dict, Optional
+
 import torch
 
-try:
-    from skobj_ros.backends import _stem
+try:  # optional: the C extension, built only where setup.py found a compiler
+    import skobj_ros.backends._stem as _stem
     UNAVAILABLE = None
 except ImportError as exc:  # built without a compiler, or an old build
     _stem = None
@@ -36,7 +38,7 @@ MAX_DENSITY = {torch.float32: 0.12, torch.bfloat16: 0.03}
 _OUT_DTYPES = (torch.float32, torch.bfloat16)
 
 
-def unfit(stem, pool):
+def unfit(stem: Dict[str, Any], pool: Dict[str, Any]) -> Optional[str]:
     """
     Return why the sparse kernel cannot compute this stem and pool, or None if it can.
 
@@ -72,7 +74,8 @@ class SparseStem:
     stored result, rounded to nearest even like torch's conversion).
     """
 
-    def __init__(self, stem, pool, dtype=torch.float32, max_density=None):
+    def __init__(self, stem: Dict[str, Any], pool: Dict[str, Any],
+                 dtype: torch.dtype = torch.float32, max_density: Optional[float] = None) -> None:
         reason = unfit(stem, pool)
         if reason is not None:
             raise ValueError(reason)
@@ -87,7 +90,7 @@ class SparseStem:
         self.dtype = dtype
         self.max_density = MAX_DENSITY[dtype] if max_density is None else float(max_density)
 
-    def _checked(self, x):
+    def _checked(self, x: torch.Tensor) -> torch.Tensor:
         if x.dim() == 5 and x.shape[0] == 1:
             x = x[0]
         if not (x.dim() == 4 and x.dtype == torch.float32 and x.is_contiguous()
@@ -99,23 +102,24 @@ class SparseStem:
                              f'{self.in_channels}')
         return x
 
-    def count_nonzero(self, x, t0, t1):
+    def count_nonzero(self, x: torch.Tensor, t0: int, t1: int) -> int:
         """Return the number of nonzero values of frames ``[t0, t1)`` of ``x``."""
         x = self._checked(x)
         return _stem.count_nonzero(x.data_ptr(), *x.shape, int(t0), int(t1))
 
-    def worth_it(self, x, t0, t1):
+    def worth_it(self, x: torch.Tensor, t0: int, t1: int) -> bool:
         """Return whether frames ``[t0, t1)`` of ``x`` are sparse enough for the kernel."""
         x = self._checked(x)
         size = x.shape[0] * (t1 - t0) * x.shape[2] * x.shape[3]
         count = _stem.count_nonzero(x.data_ptr(), *x.shape, int(t0), int(t1))
         return count <= self.max_density * size
 
-    def new_out(self, frames, height, width):
+    def new_out(self, frames: int, height: int, width: int) -> torch.Tensor:
         """Return an output buffer for :meth:`__call__` (``[frames, H, W, O]``)."""
         return torch.empty((frames, height, width, self.out_channels), dtype=self.dtype)
 
-    def __call__(self, x, t0, t1, out=None, threads=None):
+    def __call__(self, x: torch.Tensor, t0: int, t1: int, out: Optional[torch.Tensor] = None,
+                 threads: Optional[int] = None) -> torch.Tensor:
         """
         Return pool(relu(conv(x) + bias)) of frames ``[t0, t1)`` as ``[1, O, t, H, W]``.
 

@@ -28,11 +28,17 @@ does not pay the timing; tests of the timing itself turn it back on.
 """
 
 import os
+from pathlib import Path
 import time
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Protocol, Sequence, Tuple, Union
 
 import numpy as np
+from skobj_ros import families
+from skobj_ros.backends.base import Backend
+from skobj_ros.backends.peers import OpenVINOBackend, OrtBackend
 from skobj_ros.errors import one_line
+import torch
+from torch import nn
 
 #: Environment switch: ``0`` keeps ``auto`` to the package's own chain.
 PEERS_ENV = 'SKOBJ_ROS_AUTO_PEERS'
@@ -47,13 +53,26 @@ CONTENDER_RATIO = 1.15
 MIN_PAUSE_S = 0.07
 
 
+class TimedChain(Protocol):
+    """What :func:`pick_fastest` uses of an :class:`~skobj_ros.backends.auto.AutoBackend`."""
+
+    current: Backend
+    notes: List[str]
+    timing: Optional[str]
+    timings: Dict[str, float]
+
+    def put_first(self, backend: Backend) -> None:
+        """Run ``backend`` from now on; the current one becomes the first fallback."""
+
+
 def peers_enabled() -> bool:
     """Return whether ``auto`` times the peer engines (``SKOBJ_ROS_AUTO_PEERS``, default on)."""
     return os.environ.get(PEERS_ENV, '1').strip().lower() not in ('0', 'false', 'no', 'off')
 
 
-def peer_candidates(model: Any, input_shape: Sequence[int], native_bf16: bool,
-                    int8_model: Any = None) -> List[Tuple[str, Callable[[], Any]]]:
+def peer_candidates(model: nn.Module, input_shape: Sequence[int], native_bf16: bool,
+                    int8_model: Optional[Union[str, Path]] = None
+                    ) -> List[Tuple[str, Callable[[], Backend]]]:
     """
     Return ``[(label, builder)]`` of the peer engines ``auto`` times for ``model``.
 
@@ -62,12 +81,10 @@ def peer_candidates(model: Any, input_shape: Sequence[int], native_bf16: bool,
     quantized export, see :func:`~skobj_ros.backends.quantize.find_int8`)
     adds OpenVINO int8.
     """
-    import torch
-    from skobj_ros import families
-    from skobj_ros.backends.peers import OpenVINOBackend, OrtBackend
     behind_stem = families.of_network(model).sparse_stem_front
-    out = [('onnxruntime', lambda: OrtBackend(model, input_shape=input_shape)),
-           ('openvino', lambda: OpenVINOBackend(model, input_shape=input_shape))]
+    out: List[Tuple[str, Callable[[], Backend]]] = [
+        ('onnxruntime', lambda: OrtBackend(model, input_shape=input_shape)),
+        ('openvino', lambda: OpenVINOBackend(model, input_shape=input_shape))]
     if behind_stem:
         out.append(('openvino/full', lambda: OpenVINOBackend(model, input_shape=input_shape,
                                                              stem='full')))
@@ -80,7 +97,7 @@ def peer_candidates(model: Any, input_shape: Sequence[int], native_bf16: bool,
     return out
 
 
-def cadence_times(backends: Dict[str, Any], window: np.ndarray, cadence_s: float = 0.0,
+def cadence_times(backends: Dict[str, Backend], window: np.ndarray, cadence_s: float = 0.0,
                   min_rounds: int = MIN_ROUNDS, max_rounds: int = MAX_ROUNDS,
                   budget_s: float = BUDGET_S, contender_ratio: float = CONTENDER_RATIO,
                   notes: Optional[List[str]] = None,
@@ -96,7 +113,7 @@ def cadence_times(backends: Dict[str, Any], window: np.ndarray, cadence_s: float
     """
     times: Dict[str, List[float]] = {label: [] for label in backends}
     contenders = list(backends)
-    deadline = None
+    deadline: Optional[float] = None
     for rounds in range(1, max_rounds + 1):
         for label in list(contenders):
             last = times[label][-1] / 1e3 if times[label] else 0.0
@@ -127,8 +144,9 @@ def timing_line(ms: Dict[str, float], winner: str) -> str:
     return 'auto: ' + ', '.join(f'{k} {v:.1f} ms' for k, v in ms.items()) + f' -> {winner}'
 
 
-def pick_fastest(auto: Any, model: Any, input_shape: Sequence[int], window: np.ndarray,
-                 int8_model: Any = None, native_bf16: bool = False, cadence_s: float = 0.0,
+def pick_fastest(auto: TimedChain, model: nn.Module, input_shape: Sequence[int],
+                 window: np.ndarray, int8_model: Optional[Union[str, Path]] = None,
+                 native_bf16: bool = False, cadence_s: float = 0.0,
                  budget_s: float = BUDGET_S) -> Optional[str]:
     """
     Time ``auto``'s own backend against the peers; put the fastest first in ``auto``.
@@ -141,7 +159,7 @@ def pick_fastest(auto: Any, model: Any, input_shape: Sequence[int], window: np.n
     """
     own = auto.current
     label = own.name if own.engine in ('onednn', 'eager') else f'{own.name}/{own.engine}'
-    built = {label: own}
+    built: Dict[str, Backend] = {label: own}
     for name, build in peer_candidates(model, input_shape, native_bf16, int8_model):
         try:
             backend = build()
@@ -152,7 +170,7 @@ def pick_fastest(auto: Any, model: Any, input_shape: Sequence[int], window: np.n
     ms = cadence_times(built, window, cadence_s, budget_s=budget_s, notes=auto.notes)
     if not ms:
         return None
-    winner = min(ms, key=ms.get)
+    winner = min(ms, key=lambda name: ms[name])
     auto.timing = timing_line(ms, winner)
     auto.timings = ms
     if built[winner] is not own:

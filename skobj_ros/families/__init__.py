@@ -21,8 +21,10 @@ networks, encoding and backends; those packages' dispatchers (``ModelMeta``,
 ``pipeline_for``, ``make_backend``) import this registry, never the reverse.
 """
 
+from typing import Any, List, Tuple
+
 from skobj_ros.families import cnn2d, pc3d
-from skobj_ros.families.base import Family
+from skobj_ros.families.base import Family, Meta
 
 #: Every family by name, in the order of command-line choices and messages.
 FAMILIES = {family.name: family for family in (pc3d.FAMILY, cnn2d.FAMILY)}
@@ -32,7 +34,7 @@ NAMES = tuple(FAMILIES)
 DEFAULT = pc3d.FAMILY.name
 
 
-def get(name):
+def get(name: str) -> Family:
     """Return the family called ``name``; raise ValueError naming the known ones."""
     try:
         return FAMILIES[name]
@@ -40,12 +42,12 @@ def get(name):
         raise ValueError(f'model_type={name!r}: must be one of {NAMES}') from None
 
 
-def of_meta(meta):
+def of_meta(meta: Meta) -> Family:
     """Return the family of a checkpoint's metadata (the default family if it names none)."""
     return get(getattr(meta, 'model_type', DEFAULT))
 
 
-def of_network(model):
+def of_network(model: Any) -> Family:
     """
     Return the family whose network ``model`` is; the default family for any other module.
 
@@ -58,13 +60,13 @@ def of_network(model):
     return FAMILIES[DEFAULT]
 
 
-def foreign_settings(name):
+def foreign_settings(name: str) -> Tuple[str, ...]:
     """Return the metadata settings of every family but ``name`` (which must be None there)."""
     own = set(get(name).settings)
     return tuple(s for family in FAMILIES.values() for s in family.settings if s not in own)
 
 
-def by_paper_column():
+def by_paper_column() -> List[Family]:
     """Return the families in the column order of the paper's tables."""
     return sorted(FAMILIES.values(), key=lambda family: family.paper_column)
 

@@ -9,9 +9,12 @@ split and stored in the checkpoint; network
 and the folded channels-last module (:mod:`skobj_ros.backends.cnn2d`).
 """
 
+from typing import Any, Callable, Dict, List, Optional
+
+import numpy as np
 from skobj_ros.backends.cnn2d import ChannelsLastCNN2D, EagerCNN2D, OneDNNCNN2D
 from skobj_ros.encoding.skeleton_image import build_skeleton_image_pipeline, coordinate_range
-from skobj_ros.families.base import Family
+from skobj_ros.families.base import Clip, Encoder, Family, Meta
 from skobj_ros.networks.cnn2d import CNN2D
 from skobj_ros.networks.metafields import choice_field, fail, float_field, ints_field
 
@@ -21,12 +24,12 @@ CHANNELS = 3
 OBJECT_MODES = ('most_relevant',)
 
 
-def _build_network(meta, dropout=0.5):
+def _build_network(meta: Meta, dropout: float = 0.5) -> CNN2D:
     return CNN2D(meta.num_classes, in_channels=meta.in_channels,
                  base_channels=meta.base_channels, stage_blocks=meta.stage_blocks)
 
 
-def _check_settings(meta, put):
+def _check_settings(meta: Meta, put: Callable[[str, Any], None]) -> None:
     put('input_size', ints_field('input_size', meta.input_size, 2, 16, 4096))
     put('c_min', float_field('c_min', meta.c_min, -1e9, 1e9))
     put('c_max', float_field('c_max', meta.c_max, -1e9, 1e9))
@@ -35,7 +38,8 @@ def _check_settings(meta, put):
     choice_field('object_mode', meta.object_mode, OBJECT_MODES)
 
 
-def _encoder(meta, object_mode, object_score_threshold, train, rng):
+def _encoder(meta: Meta, object_mode: str, object_score_threshold: float, train: bool,
+             rng: Optional[np.random.Generator]) -> Encoder:
     return build_skeleton_image_pipeline(
         meta.c_min, meta.c_max, tuple(meta.input_size), modality=meta.modality,
         object_mode=object_mode, object_score_threshold=object_score_threshold,
@@ -43,12 +47,12 @@ def _encoder(meta, object_mode, object_score_threshold, train, rng):
         num_object_classes=len(meta.object_classes))
 
 
-def _fit_input(train_clips):
+def _fit_input(train_clips: List[Clip]) -> Dict[str, Any]:
     c_min, c_max = coordinate_range(train_clips)
     return {'c_min': c_min, 'c_max': c_max}
 
 
-FAMILY = Family(
+FAMILY: Family = Family(
     name='cnn2d', title='2D-CNN', paper_column=0,
     network=CNN2D, build_network=_build_network, window_ndim=3,
     settings=('c_min', 'c_max', 'input_size'),

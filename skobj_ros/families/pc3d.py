@@ -7,22 +7,25 @@ Input: ``[C, T, H, W]`` heatmaps of joints and/or object classes
 the sparse stem), folded channels-last PyTorch, and ``torch.compile`` on request.
 """
 
+from typing import Any, Callable, Optional
+
+import numpy as np
 from skobj_ros.backends.base import EagerBackend
 from skobj_ros.backends.engines import ChannelsLastBackend, CompiledBackend
 from skobj_ros.backends.onednn import OneDNNBackend
 from skobj_ros.encoding.pipeline import build_pipeline, END_DENSITY_RANGE
-from skobj_ros.families.base import Family
+from skobj_ros.families.base import Encoder, Family, Meta
 from skobj_ros.layout import num_channels, OBJECT_MODES
 from skobj_ros.networks.metafields import choice_field, float_field, int_field, ints_field
 from skobj_ros.networks.pc3d import PC3D
 
 
-def _build_network(meta, dropout=0.5):
+def _build_network(meta: Meta, dropout: float = 0.5) -> PC3D:
     return PC3D(meta.in_channels, meta.num_classes, base_channels=meta.base_channels,
                 stage_blocks=meta.stage_blocks, dropout=dropout)
 
 
-def _check_settings(meta, put):
+def _check_settings(meta: Meta, put: Callable[[str, Any], None]) -> None:
     int_field('clip_len', meta.clip_len, 1, 1024)
     put('heatmap_size', ints_field('heatmap_size', meta.heatmap_size, 2, 8, 1024))
     put('sigma', float_field('sigma', meta.sigma, 0.0, 100.0, low_open=True))
@@ -30,7 +33,8 @@ def _check_settings(meta, put):
     choice_field('object_mode', meta.object_mode, OBJECT_MODES)
 
 
-def _encoder(meta, object_mode, object_score_threshold, train, rng):
+def _encoder(meta: Meta, object_mode: str, object_score_threshold: float, train: bool,
+             rng: Optional[np.random.Generator]) -> Encoder:
     return build_pipeline(
         clip_len=meta.clip_len, heatmap_size=tuple(meta.heatmap_size), modality=meta.modality,
         object_mode=object_mode, object_score_threshold=object_score_threshold,
@@ -38,7 +42,7 @@ def _encoder(meta, object_mode, object_score_threshold, train, rng):
         num_object_classes=len(meta.object_classes), end_density=meta.end_density)
 
 
-FAMILY = Family(
+FAMILY: Family = Family(
     name='pc3d', title='PC3D', paper_column=1,
     network=PC3D, build_network=_build_network, window_ndim=4,
     settings=('clip_len', 'heatmap_size', 'sigma', 'end_density'),

@@ -28,8 +28,10 @@ Decisions worth knowing:
   ignored like every other extra field.
 """
 
-import numpy as np
+from typing import Any, Dict, List, Literal, Optional, Sequence, Tuple, Union
 
+import numpy as np
+from numpy.typing import ArrayLike, DTypeLike
 from skobj_ros.core.frames import Objects, Skeletons
 from skobj_ros.messages.errors import CloudError
 from skobj_ros.messages.stamps import sec_to_stamp, stamp_to_sec
@@ -50,7 +52,7 @@ REASONS = (
 )
 
 #: PointField datatype codes and the numpy type each one stores.
-_DATATYPES = {
+_DATATYPES: Dict[int, np.dtype] = {
     1: np.dtype('i1'), 2: np.dtype('u1'), 3: np.dtype('i2'), 4: np.dtype('u2'),
     5: np.dtype('i4'), 6: np.dtype('u4'), 7: np.dtype('f4'), 8: np.dtype('f8'),
 }
@@ -58,18 +60,23 @@ _FLOAT_CODES = frozenset((7, 8))
 _INT_CODES = frozenset((1, 2, 3, 4, 5, 6))
 _FLOAT32, _FLOAT64, _INT32 = 7, 8, 5
 
-_SKELETON_FIELDS = (('x', 'float'), ('y', 'float'), ('score', 'float'),
-                    ('person', 'int'), ('joint', 'int'))
-_OBJECT_FIELDS = (('x', 'float'), ('y', 'float'), ('score', 'float'),
-                  ('class_id', 'int'))
+#: A required field: (name, 'float' | 'int').
+FieldSpec = Tuple[Tuple[str, str], ...]
+#: A message's fields as (name, offset, datatype, count).
+Fields = Tuple[Tuple[str, int, int, int], ...]
+
+_SKELETON_FIELDS: FieldSpec = (('x', 'float'), ('y', 'float'), ('score', 'float'),
+                               ('person', 'int'), ('joint', 'int'))
+_OBJECT_FIELDS: FieldSpec = (('x', 'float'), ('y', 'float'), ('score', 'float'),
+                             ('class_id', 'int'))
 
 # Validated layouts keyed by their fields' description: a stream keeps one
 # layout, so the checks and the dtype construction run once per stream.
-_LAYOUT_CACHE = {}
+_LAYOUT_CACHE: Dict[Tuple[str, FieldSpec, Fields, int, bool], np.dtype] = {}
 _LAYOUT_CACHE_MAX = 64
 
 
-def _data_bytes(kind, data):
+def _data_bytes(kind: str, data: Any) -> np.ndarray:
     """Return the message data as a 1-D uint8 array without copying when possible."""
     if isinstance(data, np.ndarray):
         if data.dtype.itemsize != 1:
@@ -94,7 +101,8 @@ def _data_bytes(kind, data):
 MAX_POINT_STEP = 65536
 
 
-def _layout(kind, spec, fields, point_step, bigendian):
+def _layout(kind: str, spec: FieldSpec, fields: Fields, point_step: int,
+            bigendian: bool) -> np.dtype:
     """Check the required fields against point_step and return the structured dtype."""
     key = (kind, spec, fields, point_step, bigendian)
     cached = _LAYOUT_CACHE.get(key)
@@ -105,15 +113,15 @@ def _layout(kind, spec, fields, point_step, bigendian):
     if point_step > MAX_POINT_STEP:
         raise CloudError(kind, 'point_step', point_step, 'layout',
                          f'must be at most {MAX_POINT_STEP} bytes')
-    found = {}
+    found: Dict[str, Tuple[int, int, int]] = {}
     for name, offset, datatype, count in fields:
         if name in found and any(name == req for req, _ in spec):
             raise CloudError(kind, name, f'offsets {found[name][0]} and {offset}',
                              'duplicate', 'field name appears twice')
         found.setdefault(name, (offset, datatype, count))
     names, formats, offsets = [], [], []
-    order = '>' if bigendian else '<'
-    spans = []
+    order: Literal['>', '<'] = '>' if bigendian else '<'
+    spans: List[Tuple[int, int, str]] = []
     for name, family in spec:
         if name not in found:
             raise CloudError(kind, name, 'absent', 'missing_field', 'required field is missing')
@@ -148,7 +156,7 @@ def _layout(kind, spec, fields, point_step, bigendian):
     return dtype
 
 
-def _decode(kind, msg, spec):
+def _decode(kind: str, msg: Any, spec: FieldSpec) -> Tuple[float, Optional[np.ndarray]]:
     """Return the stamp and the structured point array of a cloud (possibly empty)."""
     stamp = stamp_to_sec(msg.header.stamp, kind)
     height, width = int(msg.height), int(msg.width)
@@ -178,16 +186,17 @@ def _decode(kind, msg, spec):
     return stamp, np.frombuffer(data, dtype=dtype, count=count)
 
 
-def _first(mask):
+def _first(mask: np.ndarray) -> int:
     return int(np.flatnonzero(mask)[0])
 
 
-def _shown(value):
+def _shown(value: Any) -> float:
     """Return a float as the shortest decimal its stored precision gives (float32: -0.01)."""
     return float(str(value))
 
 
-def _floats(kind, points, image_size):
+def _floats(kind: str, points: np.ndarray, image_size: Optional[Sequence[float]]
+            ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return validated float32 x, y and score columns."""
     cols = {name: points[name] for name in ('x', 'y', 'score')}
     with np.errstate(over='ignore'):  # float64 beyond float32 range becomes inf: rejected
@@ -216,7 +225,7 @@ def _floats(kind, points, image_size):
     return out['x'], out['y'], score
 
 
-def _index(kind, points, name, limit):
+def _index(kind: str, points: np.ndarray, name: str, limit: int) -> np.ndarray:
     """Return an integer column as int64 after checking it lies in [0, limit)."""
     col = points[name].astype(np.int64)
     bad = (col < 0) | (col >= limit)
@@ -227,7 +236,9 @@ def _index(kind, points, name, limit):
     return col
 
 
-def skeletons_from_cloud(msg, num_joints=17, max_persons=64, image_size=None, received=0.0):
+def skeletons_from_cloud(msg: Any, num_joints: int = 17, max_persons: int = 64,
+                         image_size: Optional[Sequence[float]] = None,
+                         received: float = 0.0) -> Skeletons:
     """
     Return the persons of a skeleton cloud, rows sorted by person id.
 
@@ -267,7 +278,9 @@ def skeletons_from_cloud(msg, num_joints=17, max_persons=64, image_size=None, re
                      received=received)
 
 
-def objects_from_cloud(msg, num_classes=7, max_objects=256, image_size=None, received=0.0):
+def objects_from_cloud(msg: Any, num_classes: int = 7, max_objects: int = 256,
+                       image_size: Optional[Sequence[float]] = None,
+                       received: float = 0.0) -> Objects:
     """Return the object instances of an object cloud, in message order."""
     kind = 'objects'
     stamp, points = _decode(kind, msg, _OBJECT_FIELDS)
@@ -284,8 +297,10 @@ def objects_from_cloud(msg, num_classes=7, max_objects=256, image_size=None, rec
                    class_ids=class_ids, received=received)
 
 
-def _cloud(stamp, frame_id, columns):
+def _cloud(stamp: Union[float, Any], frame_id: str,
+           columns: Sequence[Tuple[str, int, np.ndarray]]) -> Any:
     """Return a one-row PointCloud2 with the given (name, datatype code, array) columns."""
+    # The ROS message classes load only where a cloud is built: parsing stays ROS-free.
     from sensor_msgs.msg import PointCloud2, PointField
     from std_msgs.msg import Header
     n = len(columns[0][2])
@@ -315,8 +330,9 @@ def _cloud(stamp, frame_id, columns):
     return msg
 
 
-def skeletons_to_cloud(keypoints, scores, stamp, frame_id='camera', persons=None,
-                       dtype=np.float32):
+def skeletons_to_cloud(keypoints: ArrayLike, scores: ArrayLike, stamp: Union[float, Any],
+                       frame_id: str = 'camera', persons: Optional[ArrayLike] = None,
+                       dtype: DTypeLike = np.float32) -> Any:
     """
     Return a skeleton PointCloud2 (for tests, demos and bag writers).
 
@@ -345,7 +361,8 @@ def skeletons_to_cloud(keypoints, scores, stamp, frame_id='camera', persons=None
     ])
 
 
-def objects_to_cloud(xy, scores, class_ids, stamp, frame_id='camera'):
+def objects_to_cloud(xy: ArrayLike, scores: ArrayLike, class_ids: ArrayLike,
+                     stamp: Union[float, Any], frame_id: str = 'camera') -> Any:
     """Return an object PointCloud2: FLOAT32 x, y, score and INT32 class_id."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     scores = np.asarray(scores).reshape(-1)

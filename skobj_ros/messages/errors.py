@@ -6,6 +6,8 @@ the text, which names the field and the value so that the producer's author
 can act on it.
 """
 
+from typing import Any, Optional
+
 
 class MessageError(ValueError):
     """
@@ -18,7 +20,8 @@ class MessageError(ValueError):
     and ``point`` the point index where one applies.
     """
 
-    def __init__(self, kind, field, value, reason, detail, point=None):
+    def __init__(self, kind: str, field: str, value: Any, reason: str, detail: str,
+                 point: Optional[int] = None) -> None:
         self.kind = kind
         self.field = field
         self.value = value

@@ -9,6 +9,8 @@ and a reason code from :data:`REASONS`.  The mask encodings and what their
 pixels mean are described in :mod:`skobj_ros.core.masks`.
 """
 
+from typing import Any, Mapping, Tuple, Union
+
 import cv2
 import numpy as np
 
@@ -27,6 +29,9 @@ REASONS = (
     'stamp',       # negative sec or nanosec outside [0, 1e9)
 )
 
+#: Encodings a topic accepts: encoding -> (numpy dtype code, channels).
+Encodings = Mapping[str, Tuple[str, int]]
+
 #: Class-map encodings: encoding -> (numpy dtype, channels).
 CLASS_MAP_ENCODINGS = {'mono8': ('u1', 1), '8UC1': ('u1', 1),
                        'mono16': ('u2', 1), '16UC1': ('u2', 1)}
@@ -39,12 +44,13 @@ SCORE_ENCODINGS = {'32FC1': ('f4', 1)}
 PICTURE_ENCODINGS = {'bgr8': ('u1', 3)}
 
 
-def image_stamp(msg, kind='masks'):
+def image_stamp(msg: Any, kind: str = 'masks') -> float:
     """Return an Image's header stamp as float seconds, as an ImageError when unusable."""
     return stamp_to_sec(msg.header.stamp, kind, ImageError)
 
 
-def decode_image(msg, encodings=MASK_ENCODINGS, kind='masks'):
+def decode_image(msg: Any, encodings: Encodings = MASK_ENCODINGS,
+                 kind: str = 'masks') -> np.ndarray:
     """
     Return an Image's pixels as a numpy array ``[H, W]`` or ``[H, W, C]`` in native byte order.
 
@@ -90,7 +96,7 @@ def decode_image(msg, encodings=MASK_ENCODINGS, kind='masks'):
     return pixels
 
 
-def decode_scores(msg, kind='mask_scores'):
+def decode_scores(msg: Any, kind: str = 'mask_scores') -> np.ndarray:
     """Return a ``32FC1`` score image as float32 ``[H, W]``; NaN or values off [0, 1] reject it."""
     scores = decode_image(msg, SCORE_ENCODINGS, kind)
     ok, where = cv2.checkRange(scores, quiet=True, minVal=0.0, maxVal=1.0 + 1e-6)
@@ -103,7 +109,8 @@ def decode_scores(msg, kind='mask_scores'):
     return scores
 
 
-def image_msg(pixels, encoding, stamp, frame_id='camera'):
+def image_msg(pixels: np.ndarray, encoding: str, stamp: Union[float, Any],
+              frame_id: str = 'camera') -> Any:
     """
     Return a sensor_msgs/Image of a numpy array (segmenter side, debug pictures, tests).
 
@@ -112,7 +119,7 @@ def image_msg(pixels, encoding, stamp, frame_id='camera'):
     unpadded rows. sensor_msgs is imported here only, so the decoding side
     stays ROS-free.
     """
-    from sensor_msgs.msg import Image
+    from sensor_msgs.msg import Image  # ROS messages only where one is built
     from std_msgs.msg import Header
     table = {**MASK_ENCODINGS, **SCORE_ENCODINGS, **PICTURE_ENCODINGS}
     if encoding not in table:

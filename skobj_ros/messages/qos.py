@@ -10,6 +10,10 @@ imported only where a profile is built, so bags stay ROS-free.
 """
 
 from dataclasses import dataclass
+from enum import Enum
+from typing import Any, Dict, Type, TypeVar
+
+E = TypeVar('E', bound=Enum)
 
 #: The names each policy takes in a QosSpec; the first is what any other value reads as.
 POLICIES = {
@@ -31,7 +35,7 @@ class QosSpec:
     history: str = 'keep_last'         # 'keep_last' | 'keep_all'
     depth: int = 100
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for policy, names in POLICIES.items():
             if getattr(self, policy) not in names:
                 raise ValueError(f'QoS {policy} must be one of {", ".join(names)}, '
@@ -42,22 +46,23 @@ class QosSpec:
 DEFAULT_QOS = QosSpec()
 
 
-def member(enum, spec, policy):
+def member(enum: Type[E], spec: QosSpec, policy: str) -> E:
     """Return the member of ``enum`` (rclpy's or rosbags') that ``spec.<policy>`` names."""
     return enum[getattr(spec, policy).upper()]
 
 
-def spec_of(profile):
+def spec_of(profile: Any) -> QosSpec:
     """Return an rclpy QoSProfile or a rosbags Qos as a QosSpec (unknown values: the default)."""
-    names = {}
+    names: Dict[str, str] = {}
     for policy, allowed in POLICIES.items():
         name = getattr(getattr(profile, policy), 'name', '').lower()
         names[policy] = name if name in allowed else allowed[0]
     return QosSpec(depth=int(profile.depth), **names)
 
 
-def rclpy_profile(spec):
+def rclpy_profile(spec: QosSpec) -> Any:
     """Return the rclpy QoSProfile of a QosSpec (depth at least 1, as rclpy requires)."""
+    # rclpy only where a profile is built: bags read and write QoS without ROS.
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     return QoSProfile(history=member(HistoryPolicy, spec, 'history'),
                       depth=max(1, int(spec.depth)),
@@ -65,7 +70,7 @@ def rclpy_profile(spec):
                       durability=member(DurabilityPolicy, spec, 'durability'))
 
 
-def input_profile(name, depth):
+def input_profile(name: str, depth: int) -> Any:
     """Return the rclpy profile of an input ``qos`` parameter value (see :data:`INPUT_QOS`)."""
     if name not in INPUT_QOS:
         raise ValueError(f'qos must be one of {", ".join(INPUT_QOS)}, got {name!r}')

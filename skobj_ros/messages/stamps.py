@@ -1,11 +1,13 @@
 """Header stamps: builtin_interfaces/Time <-> float seconds, rejecting unusable ones."""
 
 import math
+from typing import Any, Type
 
-from skobj_ros.messages.errors import CloudError
+from skobj_ros.messages.errors import CloudError, MessageError
 
 
-def stamp_to_sec(stamp, kind='stamp', error=CloudError):
+def stamp_to_sec(stamp: Any, kind: str = 'stamp',
+                 error: Type[MessageError] = CloudError) -> float:
     """
     Return a builtin_interfaces/Time as float seconds, rejecting unrepresentable stamps.
 
@@ -25,9 +27,9 @@ def stamp_to_sec(stamp, kind='stamp', error=CloudError):
     return int(sec) + int(nanosec) * 1e-9
 
 
-def sec_to_stamp(t):
+def sec_to_stamp(t: float) -> Any:
     """Return float seconds as a builtin_interfaces/Time (nanosecond rounding)."""
-    from builtin_interfaces.msg import Time
+    from builtin_interfaces.msg import Time  # ROS messages only where one is built
     if not math.isfinite(t) or t < 0:
         raise ValueError(f'stamp must be finite and >= 0, got {t!r}')
     sec = math.floor(t)

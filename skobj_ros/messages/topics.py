@@ -25,7 +25,7 @@ GROUND_TRUTH = 'ground_truth'
 DIAGNOSTICS = '/diagnostics'
 
 
-def topic(camera, name):
+def topic(camera: str, name: str) -> str:
     """Return the topic ``name`` of ``camera`` (``<cam>/<name>``; just ``name`` for '')."""
     return f'{camera.rstrip("/")}/{name}' if camera else name
 
@@ -40,7 +40,7 @@ class CameraTopics:
     action_result: str
 
 
-def camera_topics(camera):
+def camera_topics(camera: str) -> CameraTopics:
     """Return the :class:`CameraTopics` of the camera namespace ``camera`` ('' = unnamed)."""
     return CameraTopics(*(topic(camera, name)
                           for name in (SKELETONS, OBJECTS, ACTION, ACTION_RESULT)))

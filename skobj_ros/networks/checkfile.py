@@ -11,6 +11,7 @@ import json
 import os
 from pathlib import Path
 import tempfile
+from typing import Any, Dict, Union
 
 from skobj_ros.networks.metafields import CheckpointError, is_int  # noqa: F401 (stdlib only)
 
@@ -21,12 +22,12 @@ PICKLE_SUFFIXES = ('.pt', '.pth', '.pkl', '.pickle', '.ckpt')
 MAX_HEADER_BYTES = 100_000_000
 
 
-def check_file(path):
+def check_file(path: Union[str, Path]) -> None:
     """Raise CheckpointError unless ``path`` is a readable, well-framed safetensors file."""
     parse_header(path, read_file(path))
 
 
-def read_file(path):
+def read_file(path: Union[str, Path]) -> bytes:
     """Return the bytes of the checkpoint at ``path``; CheckpointError if it is not a file."""
     path = Path(path)
     if path.suffix.lower() in PICKLE_SUFFIXES:
@@ -43,7 +44,7 @@ def read_file(path):
         raise CheckpointError(f'cannot read checkpoint {path}: {e.strerror or e}')
 
 
-def parse_header(path, data):
+def parse_header(path: Union[str, Path], data: bytes) -> Dict[str, Any]:
     """
     Validate the safetensors framing by hand and return the header dict.
 
@@ -92,7 +93,7 @@ def parse_header(path, data):
     return header
 
 
-def beside(checkpoint_path, suffix):
+def beside(checkpoint_path: Union[str, Path], suffix: str) -> Path:
     """
     Return the file a checkpoint carries beside it: ``<stem><suffix>`` in its folder.
 
@@ -105,7 +106,7 @@ def beside(checkpoint_path, suffix):
     return path.with_name(stem + suffix)
 
 
-def write_atomic(path, data):
+def write_atomic(path: Union[str, Path], data: bytes) -> None:
     """
     Write ``data`` to ``path`` through a temporary file and a rename: never half-written.
 

@@ -18,6 +18,9 @@ pretrained weights can be downloaded on these machines: models here are
 trained from scratch.
 """
 
+from typing import List, Optional, Sequence
+
+import torch
 from torch import nn
 
 #: ResNet-50's blocks per stage.
@@ -27,12 +30,12 @@ BASE_CHANNELS = 64
 EXPANSION = 4
 
 
-def conv3x3(in_channels, out_channels, stride=1):
+def conv3x3(in_channels: int, out_channels: int, stride: int = 1) -> nn.Conv2d:
     """Return a 3x3 convolution with padding 1 and no bias (BatchNorm follows)."""
     return nn.Conv2d(in_channels, out_channels, 3, stride=stride, padding=1, bias=False)
 
 
-def conv1x1(in_channels, out_channels, stride=1):
+def conv1x1(in_channels: int, out_channels: int, stride: int = 1) -> nn.Conv2d:
     """Return a 1x1 convolution without bias (BatchNorm follows)."""
     return nn.Conv2d(in_channels, out_channels, 1, stride=stride, bias=False)
 
@@ -45,7 +48,8 @@ class Bottleneck(nn.Module):
     keeps more of the input than striding the first 1x1 does.
     """
 
-    def __init__(self, in_channels, planes, stride=1, downsample=None):
+    def __init__(self, in_channels: int, planes: int, stride: int = 1,
+                 downsample: Optional[nn.Module] = None) -> None:
         super().__init__()
         self.conv1 = conv1x1(in_channels, planes)
         self.bn1 = nn.BatchNorm2d(planes)
@@ -56,7 +60,7 @@ class Bottleneck(nn.Module):
         self.relu = nn.ReLU(inplace=True)
         self.downsample = downsample
 
-    def forward(self, x):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Residual branch plus (projected) identity, then ReLU."""
         identity = x if self.downsample is None else self.downsample(x)
         out = self.relu(self.bn1(self.conv1(x)))
@@ -74,8 +78,9 @@ class CNN2D(nn.Module):
     image channels (3: R = x, G = y, B = 0, as VA-CNN feeds them).
     """
 
-    def __init__(self, num_classes, in_channels=3, base_channels=BASE_CHANNELS,
-                 stage_blocks=STAGE_BLOCKS, zero_init_residual=True):
+    def __init__(self, num_classes: int, in_channels: int = 3,
+                 base_channels: int = BASE_CHANNELS, stage_blocks: Sequence[int] = STAGE_BLOCKS,
+                 zero_init_residual: bool = True) -> None:
         super().__init__()
         self.num_classes = int(num_classes)
         self.in_channels = int(in_channels)
@@ -90,7 +95,7 @@ class CNN2D(nn.Module):
         self.relu = nn.ReLU(inplace=True)
         self.maxpool = nn.MaxPool2d(kernel_size=3, stride=2, padding=1)
         inplanes = width
-        self.res_layers = []
+        self.res_layers: List[str] = []
         for i, blocks in enumerate(self.stage_blocks):
             planes = width * 2 ** i
             name = f'layer{i + 1}'
@@ -103,7 +108,7 @@ class CNN2D(nn.Module):
         self.init_weights(zero_init_residual)
 
     @staticmethod
-    def _make_layer(inplanes, planes, blocks, stride):
+    def _make_layer(inplanes: int, planes: int, blocks: int, stride: int) -> nn.Sequential:
         downsample = None
         if stride != 1 or inplanes != planes * EXPANSION:
             downsample = nn.Sequential(conv1x1(inplanes, planes * EXPANSION, stride),
@@ -112,7 +117,7 @@ class CNN2D(nn.Module):
         layers += [Bottleneck(planes * EXPANSION, planes) for _ in range(1, blocks)]
         return nn.Sequential(*layers)
 
-    def init_weights(self, zero_init_residual=True):
+    def init_weights(self, zero_init_residual: bool = True) -> None:
         """
         Initialize for training from scratch (no pretrained weights exist here).
 
@@ -132,13 +137,13 @@ class CNN2D(nn.Module):
                 if isinstance(m, Bottleneck):
                     nn.init.zeros_(m.bn3.weight)
 
-    def features(self, x):
+    def features(self, x: torch.Tensor) -> torch.Tensor:
         """Return the last stage's feature map ``[N, feat_dim, H/32, W/32]``."""
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
         for name in self.res_layers:
             x = getattr(self, name)(x)
         return x
 
-    def forward(self, x):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Classify a batch of skeleton images."""
         return self.fc(self.avgpool(self.features(x)).flatten(1))

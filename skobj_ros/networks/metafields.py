@@ -7,6 +7,9 @@ these helpers, so every metadata error reads the same way and is the one
 """
 
 import math
+from typing import Any, NoReturn, Optional, Sequence, Tuple, TypeVar
+
+T = TypeVar('T')
 
 
 class CheckpointError(ValueError):
@@ -18,29 +21,29 @@ class CheckpointError(ValueError):
     expectation; None for every other failure.
     """
 
-    def __init__(self, message, field=None):
+    def __init__(self, message: str, field: Optional[str] = None) -> None:
         super().__init__(message)
         self.field = field
 
 
-def fail(name, value, requirement):
+def fail(name: str, value: Any, requirement: str) -> NoReturn:
     """Raise the one-line error of a field that is not ``requirement``."""
     raise CheckpointError(f'metadata field {name!r} must be {requirement}, got {value!r}')
 
 
-def is_int(value):
+def is_int(value: Any) -> bool:
     """Return whether ``value`` is an int (a bool is not)."""
     return isinstance(value, int) and not isinstance(value, bool)
 
 
-def int_field(name, value, low, high):
+def int_field(name: str, value: Any, low: int, high: int) -> int:
     """Return ``value`` if it is an integer in [low, high], else raise."""
     if not is_int(value) or not low <= value <= high:
         fail(name, value, f'an integer in [{low}, {high}]')
     return value
 
 
-def float_field(name, value, low, high, low_open=False):
+def float_field(name: str, value: Any, low: float, high: float, low_open: bool = False) -> float:
     """Return ``value`` as a float if it is a finite number in the range, else raise."""
     ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
           and math.isfinite(value) and low <= value <= high
@@ -51,14 +54,14 @@ def float_field(name, value, low, high, low_open=False):
     return float(value)
 
 
-def choice_field(name, value, choices):
+def choice_field(name: str, value: T, choices: Sequence[Any]) -> T:
     """Return ``value`` if it is one of ``choices``, else raise."""
     if value not in choices:
         fail(name, value, f'one of {choices}')
     return value
 
 
-def names_field(name, value, allow_empty):
+def names_field(name: str, value: Any, allow_empty: bool) -> Tuple[str, ...]:
     """Return ``value`` as a tuple of unique non-empty strings, else raise."""
     ok = (isinstance(value, (list, tuple))
           and all(isinstance(v, str) and v.strip() for v in value)
@@ -70,7 +73,7 @@ def names_field(name, value, allow_empty):
     return tuple(value)
 
 
-def ints_field(name, value, length, low, high):
+def ints_field(name: str, value: Any, length: int, low: int, high: int) -> Tuple[int, ...]:
     """Return ``value`` as a tuple of ``length`` integers in [low, high], else raise."""
     ok = (isinstance(value, (list, tuple)) and len(value) == length
           and all(is_int(v) and low <= v <= high for v in value))

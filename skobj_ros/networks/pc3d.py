@@ -13,7 +13,13 @@ it keeps the resolution but is a max filter, so it is part of the function a
 trained checkpoint computes.
 """
 
+from typing import List, Optional, Sequence, Tuple, Union
+
+import torch
 from torch import nn
+
+#: A 3D convolution's kernel, stride or padding: one int for all three axes, or (T, H, W).
+Size3 = Union[int, Tuple[int, int, int]]
 
 #: Per-stage settings of the PoseConv3D keypoint backbone (three stages).
 SPATIAL_STRIDES = (2, 2, 2)
@@ -30,15 +36,15 @@ class ConvBN(nn.Module):
     ``ConvModule``.
     """
 
-    def __init__(self, in_channels, out_channels, kernel_size, stride=1, padding=0,
-                 relu=True):
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: Size3,
+                 stride: Size3 = 1, padding: Size3 = 0, relu: bool = True) -> None:
         super().__init__()
         self.conv = nn.Conv3d(in_channels, out_channels, kernel_size, stride=stride,
                               padding=padding, bias=False)
         self.bn = nn.BatchNorm3d(out_channels)
         self.relu = nn.ReLU(inplace=True) if relu else None
 
-    def forward(self, x):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Apply conv, norm and (if any) activation."""
         x = self.bn(self.conv(x))
         if self.relu is not None:
@@ -54,8 +60,9 @@ class Bottleneck3d(nn.Module):
     the only place SlowOnly mixes information over time.
     """
 
-    def __init__(self, in_channels, planes, spatial_stride=1, temporal_stride=1,
-                 inflate=False, downsample=None):
+    def __init__(self, in_channels: int, planes: int, spatial_stride: int = 1,
+                 temporal_stride: int = 1, inflate: bool = False,
+                 downsample: Optional[nn.Module] = None) -> None:
         super().__init__()
         if inflate:
             self.conv1 = ConvBN(in_channels, planes, (3, 1, 1), padding=(1, 0, 0))
@@ -68,7 +75,7 @@ class Bottleneck3d(nn.Module):
         self.downsample = downsample
         self.relu = nn.ReLU(inplace=True)
 
-    def forward(self, x):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Residual branch plus (projected) identity, then ReLU."""
         identity = x if self.downsample is None else self.downsample(x)
         out = self.conv3(self.conv2(self.conv1(x)))
@@ -78,7 +85,8 @@ class Bottleneck3d(nn.Module):
 class SlowOnlyBackbone(nn.Module):
     """ResNet3dSlowOnly with the PoseConv3D keypoint configuration."""
 
-    def __init__(self, in_channels, base_channels=32, stage_blocks=(4, 6, 3)):
+    def __init__(self, in_channels: int, base_channels: int = 32,
+                 stage_blocks: Sequence[int] = (4, 6, 3)) -> None:
         super().__init__()
         if len(stage_blocks) != len(SPATIAL_STRIDES):
             raise ValueError(f'stage_blocks must have {len(SPATIAL_STRIDES)} entries, '
@@ -86,7 +94,7 @@ class SlowOnlyBackbone(nn.Module):
         self.conv1 = ConvBN(in_channels, base_channels, (1, 7, 7), padding=(0, 3, 3))
         self.maxpool = nn.MaxPool3d(kernel_size=(1, 3, 3), stride=1, padding=(0, 1, 1))
         inplanes = base_channels
-        self.res_layers = []
+        self.res_layers: List[str] = []
         for i, num_blocks in enumerate(stage_blocks):
             planes = base_channels * 2 ** i
             layer = self._make_layer(inplanes, planes, num_blocks, SPATIAL_STRIDES[i],
@@ -98,7 +106,8 @@ class SlowOnlyBackbone(nn.Module):
         self.feat_dim = inplanes
 
     @staticmethod
-    def _make_layer(inplanes, planes, num_blocks, spatial_stride, temporal_stride, inflate):
+    def _make_layer(inplanes: int, planes: int, num_blocks: int, spatial_stride: int,
+                    temporal_stride: int, inflate: bool) -> nn.Sequential:
         downsample = None
         if spatial_stride != 1 or inplanes != planes * EXPANSION:
             downsample = ConvBN(inplanes, planes * EXPANSION, 1,
@@ -110,7 +119,7 @@ class SlowOnlyBackbone(nn.Module):
                    for _ in range(1, num_blocks)]
         return nn.Sequential(*blocks)
 
-    def forward(self, x):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Return the last stage's feature map ``[N, feat_dim, T', H', W']``."""
         x = self.maxpool(self.conv1(x))
         for name in self.res_layers:
@@ -121,12 +130,12 @@ class SlowOnlyBackbone(nn.Module):
 class I3DHead(nn.Module):
     """Global average pool, dropout and a linear classifier."""
 
-    def __init__(self, in_channels, num_classes, dropout=0.5):
+    def __init__(self, in_channels: int, num_classes: int, dropout: float = 0.5) -> None:
         super().__init__()
         self.dropout = nn.Dropout(p=dropout) if dropout > 0 else None
         self.fc_cls = nn.Linear(in_channels, num_classes)
 
-    def forward(self, x):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Pool over time and space (any memory format) and classify."""
         x = x.mean(dim=(2, 3, 4))
         if self.dropout is not None:
@@ -142,8 +151,8 @@ class PC3D(nn.Module):
     fast experiments; the defaults are the paper's SlowOnly-R50.
     """
 
-    def __init__(self, in_channels, num_classes, base_channels=32, stage_blocks=(4, 6, 3),
-                 dropout=0.5):
+    def __init__(self, in_channels: int, num_classes: int, base_channels: int = 32,
+                 stage_blocks: Sequence[int] = (4, 6, 3), dropout: float = 0.5) -> None:
         super().__init__()
         self.in_channels = int(in_channels)
         self.num_classes = int(num_classes)
@@ -154,7 +163,7 @@ class PC3D(nn.Module):
         self.cls_head = I3DHead(self.backbone.feat_dim, self.num_classes, dropout)
         self.init_weights()
 
-    def init_weights(self):
+    def init_weights(self) -> None:
         """
         Initialize like PYSKL so training from scratch starts where it does.
 
@@ -174,11 +183,11 @@ class PC3D(nn.Module):
         nn.init.normal_(self.cls_head.fc_cls.weight, std=0.01)
         nn.init.zeros_(self.cls_head.fc_cls.bias)
 
-    def forward(self, x):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Classify a batch of heatmap clips."""
         return self.cls_head(self.backbone(x))
 
 
-def count_parameters(model):
+def count_parameters(model: nn.Module) -> int:
     """Return the number of parameters (trainable or not) of a module."""
     return sum(p.numel() for p in model.parameters())

@@ -10,13 +10,17 @@ file.
 """
 
 from pathlib import PurePath
+from typing import Any, TYPE_CHECKING
+
+if TYPE_CHECKING:  # the checkpoint module imports torch; this one is read without it
+    from skobj_ros.networks.checkpoint import ModelMeta
 
 
-def _pct(value):
+def _pct(value: Any) -> str:
     return 'n/a' if not isinstance(value, (int, float)) else f'{100 * value:.1f} %'
 
 
-def training_summary(meta):
+def training_summary(meta: 'ModelMeta') -> str:
     """
     Return one line describing the training behind ``meta`` (a ModelMeta).
 
