@@ -9,10 +9,10 @@ from skobj_ros.datasets import synth
 from skobj_ros.datasets.annotations import load_annotations, split_clips
 from skobj_ros.encoding import pipeline_for
 from skobj_ros.networks.checkpoint import (build_model, CheckpointError, load_checkpoint,
-                                           main as make_checkpoint_main, make_random_checkpoint,
-                                           METADATA_KEY, ModelMeta, read_checkpoint_meta,
-                                           save_checkpoint)
+                                           make_random_checkpoint, METADATA_KEY, ModelMeta,
+                                           read_checkpoint_meta, save_checkpoint)
 from skobj_ros.networks.cnn2d import CNN2D
+from skobj_ros.tools.make_checkpoint import main as make_checkpoint_main
 from skobj_ros.training.config import TrainConfig, TrainError
 from skobj_ros.training.evaluate import evaluate_model
 from skobj_ros.training.loop import train

@@ -9,7 +9,8 @@ from skobj_ros import families
 from skobj_ros.backends import ENGINES, make_backend
 from skobj_ros.datasets.synth import generate_clip
 from skobj_ros.encoding import pipeline_for
-from skobj_ros.networks.checkpoint import load_checkpoint, main as make_checkpoint, ModelMeta
+from skobj_ros.networks.checkpoint import load_checkpoint, ModelMeta
+from skobj_ros.tools.make_checkpoint import main as make_checkpoint
 from skobj_ros.training.ablation import rows_of
 from skobj_ros.training.config import config_from_args, TrainConfig
 from skobj_ros.training.loop import make_meta

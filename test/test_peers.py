@@ -22,7 +22,7 @@ def cache(tmp_path_factory):
 
 @pytest.fixture(scope='module')
 def pc3d(small_checkpoint, cache):
-    from skobj_ros.backends.onnx_export import example_window
+    from skobj_ros.encoding.example import example_window
     from skobj_ros.networks.checkpoint import load_checkpoint
     model, meta, cid = load_checkpoint(small_checkpoint)
     return model, meta, cid, example_window(meta)
@@ -30,7 +30,7 @@ def pc3d(small_checkpoint, cache):
 
 @pytest.fixture(scope='module')
 def cnn2d(tmp_path_factory, cache):
-    from skobj_ros.backends.onnx_export import example_window
+    from skobj_ros.encoding.example import example_window
     from skobj_ros.networks.checkpoint import load_checkpoint, make_random_checkpoint
     path = tmp_path_factory.mktemp('cnn') / 'cnn_small.safetensors'
     make_random_checkpoint(str(path), seed=0, class_names=[f'a{i}' for i in range(5)],
@@ -42,8 +42,9 @@ def cnn2d(tmp_path_factory, cache):
 def test_export_carries_the_metadata_and_a_dynamic_batch(small_checkpoint, cache, tmp_path,
                                                          capsys):
     import onnx
-    from skobj_ros.backends.onnx_export import main, ort_logits
+    from skobj_ros.backends.onnx_export import ort_logits
     from skobj_ros.networks.checkpoint import load_checkpoint
+    from skobj_ros.tools.export_onnx import main
     out = tmp_path / 'm.onnx'
     assert main([str(small_checkpoint), '--out', str(out)]) == 0
     printed = capsys.readouterr().out
@@ -66,7 +67,7 @@ def test_export_carries_the_metadata_and_a_dynamic_batch(small_checkpoint, cache
 
 
 def test_export_refuses_what_is_not_a_checkpoint(tmp_path, capsys):
-    from skobj_ros.backends.onnx_export import main
+    from skobj_ros.tools.export_onnx import main
     bad = tmp_path / 'x.pt'
     bad.write_bytes(b'PK')
     assert main([str(bad), '--out', str(tmp_path / 'm.onnx')]) == 2
@@ -128,11 +129,11 @@ def test_openvino_bf16_only_where_native(pc3d):
 def test_int8_agrees_with_fp32_and_is_found_beside_its_checkpoint(cnn2d, tmp_path):
     from skobj_ros.backends import make_backend
     from skobj_ros.backends.onnx_export import read_metadata, with_metadata
-    from skobj_ros.backends.quantize import _encode, find_int8, int8_path, quantize_model
+    from skobj_ros.backends.quantize import encode_windows, find_int8, int8_path, quantize_model
     from skobj_ros.datasets import synth
     model, meta, cid, image, path = cnn2d
     clips = synth.generate_dataset(16, 16, seed=3)['annotations']
-    windows = _encode(meta, clips)
+    windows = encode_windows(meta, clips)
     blob, figures = quantize_model(model, meta, windows[:16], windows[16:],
                                    [int(c['label']) % 5 for c in clips[16:]])
     assert figures['windows'] == 16 and figures['top1_agreement'] >= 0.9

@@ -17,8 +17,9 @@ behind the sparse stem (:mod:`skobj_ros.backends.peers`).
 
 Export costs seconds (10-15 s for the bundled PC3D on a loaded 2-core
 machine), so the peer engines keep exported files in a cache keyed by the
-weights' hash (:func:`cached_export`); ``export-onnx`` writes a file
-atomically after checking it against eager on a real encoded window.
+weights' hash (:func:`cached_export`); ``export-onnx``
+(:mod:`skobj_ros.tools.export_onnx`) writes a file atomically after
+checking it against eager on a real encoded window (:func:`check_export`).
 """
 
 import hashlib
@@ -26,13 +27,17 @@ import io
 import json
 import os
 from pathlib import Path
-import sys
+from typing import Any, Dict, Optional, Sequence, Tuple, TYPE_CHECKING, Union
 import warnings
 
 import numpy as np
+from numpy.typing import ArrayLike
 from skobj_ros.networks.checkfile import write_atomic
 import torch
 from torch import nn
+
+if TYPE_CHECKING:  # types only: networks.checkpoint reads the family registry, which loads this
+    from skobj_ros.networks.checkpoint import ModelMeta
 
 #: ONNX opset of every export (ONNX Runtime 1.32 and OpenVINO 2026.5 read it; PYSKL's too).
 OPSET = 17
@@ -50,7 +55,7 @@ class ExportError(ValueError):
     """A network cannot be exported, or its export does not compute what eager does."""
 
 
-def cache_dir():
+def cache_dir() -> Path:
     """Return the exported-model cache, ``$XDG_CACHE_HOME/skobj_ros/onnx``."""
     base = os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'), '.cache')
     return Path(base) / 'skobj_ros' / 'onnx'
@@ -59,13 +64,13 @@ def cache_dir():
 class AfterStem(nn.Module):
     """PC3D after its stem and max pool, fed the stem output channels-last ``[N, T, H, W, C]``."""
 
-    def __init__(self, model):
+    def __init__(self, model: nn.Module) -> None:
         super().__init__()
-        self.layers = nn.ModuleList(getattr(model.backbone, name)
-                                    for name in model.backbone.res_layers)
-        self.head = model.cls_head
+        backbone: Any = model.get_submodule('backbone')
+        self.layers = nn.ModuleList(getattr(backbone, name) for name in backbone.res_layers)
+        self.head = model.get_submodule('cls_head')
 
-    def forward(self, x):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Classify stem outputs ``[N, T, H, W, C]``."""
         x = x.permute(0, 4, 1, 2, 3)
         for layer in self.layers:
@@ -73,15 +78,21 @@ class AfterStem(nn.Module):
         return self.head(x)
 
 
-def stem_output_shape(model, input_shape):
+def _stem_and_pool(model: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """Return PC3D's stem + max pool output of ``x`` (``[N, C, T, H, W]``)."""
+    backbone = model.get_submodule('backbone')
+    return backbone.get_submodule('maxpool')(backbone.get_submodule('conv1')(x))
+
+
+def stem_output_shape(model: nn.Module, input_shape: Sequence[int]) -> Tuple[int, ...]:
     """Return ``[T, H, W, C]`` of PC3D's stem + pool output for windows ``[C, T, H, W]``."""
     with torch.inference_mode():
         x = torch.zeros((1,) + tuple(input_shape))
-        out = model.backbone.maxpool(model.backbone.conv1(x))
+        out = _stem_and_pool(model, x)
     return tuple(out.shape[2:]) + (out.shape[1],)
 
 
-def part_module(model, part):
+def part_module(model: nn.Module, part: str) -> nn.Module:
     """Return the module exported for ``part`` of ``model`` (see :data:`PARTS`)."""
     if part == 'full':
         return model.eval()
@@ -92,12 +103,13 @@ def part_module(model, part):
     raise ExportError(f'part={part!r}: must be one of {PARTS}')
 
 
-def part_input_shape(model, part, input_shape):
+def part_input_shape(model: nn.Module, part: str, input_shape: Sequence[int]
+                     ) -> Tuple[int, ...]:
     """Return the per-window input shape of ``part`` for windows of ``input_shape``."""
     return tuple(input_shape) if part == 'full' else stem_output_shape(model, input_shape)
 
 
-def export_bytes(model, input_shape, part='full'):
+def export_bytes(model: nn.Module, input_shape: Sequence[int], part: str = 'full') -> bytes:
     """Return the ONNX of ``part`` of ``model`` for windows ``input_shape``, batch dynamic."""
     module = part_module(model, part)
     example = torch.zeros((1,) + part_input_shape(model, part, input_shape))
@@ -105,7 +117,9 @@ def export_bytes(model, input_shape, part='full'):
     with warnings.catch_warnings():
         warnings.simplefilter('ignore')  # the classic exporter's deprecation and tracer notes
         try:
-            torch.onnx.export(module, (example,), buf, opset_version=OPSET, dynamo=False,
+            # The classic exporter writes to any binary file object; torch annotates paths only.
+            torch.onnx.export(module, (example,), buf,  # type: ignore[arg-type]
+                              opset_version=OPSET, dynamo=False,
                               input_names=[INPUT], output_names=[OUTPUT],
                               dynamic_axes={INPUT: {0: 'batch'}, OUTPUT: {0: 'batch'}},
                               do_constant_folding=True)
@@ -114,7 +128,8 @@ def export_bytes(model, input_shape, part='full'):
     return buf.getvalue()
 
 
-def meta_props(meta, checkpoint_id=None, **extra):
+def meta_props(meta: 'ModelMeta', checkpoint_id: Optional[str] = None,
+               **extra: Any) -> Dict[str, str]:
     """Return the ``metadata_props`` of an export of a checkpoint with ``meta``."""
     d = meta.to_dict()
     props = {
@@ -131,9 +146,9 @@ def meta_props(meta, checkpoint_id=None, **extra):
     return props
 
 
-def with_metadata(onnx_bytes, props):
+def with_metadata(onnx_bytes: bytes, props: Dict[str, Any]) -> bytes:
     """Return ``onnx_bytes`` with ``props`` (str -> str) set in its ``metadata_props``."""
-    import onnx
+    import onnx  # optional and heavy: only where an ONNX file is read or written
     proto = onnx.load_from_string(onnx_bytes)
     kept = [p for p in proto.metadata_props if p.key not in props]
     del proto.metadata_props[:]
@@ -144,9 +159,9 @@ def with_metadata(onnx_bytes, props):
     return proto.SerializeToString()
 
 
-def read_metadata(path_or_bytes):
+def read_metadata(path_or_bytes: Union[str, Path, bytes, bytearray]) -> Dict[str, str]:
     """Return the ``metadata_props`` of an ONNX model (file or bytes) as a dict."""
-    import onnx
+    import onnx  # optional and heavy: only where an ONNX file is read or written
     if isinstance(path_or_bytes, (bytes, bytearray)):
         proto = onnx.load_from_string(bytes(path_or_bytes))
     else:
@@ -154,9 +169,9 @@ def read_metadata(path_or_bytes):
     return {p.key: p.value for p in proto.metadata_props}
 
 
-def ort_logits(onnx_bytes, x, threads=None):
+def ort_logits(onnx_bytes: bytes, x: ArrayLike, threads: Optional[int] = None) -> np.ndarray:
     """Run an ONNX model once with ONNX Runtime on ``x`` [N, ...]; return float64 logits."""
-    import onnxruntime as ort
+    import onnxruntime as ort  # optional and heavy: only when an export is checked
     options = ort.SessionOptions()
     options.intra_op_num_threads = int(threads or torch.get_num_threads())
     options.add_session_config_entry('session.intra_op.allow_spinning', '0')
@@ -164,7 +179,8 @@ def ort_logits(onnx_bytes, x, threads=None):
     return session.run(None, {INPUT: np.ascontiguousarray(x, np.float32)})[0].astype(np.float64)
 
 
-def check_export(model, onnx_bytes, window, part='full'):
+def check_export(model: nn.Module, onnx_bytes: bytes, window: ArrayLike,
+                 part: str = 'full') -> float:
     """
     Return the max |logit - eager| of an export on ``window`` (and on a batch of two).
 
@@ -175,13 +191,13 @@ def check_export(model, onnx_bytes, window, part='full'):
     x = torch.from_numpy(window)[None]
     with torch.inference_mode():
         if part == 'after_stem':
-            x = model.backbone.maxpool(model.backbone.conv1(x)).permute(0, 2, 3, 4, 1)
+            x = _stem_and_pool(model, x).permute(0, 2, 3, 4, 1)
         want = part_module(model, part)(x).double().numpy()
-    x = x.contiguous().numpy()
-    batch = np.concatenate([x, x[:, ::-1].copy() if part == 'after_stem' else x * 0.5])
+    one = x.contiguous().numpy()
+    batch = np.concatenate([one, one[:, ::-1].copy() if part == 'after_stem' else one * 0.5])
     with torch.inference_mode():
         want_batch = part_module(model, part)(torch.from_numpy(batch)).double().numpy()
-    got = ort_logits(onnx_bytes, x)
+    got = ort_logits(onnx_bytes, one)
     got_batch = ort_logits(onnx_bytes, batch)
     diff = float(max(np.abs(got - want).max(), np.abs(got_batch - want_batch).max()))
     if not diff <= MAX_LOGIT_DIFF:
@@ -190,7 +206,7 @@ def check_export(model, onnx_bytes, window, part='full'):
     return diff
 
 
-def weights_key(model, *extra):
+def weights_key(model: nn.Module, *extra: Any) -> str:
     """Return a sha256 of ``model``'s class, state dict and ``extra`` (the cache key)."""
     digest = hashlib.sha256(type(model).__name__.encode())
     for name, tensor in model.state_dict().items():
@@ -202,7 +218,8 @@ def weights_key(model, *extra):
     return digest.hexdigest()
 
 
-def cached_export(model, input_shape, part='full', directory=None):
+def cached_export(model: nn.Module, input_shape: Sequence[int], part: str = 'full',
+                  directory: Optional[Union[str, Path]] = None) -> Path:
     """
     Return the path of the ONNX export of ``part`` of ``model``, exporting on a cache miss.
 
@@ -216,60 +233,3 @@ def cached_export(model, input_shape, part='full', directory=None):
     if not path.is_file():
         write_atomic(path, export_bytes(model, input_shape, part))
     return path
-
-
-def example_window(meta, seed=0):
-    """Return one real encoded window for ``meta``: a synthetic test clip through its encoder."""
-    from skobj_ros.datasets import synth
-    from skobj_ros.encoding import pipeline_for
-    clip = synth.generate_dataset(0, 1, seed=seed)['annotations'][0]
-    return pipeline_for(meta)(dict(clip))['imgs']
-
-
-def export_checkpoint(path, out, part='full', window=None):
-    """
-    Export checkpoint ``path`` to ``out`` (checked, metadata set, atomic); return a summary dict.
-
-    ``window`` defaults to :func:`example_window` (a synthetic clip encoded
-    the way the checkpoint says).
-    """
-    from skobj_ros.networks.checkpoint import load_checkpoint
-    model, meta, checkpoint_id = load_checkpoint(path)
-    window = example_window(meta) if window is None else window
-    data = export_bytes(model, meta.input_shape, part)
-    diff = check_export(model, data, window, part)
-    props = meta_props(meta, checkpoint_id, part=part, opset=str(OPSET),
-                       exporter=f'torch.onnx.export (classic) {torch.__version__}',
-                       max_logit_diff_vs_eager=f'{diff:.3g}')
-    write_atomic(out, with_metadata(data, props))
-    return {'out': str(out), 'checkpoint_id': checkpoint_id, 'model_type': meta.model_type,
-            'part': part, 'max_logit_diff': diff, 'bytes': Path(out).stat().st_size,
-            'input_shape': list(meta.input_shape)}
-
-
-def main(argv=None):
-    """Run ``python -m skobj_ros export-onnx CHECKPOINT --out MODEL.onnx``."""
-    from skobj_ros.cli import command_parser
-    parser = command_parser(
-        'export-onnx',
-        description='Export a checkpoint (PC3D or 2D-CNN) to ONNX (opset 17, dynamic batch, '
-                    'the checkpoint metadata in metadata_props), checked against eager '
-                    'PyTorch on a real encoded window before it is written.')
-    parser.add_argument('checkpoint', help='checkpoint (.safetensors)')
-    parser.add_argument('--out', required=True, help='output .onnx file')
-    parser.add_argument('--part', choices=PARTS, default='full',
-                        help='full (window -> logits, default) or after_stem (PC3D: stem '
-                             'output [N, T, H, W, C] -> logits)')
-    args = parser.parse_args(argv)
-    from skobj_ros.networks.checkpoint import CheckpointError
-    try:
-        summary = export_checkpoint(args.checkpoint, args.out, args.part)
-    except (CheckpointError, ExportError, OSError) as exc:
-        print(f'export-onnx: {exc}', file=sys.stderr)
-        return 2
-    shape = ', '.join(map(str, summary['input_shape']))
-    print(f'wrote {summary["out"]} ({summary["model_type"]} {summary["part"]}, '
-          f'{summary["bytes"] / 1e6:.1f} MB, windows [N, {shape}]'
-          f', model id {summary["checkpoint_id"]}); max |logit - eager| on a real encoded '
-          f'window: {summary["max_logit_diff"]:.2e}')
-    return 0

@@ -13,7 +13,8 @@ scikit-learn and eight more packages for the same QDQ result).
 PC3D is quantized behind the sparse stem (the ``after_stem`` export): the
 stem stays the fp32 sparse kernel, everything after it runs int8.
 
-``quantize CHECKPOINT --data ANNOTATIONS.pkl`` calibrates on windows of the
+``quantize CHECKPOINT --data ANNOTATIONS.pkl`` (the command:
+:mod:`skobj_ros.tools.quantize`) calibrates on windows of the
 data's train split, scores fp32 against int8 on its held-out split (top-1
 agreement, mAcc of both) and writes ``<checkpoint>.int8.onnx`` beside the
 checkpoint, with those figures and the checkpoint id in its
@@ -23,17 +24,25 @@ checkpoint, with those figures and the checkpoint id in its
 other weights.
 """
 
-import json
 import os
 from pathlib import Path
-import sys
 import tempfile
 import time
+from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple, TYPE_CHECKING, Union
 
 import numpy as np
+from numpy.typing import ArrayLike
+from skobj_ros.backends.base import Backend
 from skobj_ros.backends.onnx_export import cached_export, INPUT, read_metadata, with_metadata
-from skobj_ros.networks.checkfile import beside, write_atomic
+from skobj_ros.backends.peers import PEER_ENGINES, PeerBackend
+from skobj_ros.encoding.factory import pipeline_for
+from skobj_ros.networks.checkfile import beside
+from skobj_ros.training.metrics import summarize
 import torch
+from torch import nn
+
+if TYPE_CHECKING:  # types only: networks.checkpoint reads the family registry, which loads this
+    from skobj_ros.networks.checkpoint import ModelMeta
 
 #: ``auto`` refuses an int8 model whose top-1 agreement with fp32 (held-out) is below this.
 MIN_AGREEMENT = 0.99
@@ -43,12 +52,13 @@ CALIBRATION_WINDOWS = 128
 SUFFIX = '.int8.onnx'
 
 
-def int8_path(checkpoint_path):
+def int8_path(checkpoint_path: Union[str, Path]) -> Path:
     """Return where the int8 model of a checkpoint lives: ``<stem>.int8.onnx`` beside it."""
     return beside(checkpoint_path, SUFFIX)
 
 
-def find_int8(checkpoint_path, checkpoint_id, min_agreement=MIN_AGREEMENT):
+def find_int8(checkpoint_path: Optional[Union[str, Path]], checkpoint_id: Optional[str],
+              min_agreement: float = MIN_AGREEMENT) -> Tuple[Optional[Path], Optional[str]]:
     """
     Return ``(path, None)`` of the usable int8 model of a checkpoint, else ``(None, reason)``.
 
@@ -78,18 +88,18 @@ def find_int8(checkpoint_path, checkpoint_id, min_agreement=MIN_AGREEMENT):
 class _Reader:
     """ONNX Runtime's CalibrationDataReader over a list of inputs ``[1, ...]``."""
 
-    def __init__(self, inputs):
+    def __init__(self, inputs: Iterable[np.ndarray]) -> None:
         self._inputs = iter(inputs)
 
-    def get_next(self):
+    def get_next(self) -> Optional[Dict[str, np.ndarray]]:
         x = next(self._inputs, None)
         return None if x is None else {INPUT: np.ascontiguousarray(x, np.float32)}
 
-    def rewind(self):  # noqa: D102 - part of ORT's reader interface
+    def rewind(self) -> None:  # noqa: D102 - part of ORT's reader interface
         pass
 
 
-def part_inputs(backend, windows):
+def part_inputs(backend: PeerBackend, windows: Sequence[np.ndarray]) -> List[np.ndarray]:
     """Return what ``backend``'s engine takes for each window (the stem output for PC3D)."""
     out = []
     with torch.inference_mode():
@@ -99,15 +109,16 @@ def part_inputs(backend, windows):
     return out
 
 
-def quantize_onnx(fp32_path, inputs):
+def quantize_onnx(fp32_path: Union[str, Path], inputs: Sequence[np.ndarray]) -> bytes:
     """Return the QDQ int8 model (bytes) of an fp32 export calibrated on ``inputs``."""
+    # The quantizer and onnx: optional and heavy, loaded only when a model is quantized.
+    import onnx
     from onnxruntime.quantization import (CalibrationMethod, quant_pre_process, QuantFormat,
                                           quantize_static, QuantType)
     with tempfile.TemporaryDirectory(prefix='skobj_int8_') as tmp:
         pre = os.path.join(tmp, 'pre.onnx')
         out = os.path.join(tmp, 'int8.onnx')
         quant_pre_process(str(fp32_path), pre, skip_symbolic_shape=True)
-        import onnx
         # The classifier stays fp32: a fraction of a percent of the work, and the one layer
         # whose error goes straight into the ranking (measured on the bundled PC3D, 300
         # held-out windows: top-1 agreement 99.0 % with it in int8, 99.7 % without).
@@ -123,9 +134,9 @@ def quantize_onnx(fp32_path, inputs):
         return Path(out).read_bytes()
 
 
-def compare(fp32, int8, windows, labels, class_names):
+def compare(fp32: Backend, int8: Backend, windows: Sequence[np.ndarray], labels: ArrayLike,
+            class_names: Sequence[str]) -> Dict[str, Any]:
     """Return top-1 agreement of ``int8`` with ``fp32`` and the mAcc of both on ``windows``."""
-    from skobj_ros.training.metrics import summarize
     a = np.array([fp32.logits(w).argmax() for w in windows])
     b = np.array([int8.logits(w).argmax() for w in windows])
     labels = np.asarray(labels, np.int64)
@@ -134,21 +145,22 @@ def compare(fp32, int8, windows, labels, class_names):
             'macc_int8': summarize(labels, b, class_names)['mAcc']}
 
 
-def _encode(meta, clips):
-    from skobj_ros.encoding import pipeline_for
+def encode_windows(meta: 'ModelMeta', clips: Iterable[Dict[str, Any]]) -> List[np.ndarray]:
+    """Return the encoded windows of ``clips`` through ``meta``'s encoder (one each)."""
     pipeline = pipeline_for(meta)
     return [pipeline(dict(c))['imgs'] for c in clips]
 
 
-def quantize_model(model, meta, calibration, held_out=None, labels=None, engine='openvino',
-                   stem=None):
+def quantize_model(model: nn.Module, meta: 'ModelMeta', calibration: Sequence[np.ndarray],
+                   held_out: Optional[Sequence[np.ndarray]] = None,
+                   labels: Optional[ArrayLike] = None, engine: str = 'openvino',
+                   stem: Optional[str] = None) -> Tuple[bytes, Dict[str, Any]]:
     """
     Quantize ``model``; return ``(int8 bytes, figures)`` (figures: agreement, mAcc, timing).
 
     ``calibration`` and ``held_out`` are encoded windows; the figures compare
     fp32 and int8 on ``held_out`` (with ``labels`` for mAcc) in ``engine``.
     """
-    from skobj_ros.backends.peers import PEER_ENGINES
     shape = tuple(calibration[0].shape)
     t0 = time.perf_counter()
     fp32 = PEER_ENGINES[engine](model, input_shape=shape, stem=stem)
@@ -164,77 +176,3 @@ def quantize_model(model, meta, calibration, held_out=None, labels=None, engine=
             labels = labels if labels is not None else [0] * len(held_out)
             figures.update(compare(fp32, int8, held_out, labels, meta.class_names))
     return data, figures
-
-
-def quantize_checkpoint(checkpoint, data_path, out=None, count=CALIBRATION_WINDOWS,
-                        calibration_split='train', held_out_split='test', held_out_count=None,
-                        engine='openvino', log=print):
-    """Run ``quantize`` on a checkpoint file; write the int8 model; return its figures."""
-    from skobj_ros.datasets.annotations import load_annotations, split_clips
-    from skobj_ros.networks.checkpoint import load_checkpoint
-    from skobj_ros.training.evaluate import file_sha256
-    model, meta, checkpoint_id = load_checkpoint(checkpoint)
-    data = load_annotations(data_path)
-    rng = np.random.default_rng(0)
-    cal = split_clips(data, calibration_split)
-    cal = [cal[i] for i in sorted(rng.choice(len(cal), min(count, len(cal)), replace=False))]
-    held = split_clips(data, held_out_split)
-    if held_out_count:
-        held = held[:held_out_count]
-    log(f'quantize: encoding {len(cal)} calibration windows ({calibration_split}) and '
-        f'{len(held)} held-out windows ({held_out_split}) ...')
-    blob, figures = quantize_model(model, meta, _encode(meta, cal), _encode(meta, held),
-                                   [int(c['label']) for c in held], engine)
-    figures.update(checkpoint_id=checkpoint_id, engine=engine,
-                   calibration=json.dumps({'data': Path(data_path).name,
-                                           'sha256': file_sha256(data_path),
-                                           'split': calibration_split, 'windows': len(cal)}),
-                   held_out_split=held_out_split)
-    out = Path(out) if out else int8_path(checkpoint)
-    write_atomic(out, with_metadata(blob, {k: v if isinstance(v, str) else json.dumps(v)
-                                           for k, v in figures.items()}))
-    figures['out'] = str(out)
-    figures['bytes'] = out.stat().st_size
-    return figures
-
-
-def main(argv=None):
-    """Run ``python -m skobj_ros quantize CHECKPOINT --data ANNOTATIONS.pkl``."""
-    from skobj_ros.cli import command_parser
-    parser = command_parser(
-        'quantize',
-        description='Post-training int8 quantization of a checkpoint, calibrated on encoded '
-                    'windows of the train split, scored (top-1 agreement with fp32, mAcc) on '
-                    'the held-out split; writes CHECKPOINT.int8.onnx, which the node uses '
-                    'under backend auto (allow_int8) when agreement >= 99 %.')
-    parser.add_argument('checkpoint', help='checkpoint (.safetensors)')
-    parser.add_argument('--data', required=True, help='annotation pickle (trusted files only)')
-    parser.add_argument('--out', help='output (default: <checkpoint>.int8.onnx beside it)')
-    parser.add_argument('--windows', type=int, default=CALIBRATION_WINDOWS,
-                        help=f'calibration windows (default {CALIBRATION_WINDOWS})')
-    parser.add_argument('--calibration-split', default='train')
-    parser.add_argument('--held-out-split', default='test')
-    parser.add_argument('--held-out-windows', type=int, help='at most this many held-out clips')
-    parser.add_argument('--engine', choices=('openvino', 'onnxruntime'), default='openvino',
-                        help='runtime that scores fp32 against int8 (default openvino)')
-    args = parser.parse_args(argv)
-    from skobj_ros.datasets.annotations import DataError
-    from skobj_ros.networks.checkpoint import CheckpointError
-    try:
-        f = quantize_checkpoint(args.checkpoint, args.data, args.out, args.windows,
-                                args.calibration_split, args.held_out_split,
-                                args.held_out_windows, args.engine,
-                                log=lambda s: print(s, file=sys.stderr))
-    except (CheckpointError, DataError, OSError, ValueError) as exc:
-        print(f'quantize: {exc}', file=sys.stderr)
-        return 2
-
-    def pct(v):
-        return '-' if v is None else f'{100 * v:.1f} %'
-    verdict = 'usable by auto' if f['top1_agreement'] >= MIN_AGREEMENT else \
-        f'NOT used by auto (< {100 * MIN_AGREEMENT:.0f} %)'
-    print(f'wrote {f["out"]} ({f["bytes"] / 1e6:.2f} MB, {f["part"]}, {f["quantize_s"]} s); '
-          f'held-out {f["windows"]} windows: top-1 agreement with fp32 '
-          f'{pct(f["top1_agreement"])}, mAcc fp32 {pct(f["macc_fp32"])} int8 '
-          f'{pct(f["macc_int8"])}; {verdict}')
-    return 0

@@ -212,9 +212,10 @@ def prepare_int8(model_path, tmp, log=print, calibration=64, held_out=100):
     ``python -m skobj_ros quantize MODEL --data SYNTH.pkl`` does; the node
     then uses it under ``auto`` only if its top-1 agreement is >= 99 %.
     """
-    from skobj_ros.backends.quantize import find_int8, quantize_checkpoint
+    from skobj_ros.backends.quantize import find_int8
     from skobj_ros.datasets import synth
     from skobj_ros.networks.checkpoint import read_checkpoint_meta
+    from skobj_ros.tools.quantize import quantize_checkpoint
     _, checkpoint_id = read_checkpoint_meta(str(model_path))
     found, why = find_int8(str(model_path), checkpoint_id)
     if found is not None:

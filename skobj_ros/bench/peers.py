@@ -102,7 +102,7 @@ def bench_model(name, path, rounds, log=print, calibration_count=32, agreement_c
     runs over ``agreement_count`` windows (at least ``rounds``).
     """
     from skobj_ros.backends import make_backend
-    from skobj_ros.backends.quantize import _encode, find_int8, MIN_AGREEMENT
+    from skobj_ros.backends.quantize import encode_windows, find_int8, MIN_AGREEMENT
     from skobj_ros.datasets import synth
     from skobj_ros.errors import one_line
     from skobj_ros.networks.checkpoint import load_checkpoint
@@ -110,14 +110,16 @@ def bench_model(name, path, rounds, log=print, calibration_count=32, agreement_c
     model, meta, checkpoint_id = load_checkpoint(path)
     clips = synth.generate_dataset(calibration_count, max(rounds, agreement_count), seed=7)
     train = set(clips['split']['train'])
-    held_out = _encode(meta, [c for c in clips['annotations'] if c['frame_dir'] not in train])
+    held_out = encode_windows(meta, [c for c in clips['annotations']
+                                     if c['frame_dir'] not in train])
     windows = held_out[:rounds]
     out = {f'{p}_windows': len(windows), f'{p}_agreement_windows': len(held_out),
            f'{p}_window_shape': 'x'.join(str(s) for s in meta.input_shape)}
     shape = meta.input_shape
     int8_path, source, int8_figures = None, None, {}
     try:
-        calibration = _encode(meta, [c for c in clips['annotations'] if c['frame_dir'] in train])
+        calibration = encode_windows(meta, [c for c in clips['annotations']
+                                            if c['frame_dir'] in train])
         int8_path, source, int8_figures = _int8(str(path), model, meta, checkpoint_id, windows,
                                                 calibration, log)
         out[f'{p}_int8_source'] = source

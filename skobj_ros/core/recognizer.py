@@ -306,8 +306,8 @@ def _backend(params, model, meta, model_path, checkpoint_id):
     """
     Build the backend the parameters ask for.
 
-    ``auto`` times its candidates on a real encoded window (a synthetic clip
-    through this checkpoint's encoder) and, with ``allow_int8``, includes the
+    ``auto`` times its candidates on a real encoded window (a canned worker
+    clip, :mod:`skobj_ros.encoding.example`) and, with ``allow_int8``, includes the
     checkpoint's int8 model if one beside it is usable; ``int8`` asks for
     that model whatever its agreement.
     """
@@ -322,7 +322,7 @@ def _backend(params, model, meta, model_path, checkpoint_id):
     if kind == 'auto':
         from skobj_ros.backends.timing import peers_enabled
         if peers_enabled():
-            from skobj_ros.backends.onnx_export import example_window
+            from skobj_ros.encoding.example import example_window
             window = example_window(meta)
     backend = make_backend(kind, model, window=window, int8_model=int8,
                            cadence_s=float(params['stride_sec']))

@@ -19,11 +19,12 @@ import hashlib
 import json
 import math
 from pathlib import Path
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple, Union
 
 import safetensors.torch
 from skobj_ros import families
 from skobj_ros.errors import one_line
-from skobj_ros.layout import COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES, OBJECT_MODES
+from skobj_ros.layout import COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES
 from skobj_ros.networks.checkfile import (MAX_HEADER_BYTES,  # noqa: F401
                                           parse_header as _parse_header, PICKLE_SUFFIXES,
                                           read_file as _read_file, SUFFIX, write_atomic)
@@ -49,7 +50,7 @@ _SCHEMA_3_FIELDS = {'end_density': None}
 METADATA_KEY = 'skobj_ros'
 
 
-def _check_schema(value):
+def _check_schema(value: Any) -> None:
     if not is_int(value) or value < 1:
         fail('schema', value, 'a positive integer')
     if value > SCHEMA_VERSION:
@@ -80,28 +81,28 @@ class ModelMeta:
     given, must agree.
     """
 
-    class_names: tuple
-    joint_names: tuple = COCO17_JOINTS
-    object_classes: tuple = IKEA_OBJECT_CLASSES
+    class_names: Sequence[str]
+    joint_names: Sequence[str] = COCO17_JOINTS
+    object_classes: Sequence[str] = IKEA_OBJECT_CLASSES
     modality: str = 'both'
-    clip_len: int = None
-    heatmap_size: tuple = None
-    sigma: float = None
-    end_density: float = None
-    object_mode: str = None
+    clip_len: Optional[int] = None
+    heatmap_size: Optional[Sequence[int]] = None
+    sigma: Optional[float] = None
+    end_density: Optional[float] = None
+    object_mode: Optional[str] = None
     object_score_threshold: float = 0.1
-    base_channels: int = None
-    stage_blocks: tuple = None
-    in_channels: int = None
-    provenance: dict = field(default_factory=dict)
+    base_channels: Optional[int] = None
+    stage_blocks: Optional[Sequence[int]] = None
+    in_channels: Optional[int] = None
+    provenance: Dict[str, Any] = field(default_factory=dict)
     schema: int = SCHEMA_VERSION
     model_type: str = families.DEFAULT
-    c_min: float = None
-    c_max: float = None
-    input_size: tuple = None
+    c_min: Optional[float] = None
+    c_max: Optional[float] = None
+    input_size: Optional[Sequence[int]] = None
 
-    def __post_init__(self):
-        def put(name, value):
+    def __post_init__(self) -> None:
+        def put(name: str, value: Any) -> None:
             object.__setattr__(self, name, value)
 
         _check_schema(self.schema)
@@ -141,26 +142,26 @@ class ModelMeta:
             raise CheckpointError(f"metadata field 'provenance' is not JSON-serializable: {e}")
 
     @property
-    def family(self):
+    def family(self) -> families.Family:
         """Return the :class:`~skobj_ros.families.Family` this checkpoint belongs to."""
         return families.get(self.model_type)
 
     @property
-    def num_classes(self):
+    def num_classes(self) -> int:
         """Return the number of action classes the network predicts."""
         return len(self.class_names)
 
     @property
-    def input_text(self):
+    def input_text(self) -> str:
         """Return the network input in words, for logs (``clip 48x56x56`` / ``image 224x224``)."""
         return self.family.input_text(self)
 
     @property
-    def input_shape(self):
+    def input_shape(self) -> Tuple[int, ...]:
         """Return the shape of one encoded window, ``[C, T, H, W]`` or ``[3, H, W]``."""
         return self.family.input_shape(self)
 
-    def to_dict(self):
+    def to_dict(self) -> Dict[str, Any]:
         """Return a JSON-ready dict (lists, not tuples) of every field."""
         d = asdict(self)
         for key, value in d.items():
@@ -169,7 +170,7 @@ class ModelMeta:
         return d
 
     @classmethod
-    def from_dict(cls, d):
+    def from_dict(cls, d: Any) -> 'ModelMeta':
         """Build from :meth:`to_dict` output; every field must be present and valid."""
         if not isinstance(d, dict):
             raise CheckpointError(f'metadata must be a JSON object, got {type(d).__name__}')
@@ -189,24 +190,24 @@ class ModelMeta:
         return cls(**d)
 
 
-def build_model(meta, dropout=0.5):
+def build_model(meta: ModelMeta, dropout: float = 0.5) -> nn.Module:
     """Return a freshly initialized network (PC3D or 2D-CNN) of the size ``meta`` describes."""
     return meta.family.build_network(meta, dropout)
 
 
-def _tensor_spec(meta):
+def _tensor_spec(meta: ModelMeta) -> Dict[str, Tuple[Tuple[int, ...], torch.dtype]]:
     """Names, shapes and dtypes of the state dict ``meta`` implies (no memory allocated)."""
     with torch.device('meta'):
         model = build_model(meta)
     return {k: (tuple(v.shape), v.dtype) for k, v in model.state_dict().items()}
 
 
-def _size_text(meta):
+def _size_text(meta: ModelMeta) -> str:
     return (f'{meta.model_type}, {meta.num_classes} classes, {meta.in_channels} input channels, '
-            f'base_channels {meta.base_channels}, stage_blocks {list(meta.stage_blocks)}')
+            f'base_channels {meta.base_channels}, stage_blocks {list(meta.stage_blocks or ())}')
 
 
-def _check_tensors(tensors, meta, where):
+def _check_tensors(tensors: Mapping[str, torch.Tensor], meta: ModelMeta, where: str) -> None:
     """Raise on the first tensor that the network built from ``meta`` would not accept."""
     spec = _tensor_spec(meta)
     for name, (shape, dtype) in spec.items():
@@ -225,12 +226,12 @@ def _check_tensors(tensors, meta, where):
         raise CheckpointError(f'{where}: unexpected tensor {extra[0]!r} ({_size_text(meta)})')
 
 
-def checkpoint_id(path, data):
+def checkpoint_id(path: Union[str, Path], data: bytes) -> str:
     """Return ``<stem>-<first 12 hex of sha256>``: short, stable and content-bound."""
     return f'{Path(path).stem}-{hashlib.sha256(data).hexdigest()[:12]}'
 
 
-def save_checkpoint(path, model, meta):
+def save_checkpoint(path: Union[str, Path], model: nn.Module, meta: ModelMeta) -> str:
     """
     Write ``model``'s weights and ``meta`` atomically; return the checkpoint id.
 
@@ -244,7 +245,7 @@ def save_checkpoint(path, model, meta):
         raise CheckpointError(f'checkpoint path must end in {SUFFIX}: {path}')
     if not isinstance(meta, ModelMeta):
         raise CheckpointError(f'meta must be a ModelMeta, got {type(meta).__name__}')
-    tensors = {}
+    tensors: Dict[str, torch.Tensor] = {}
     for name, value in model.state_dict().items():
         value = value.detach().to('cpu')
         if value.is_floating_point():
@@ -259,7 +260,7 @@ def save_checkpoint(path, model, meta):
     return checkpoint_id(path, data)
 
 
-def _meta_from_header(path, header):
+def _meta_from_header(path: Union[str, Path], header: Dict[str, Any]) -> ModelMeta:
     metadata = header.get('__metadata__')
     if not isinstance(metadata, dict) or METADATA_KEY not in metadata:
         raise CheckpointError(
@@ -274,7 +275,7 @@ def _meta_from_header(path, header):
         raise CheckpointError(f'{path}: {e}') from None
 
 
-def _same(actual, expected):
+def _same(actual: Any, expected: Any) -> bool:
     if isinstance(actual, tuple):
         return isinstance(expected, (list, tuple)) and tuple(expected) == actual
     if isinstance(actual, float):
@@ -283,7 +284,8 @@ def _same(actual, expected):
     return type(actual) is type(expected) and actual == expected
 
 
-def check_expectations(meta, expect, where='checkpoint'):
+def check_expectations(meta: ModelMeta, expect: Optional[Mapping[str, Any]],
+                       where: str = 'checkpoint') -> None:
     """
     Raise if ``meta`` contradicts any value in ``expect`` (``None`` values are skipped).
 
@@ -307,14 +309,15 @@ def check_expectations(meta, expect, where='checkpoint'):
                 field=key)
 
 
-def read_checkpoint_meta(path):
+def read_checkpoint_meta(path: Union[str, Path]) -> Tuple[ModelMeta, str]:
     """Return ``(meta, checkpoint_id)`` without loading any weights."""
     data = _read_file(path)
     meta = _meta_from_header(path, _parse_header(path, data))
     return meta, checkpoint_id(path, data)
 
 
-def load_checkpoint(path, expect=None):
+def load_checkpoint(path: Union[str, Path], expect: Optional[Mapping[str, Any]] = None
+                    ) -> Tuple[nn.Module, ModelMeta, str]:
     """
     Load a checkpoint; return ``(model, meta, checkpoint_id)``, the model in eval mode.
 
@@ -340,7 +343,7 @@ def load_checkpoint(path, expect=None):
     return model, meta, checkpoint_id(path, data)
 
 
-def _roles(model):
+def _roles(model: nn.Module) -> Dict[str, str]:
     """Map state-dict prefixes to 'bn', 'bn_last' (a residual branch's last BN) or 'fc'."""
     roles = {}
     for name, module in model.named_modules():
@@ -352,7 +355,7 @@ def _roles(model):
     return roles
 
 
-def _fill_random(model, generator):
+def _fill_random(model: nn.Module, generator: torch.Generator) -> None:
     """
     Overwrite every tensor with seeded values resembling a trained network.
 
@@ -388,12 +391,20 @@ def _fill_random(model, generator):
             tensor.copy_(value)
 
 
-def make_random_checkpoint(path, seed=0, class_names=None, clip_len=None, heatmap_size=None,
-                           modality='both', object_mode=None, base_channels=None,
-                           stage_blocks=None, joint_names=COCO17_JOINTS,
-                           object_classes=IKEA_OBJECT_CLASSES, sigma=None,
-                           object_score_threshold=0.1, model_type=families.DEFAULT, c_min=None,
-                           c_max=None, input_size=None):
+def make_random_checkpoint(path: Union[str, Path], seed: int = 0,
+                           class_names: Optional[Sequence[str]] = None,
+                           clip_len: Optional[int] = None,
+                           heatmap_size: Optional[Sequence[int]] = None,
+                           modality: str = 'both', object_mode: Optional[str] = None,
+                           base_channels: Optional[int] = None,
+                           stage_blocks: Optional[Sequence[int]] = None,
+                           joint_names: Sequence[str] = COCO17_JOINTS,
+                           object_classes: Sequence[str] = IKEA_OBJECT_CLASSES,
+                           sigma: Optional[float] = None, object_score_threshold: float = 0.1,
+                           model_type: str = families.DEFAULT, c_min: Optional[float] = None,
+                           c_max: Optional[float] = None,
+                           input_size: Optional[Sequence[int]] = None
+                           ) -> Tuple[ModelMeta, str]:
     """
     Write an untrained checkpoint with seeded weights; return ``(meta, checkpoint_id)``.
 
@@ -420,48 +431,3 @@ def make_random_checkpoint(path, seed=0, class_names=None, clip_len=None, heatma
     model = build_model(meta)
     _fill_random(model, torch.Generator().manual_seed(int(seed)))
     return meta, save_checkpoint(path, model, meta)
-
-
-def main(argv=None):
-    """Run ``python -m skobj_ros make-checkpoint``: write a random-weight checkpoint."""
-    import sys
-    from skobj_ros.cli import command_parser
-    parser = command_parser(
-        'make-checkpoint',
-        description='Write a PC3D or 2D-CNN checkpoint with deterministic random weights '
-                    '(bring-up and tests; it recognizes nothing).')
-    parser.add_argument('path', help='output .safetensors file')
-    parser.add_argument('--model', choices=MODEL_TYPES, default=families.DEFAULT,
-                        help='pc3d (heatmap volumes, SlowOnly) or cnn2d (skeleton image, '
-                             'ResNet-50)')
-    parser.add_argument('--seed', type=int, default=0)
-    parser.add_argument('--classes', type=int, default=33, help='number of action classes')
-    parser.add_argument('--clip-len', type=int, help='pc3d: frames per clip (48)')
-    parser.add_argument('--size', type=int,
-                        help='heatmap (pc3d, 56) or input image (cnn2d, 224) height = width')
-    parser.add_argument('--c-min', type=float, help='cnn2d: joint coordinate minimum (0)')
-    parser.add_argument('--c-max', type=float, help='cnn2d: joint coordinate maximum (1920)')
-    parser.add_argument('--modality', choices=MODALITIES, default='both')
-    parser.add_argument('--object-mode', choices=OBJECT_MODES,
-                        help='pc3d: all (default) or most_relevant; cnn2d: most_relevant')
-    parser.add_argument('--base-channels', type=int, help='width (pc3d 32, cnn2d 64)')
-    args = parser.parse_args(argv)
-    family = families.get(args.model)
-    settings = {'clip_len': args.clip_len, 'c_min': args.c_min, 'c_max': args.c_max}
-    try:
-        for other in families.FAMILIES.values():
-            for name, why in other.cli_only.items():
-                if other is not family and settings.get(name) is not None:
-                    raise CheckpointError(why)
-        if args.size is not None:
-            settings[family.size_field] = (args.size, args.size)
-        meta, cid = make_random_checkpoint(
-            args.path, seed=args.seed, class_names=[f'class_{i:02d}' for i in range(args.classes)],
-            modality=args.modality, object_mode=args.object_mode,
-            base_channels=args.base_channels, model_type=args.model, **settings)
-    except CheckpointError as exc:
-        print(f'make-checkpoint: {exc}', file=sys.stderr)
-        return 2
-    print(f'wrote {args.path} ({meta.model_type}, model id {cid}, {meta.in_channels} channels, '
-          f'{len(meta.class_names)} classes)')
-    return 0
