@@ -423,3 +423,111 @@ def test_infer_bag_scores_a_segments_csv_like_the_truth_topic(
     (tmp_path / 'none.csv').write_text('bag,start_sec,end_sec,label\nother.mcap,0,1,x\n')
     assert infer_cli.main(args + ['--segments', str(tmp_path / 'none.csv')]) == 2
     assert "no row names the bag 'b'" in capsys.readouterr().err
+
+
+#: A writer process that records a stream (25 fps, a fake clock advancing with the frames, so its
+#: chunks close every CHUNK frames) and kills itself with SIGKILL in the middle of a chunk.
+KILLED_WRITER = r"""
+import os, signal, sys
+import numpy as np
+from rclpy.serialization import serialize_message
+from skobj_ros.bags.bagio import BagWriter, POINTCLOUD2, STRING
+from skobj_ros.messages.clouds import objects_to_cloud, skeletons_to_cloud
+from std_msgs.msg import String
+path, storage, frames, kill_after = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+now = [0.0]
+w = BagWriter(path, storage=storage, chunk_sec=0.2, clock=lambda: now[0])
+w.add_topic('/cam/skeletons', POINTCLOUD2)
+w.add_topic('/cam/objects', POINTCLOUD2)
+w.add_topic('/cam/ground_truth', STRING)
+for i in range(frames):
+    now[0] = i / 25
+    stamp = 1700000000 + i / 25
+    rng = np.random.default_rng(i)
+    kp = (np.array([[[900.0 + 3 * i, 500.0]]]) + rng.normal(0, 40, (1, 17, 2))).astype(np.float32)
+    ns = int(round(stamp * 1e9))
+    w.write('/cam/skeletons', ns, serialize_message(
+        skeletons_to_cloud(kp, np.full((1, 17), 0.9, np.float32), stamp)))
+    w.write('/cam/objects', ns, serialize_message(
+        objects_to_cloud([[950.0, 520.0]], [0.9], [1], stamp)))
+    w.write('/cam/ground_truth', ns, serialize_message(String(data=f'action {i // 25 % 3}')))
+    if i + 1 == kill_after:
+        print(w.synced, sum(w.counts.values()), flush=True)
+        os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def killed_recording(path, storage='mcap', frames=100, kill_after=87):
+    """Write a stream with a writer process killed mid-chunk; return (synced, written)."""
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, '-c', KILLED_WRITER, str(path), storage, str(frames),
+                           str(kill_after)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == -9, proc.stderr
+    synced, written = map(int, proc.stdout.split())
+    return synced, written
+
+
+@pytest.mark.parametrize('storage,name', [('mcap', 'cut.mcap'), ('mcap', 'cut'),
+                                          ('sqlite3', 'cut')],
+                         ids=['mcap-file', 'mcap-folder', 'sqlite3-folder'])
+def test_a_writer_killed_mid_recording_leaves_every_chunk_it_synced(tmp_path, storage, name):
+    path = tmp_path / name
+    synced, written = killed_recording(path, storage)
+    assert written - 3 * 5 <= synced < written  # at most one chunk (5 frames, 3 topics) pending
+    assert synced >= 0.9 * written
+    assert path.exists() and not (tmp_path / f'.{name}.part').exists()
+    with open_bag(path) as bag:
+        assert bag.recovered and 'recovered a recording cut off' in bag.recovered
+        assert f'{synced} messages on 3 topics' in bag.recovered
+        got = list(bag.decoded())
+    assert len(got) == synced
+    stamps = [skeletons_from_cloud(m).stamp for msg, m in got if msg.topic == '/cam/skeletons']
+    assert stamps == pytest.approx([1_700_000_000 + i / 25 for i in range(len(stamps))])
+
+
+def test_a_closed_recording_is_not_called_recovered(tmp_path):
+    write_stream(tmp_path / 'whole.mcap', seconds=0.5)
+    write_stream(tmp_path / 'whole_db', seconds=0.5, storage='sqlite3')
+    for path in (tmp_path / 'whole.mcap', tmp_path / 'whole_db'):
+        with open_bag(path) as bag:
+            assert bag.recovered is None and bag.message_count == 3 * int(0.5 * FPS)
+
+
+def test_a_cut_off_mcap_is_read_to_its_last_complete_chunk_wherever_the_cut_falls(tmp_path):
+    synced, _ = killed_recording(tmp_path / 'cut.mcap', frames=60, kill_after=60)
+    data = (tmp_path / 'cut.mcap').read_bytes()
+    counts = []
+    for cut in [len(data) * k // 9 for k in range(2, 9)] + [len(data)]:
+        (tmp_path / 'part.mcap').write_bytes(data[:cut] + b'\0' * 64)  # zeros: a power loss
+        with open_bag(tmp_path / 'part.mcap') as bag:
+            counts.append(len(list(bag.messages())))
+            assert bag.recovered and 'recovered' in bag.recovered
+    assert counts == sorted(counts) and 0 < counts[0] and counts[-1] == synced
+    (tmp_path / 'head.mcap').write_bytes(data[:60])
+    with pytest.raises(BagError, match=r'truncated MCAP file: .* \(nothing to recover\)'):
+        open_bag(tmp_path / 'head.mcap')
+
+
+def test_replay_infer_bag_and_make_dataset_read_a_killed_recording_and_say_so(
+        tmp_path, labelled_checkpoint, capsys):
+    import subprocess
+    import sys
+    from skobj_ros.datasets import make_dataset
+    path = tmp_path / 'killed.mcap'
+    synced, _ = killed_recording(path)
+    out = tmp_path / 'r.jsonl'
+    assert infer_cli.main([str(path), '--model', str(labelled_checkpoint), '--out', str(out),
+                           '-p', 'num_threads:=1', '-p', 'stride_sec:=0.5', '-p',
+                           'window_sec:=1.0', '-p', 'min_frames:=5']) == 0
+    err = capsys.readouterr().err
+    assert f'infer-bag: {path}: recovered a recording cut off' in err
+    assert len(out.read_text().splitlines()) >= 4
+    assert make_dataset.main([str(path), '--segments-from-topic', '/cam/ground_truth',
+                              '--export-segments', str(tmp_path / 'seg.csv')]) == 0
+    assert f'make-dataset: {path}: recovered a recording cut off' in capsys.readouterr().err
+    replay = subprocess.run([sys.executable, '-m', 'skobj_ros', 'replay', str(path), '--rate',
+                             '20', '--quiet'], capture_output=True, text=True, timeout=120)
+    assert replay.returncode == 0, replay.stderr
+    assert f'replay: {path}: recovered a recording cut off' in replay.stderr
+    assert f'replayed {path} (1 pass)' in replay.stderr

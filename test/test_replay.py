@@ -19,9 +19,10 @@ from rosharness import (objects_msg, RELIABLE, ResultCollector, skeleton_msg, Sp
                         wait_until)
 from sensor_msgs.msg import PointCloud2
 from skobj_ros.bags import demo_bag, infer as offline
-from skobj_ros.bags.bagio import open_bag
+from skobj_ros.bags.bagio import BagWriter, open_bag
 from skobj_ros.messages.clouds import skeletons_from_cloud
 from skobj_ros.nodes.recognizer_node import RecognizerNode
+from skobj_ros.nodes.recorder_node import RecorderNode
 from skobj_ros.nodes.replayer_node import ReplayerNode
 
 pytestmark = pytest.mark.ros
@@ -147,6 +148,77 @@ def test_record_then_replay_round_trip(ros_context, tools, tmp_path, storage, si
             replayer.destroy_node()
     assert offered == {f'{ns}/skeletons': ReliabilityPolicy.RELIABLE,
                        f'{ns}/objects': ReliabilityPolicy.BEST_EFFORT}
+
+
+def test_a_recorder_killed_mid_stream_keeps_what_it_had_synced(ros_context, tools, tmp_path):
+    """A kill -9 of record costs at most its last chunk: >= 90 % of what came before survives."""
+    ns = '/kill9'
+    node = rclpy.create_node('kill9', context=ros_context)
+    pub = node.create_publisher(PointCloud2, f'{ns}/skeletons', RELIABLE)
+    spin = SpinThread(node)
+    bag = tmp_path / 'killed.mcap'
+    published, stop = [], threading.Event()
+
+    def camera():  # 50 Hz until the test ends, through the kill
+        rng = np.random.default_rng(0)
+        while not stop.is_set():
+            stamp = 1000.0 + 0.02 * len(published)
+            pub.publish(skeleton_msg(stamp, rng=rng))
+            published.append(stamp)
+            stop.wait(0.02)
+    thread = threading.Thread(target=camera)
+    try:
+        rec = tools('record', bag, '--topics', f'{ns}/skeletons')
+        assert wait_until(lambda: pub.get_subscription_count() == 1, timeout=30), rec.proc.poll()
+        thread.start()
+        assert wait_until(lambda: len(published) >= 450, timeout=120)
+        before = len(published)
+        rec.proc.kill()
+        assert rec.proc.wait(timeout=10) == -signal.SIGKILL
+        assert wait_until(lambda: len(published) >= before + 10)  # mid-stream: it goes on
+    finally:
+        stop.set()
+        if thread.is_alive():
+            thread.join()
+        spin.stop()
+        node.destroy_node()
+    with open_bag(bag) as b:
+        assert b.recovered and 'recovered a recording cut off' in b.recovered
+        got = [skeletons_from_cloud(msg).stamp for _, msg in b.decoded()]
+    assert len(got) >= 0.9 * before, (len(got), before)
+    assert got == pytest.approx(published[:len(got)])  # the stream's beginning, in order
+
+
+def test_record_warns_at_once_about_a_topic_nobody_publishes(ros_context, tools, tmp_path):
+    node = rclpy.create_node('typo', context=ros_context)
+    pub = node.create_publisher(PointCloud2, '/typo/skeletons', RELIABLE)
+    spin = SpinThread(node)
+    try:
+        rec = tools('record', tmp_path / 'typo.mcap', '--topics', '/typo/skeletonz',
+                    '/typo/skeletons', '--duration', '4')
+        assert wait_until(lambda: pub.get_subscription_count() == 1, timeout=30), rec.proc.poll()
+        assert rec.stop(signum=None, timeout=60) == 0, rec.err
+        # What the warning names: the nearest topics the recorder's graph shows a publisher on.
+        recorder = RecorderNode(BagWriter(tmp_path / 'probe.mcap'), ['/typo/skeletonz'],
+                                context=ros_context)
+        try:
+            assert wait_until(lambda: recorder.count_publishers('/typo/skeletons') == 1)
+            logged = []
+            recorder.get_logger().warning = logged.append
+            recorder.warn_missing()
+        finally:
+            recorder.destroy_node()
+    finally:
+        spin.stop()
+        node.destroy_node()
+    lines = rec.err.splitlines()
+    warns = [i for i, line in enumerate(lines) if 'WARN' in line and 'skeletonz' in line]
+    assert len(warns) == 1, rec.err
+    assert 'no publisher on /typo/skeletonz after 2 s' in lines[warns[0]]
+    end = next(i for i, line in enumerate(lines) if 'never saw a publisher' in line)
+    assert warns[0] < end  # said while recording, not only at the end
+    assert logged == ['no publisher on /typo/skeletonz after 2 s (nearest topics with a '
+                      'publisher: /typo/skeletons); still waiting for one']
 
 
 # A warm model: a cold first window can take longer than a stride on a loaded machine and the

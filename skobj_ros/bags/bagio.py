@@ -19,15 +19,32 @@ Failures are :class:`BagError` with one line naming the path and the
 problem (missing, not a bag, corrupt or truncated, wrong type for a role, no
 skeleton topic), never a rosbags, sqlite or struct traceback.  No ROS
 import: the offline tools run without DDS.
+
+Recordings survive their writer's death
+---------------------------------------
+:class:`BagWriter` writes a recording in chunks of at most ``chunk_sec``
+(:data:`CHUNK_SEC`) seconds and syncs each to disk (``fsync``): an MCAP
+chunk is closed and flushed, a sqlite3 transaction committed.  A single
+``.mcap`` file lies at its target path from the start.  When the writer is
+killed (``kill -9``) or the machine loses power, the MCAP file has no
+summary and no footer, and a rosbag2 folder no ``metadata.yaml``; the
+:class:`Bag` reader then reads every complete chunk before the cut
+(:class:`_CutOffMcapReader`) and says so in :attr:`Bag.recovered`, which
+``replay``, ``infer-bag`` and ``make-dataset`` print.  At most the last
+chunk is lost, as rosbag2 promises.
 """
 
 from dataclasses import dataclass
+import os
 from pathlib import Path
 import shutil
+import time
 
 from rosbags.interfaces import (MessageDefinitionFormat, Qos, QosDurability, QosHistory,
                                 QosLiveliness, QosReliability, QosTime)
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer
+from rosbags.rosbag2.errors import ReaderError
+from rosbags.rosbag2.storage_mcap import McapReader
 from rosbags.typesys import get_types_from_idl, get_types_from_msg, get_typestore, Stores
 from skobj_ros.bags.locate import BagError, resolve_bag_path  # noqa: F401 - re-exported
 from skobj_ros.errors import one_line
@@ -53,6 +70,10 @@ ROLES = {
 }
 
 STORAGES = ('mcap', 'sqlite3')
+
+#: Seconds of recording a writer holds before it writes and syncs them to disk: what a
+#: ``kill -9`` or a power loss can cost at most (``record --chunk-sec``).
+CHUNK_SEC = 0.5
 
 _SEPARATOR = '=' * 80 + '\n'
 
@@ -151,26 +172,86 @@ def _types_of_definition(msgdef, typename):
     return types
 
 
+#: MCAP opcodes (the MCAP specification): a file's records are opcode, uint64 length, body.
+_MCAP_OPS = range(0x01, 0x10)
+_MCAP_FOOTER, _MCAP_DATA_END = 0x02, 0x0F
+
+
+class _CutOffMcapReader(McapReader):
+    """
+    rosbags' MCAP reader, which also reads a file whose writer never closed it.
+
+    Such a file ends without summary and footer, possibly inside a record.
+    Its complete records before the cut are scanned as an unindexed MCAP
+    file (schemas, channels and chunks in file order, what rosbags does for
+    a file without summary) and :attr:`recovered` says what was kept:
+    ``(bytes kept, bytes dropped, chunks)``; it is None for a closed file.
+    """
+
+    recovered = None
+
+    def _open(self):
+        try:
+            super()._open()
+            return
+        except ReaderError as exc:
+            if 'end magic' not in str(exc) or not self.data_start:
+                raise
+        self.recovered = self._recover()
+
+    def _recover(self):
+        bio = self.bio
+        size = bio.seek(0, 2)
+        pos = self.data_start
+        while pos + 9 <= size:
+            bio.seek(pos)
+            op = bio.read(1)[0]
+            length = int.from_bytes(bio.read(8), 'little')
+            if op not in _MCAP_OPS or op in (_MCAP_FOOTER, _MCAP_DATA_END) \
+                    or pos + 9 + length > size:
+                break  # the cut (or zeros a power loss left after the last sync)
+            pos += 9 + length
+        self.data_end = pos
+        self.meta_scan()
+        stats = self.statistics
+        if not stats.message_count:
+            raise ReaderError('cut off before its first complete chunk')
+        self.connections = [c._replace(msgcount=stats.channel_message_counts.get(c.id, 0))
+                            for c in self.connections]
+        self.metadata = self.metadata._replace(
+            duration=stats.end_time - stats.start_time + 1, start_time=stats.start_time,
+            end_time=stats.end_time + 1, message_count=stats.message_count)
+        return pos, size - pos, stats.chunk_count
+
+
+class _Reader(Reader):
+    """rosbags' reader with :class:`_CutOffMcapReader` for single MCAP files."""
+
+    STORAGE_PLUGINS = {**Reader.STORAGE_PLUGINS, '.mcap': _CutOffMcapReader}
+
+
 class Bag:
     """
     An open bag: its topics, and its messages in log-time order, raw or decoded.
 
     Use as a context manager, or call :meth:`close`.  Iterating twice reads
     the file twice (a replay loop does), without keeping messages in memory.
+    :attr:`recovered` is one line when the bag is a recording cut off by its
+    writer's death (read up to its last complete chunk), else None.
     """
 
     def __init__(self, path):
         self.path = Path(path)
         target = resolve_bag_path(self.path)
         try:
-            self._reader = Reader(target)
+            self._reader = _Reader(target)
             self._reader.open()
         except BagError:
             raise
         except Exception as exc:  # noqa: BLE001 - rosbags, apsw and OS errors alike
-            if 'end magic' in str(exc):
-                raise BagError(f'{self.path}: truncated MCAP file: it ends before its footer '
-                               '(a writer stopped before closing it)') from None
+            if 'first complete chunk' in str(exc):
+                raise BagError(f'{self.path}: truncated MCAP file: its writer stopped before '
+                               'the first chunk was complete (nothing to recover)') from None
             if 'Profile is not ros2' in str(exc):
                 raise BagError(f'{self.path}: not a ROS 2 MCAP file (its profile is not '
                                '"ros2"; ROS 1 recordings are not supported)') from None
@@ -197,6 +278,23 @@ class Bag:
                                    and c.msgdef.data.strip() for c in conns))
         self.topics = topics
         self._decoders = {}
+        self.recovered = self._recovery_note(target)
+
+    def _recovery_note(self, target):
+        """Return the line saying this bag is a recording cut off by its writer, or None."""
+        cut = getattr(self._reader.storage, 'recovered', None)
+        if cut is None and (target == self.path or target.suffix == '.mcap'):
+            return None  # closed; a lone complete .mcap in a folder is a foreign file
+        n = len(self.topics)
+        what = f'{self.message_count} messages on {n} topic{"s" if n != 1 else ""}'
+        if cut is not None:
+            kept, dropped, chunks = cut
+            tail = f'; an incomplete record of {dropped} bytes at its end skipped' if dropped \
+                else ''
+            return (f'{self.path}: recovered a recording cut off before its writer closed it '
+                    f'(killed or power lost): {what} in {chunks} complete chunks{tail}')
+        return (f'{self.path}: recovered a recording cut off before its writer closed it '
+                f'(no metadata.yaml: killed or power lost): {what} read from {target.name}')
 
     @staticmethod
     def _folder_storage(target):
@@ -375,6 +473,20 @@ class Bag:
         return Roles(**chosen)
 
 
+def _sync_dir(path):
+    """Sync a folder to disk (fsync), so that a file just made in it survives a power loss."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass  # some file systems cannot sync a folder; the file itself is synced
+    finally:
+        os.close(fd)
+
+
 def open_bag(path):
     """Open a bag (rosbag2 folder, .mcap or .db3 file); raise BagError if it cannot be read."""
     return Bag(path)
@@ -385,15 +497,23 @@ class BagWriter:
     Write a rosbag2 bag (``mcap`` or ``sqlite3``) or, for a path ending in ``.mcap``, one file.
 
     Topics need a type known to the ROS 2 Jazzy typestore: its definition and
-    hash go into the bag, so any reader can decode it.  :meth:`close` writes
-    the index and metadata; call it (or leave the ``with`` block) even on
-    Ctrl-C, or the bag does not open afterwards.
+    hash go into the bag, so any reader can decode it.  Messages are written
+    in chunks: once the oldest message not yet on disk is ``chunk_sec``
+    seconds old (``clock``, checked on each :meth:`write` and on
+    :meth:`sync_due`, which a recorder calls while idle), the chunk is
+    written and synced to disk (see the module's docstring).  :meth:`close`
+    writes the index and metadata; a writer killed before it leaves a
+    recording :class:`Bag` reads up to its last chunk.
     """
 
-    def __init__(self, path, storage='mcap', compress=False):
+    def __init__(self, path, storage='mcap', compress=False, chunk_sec=CHUNK_SEC,
+                 clock=time.monotonic):
         if storage not in STORAGES:
             raise BagError(f'storage {storage!r}: must be one of {STORAGES}')
+        if not chunk_sec > 0:
+            raise BagError(f'chunk_sec {chunk_sec!r}: must be > 0 seconds')
         self.path = Path(path)
+        self.storage = storage
         self.bare = self.path.suffix == '.mcap'
         if self.bare and storage != 'mcap':
             raise BagError(f'{self.path}: a single-file bag ending in .mcap needs storage mcap')
@@ -409,10 +529,23 @@ class BagWriter:
             self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         try:
             self._writer.open()
+            if self.bare:
+                # rosbags writes a folder; its one open file moves to the target at once, so
+                # the recording lies at its path from its first chunk on.  The folder is made
+                # again for the metadata.yaml rosbags writes at close (then dropped).
+                os.replace(self._writer.storage.path, self.path)
+                self._dir.rmdir()
+            else:
+                _sync_dir(self.path)
+            _sync_dir(self.path.parent)
         except Exception as exc:  # noqa: BLE001
             raise BagError(f'{self.path}: cannot create the bag ({one_line(exc)})') from None
+        self.chunk_sec = float(chunk_sec)
+        self._clock = clock
+        self._pending_since = None
         self._connections = {}
         self.counts = {}
+        self.synced = 0  # messages written and synced to disk
         self.closed = False
 
     def add_topic(self, name, msgtype, qos=()):
@@ -432,16 +565,48 @@ class BagWriter:
         """Append one serialized (CDR) message logged at ``log_ns`` nanoseconds."""
         self._writer.write(self._connections[topic], int(log_ns), raw)
         self.counts[topic] += 1
+        if self._pending_since is None:
+            self._pending_since = self._clock()
+        else:
+            self.sync_due()
+
+    def sync_due(self):
+        """Write and sync the pending chunk if its oldest message is ``chunk_sec`` old."""
+        if self._pending_since is not None \
+                and self._clock() - self._pending_since >= self.chunk_sec:
+            self.sync()
+
+    def sync(self):
+        """
+        Write the messages not yet on disk as one chunk and sync it (fsync / commit).
+
+        The storage objects are rosbags' (pinned in requirements.txt): the
+        MCAP writer's pending chunk and file, the sqlite3 writer's connection.
+        """
+        storage = self._writer.storage
+        if self.storage == 'mcap':
+            if storage.chunk.msgs:
+                storage.close_chunk()
+            storage.bio.flush()
+            os.fsync(storage.bio.fileno())
+        else:
+            storage.conn.commit()
+        self._pending_since = None
+        self.synced = sum(self.counts.values())
 
     def close(self):
-        """Write index and metadata; for a single .mcap move the file into place."""
+        """Write index and metadata (a single .mcap: summary and footer at its path)."""
         if self.closed:
             return
         self.closed = True
+        if self.bare:
+            self._dir.mkdir()
         self._writer.close()
         if self.bare:
-            (self._dir / f'{self._dir.name}.mcap').replace(self.path)
             shutil.rmtree(self._dir)
+            with open(self.path, 'rb+') as f:
+                os.fsync(f.fileno())
+        self.synced = sum(self.counts.values())
 
     def abort(self):
         """Drop everything written (the bag is not created)."""
@@ -449,6 +614,8 @@ class BagWriter:
             return
         self.closed = True
         self._writer.abort()
+        if self.bare:
+            self.path.unlink(missing_ok=True)
         shutil.rmtree(self._dir, ignore_errors=True)
 
     def __enter__(self):

@@ -81,6 +81,8 @@ def main(argv=None):
         retain_freed_memory()  # the command owns its process (see the function)
         lag = CLOCK_LAG_SEC if args.lag is None else args.lag
         with open_bag(args.bag) as bag:
+            if bag.recovered:
+                print(f'infer-bag: {bag.recovered}', file=sys.stderr)
             roles = bag.pick_roles(args.skeletons, args.objects, args.ground_truth)
             from skobj_ros.networks.checkpoint import CheckpointError
             try:

@@ -132,7 +132,8 @@ def read_views(path, name, options, truth_topic=None):
 
     ``truth`` is ``[(log time s, label)]`` of ``truth_topic`` (None when not
     asked). Messages that break the topic contract are dropped and counted
-    by reason, as the node rejects them.
+    by reason, as the node rejects them. A recording cut off by its writer's
+    death is read to its last complete chunk, and said so on stderr.
     """
     from skobj_ros.bags.bagio import open_bag
     from skobj_ros.messages.clouds import objects_from_cloud, skeletons_from_cloud
@@ -141,6 +142,8 @@ def read_views(path, name, options, truth_topic=None):
     from skobj_ros.layout import IKEA_OBJECT_CLASSES, NUM_JOINTS
     size = (options.image_width, options.image_height)
     with open_bag(path) as bag:
+        if bag.recovered:
+            print(f'make-dataset: {bag.recovered}', file=sys.stderr)
         cams = _topics_of(bag, options)
         topics = [t for _, sk, ob in cams for t in (sk, ob) if t]
         if truth_topic:

@@ -44,3 +44,29 @@ def camera_topics(camera):
     """Return the :class:`CameraTopics` of the camera namespace ``camera`` ('' = unnamed)."""
     return CameraTopics(*(topic(camera, name)
                           for name in (SKELETONS, OBJECTS, ACTION, ACTION_RESULT)))
+
+
+def nearest_topics(wanted, available, n=3):
+    """
+    Return up to ``n`` of the ``available`` topic names nearest to any of ``wanted``, best first.
+
+    For the warnings of a node or a recorder that hears nothing: a typo
+    (``/skeletonz``), another namespace (``/cell1/skeletons`` beside
+    ``/skeletons``) or a missing remap shows as the name the user meant.
+    Names ending in the same last segment come first, then the closest by
+    ``difflib``'s ratio (at least 0.6); the wanted names themselves are left
+    out.
+    """
+    import difflib
+    wanted = [w for w in wanted if w]
+    others = [t for t in dict.fromkeys(available) if t not in wanted]
+
+    def base(name):
+        return name.rstrip('/').rsplit('/', 1)[-1]
+
+    def score(name):
+        same_end = any(base(name) == base(w) for w in wanted)
+        ratio = max(difflib.SequenceMatcher(None, name, w).ratio() for w in wanted)
+        return (same_end, ratio)
+    ranked = sorted(((score(t), t) for t in others), key=lambda x: (-x[0][0], -x[0][1], x[1]))
+    return [t for (same_end, ratio), t in ranked if same_end or ratio >= 0.6][:n]

@@ -10,7 +10,14 @@ profiles go into the metadata, so a replay offers the same.
 
 Ctrl-C and SIGTERM only set a flag: the loop then takes whatever DDS already
 delivered, closes the bag (index and ``metadata.yaml``) and exits 0, so
-nothing received is lost and the bag opens afterwards.
+nothing received is lost and the bag opens afterwards.  A recorder that
+cannot close (``kill -9``, power loss) leaves what it had synced: the bag is
+written in chunks of ``--chunk-sec`` (:data:`~skobj_ros.bags.bagio.CHUNK_SEC`),
+each synced to disk, and the bag readers recover every complete chunk.
+
+A wanted topic nobody publishes after :data:`NO_PUBLISHER_WARN_SEC` gets one
+WARN at once naming the nearest topics that have publishers (a typo, another
+namespace); the recorder keeps waiting for it.
 """
 
 import signal
@@ -22,12 +29,15 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-from skobj_ros.bags.bagio import BagError, BagWriter, jazzy_typestore, normalize_type
+from skobj_ros.bags.bagio import BagError, BagWriter, CHUNK_SEC, jazzy_typestore, normalize_type
 from skobj_ros.bags.playback import message_class
 from skobj_ros.messages.qos import QosSpec, rclpy_profile, spec_of
+from skobj_ros.messages.topics import nearest_topics
 
 #: Seconds between looks at the ROS graph for topics not subscribed yet.
 DISCOVERY_PERIOD_SEC = 0.1
+#: A wanted topic without a publisher this long after the start is warned about, once.
+NO_PUBLISHER_WARN_SEC = 2.0
 
 
 def subscription_qos(offered):
@@ -49,6 +59,8 @@ class RecorderNode(Node):
         self.subscriptions_by_topic = {}
         self.skipped = {}
         self.received = 0
+        self.started = time.monotonic()
+        self.warned_missing = False
         self.discover()
         self.discovery_timer = self.create_timer(DISCOVERY_PERIOD_SEC, self.discover)
 
@@ -76,6 +88,23 @@ class RecorderNode(Node):
                 message_class(typename), topic, self._callback(topic),
                 subscription_qos(offered), raw=True)
             self.get_logger().info(f'recording {topic} ({typename})')
+        if not self.warned_missing and time.monotonic() - self.started >= NO_PUBLISHER_WARN_SEC:
+            self.warned_missing = True
+            self.warn_missing()
+
+    def warn_missing(self):
+        """Warn once per wanted topic without a publisher, naming the nearest that have one."""
+        published = [t for t in sorted(dict(self.get_topic_names_and_types()))
+                     if self.count_publishers(t)]
+        for topic in self.wanted:
+            if topic in self.subscriptions_by_topic or topic in self.skipped:
+                continue
+            near = nearest_topics([topic], published)
+            hint = (f'nearest topics with a publisher: {", ".join(near)}' if near else
+                    f'topics with a publisher: {", ".join(published[:8]) or "none"}')
+            self.get_logger().warning(f'no publisher on {topic} after '
+                                      f'{NO_PUBLISHER_WARN_SEC:g} s ({hint}); still waiting '
+                                      'for one')
 
     def _callback(self, topic):
         def on_message(raw):
@@ -96,6 +125,9 @@ def build_parser():
     parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
     parser.add_argument('--duration', type=float, default=0.0,
                         help='stop after S seconds (default: until Ctrl-C / SIGTERM)')
+    parser.add_argument('--chunk-sec', type=float, default=CHUNK_SEC, metavar='S',
+                        help='write and sync the recording to disk every S seconds: what a '
+                             'kill -9 or a power loss can cost at most')
     return parser
 
 
@@ -111,9 +143,12 @@ def _drain(executor, node, idle_rounds=3, limit_sec=2.0):
 
 def main(argv=None):
     """Run ``python -m skobj_ros record``; exit 2 with one line if the bag cannot be made."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not args.chunk_sec > 0:
+        parser.error(f'--chunk-sec {args.chunk_sec:g}: must be > 0 seconds')
     try:
-        writer = BagWriter(args.bag, storage=args.storage)
+        writer = BagWriter(args.bag, storage=args.storage, chunk_sec=args.chunk_sec)
     except BagError as exc:
         print(f'record: {exc}', file=sys.stderr)
         return 2
@@ -128,6 +163,7 @@ def main(argv=None):
     try:
         while not stop.is_set() and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
+            writer.sync_due()
         _drain(executor, node)
     finally:
         writer.close()

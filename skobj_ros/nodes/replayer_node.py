@@ -101,6 +101,19 @@ def parse_remaps(pairs):
     return out
 
 
+def replay_summary(bag, passes, reached_ns, interrupted):
+    """
+    Return the closing line: the passes made, or how far an interrupted replay got.
+
+    ``reached_ns`` is the log time of the last message published.
+    """
+    if not interrupted:
+        return f'replayed {bag.path} ({passes} pass{"es" if passes != 1 else ""})'
+    start, end = bag.start_ns or 0, bag.end_ns or 0
+    return (f'replay interrupted: {bag.path} played to {(reached_ns - start) * 1e-9:.1f} s of '
+            f'{(end - start) * 1e-9:.1f} s' + (f' (pass {passes})' if passes > 1 else ''))
+
+
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros replay``."""
     from skobj_ros.cli import command_parser
@@ -139,6 +152,8 @@ def main(argv=None):
         print(f'replay: {exc}', file=sys.stderr)
         return 2
     with bag:
+        if bag.recovered:
+            print(f'replay: {bag.recovered}', file=sys.stderr)
         try:
             bag.pick_roles(args.skeletons, args.objects)
             topics = args.topics or list(bag.topics)
@@ -167,8 +182,11 @@ def main(argv=None):
             bar = progress(total=sum(bag.topics[t].count for t in topics), desc='replay',
                            unit='msg', quiet=args.quiet)
 
+            reached = [bag.start_ns]
+
             def publish(message):
                 node.publish(message)
+                reached[0] = message.log_ns
                 if bar.n >= bar.total:
                     bar.reset()
                 bar.update()
@@ -179,8 +197,7 @@ def main(argv=None):
             finally:
                 bar.close()
             node.wait_delivered()
-            print(f'replayed {bag.path} ({passes} pass{"es" if passes != 1 else ""})',
-                  file=sys.stderr)
+            print(replay_summary(bag, passes, reached[0], stop.is_set()), file=sys.stderr)
         except BagError as exc:
             print(f'replay: {exc}', file=sys.stderr)
             return 2
