@@ -75,3 +75,49 @@ def test_demo_fails_when_the_recognizer_cannot_start(tmp_path):
         timeout=180)
     assert proc.returncode != 0
     assert 'missing.safetensors' in proc.stderr
+
+
+@pytest.mark.parametrize('truth_listener', [False, True], ids=['recognizer', 'with-scorer'])
+def test_demo_source_waits_for_the_perception_topics_only_and_says_so_once(ros_context,
+                                                                           truth_listener):
+    """Beside a recognizer (nobody on ground_truth) it starts; a truth listener gets each label."""
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+    from rosharness import RELIABLE, SpinThread, wait_until
+    from sensor_msgs.msg import PointCloud2
+    from std_msgs.msg import String
+    ns = f'/dsrc_{int(truth_listener)}'
+    node = rclpy.create_node('perception', namespace=ns, context=ros_context)
+    got = {'skeletons': 0, 'objects': 0, 'ground_truth': []}
+
+    def count(kind):
+        def on(msg):
+            got[kind] += 1
+        return on
+    for kind in ('skeletons', 'objects'):
+        node.create_subscription(PointCloud2, kind, count(kind), qos_profile_sensor_data)
+    if truth_listener:
+        node.create_subscription(String, 'ground_truth',
+                                 lambda m: got['ground_truth'].append(m.data), RELIABLE)
+    spin = SpinThread(node)
+    src = subprocess.Popen([sys.executable, '-m', 'skobj_ros', 'demo-source', '--seconds', '2',
+                            '--wait', '600', '--ros-args', '-r', f'__ns:={ns}'], cwd=ROOT,
+                           env=dict(os.environ), stdin=subprocess.DEVNULL,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        # Well before --wait ends: the source does not wait for a ground_truth subscriber.
+        assert wait_until(lambda: got['skeletons'] and got['objects'], timeout=120)
+        _, err = src.communicate(timeout=120)
+    finally:
+        if src.poll() is None:
+            src.kill()
+            src.communicate()
+        spin.stop()
+        node.destroy_node()
+    assert src.returncode == 0, err
+    waits = [line for line in err.splitlines() if line.startswith('demo-source:')]
+    assert waits == [f'demo-source: waiting up to 600 s for a subscriber on {ns}/skeletons, '
+                     f'{ns}/objects'], err
+    if truth_listener:  # a listener in the graph is matched first: it misses no label
+        from skobj_ros.datasets.synth.common import FPS
+        assert len(got['ground_truth']) == 2 * FPS  # one label per frame of the 2 s

@@ -2,6 +2,7 @@
 
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -327,6 +328,11 @@ def test_loop_jumps_the_clock_back_and_the_recognizer_keeps_going(sim_cell, tool
         return jumps and len(stamps) - jumps[0] >= 7
     assert wait_until(after_jump, timeout=40), [r['stamp'] for r in sim_cell.results.results]
     assert play.stop(signal.SIGINT) == 0, play.err
+    # Interrupted in a later pass: it says how far it got, not "replayed".
+    got = re.search(r'replay interrupted: \S+ played to (\d+\.\d) s of (\d+\.\d) s \(pass '
+                    r'(\d+)\)', play.err)
+    assert got and float(got[1]) <= float(got[2]) and int(got[3]) >= 2, play.err
+    assert 'replayed' not in play.err
     results = sim_cell.settled()
     stamps = [r['stamp'] for r in results]
     jumps = [i for i in range(1, len(stamps)) if stamps[i] < stamps[i - 1]] + [len(stamps)]

@@ -94,19 +94,34 @@ def stream_summary(truth, results, stride):
 
 
 # -- the source process -----------------------------------------------------------------------
-def _wait_for_subscribers(node, publishers, seconds):
+def _wait_for_subscribers(node, publishers, seconds, truth=None):
     """
-    Spin until every publisher has a subscriber, or ``seconds`` pass.
+    Spin until every perception publisher has a subscriber, or ``seconds`` pass; say so once.
 
-    The scorer's ``ground_truth`` belongs in the list: labels published
-    before it matched would be lost and the first windows scored against
-    no truth.
+    A recognizer never subscribes to ``ground_truth`` (``truth``), so it is
+    not waited for by itself; but when the graph already shows a subscriber
+    to it (the demo's scorer, a recorder), its match is waited for too:
+    labels published before it matched would be lost and the first windows
+    scored against no truth.
     """
     import rclpy
+
+    def unmatched():
+        missing = [p for p in publishers if p.get_subscription_count() == 0]
+        if truth is not None and not missing \
+                and node.count_subscribers(truth.topic_name) > truth.get_subscription_count():
+            missing.append(truth)
+        return missing
     deadline = time.monotonic() + seconds
-    while (any(p.get_subscription_count() == 0 for p in publishers)
-           and time.monotonic() < deadline):
+    if unmatched():
+        print(f'demo-source: waiting up to {seconds:g} s for a subscriber on '
+              f'{", ".join(p.topic_name for p in publishers)}', file=sys.stderr, flush=True)
+    while unmatched() and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
+    missing = unmatched()
+    if missing:
+        print(f'demo-source: no subscriber on {", ".join(p.topic_name for p in missing)} '
+              f'after {seconds:g} s; publishing anyway', file=sys.stderr, flush=True)
 
 
 def source_main(argv=None):
@@ -120,7 +135,9 @@ def source_main(argv=None):
     parser.add_argument('--seconds', type=float, default=60.0, help='stop after this long')
     parser.add_argument('--seed', type=int, default=7)
     parser.add_argument('--wait', type=float, default=60.0,
-                        help='wait this long for a subscriber before starting')
+                        help='wait this long for a subscriber on each perception topic '
+                             '(skeletons and objects, or masks) before starting; ground_truth '
+                             'only once something subscribes to it')
     parser.add_argument('--objects', choices=OBJECT_SOURCES, default='centers',
                         help='centers: object clouds; masks: class + instance maps and score '
                              'images for mask_centers')
@@ -183,14 +200,15 @@ def source_main(argv=None):
             pub_obj.publish(objects)
         pub_gt.publish(label)
     return _publish_in_real_time(
-        node, [pub_sk, pub_gt] + ([pub_mask] if masks else []), args.wait, n, fps, publish)
+        node, [pub_sk] + ([pub_mask] if masks else [pub_obj]), pub_gt, args.wait, n, fps,
+        publish)
 
 
-def _publish_in_real_time(node, publishers, wait, frames, fps, publish):
+def _publish_in_real_time(node, publishers, truth, wait, frames, fps, publish):
     """Wait for subscribers, call ``publish(i, stamp)`` at ``fps``; shut down at the end."""
     import rclpy
     try:
-        _wait_for_subscribers(node, publishers, wait)
+        _wait_for_subscribers(node, publishers, wait, truth)
         t0 = time.time()
         for i in range(frames):
             publish(i, t0 + i / fps)
@@ -232,8 +250,8 @@ def _source_cameras(args, ros_args):
             pub_sk.publish(skeletons)
             pub_obj.publish(objects)
         pub_gt.publish(label)
-    return _publish_in_real_time(node, [p[0] for p in pubs] + [pub_gt], args.wait, n, fps,
-                                 publish)
+    return _publish_in_real_time(node, [p for cam in pubs for p in cam[:2]], pub_gt, args.wait,
+                                 n, fps, publish)
 
 
 # -- offline: the same stream and core, without ROS -------------------------------------------
