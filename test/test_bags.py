@@ -531,3 +531,43 @@ def test_replay_infer_bag_and_make_dataset_read_a_killed_recording_and_say_so(
     assert replay.returncode == 0, replay.stderr
     assert f'replay: {path}: recovered a recording cut off' in replay.stderr
     assert f'replayed {path} (1 pass)' in replay.stderr
+
+
+@pytest.mark.parametrize('classes,scored', [(['idle', 'work'], False),
+                                            (['action 0', 'idle'], True)],
+                         ids=['none-a-class', 'some-not-classes'])
+def test_infer_bag_against_labels_the_model_lacks_says_so_and_exits_3(tmp_path, capsys, classes,
+                                                                      scored):
+    from skobj_ros.networks.checkpoint import make_random_checkpoint
+    model = tmp_path / 'other.safetensors'
+    make_random_checkpoint(str(model), seed=1, class_names=classes, clip_len=16,
+                           heatmap_size=(32, 32), base_channels=8)
+    n = write_stream(tmp_path / 'b.mcap', seconds=3.0)
+    out, scores = tmp_path / 'r.jsonl', tmp_path / 'm.json'
+    args = [str(tmp_path / 'b.mcap'), '--model', str(model), '--out', str(out),
+            '--metrics-json', str(scores), '-p', 'window_sec:=1.0', '-p', 'min_frames:=5',
+            '-p', 'stride_sec:=0.5', '-p', 'num_threads:=1']
+    assert infer_cli.main(args) == 3
+    printed = capsys.readouterr()
+    assert len(out.read_text().splitlines()) >= 4  # the results are written all the same
+    said = [line for line in printed.err.splitlines() if line.startswith('infer-bag: ')]
+    assert len(said) == 1 and '--segments CSV' in said[0] and '--label-map' in said[0]
+    assert json.loads(scores.read_text())['truth_labels_not_classes'] == (
+        LABELS if not scored else LABELS[1:])
+    if scored:
+        assert said[0].startswith('infer-bag: 2 of the 3 truth labels (/cam/ground_truth) are '
+                                  "not classes of this model (e.g. 'action 1'; classes: "
+                                  "'action 0', 'idle'): their windows count as wrong")
+        assert 'ground truth /cam/ground_truth: top-1' in printed.out
+    else:
+        assert said[0].startswith('infer-bag: not scored: the truth (/cam/ground_truth) has 3 '
+                                  "labels (e.g. 'action 0'), none of them a class of this model "
+                                  "(2 classes: 'idle', 'work')")
+        assert 'top-1' not in printed.out and '0.0 %' not in printed.out
+    # The header names the truth it scored: the segments file, not the bag's topic.
+    rows = [f'b,{j / FPS:g},{min(j + 25, n) / FPS:g},{classes[0]}' for j in range(0, n, 25)]
+    (tmp_path / 'mine.csv').write_text('bag,start_sec,end_sec,label\n' + '\n'.join(rows) + '\n')
+    assert infer_cli.main(args + ['--segments', str(tmp_path / 'mine.csv')]) == 0
+    printed = capsys.readouterr()
+    assert f'ground truth {tmp_path / "mine.csv"} ({len(rows)} segments): top-1' in printed.out
+    assert 'infer-bag: ' not in printed.err

@@ -66,6 +66,15 @@ class InferReport:
     seconds: float = 0.0
     ground_truth: list = field(default_factory=list)  # (log time s, label) in log order
     metrics: dict = None
+    truth_source: str = None  # where the scored truth came from: the topic, or 'segments'
+    truth_labels: list = field(default_factory=list)  # the truth's labels, sorted
+    classes: tuple = ()  # the model's class names
+
+    @property
+    def unknown_labels(self):
+        """Return the truth's labels that are not classes of the model (they score as wrong)."""
+        known = set(self.classes)
+        return [label for label in self.truth_labels if label not in known]
 
     @property
     def rejected(self):
@@ -124,7 +133,8 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wr
     from skobj_ros.core.inputs import InputMonitor
     roles = roles or bag.pick_roles()
     inputs = InputMonitor({'': recognizer})
-    report = InferReport(roles=roles, inputs=inputs)
+    report = InferReport(roles=roles, inputs=inputs,
+                         classes=tuple(recognizer.meta.class_names))
     stride = recognizer.config.stride_sec
     topics = [t for t in (roles.skeletons, roles.objects, roles.ground_truth) if t]
     t_start = time.perf_counter()
@@ -176,10 +186,13 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wr
     if segments is not None and math.isfinite(oldest):
         truth = [(oldest + a, oldest + b, label) for a, b, label in segments]
         timeline = segments_timeline(truth)
+        report.truth_source = 'segments'
     elif report.ground_truth:
         truth, timeline = segments_from_timeline(report.ground_truth), report.ground_truth
+        report.truth_source = roles.ground_truth
     else:
         return report
+    report.truth_labels = sorted({label for _, _, label in truth})
     report.metrics = score_windows(report.results, timeline)
     report.metrics['smoothed'] = score_windows(report.results, timeline, key='smoothed_label')
     report.metrics.update(stream_scores(report.results, truth, stride))

@@ -18,7 +18,8 @@ def build_parser():
         'infer-bag',
         description='Run the recognizer core over a recorded bag without DDS, as fast as the '
                     'CPU allows; one action_result JSON line per window. With a ground-truth '
-                    'topic, print top-1 and mAcc.')
+                    "topic, print top-1 and mAcc. Exit 2: bad bag or setting; 3: the truth's "
+                    "labels are not the model's classes (results written).")
     parser.add_argument('bag', help='rosbag2 folder, or an .mcap / .db3 file')
     parser.add_argument('--model', help='checkpoint (.safetensors); default: the bundled model')
     parser.add_argument('--out', help='JSON-lines output file, ' + ' / '.join(OUT_SUFFIXES)
@@ -102,13 +103,52 @@ def main(argv=None):
     except (BagError, ValueError) as exc:
         print(f'infer-bag: {exc}', file=sys.stderr)
         return 2
+    if segments is not None and report.truth_source == 'segments':
+        report.truth_source = f'{args.segments} ({len(segments)} segments)'
     summary = sys.stdout if args.out else sys.stderr
     print(format_summary(report), file=summary)
+    mismatch = label_mismatch(report)
+    if mismatch:
+        print(f'infer-bag: {mismatch}', file=sys.stderr)
     if args.metrics_json:
         with open(args.metrics_json, 'w') as f:
-            json.dump(report.metrics, f, indent=1)
+            metrics = dict(report.metrics or {})
+            if mismatch:
+                metrics['truth_labels_not_classes'] = report.unknown_labels
+            json.dump(metrics, f, indent=1)
             f.write('\n')
-    return 0
+    return EXIT_LABEL_MISMATCH if mismatch else 0
+
+
+#: infer-bag's exit code when the truth's labels are not the model's classes (results written).
+EXIT_LABEL_MISMATCH = 3
+
+
+def label_mismatch(report):
+    """
+    Return the one line saying the truth's labels are not the model's classes, or None.
+
+    No truth label a class: nothing was scored (every window would be wrong).
+    Some: the scores printed count those labels' windows as wrong.  Both
+    name the fix: truth in the model's class names, or the model trained on
+    these labels.
+    """
+    unknown = report.unknown_labels
+    if report.metrics is None or not unknown:
+        return None
+    n, total = len(unknown), len(report.truth_labels)
+    classes = ', '.join(repr(c) for c in report.classes[:4]) + (
+        ', ...' if len(report.classes) > 4 else '')
+    fix = ("give the truth in the model's class names (--segments CSV, e.g. from make-dataset "
+           'BAG --segments-from-topic TOPIC --label-map MAP.csv --export-segments CSV) or the '
+           'model trained on these labels (--model)')
+    if n == total:
+        return (f'not scored: the truth ({report.truth_source}) has {total} labels (e.g. '
+                f'{unknown[0]!r}), none of them a class of this model ({len(report.classes)} '
+                f'classes: {classes}); {fix}')
+    return (f'{n} of the {total} truth labels ({report.truth_source}) are not classes of this '
+            f'model (e.g. {unknown[0]!r}; classes: {classes}): their windows count as wrong; '
+            f'{fix}')
 
 
 def read_truth_segments(csv_path, bag):
@@ -146,8 +186,8 @@ def format_summary(report):
             f'{role}/{reason} {count}'
             for (role, reason), count in sorted(report.rejected.items())))
     m = report.metrics
-    if m is not None:
-        lines.append(f'ground truth {report.roles.ground_truth}: top-1 {100 * m["top1"]:.1f} %, '
+    if m is not None and len(report.unknown_labels) < len(report.truth_labels):
+        lines.append(f'ground truth {report.truth_source}: top-1 {100 * m["top1"]:.1f} %, '
                      f'mAcc {100 * m["mean_class_accuracy"]:.1f} % over {len(m["per_class"])} '
                      f'classes ({m["windows"]} windows)')
         sm = m.get('smoothed')
@@ -157,12 +197,6 @@ def format_summary(report):
         if m.get('segments') is not None:
             lines.append(format_stream_line(m, ''))
             lines.append(format_stream_line(m, 'smoothed_'))
-        known = {r['label'] for r in report.results} | set(
-            report.results[0]['scores'] if report.results else ())
-        unknown = sorted(set(m['per_class']) - known)
-        if unknown:
-            lines.append(f'note: {len(unknown)} ground-truth labels are not classes of this '
-                         f'model (e.g. {unknown[0]!r})')
     return '\n'.join(lines)
 
 
