@@ -20,6 +20,7 @@
     object_mode: ""             # "" = the model's | all | most_relevant
     object_score_threshold: 0.1
     object_timeout_sec: 1.0
+    input_warn_sec: 5.0         # no input for this long: WARN naming the nearest published topics
     image_width: 1920
     image_height: 1080
     max_persons: 8

@@ -205,3 +205,93 @@ def test_no_model_refuses_to_start_with_help(ros_context, monkeypatch):
     monkeypatch.setattr(paths, 'default_model_path', lambda: None)
     with pytest.raises(StartupError, match='make-checkpoint'):
         RecognizerNode(context=ros_context, namespace='nomodel')
+
+
+def _capture(node, level='warning'):
+    """Return the list that ``node``'s log lines of ``level`` go to from now on."""
+    lines = []
+    setattr(node.get_logger(), level, lambda text, **_: lines.append(text))
+    return lines
+
+
+def test_another_node_of_the_same_full_name_is_warned_about_once(ros_context):
+    unconfigured = [Parameter('autostart', value=False)]
+    a, b, alone = (RecognizerNode(context=ros_context, namespace=ns,
+                                  parameter_overrides=unconfigured)
+                   for ns in ('/twin', '/twin', '/not_twin'))
+    said = {node: _capture(node) for node in (a, b, alone)}
+    spin = SpinThread(a, b, alone)
+    try:
+        assert wait_until(lambda: said[a] and said[b], timeout=30)
+        assert wait_until(lambda: a.name_timer.is_canceled() and b.name_timer.is_canceled())
+        assert not alone.name_timer.is_canceled()
+    finally:
+        spin.stop()
+        for node in (a, b, alone):
+            node.destroy_node()
+    line = ('another node is also named /twin/recognizer: both answer its services and '
+            'publish on the same topics and /diagnostics names; start one of them under another '
+            'name, e.g. recognizer --ros-args -r __node:=recognizer_2')
+    assert said[a] == [line] and said[b] == [line]
+    assert said[alone] == []
+
+
+def test_a_node_hearing_nothing_warns_once_naming_the_topics_that_have_publishers(
+        ros_context, small_checkpoint):
+    node = RecognizerNode(context=ros_context, namespace='/deaf', parameter_overrides=[
+        Parameter('model_path', value=str(small_checkpoint)), Parameter('num_threads', value=1),
+        Parameter('input_warn_sec', value=3600.0),
+        Parameter('diagnostics_period_sec', value=0.1)])
+    cam = rclpy.create_node('camera', namespace='/deaf_cam', context=ros_context)
+    for name in ('skeletons', 'objects'):
+        cam.create_publisher(PointCloud2, name, RELIABLE)
+    warned = _capture(node)
+    checks = []
+    check = node._check_inputs
+    node._check_inputs = lambda: (checks.append(1), check())
+    spin = SpinThread(node, cam)
+    try:
+        # The graph shows the camera first; then the silence is short enough to be warned about.
+        assert wait_until(lambda: node.count_publishers('/deaf_cam/skeletons') == 1
+                          and node.count_publishers('/deaf_cam/objects') == 1)
+        assert node.topics_line() == 'in /deaf/skeletons, /deaf/objects; out /deaf/action, ' \
+                                     '/deaf/action_result'
+        assert node.set_parameters([Parameter('input_warn_sec', value=0.5)])[0].successful
+        assert wait_until(lambda: warned, timeout=30)
+        seen = len(checks)
+        assert wait_until(lambda: len(checks) >= seen + 5)
+        assert warned == [
+            'no input for 0.5 s on /deaf/skeletons, /deaf/objects (nothing publishes them); '
+            'nearest PointCloud2 topics with a publisher: /deaf_cam/skeletons, '
+            '/deaf_cam/objects (remap -r skeletons:=TOPIC, or start the node in their '
+            'namespace: -r __ns:=NAMESPACE)']
+        # A message ends the episode; the next silence is warned about again.
+        late = cam.create_publisher(PointCloud2, '/deaf/skeletons', RELIABLE)
+        assert wait_until(lambda: late.get_subscription_count() == 1)
+        late.publish(skeleton_msg(time.time()))
+        # (the objects' silence after the skeleton is warned about too)
+        assert wait_until(lambda: len([w for w in warned if w.startswith('no input')]) == 2,
+                          timeout=30)
+        deaf = [w for w in warned if w.startswith('no input')]
+        assert deaf[1].startswith('no input for 0.5 s on /deaf/skeletons, /deaf/objects (1 '
+                                  'publisher there, silent: check that they publish, and '
+                                  'their QoS against qos:=sensor_data)')
+    finally:
+        spin.stop()
+        cam.destroy_node()
+        node.destroy_node()
+
+
+def test_integers_for_double_parameters_are_taken_as_doubles(ros_context, small_checkpoint):
+    node = RecognizerNode(context=ros_context, namespace='/ints', parameter_overrides=[
+        Parameter('model_path', value=str(small_checkpoint)), Parameter('num_threads', value=1),
+        Parameter('window_sec', value=2), Parameter('autostart', value=False)])
+    try:
+        value = node.get_parameter('window_sec').value
+        assert value == 2.0 and isinstance(value, float)
+        result = node.set_parameters([Parameter('stride_sec', value=1)])[0]
+        assert result.successful, result.reason
+        assert node.get_parameter('stride_sec').value == 1.0
+        assert not node.set_parameters([Parameter('stride_sec', value=0)])[0].successful
+    finally:
+        node.destroy_node()

@@ -34,8 +34,9 @@ def start(*ros_args):
 
 def test_process_recognizes_over_dds_and_stops_cleanly_on_sigint(ros_context,
                                                                  small_checkpoint):
+    # window_sec:=1, an integer for a DOUBLE: taken as 1.0 (rcl alone would refuse the start)
     proc = start('-r', '__ns:=/proc_test', '-p', f'model_path:={small_checkpoint}',
-                 '-p', 'stride_sec:=0.2', '-p', 'window_sec:=1.0', '-p', 'min_frames:=5')
+                 '-p', 'stride_sec:=0.2', '-p', 'window_sec:=1', '-p', 'min_frames:=5')
     client = rclpy.create_node('proc_client', namespace='proc_test', context=ros_context)
     pub_sk = client.create_publisher(PointCloud2, 'skeletons', RELIABLE)
     pub_obj = client.create_publisher(PointCloud2, 'objects', RELIABLE)
@@ -68,6 +69,11 @@ def test_process_recognizes_over_dds_and_stops_cleanly_on_sigint(ros_context,
     assert proc.returncode == 0, err
     assert stopped_after < 5.0
     assert 'Traceback' not in err
+    # The start-up line names the window and the topics as resolved (namespace, remaps).
+    startup = next(line for line in err.splitlines() if ']: model ' in line)
+    assert 'window 1.0 s every 0.2 s' in startup
+    assert startup.endswith('; in /proc_test/skeletons, /proc_test/objects; out '
+                            '/proc_test/action, /proc_test/action_result')
 
 
 @pytest.mark.parametrize('case', ['missing', 'pickle', 'torch'])

@@ -6,7 +6,8 @@ aggregator) must see at a glance whether the recognizer gets usable input,
 keeps up with its stride and still sees objects, without reading logs.  This
 module turns the node's counters and timings into four statuses, named
 ``<node>: inputs``, ``<node>: windows``, ``<node>: inference`` and
-``<node>: objects``.  It imports nothing from ROS, so the levels and
+``<node>: objects``; :func:`parameters_status` adds the fifth,
+``<node>: parameters``.  It imports nothing from ROS, so the levels and
 thresholds are unit-tested without a node; the node only copies the result
 into messages.
 

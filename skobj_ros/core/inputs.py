@@ -14,7 +14,10 @@ the node's ``/diagnostics`` (:meth:`InputMonitor.state`) and the report of
 The silent-object rule lives here too (:func:`stream_silent`): objects
 count as silent when none was accepted for ``object_timeout_sec``; an
 episode starts (once) when that happens while skeletons flow, and ends with
-the next accepted object message.
+the next accepted object message.  So does the no-input rule
+(:meth:`InputMonitor.check_inputs`): a camera none of whose topics brought a
+message, good or bad, for ``input_warn_sec`` (a wrong namespace or remap)
+starts an episode, once, ended by its next message.
 """
 
 from collections import Counter
@@ -111,6 +114,8 @@ class InputMonitor:
         self.windows = self.debug_images = self.silent_episodes = 0
         self.objects_silent = False
         self.last_received = dict.fromkeys(KINDS)  # kind -> steady time of the last accepted
+        self.last_arrival = {}  # camera -> steady time of its last message, accepted or not
+        self.deaf = set()  # cameras in a no-input episode (warned about once)
 
     @property
     def objects_used(self):
@@ -130,6 +135,8 @@ class InputMonitor:
         the stamps are checked against with ``max_ahead`` (see
         :func:`check_stamp_ahead`).  Returns an :class:`Arrival`; never raises.
         """
+        self.last_arrival[camera] = received
+        self.deaf.discard(camera)
         try:
             core = self.cores[camera]
             cfg, meta = self.first.config, self.first.meta
@@ -211,6 +218,24 @@ class InputMonitor:
         self.objects_silent = True
         self.silent_episodes += 1
         return True
+
+    def check_inputs(self, now, warn_sec, since):
+        """
+        Return the cameras whose no-input episode starts now (the caller warns, once each).
+
+        A camera is deaf when none of its topics brought a message, accepted or
+        not, for ``warn_sec`` seconds (steady clock ``now``), counted from
+        ``since`` (when listening began) until its first message; its next
+        message ends the episode. ``warn_sec`` 0 checks nothing.
+        """
+        if not warn_sec:
+            return []
+        out = []
+        for camera in self.cores:
+            if camera not in self.deaf and now - self.last_arrival.get(camera, since) >= warn_sec:
+                self.deaf.add(camera)
+                out.append(camera)
+        return out
 
     def state(self, now, object_timeout_sec):
         """Return a consistent :class:`NodeState` copy at steady time ``now``."""

@@ -89,6 +89,10 @@ PARAMS = (
     Param('object_timeout_sec', 1.0,
           'no object message for this long = object stream silent (skeleton-only, warned)',
           bounds=(0.01, 3600.0)),
+    Param('input_warn_sec', 5.0,
+          'no message on the input topics for this long: one WARN naming the topics listened on '
+          'and the nearest topics that have publishers (a wrong namespace or remap); 0 = off',
+          bounds=(0.0, 3600.0)),
     Param('image_width', 1920, 'camera image width, pixels (off-image points are rejected)',
           bounds=(1, 100000)),
     Param('image_height', 1080, 'camera image height, pixels', bounds=(1, 100000)),

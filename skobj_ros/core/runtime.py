@@ -59,7 +59,8 @@ class Runtime:
                                    early_cut=params['early_cut'] and not self.cams.multi)
         # A fresh configure starts a fresh count and health report.
         self.inputs = InputMonitor(self.cams.cores, self.lock)
-        self.diagnostics = Diagnostics(name, now=clock())
+        self.started = clock()
+        self.diagnostics = Diagnostics(name, now=self.started)
 
     def receive(self, kind, msg, camera, received, now=0.0, max_ahead=0.0):
         """Hand one cloud to :meth:`InputMonitor.receive`; return its Arrival."""
@@ -109,6 +110,10 @@ class Runtime:
             return (f'object stream silent for more than {timeout} s: '
                     'recognizing from skeletons only until objects come back')
         return None
+
+    def silent_inputs(self, now, warn_sec):
+        """Return the cameras whose inputs went silent for ``warn_sec`` just now (warn once)."""
+        return self.inputs.check_inputs(now, warn_sec, self.started)
 
     def health(self, now, object_timeout_sec, unknown_parameters=()):
         """Return the /diagnostics statuses for the period since the previous report."""

@@ -30,7 +30,7 @@ from skobj_ros.messages.images import decode_image, decode_scores, image_stamp
 from skobj_ros.messages.qos import input_profile
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
 from skobj_ros.nodes.params import check_changes, declare_all, read_all
-from skobj_ros.nodes.runner import reject_input
+from skobj_ros.nodes.runner import reject_input, watch_name
 
 PARAMS, PARAMS_BY_NAME = MASK_CENTERS_PARAMS, MASK_CENTERS_PARAMS_BY_NAME
 
@@ -73,6 +73,7 @@ class MaskCentersNode(Node):
         self.expire_timer = self.create_timer(0.05, self.on_expire, clock=steady)
         self.diagnostics_timer = self.create_timer(p['diagnostics_period_sec'],
                                                    self.publish_diagnostics, clock=steady)
+        self.name_timer = watch_name(self, 'mask_centers')
         self.get_logger().info(
             f'mask centers: {len(self.classes)} classes, qos {p["qos"]} depth {p["qos_depth"]}, '
             f'min_area {self.settings.min_area}, output size {self.settings.output_size}')

@@ -56,6 +56,17 @@ def check_changes(params, validate, configured=True, table=None, lifecycle=True)
     return SetParametersResult(successful=True)
 
 
+def is_integer(value):
+    """Return whether ``value`` is an int (not a bool): what a DOUBLE parameter takes as float."""
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def integers_as_doubles(changes, doubles):
+    """Return ``changes`` (Parameters) with integer values of the ``doubles`` names as floats."""
+    return [Parameter(c.name, value=float(c.value)) if c.name in doubles and is_integer(c.value)
+            else c for c in changes]
+
+
 def uses_sim_time(node):
     """Return whether ``node`` runs on /clock (its ``use_sim_time`` parameter)."""
     return bool(node.get_parameter('use_sim_time').value)
@@ -111,11 +122,21 @@ def declare_all(node, params=PARAMS):
     Raises ValueError naming the parameter, its value and what it must be
     when an override has the wrong type, is out of range (rclpy checks the
     descriptors) or is not one of the declared choices (rcl descriptors carry
-    no choices: the table is checked here). Overrides the node does not
-    declare are warned about, one line each (:func:`unknown_overrides`), and
-    kept on ``node.unknown_parameters`` for its ``/diagnostics``.
+    no choices: the table is checked here). An integer for a DOUBLE parameter
+    (``-p window_sec:=2``, a params file's ``2``, a runtime ``set_parameters``)
+    is taken as that double, as the offline tools take it; rcl would refuse
+    it. Overrides the node does not declare are warned about, one line each
+    (:func:`unknown_overrides`), and kept on ``node.unknown_parameters`` for
+    its ``/diagnostics``.
     """
     lifecycle = isinstance(node, LifecycleNode)
+    doubles = {p.name for p in params if p.kind is float}
+    overrides = getattr(node, '_parameter_overrides', None)
+    if overrides:  # -p window_sec:=2, or `window_sec: 2` in a params file
+        overrides.update({name: Parameter(name, value=float(value))
+                          for name, value in ((n, o.value) for n, o in overrides.items())
+                          if name in doubles and is_integer(value)})
+    node.add_pre_set_parameters_callback(lambda changes: integers_as_doubles(changes, doubles))
     try:
         for param in params:
             node.declare_parameter(param.name, declared_default(param),

@@ -38,10 +38,11 @@ from skobj_ros.core.worker import InferenceWorker
 from skobj_ros.messages import topics
 from skobj_ros.messages.images import image_msg
 from skobj_ros.messages.qos import input_profile, QosSpec, rclpy_profile
+from skobj_ros.messages.topics import nearest_topics
 from skobj_ros.nodes.diagnostics_msg import to_diagnostic_array
 from skobj_ros.nodes.lifecycle import ConfiguredLifecycleNode
 from skobj_ros.nodes.params import check_changes, declare_all, read_all, uses_sim_time
-from skobj_ros.nodes.runner import log_arrival, StartupError
+from skobj_ros.nodes.runner import log_arrival, StartupError, watch_name
 from std_msgs.msg import String
 
 RELIABLE_OUT = rclpy_profile(QosSpec(depth=100))
@@ -62,6 +63,7 @@ class RecognizerNode(ConfiguredLifecycleNode):
             self.destroy_node()
             raise StartupError(exc) from None
         self.worker = InferenceWorker(self.run_window)
+        self.name_timer = watch_name(self, 'recognizer')
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.add_post_set_parameters_callback(self.after_set_parameters)
         if self.params['autostart']:
@@ -131,7 +133,14 @@ class RecognizerNode(ConfiguredLifecycleNode):
         self.diagnostics_timer = self.create_timer(
             p['diagnostics_period_sec'], self.publish_diagnostics,
             clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(rt.cams.describe())
+        self.get_logger().info(f'{rt.cams.describe()}; {self.topics_line()}')
+
+    def topics_line(self):
+        """Return the resolved input and output topics (after namespace and remaps), for logs."""
+        ins = [s.topic_name for pair in self.subscriptions_by_camera.values() for s in pair]
+        outs = [p.topic_name for pair in self.publishers_by_camera.values() for p in pair]
+        outs += [p.topic_name for p in self.pub_fused or ()]
+        return f'in {", ".join(ins)}; out {", ".join(outs)}'
 
     def stop_publishing(self):
         """Stop the stride timer and wait out a window in flight (it is not published)."""
@@ -250,9 +259,34 @@ class RecognizerNode(ConfiguredLifecycleNode):
             self.get_logger().warning(line)
 
     # -- diagnostics -----------------------------------------------------------------------------
+    def _check_inputs(self):
+        """Warn once per episode when a camera's input topics brought nothing for a while."""
+        cams = self.runtime.silent_inputs(self.steady(), self.params['input_warn_sec'])
+        if cams:
+            self.get_logger().warning(self.no_input_line(cams))
+
+    def no_input_line(self, cams):
+        """Return the warning for ``cams`` hearing nothing: their topics, the nearest published."""
+        listened = [s.topic_name for c in cams for s in self.subscriptions_by_camera[c]]
+        publishers = sum(self.count_publishers(t) for t in listened)
+        why = (f'{publishers} publisher{"s" if publishers > 1 else ""} there, silent: check '
+               f"that they publish, and their QoS against qos:={self.params['qos']}"
+               if publishers else 'nothing publishes them')
+        clouds = [t for t, types in self.get_topic_names_and_types()
+                  if 'sensor_msgs/msg/PointCloud2' in types and t not in listened
+                  and self.count_publishers(t)]
+        near = nearest_topics(listened, clouds)
+        hint = (f'; nearest PointCloud2 topics with a publisher: {", ".join(near)} (remap '
+                f'-r {topics.camera_topics(cams[0]).skeletons}:=TOPIC, or start the node in '
+                'their namespace: -r __ns:=NAMESPACE)' if near
+                else '; no PointCloud2 topic has a publisher')
+        return (f'no input for {self.params["input_warn_sec"]:g} s on {", ".join(listened)} '
+                f'({why}){hint}')
+
     def health_report(self):
         """Return the /diagnostics statuses for the period since the previous report."""
         self._check_object_stream()
+        self._check_inputs()
         return self.runtime.health(self.steady(), self.params['object_timeout_sec'],
                                    self.unknown_parameters)
 

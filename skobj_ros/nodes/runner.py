@@ -8,13 +8,21 @@ The executor is made before the node: the node's last start-up line tells
 users (and tests) that it is up, and a signal right after that line must not
 land inside the executor's constructor. The cheap checks before all this
 (and before rclpy is imported) are :mod:`skobj_ros.nodes.entry`'s.
+
+Two nodes of one fully qualified name (two recognizers started alike) run
+side by side without a word from ROS, and their topics, ``/diagnostics``
+statuses and services mix: :func:`watch_name` warns once.
 """
 
 import sys
 
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+#: Seconds between looks at the ROS graph for another node of the same full name.
+NAME_CHECK_PERIOD_SEC = 1.0
 
 
 class StartupError(RuntimeError):
@@ -110,3 +118,31 @@ def log_rejected(logger, topic, exc, reason):
                      throttle_duration_sec=5.0)
     else:
         logger.warning(f'rejected {topic} message: {exc}', throttle_duration_sec=5.0)
+
+
+def duplicate_name_line(fqn, executable):
+    """Return the warning that another node has the full name ``fqn``, with the fix."""
+    base = fqn.rsplit('/', 1)[-1]
+    return (f'another node is also named {fqn}: both answer its services and publish on the '
+            'same topics and /diagnostics names; start one of them under another name, e.g. '
+            f'{executable} --ros-args -r __node:={base}_2')
+
+
+def watch_name(node, executable):
+    """
+    Warn once when the ROS graph shows another node with ``node``'s fully qualified name.
+
+    Checked every :data:`NAME_CHECK_PERIOD_SEC` on the steady clock (discovery
+    takes a moment, and the other node may start later) until it warns;
+    ``executable`` is the command the fix names. Returns the timer.
+    """
+    me = (node.get_name(), node.get_namespace())
+
+    def check():
+        if [n for n in node.get_node_names_and_namespaces() if tuple(n) == me][1:]:
+            timer.cancel()
+            node.get_logger().warning(duplicate_name_line(node.get_fully_qualified_name(),
+                                                          executable))
+    timer = node.create_timer(NAME_CHECK_PERIOD_SEC, check,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+    return timer
