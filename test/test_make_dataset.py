@@ -221,6 +221,35 @@ def test_label_map_merges_labels_and_export_writes_the_segments_used(cell, tmp_p
     assert code == 2 and 'is not in the label map' in capsys.readouterr().err
 
 
+@pytest.mark.parametrize('typo,how', [
+    ('fetch prat', "'fetch prat' is 2 edits away from class 'fetch part' (row 2)"),
+    ('Fetch  Part', "'Fetch  Part' differs only in case or spacing from class 'fetch part' "
+                    '(row 2)')], ids=['two-edits', 'case-and-spacing'])
+def test_a_label_map_class_like_another_is_refused_with_both_names(cell, tmp_path, capsys, typo,
+                                                                   how):
+    root, _ = cell
+    seg = write_csv(tmp_path / 'seg.csv', ['monday,0,2,a', 'monday,2,4,b', 'monday,4,6,c'])
+    lmap = write_csv(tmp_path / 'map.csv', ['a,fetch part', 'b,screw leg', f'c,{typo}'],
+                     header='label,class')
+    code, out = run(tmp_path, root / 'monday.mcap', '--segments', seg, '--label-map', lmap)
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and not out.exists()
+    assert err == (f'make-dataset: {lmap}:4: class {how}: a typo would become a class of its '
+                   'own; correct it, or keep both with --allow-similar-classes')
+    code, out = run(tmp_path, root / 'monday.mcap', '--segments', seg, '--label-map', lmap,
+                    '--allow-similar-classes')
+    assert code == 0
+    assert load_annotations(out)['classes'] == tuple(sorted(['fetch part', 'screw leg', typo]))
+
+
+def test_classes_of_the_tutorials_map_are_not_similar():
+    from skobj_ros.datasets.segments import edit_distance, similar_class
+    assert edit_distance('fetch part', 'fetch prat') == 2
+    assert edit_distance('idle', 'idle') == 0 and edit_distance('', 'abc') == 3
+    names = ['idle', 'fetch part', 'screw leg', 'attach shelf', 'move table']
+    assert all(similar_class(n, names) is None for n in names)
+
+
 def test_ros2_run_name_and_no_torch_or_rclpy_needed(cell, tmp_path):
     import subprocess
     import sys

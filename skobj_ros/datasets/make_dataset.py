@@ -327,6 +327,7 @@ class Labels:
     topic: str = None          # or a std_msgs/String topic of each bag
     classes: str = None        # a file fixing the class order
     label_map: str = None      # a label,class file merging or renaming labels
+    allow_similar: bool = False  # keep label-map classes that look like typos of one another
 
     def check(self):
         """Raise DatasetError unless exactly one source is given."""
@@ -354,8 +355,8 @@ def read_labels(names, views_of, truths, labels, stats):
                 raise DatasetError(f'{names[name]}: {labels.topic} holds no label')
             segments += found
     if labels.label_map:
-        segments, dropped = apply_label_map(segments, read_label_map(labels.label_map),
-                                            labels.label_map)
+        segments, dropped = apply_label_map(
+            segments, read_label_map(labels.label_map, labels.allow_similar), labels.label_map)
         if dropped:
             stats['segments dropped by the label map (empty class)'] += dropped
     if labels.classes:
@@ -383,7 +384,7 @@ def build_dataset(bags, options, labels, split=None, test_fraction=None, seed=0)
     if labels.csv:
         read_labels(names, {}, {}, labels, Counter())
     elif labels.label_map:
-        read_label_map(labels.label_map)
+        read_label_map(labels.label_map, labels.allow_similar)
     fixed = read_classes(labels.classes) if labels.classes else None
     test_bags = set(choose_test_bags(names, split, test_fraction, seed))
     stats = Counter()
@@ -491,7 +492,10 @@ def build_parser():
                    help='labels from a std_msgs/String topic of each bag (e.g. /ground_truth)')
     p.add_argument('--label-map', metavar='MAP.csv',
                    help='label,class rows merging or renaming labels (an empty class drops '
-                        'the label); every label used must be listed')
+                        'the label); every label used must be listed, and a class within 2 '
+                        'edits of another (or differing only in case or spacing) is refused')
+    p.add_argument('--allow-similar-classes', action='store_true',
+                   help='keep label-map classes that look like typos of one another')
     p.add_argument('--classes', metavar='FILE', help='class names, one a line, in this order '
                                                      '(default: the sorted labels)')
     p.add_argument('--windows', metavar='WINDOW_SEC:STRIDE_SEC',
@@ -543,7 +547,8 @@ def main(argv=None):
             image_width=args.image_width, image_height=args.image_height, cameras=cameras,
             skeletons=args.skeletons, objects=args.objects)
         labels = Labels(csv=args.segments, topic=args.segments_from_topic,
-                        classes=args.classes, label_map=args.label_map)
+                        classes=args.classes, label_map=args.label_map,
+                        allow_similar=args.allow_similar_classes)
         data, stats, by_bag = build_dataset(args.bags, options, labels, args.split,
                                             args.test_fraction, args.seed)
         if args.out:

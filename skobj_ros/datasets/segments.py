@@ -173,13 +173,52 @@ def label_in_force(segments, times):
     return [None if k < 0 else ordered[k].label for k in which.tolist()]
 
 
-def read_label_map(path):
+#: Two class names at most this many edits apart are taken for a typo of one another.
+SIMILAR_EDITS = 2
+
+
+def edit_distance(a, b):
+    """Return the Levenshtein distance of two strings (insertions, deletions, substitutions)."""
+    if len(a) < len(b):
+        a, b = b, a
+    row = list(range(len(b) + 1))
+    for i, ca in enumerate(a, 1):
+        prev, row[0] = row[0], i
+        for j, cb in enumerate(b, 1):
+            prev, row[j] = row[j], min(row[j] + 1, row[j - 1] + 1, prev + (ca != cb))
+    return row[-1]
+
+
+def similar_class(name, others):
+    """
+    Return ``(other, how)`` for the first of ``others`` ``name`` looks like a typo of, or None.
+
+    Similar: equal but for case and spacing, or at most :data:`SIMILAR_EDITS`
+    edits apart (``fetch prat`` and ``fetch part``); ``how`` says which, of
+    ``name`` against ``other`` ("differs only in case or spacing from").
+    """
+    def folded(text):
+        return ''.join(text.lower().split())
+    for other in others:
+        if other == name:
+            continue
+        if folded(other) == folded(name):
+            return other, 'differs only in case or spacing from'
+        edits = edit_distance(name, other)
+        if edits <= SIMILAR_EDITS:
+            return other, f'is {edits} edit{"s" if edits > 1 else ""} away from'
+    return None
+
+
+def read_label_map(path, allow_similar=False):
     """
     Return ``{label: class}`` of a ``label,class`` file (an empty class drops the label).
 
     For merging fine labels into coarse classes (or renaming them) without
     editing the segments: every label the segments use must be listed, so a
-    typo is an error rather than a silent extra class.
+    typo is an error rather than a silent extra class; so is a class that
+    looks like a typo of another (:func:`similar_class`) unless
+    ``allow_similar`` (``--allow-similar-classes``).
     """
     path = Path(path)
     try:
@@ -192,7 +231,7 @@ def read_label_map(path):
     if not lines or tuple(c.strip() for c in lines[0][1]) != ('label', 'class'):
         where = f'{path}:{lines[0][0]}' if lines else str(path)
         raise DatasetError(f'{where}: expected the header label,class')
-    out = {}
+    out, first_row = {}, {}  # class -> the row it first appears in
     for number, row in lines[1:]:
         if len(row) != 2:
             raise DatasetError(f'{path}:{number}: {len(row)} fields in {",".join(row)!r}, '
@@ -201,6 +240,15 @@ def read_label_map(path):
         if label in out:
             raise DatasetError(f'{path}:{number}: label {label!r} mapped twice')
         out[label] = target
+        if target and target not in first_row:
+            near = None if allow_similar else similar_class(target, first_row)
+            if near:
+                other, how = near
+                raise DatasetError(f'{path}:{number}: class {target!r} {how} class {other!r} '
+                                   f'(row {first_row[other]}): a typo would become a class of '
+                                   'its own; correct it, or keep both with '
+                                   '--allow-similar-classes')
+            first_row[target] = number
     return out
 
 
