@@ -220,3 +220,43 @@ def test_init_with_other_classes_keeps_the_backbone_and_makes_a_new_head(tiny_ru
     head = 'cls_head.fc_cls.weight'
     assert torch.allclose(new[head][1], old[head][flip], atol=1e-6)
     assert new[head].shape[0] == 2
+
+
+def test_ctrl_c_says_what_the_run_kept_and_exits_130(tiny_data, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    out = tmp_path / 'run'
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'skobj_ros', 'train', '--data', str(tiny_data), '--out', str(out),
+         '--clip-len', '8', '--size', '24', '--base-channels', '4', '--epochs', '500',
+         '--batch-size', '4', '--precision', 'fp32', '--threads', '1', '--no-progress'],
+        env=dict(os.environ), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        log = out / 'log.jsonl'
+        while not (log.exists() and log.read_text().count('\n') >= 1):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+            time.sleep(0.1)  # polling the log file for the first finished epoch
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, err
+    last, best = out / 'last.safetensors', out / 'best.safetensors'
+    done = load_checkpoint(last)[1].provenance['epochs']
+    assert done >= 1
+    line = err.strip().splitlines()[-1]
+    assert line.startswith(f'train: interrupted in epoch {done + 1} of 500: kept {last} (epoch '
+                           f'{done}; --resume {last} continues the run) and {best} (epoch '), err
+    # Before any epoch ended (or only older files there): nothing is claimed.
+    from skobj_ros.training.train import interrupted_line
+    assert interrupted_line(tmp_path / 'empty') == (
+        f'interrupted before an epoch ended: nothing new written in {tmp_path / "empty"} '
+        '(checkpoints are written at the end of each epoch)')
+    assert interrupted_line(out, since=time.time() + 60).startswith('interrupted before')

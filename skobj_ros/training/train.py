@@ -732,8 +732,36 @@ def config_from_args(args):
     return TrainConfig(**values)
 
 
+def interrupted_line(out_dir, since=0.0):
+    """
+    Return what a run stopped by Ctrl-C kept in ``out_dir``: its checkpoints, or nothing.
+
+    Checkpoints are written (atomically) at the end of each epoch, so the
+    epoch in progress is lost and every finished one is kept; files older
+    than ``since`` (``time.time()`` at the start) are not this session's.
+    """
+    from skobj_ros.networks.checkpoint import CheckpointError, read_checkpoint_meta
+    out_dir = Path(out_dir)
+    last, best = out_dir / 'last.safetensors', out_dir / 'best.safetensors'
+    try:
+        if last.stat().st_mtime < since:
+            raise FileNotFoundError(last)
+        prov = read_checkpoint_meta(last)[0].provenance
+        kept = read_checkpoint_meta(best)[0].provenance['metrics']
+    except (CheckpointError, OSError, KeyError, ValueError):
+        return (f'interrupted before an epoch ended: nothing new written in {out_dir} '
+                '(checkpoints are written at the end of each epoch)')
+    macc = kept.get('mAcc')
+    when = (f'in epoch {prov["epochs"] + 1} of {prov["epochs_planned"]}'
+            if prov['epochs'] < prov['epochs_planned'] else 'after its last epoch')
+    return (f'interrupted {when}: kept {last} '
+            f'(epoch {prov["epochs"]}; --resume {last} continues the run) and {best} (epoch '
+            f'{kept.get("epoch")}' + (f', mAcc {100 * macc:.1f} %' if macc is not None else '')
+            + ')')
+
+
 def main(argv=None):
-    """Run ``python -m skobj_ros train``."""
+    """Run ``python -m skobj_ros train``; Ctrl-C says what the run kept and exits 130."""
     argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
     try:
@@ -748,10 +776,15 @@ def main(argv=None):
         if args.resume:
             print(f'resuming {args.resume}: the stored settings of the run are used',
                   file=sys.stderr)
-        result = train(args.data, out, config, resume=args.resume, argv=argv,
-                       overwrite=args.overwrite, progress=not args.no_progress,
-                       stop_after=args.stop_after, threads=args.threads, device=args.device,
-                       init=args.init)
+        started = time.time()
+        try:
+            result = train(args.data, out, config, resume=args.resume, argv=argv,
+                           overwrite=args.overwrite, progress=not args.no_progress,
+                           stop_after=args.stop_after, threads=args.threads,
+                           device=args.device, init=args.init)
+        except KeyboardInterrupt:
+            print(f'\ntrain: {interrupted_line(out, started)}', file=sys.stderr)
+            return 130
     except (DataError, TrainError) as exc:
         print(f'train: {exc}', file=sys.stderr)
         return 2
