@@ -3,8 +3,12 @@ docs/your-own-cell.md, run: every bash block of the tutorial, in order, at a sma
 
 The blocks are taken from the page itself, so the page cannot drift from what works. Only the
 scale changes (listed in SCALE: seconds instead of minutes, two sessions, one epoch); the test
-also writes the sample ELAN and CVAT exports the page converts. At the end the node, run live
-on a replayed session, must have published the user's class names.
+also writes the sample ELAN and CVAT exports the page converts. The commands run as a user types
+them: in a shell whose PATH has no virtual environment, from a folder holding the checkout's
+`.venv` and `models`, so the page's own `source .venv/bin/activate` is what makes `python` work.
+The held-out score infer-bag prints must not be 0 % (a truth in other names than the model's),
+and at the end the node, run live on a replayed session, must have published the user's class
+names.
 """
 
 from collections import Counter
@@ -59,18 +63,30 @@ def page_script():
 
 
 @pytest.mark.ros
+@pytest.mark.timeout(660)  # the page's commands under their own 600 s limit (slow when loaded)
 def test_the_tutorial_runs_and_the_node_publishes_your_classes(tmp_path):
     (tmp_path / 'models').symlink_to(ROOT / 'models')
+    (tmp_path / '.venv').symlink_to(Path(sys.prefix))
     (tmp_path / 'monday_elan.txt').write_text(ELAN_EXPORT)
     (tmp_path / 'annotations.xml').write_text(CVAT)
     script = tmp_path / 'tutorial.sh'
     script.write_text('set -e\n' + page_script())
-    env = dict(os.environ, PATH=f'{Path(sys.executable).parent}:{os.environ["PATH"]}',
-               PYTHONUNBUFFERED='1')
+    # A user's shell: no virtual environment on PATH until the page activates one.
+    venvs = {Path(sys.prefix).resolve()}
+    path = [d for d in os.environ['PATH'].split(os.pathsep)
+            if d and Path(d).resolve().parent not in venvs]
+    env = {k: v for k, v in os.environ.items() if k != 'VIRTUAL_ENV'}
+    env.update(PATH=os.pathsep.join(path), PYTHONUNBUFFERED='1')
     run = subprocess.run(['bash', str(script)], cwd=tmp_path, env=env, capture_output=True,
                          text=True, timeout=600)
     log = run.stdout + run.stderr
     assert run.returncode == 0, log[-4000:]
+    # infer-bag scored the held-out session against the truth in the user's class names.
+    scored = re.search(r'^ground truth cell/coarse_segments\.csv \(\d+ segments\): top-1 '
+                       r'(\d+\.\d) %, mAcc (\d+\.\d) %', log, re.M)
+    assert scored, log[-4000:]
+    assert float(scored[1]) > 0 and float(scored[2]) > 0, scored[0]
+    assert 'infer-bag: ' not in log  # no mismatch line, no error
 
     # Labels: the topic export, and the two annotation tools' conversions, all read back.
     cell = tmp_path / 'cell'

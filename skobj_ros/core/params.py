@@ -48,8 +48,9 @@ PARAMS = (
     Param('autostart', True,
           'configure and activate at start (false: wait unconfigured for lifecycle '
           'transitions on recognizer/change_state)', read_only=True),
-    Param('model_path', '', 'PC3D checkpoint (.safetensors); empty = the bundled default model',
-          read_only=True, file='checkpoint'),
+    Param('model_path', '',
+          'checkpoint (.safetensors), PC3D or 2D-CNN: the family, classes and encoding are read '
+          'from it; empty = the bundled default model', read_only=True, file='checkpoint'),
     Param('backend', 'auto',
           'inference backend: auto (the fastest measured here at configure), eager (reference), '
           'fp32, bf16 (AMX / AVX512-BF16 CPUs), onnxruntime, openvino, int8 (OpenVINO on the '
