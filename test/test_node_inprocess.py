@@ -282,14 +282,16 @@ def test_a_node_hearing_nothing_warns_once_naming_the_topics_that_have_publisher
         node.destroy_node()
 
 
-def test_integers_for_double_parameters_are_taken_as_doubles(ros_context, small_checkpoint):
-    node = RecognizerNode(context=ros_context, namespace='/ints', parameter_overrides=[
-        Parameter('model_path', value=str(small_checkpoint)), Parameter('num_threads', value=1),
-        Parameter('window_sec', value=2), Parameter('autostart', value=False)])
+def test_integers_for_double_parameters_are_taken_as_doubles(ros_context, tmp_path):
+    params = tmp_path / 'p.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    window_sec: 2\n    autostart: false\n')
+    node = RecognizerNode(context=ros_context, namespace='/ints', cli_args=[
+        '--ros-args', '--params-file', str(params), '-p', 'sync_slop:=0'])
     try:
-        value = node.get_parameter('window_sec').value
-        assert value == 2.0 and isinstance(value, float)
-        result = node.set_parameters([Parameter('stride_sec', value=1)])[0]
+        for name, want in (('window_sec', 2.0), ('sync_slop', 0.0)):  # params file, -p
+            value = node.get_parameter(name).value
+            assert value == want and isinstance(value, float), name
+        result = node.set_parameters([Parameter('stride_sec', value=1)])[0]  # at runtime
         assert result.successful, result.reason
         assert node.get_parameter('stride_sec').value == 1.0
         assert not node.set_parameters([Parameter('stride_sec', value=0)])[0].successful
