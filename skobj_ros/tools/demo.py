@@ -113,9 +113,8 @@ def _wait_for_subscribers(node, publishers, seconds, truth=None):
             missing.append(truth)
         return missing
     deadline = time.monotonic() + seconds
-    if unmatched():
-        print(f'demo-source: waiting up to {seconds:g} s for a subscriber on '
-              f'{", ".join(p.topic_name for p in publishers)}', file=sys.stderr, flush=True)
+    print(f'demo-source: waiting up to {seconds:g} s for a subscriber on '
+          f'{", ".join(p.topic_name for p in publishers)}', file=sys.stderr, flush=True)
     while unmatched() and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
     missing = unmatched()
