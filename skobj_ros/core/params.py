@@ -48,8 +48,9 @@ PARAMS = (
     Param('autostart', True,
           'configure and activate at start (false: wait unconfigured for lifecycle '
           'transitions on recognizer/change_state)', read_only=True),
-    Param('model_path', '', 'PC3D checkpoint (.safetensors); empty = the bundled default model',
-          read_only=True, file='checkpoint'),
+    Param('model_path', '',
+          'checkpoint (.safetensors), PC3D or 2D-CNN: the family, classes and encoding are read '
+          'from it; empty = the bundled default model', read_only=True, file='checkpoint'),
     Param('backend', 'auto',
           'inference backend: auto (the fastest measured here at configure), eager (reference), '
           'fp32, bf16 (AMX / AVX512-BF16 CPUs), onnxruntime, openvino, int8 (OpenVINO on the '
@@ -89,6 +90,10 @@ PARAMS = (
     Param('object_timeout_sec', 1.0,
           'no object message for this long = object stream silent (skeleton-only, warned)',
           bounds=(0.01, 3600.0)),
+    Param('input_warn_sec', 5.0,
+          'no message on the input topics for this long: one WARN naming the topics listened on '
+          'and the nearest topics that have publishers (a wrong namespace or remap); 0 = off',
+          bounds=(0.0, 3600.0)),
     Param('image_width', 1920, 'camera image width, pixels (off-image points are rejected)',
           bounds=(1, 100000)),
     Param('image_height', 1080, 'camera image height, pixels', bounds=(1, 100000)),
