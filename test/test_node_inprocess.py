@@ -101,7 +101,7 @@ def test_stream_gives_one_result_per_stride_with_valid_schema(cell):
     names = set(c.node.core.meta.class_names)
     for r in results:
         assert RESULT_KEYS <= set(r)
-        assert r['schema'] == 'skobj_ros/action_result/1'
+        assert r['schema'] == 'skobj_ros/action_result/2'
         assert set(r['scores']) == names and r['label'] in names
         assert math.isclose(sum(r['scores'].values()), 1.0, abs_tol=1e-6)
         assert r['score'] == max(r['scores'].values())

@@ -165,8 +165,8 @@ def demo(tmp_path_factory):
 class SimCell:
     """A sim-time recognizer in namespace ``name`` plus a collector of its results."""
 
-    def __init__(self, context, checkpoint, name):
-        overrides = [Parameter(k, value=v) for k, v in PARAMS.items()]
+    def __init__(self, context, checkpoint, name, **params):
+        overrides = [Parameter(k, value=v) for k, v in dict(PARAMS, **params).items()]
         overrides += [Parameter('model_path', value=str(checkpoint)),
                       Parameter('use_sim_time', value=True)]
         self.node = RecognizerNode(context=context, namespace=name,
@@ -188,9 +188,21 @@ class SimCell:
         self.node.destroy_node()
 
 
+@pytest.fixture(scope='module')
+def scripted_task(small_checkpoint, tmp_path_factory):
+    """Return a task model file for the small checkpoint: action 0 -> 1 -> ... -> 4 -> 0."""
+    from skobj_ros.core.task_model import fit, save
+    names = [f'action {i}' for i in range(5)]
+    script = [(2.0 * k, 2.0 * k + 1.5 + 0.25 * (k % 3), names[k % 5]) for k in range(20)]
+    path = tmp_path_factory.mktemp('task') / 'scripted.task.json'
+    save(path, fit([script], names))
+    return path
+
+
 @pytest.fixture
-def sim_cell(ros_context, small_checkpoint, request):
-    cell = SimCell(ros_context, small_checkpoint, f'sim_{request.node.name[5:20]}')
+def sim_cell(ros_context, small_checkpoint, scripted_task, request):
+    cell = SimCell(ros_context, small_checkpoint, f'sim_{request.node.name[5:20]}',
+                   task_model_path=str(scripted_task))
     yield cell
     cell.close()
 
@@ -202,12 +214,13 @@ def replay_args(bag, ns, *extra):
 
 
 def test_replay_with_clock_gives_the_windows_of_infer_bag(sim_cell, tools, demo,
-                                                          small_checkpoint):
+                                                          small_checkpoint, scripted_task):
     ns = sim_cell.node.get_namespace().strip('/')
     play = tools(*replay_args(demo, ns))
     assert play.stop(signum=None, timeout=60) == 0, play.err
     online = sim_cell.settled()
-    params = offline.resolve_params(dict(PARAMS, model_path=str(small_checkpoint)))
+    params = offline.resolve_params(dict(PARAMS, model_path=str(small_checkpoint),
+                                         task_model_path=str(scripted_task)))
     with open_bag(demo) as bag:
         report = offline.infer_bag(bag, offline.build_recognizer(params))
     offline_by_stamp = {r['stamp']: r for r in report.results}
@@ -235,6 +248,12 @@ def test_replay_with_clock_gives_the_windows_of_infer_bag(sim_cell, tools, demo,
                 o['smoothed_label'], o['smoothing_windows']) == (
                 o['smoothed_label'], j + 1 if task else min(3, j + 1))
             assert abs(r['smoothed_score'] - o['smoothed_score']) < 1e-5
+            # what comes next is the core's too: the same next actions and countdown
+            assert r['next_source'] == o['next_source'] == 'task_model'
+            assert [n['label'] for n in r['next_actions']] == [
+                n['label'] for n in o['next_actions']]
+            assert r['smoothed_label'] not in [n['label'] for n in r['next_actions']]
+            assert abs(r['next_in_s'] - o['next_in_s']) < 1e-3
             compared += 1
     assert compared >= 3
     assert sim_cell.results.labels[:len(online)] == [r['smoothed_label'] for r in online]

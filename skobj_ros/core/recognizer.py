@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 
+from skobj_ros.core.anticipation import anticipate
 from skobj_ros.core.params import default, validate
 from skobj_ros.core.persons import resolve_selection
 from skobj_ros.core.smoothing import check_settings, LabelSmoother, settings_of
@@ -22,7 +23,7 @@ from skobj_ros.core.window import frames_to_clip, SlidingWindow, window_start
 from skobj_ros.encoding import pipeline_for
 
 #: Version of the ``action_result`` JSON schema (see README, "Topic contract").
-RESULT_SCHEMA = 'skobj_ros/action_result/1'
+RESULT_SCHEMA = 'skobj_ros/action_result/2'
 
 #: Extra history the window keeps beyond ``window_sec`` so frames that arrive ahead
 #: of a (sim-time) clock tick do not push the tick's own window out of the buffer.
@@ -230,12 +231,16 @@ class Recognizer:
         ``label``/``score``/``scores`` are this window's own; ``smoothed_*`` is the
         decision over the last ``smoothing_windows`` windows (what ``action``
         publishes) and ``action_started`` the stamp at which that decision's action is
-        estimated to have begun (:mod:`skobj_ros.core.smoothing`). Call it once per
-        window, in window order: it advances the smoother.
+        estimated to have begun (:mod:`skobj_ros.core.smoothing`); ``next_actions``,
+        ``next_in_s`` and ``next_source`` what comes after it and when
+        (:mod:`skobj_ros.core.anticipation`). Call it once per window, in window
+        order: it advances the smoother.
         """
         names = self.meta.class_names
         best = int(np.argmax(probs))
         smoothed = self.smoother.update(probs, snap.stamp)
+        upcoming = anticipate(self.smoother.task, smoothed.belief, smoothed.label_index,
+                              snap.stamp - smoothed.started)
         return {
             'schema': RESULT_SCHEMA,
             'stamp': snap.stamp,
@@ -248,6 +253,7 @@ class Recognizer:
             'smoothed_score': smoothed.score,
             'smoothing_windows': smoothed.windows,
             'action_started': smoothed.started,
+            **upcoming.as_result(),
             'frames': snap.frames,
             'persons': snap.persons,
             'object_frames': snap.object_frames,

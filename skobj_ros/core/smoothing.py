@@ -69,6 +69,7 @@ class SmoothedDecision:
     score: float          # the mean probability of that class
     windows: int          # windows used: the last k (fewer after a reset); task: since the reset
     started: float = None  # estimated stamp at which the decided action began
+    belief: np.ndarray = None  # the distribution decided on: task: the belief, else the mean
 
 
 #: Decision rules over the last k windows (see the module docstring).
@@ -250,7 +251,7 @@ class LabelSmoother:
                 self._label, self._started = label, self._run_start(best, stamp)
             started = self._started
         return SmoothedDecision(label=label, label_index=best, score=score, windows=count,
-                                started=started)
+                                started=started, belief=np.array(mean))
 
     def _task_decision(self, belief):
         """Return the class the task decision holds: the argmax once it clears both ratios."""

@@ -23,10 +23,17 @@ gets another file. Its fields:
   (zero diagonal), counted from consecutive segments;
 * ``deviation``: the share of every row spread evenly over all other
   classes, so an action the script does not expect next can still be
-  recognized (0 = the script is law, 1 = any action may follow any).
+  recognized (0 = the script is law, 1 = any action may follow any);
+* ``duration_quantiles_s`` (optional; ``fit`` writes it): per class, the
+  0, 5, ..., 100 % quantiles of its segments' lengths, from which
+  :meth:`TaskModel.remaining_s` tells how long an action that has gone on for
+  some seconds still lasts (:mod:`skobj_ros.core.anticipation`). A file
+  without it (written before it existed) reads as before and estimates the
+  rest from the mean duration alone.
 
-Without a file the filter uses :func:`uniform` (any order, 3 s per action).
-No ROS, no torch.
+Without a file the filter uses :func:`uniform` (any order, 3 s per action),
+which is :attr:`~TaskModel.scripted` False: it says nothing about what comes
+next. No ROS, no torch.
 """
 
 from dataclasses import dataclass
@@ -42,6 +49,10 @@ SUFFIX = '.task.json'
 DEFAULT_DURATION_S = 3.0
 #: deviation written by ``fit-task-model`` unless told (measured: docs/streaming.md).
 DEFAULT_DEVIATION = 0.1
+#: Quantile levels of ``duration_quantiles_s``: 0, 5, ..., 100 %.
+QUANTILE_LEVELS = tuple(np.linspace(0.0, 1.0, 21).round(4))
+#: Step of the grid on which :meth:`TaskModel.remaining_s` is tabulated, s.
+_REMAINING_STEP_S = 0.02
 
 
 class TaskModelError(ValueError):
@@ -57,6 +68,7 @@ class TaskModel:
     transitions: tuple  # rows of next-action probabilities, zero diagonal, each summing to 1
     deviation: float = DEFAULT_DEVIATION
     source: str = ''
+    duration_quantiles_s: tuple = None  # per class, the lengths at QUANTILE_LEVELS
 
     def __post_init__(self):
         n = len(self.class_names)
@@ -78,7 +90,82 @@ class TaskModel:
         object.__setattr__(self, 'transitions', tuple(map(tuple, rows)))
         if not 0.0 <= float(self.deviation) <= 1.0:
             raise TaskModelError(f'deviation={self.deviation!r}: must be in [0, 1]')
+        if self.duration_quantiles_s is not None:
+            q = np.asarray(self.duration_quantiles_s, np.float64)
+            if (q.shape != (n, len(QUANTILE_LEVELS)) or not np.all(np.isfinite(q))
+                    or np.any(q <= 0) or np.any(np.diff(q, axis=1) < 0)):
+                raise TaskModelError(
+                    f'duration_quantiles_s: must be {n} rows of {len(QUANTILE_LEVELS)} '
+                    'non-decreasing positive seconds (the 0, 5, ..., 100 % quantiles)')
+            object.__setattr__(self, 'duration_quantiles_s', tuple(map(tuple, q)))
         object.__setattr__(self, '_cache', {})
+        object.__setattr__(self, '_remaining', {})
+
+    @property
+    def scripted(self) -> bool:
+        """Return whether the model knows a script (False: any action may follow any evenly)."""
+        return float(self.deviation) < 1.0
+
+    def successors(self, index: int) -> list:
+        """
+        Return the scripted next actions of class ``index``: ``[(class, probability)]``, best 1st.
+
+        Probabilities are :meth:`next_action`'s (the deviation included); a class
+        that follows only by the deviation's even share is not listed, so an
+        action the script never saw next (a pause where none was recorded) is
+        never offered as what comes next. Ties keep the class order.
+        """
+        row = self.next_action()[index]
+        scripted = np.asarray(self.transitions[index]) > 0
+        order = np.argsort(-row, kind='stable')
+        return [(int(j), float(row[j])) for j in order if scripted[j] and j != index]
+
+    def successor_frequency(self) -> np.ndarray:
+        """
+        Return how often each class comes next over a long run of the script (sums to 1).
+
+        The long-run share of each class among the segments of a chain that
+        follows ``transitions`` from every start alike (the mean over the
+        first 256 steps, which also settles for a cyclic script).
+        """
+        rows = np.asarray(self.transitions, np.float64)
+        share = np.full(len(self.class_names), 1.0 / len(self.class_names))
+        total = np.zeros_like(share)
+        for _ in range(256):
+            share = share @ rows
+            total += share
+        return total / total.sum()
+
+    def remaining_s(self, index: int, elapsed_s: float) -> float:
+        """
+        Return how many seconds class ``index``'s action still lasts after ``elapsed_s``.
+
+        The median of what is left of a segment of that class which has
+        already lasted ``elapsed_s`` (the median minimizes the absolute error),
+        from ``duration_quantiles_s``; made non-increasing in ``elapsed_s``
+        (a countdown never goes up) and 0 once the longest recorded segment
+        is passed. Without quantiles: the mean duration less ``elapsed_s``,
+        floored at 0.
+        """
+        elapsed = max(0.0, float(elapsed_s))
+        if self.duration_quantiles_s is None:
+            return max(0.0, float(self.mean_duration_s[index]) - elapsed)
+        grid, left = self._remaining.get(index) or self._remaining_table(index)
+        return float(np.interp(elapsed, grid, left, right=0.0))
+
+    def _remaining_table(self, index):
+        q = np.asarray(self.duration_quantiles_s[index], np.float64)
+        levels = np.asarray(QUANTILE_LEVELS, np.float64)
+        grid = np.arange(0.0, q[-1] + _REMAINING_STEP_S, _REMAINING_STEP_S)
+        # survival beyond t, then the length reached at half of what survives
+        done = np.interp(grid, q, levels, left=0.0, right=1.0)
+        if q[0] == q[-1]:
+            done = (grid >= q[-1]).astype(np.float64)
+        median = np.interp(done + 0.5 * (1.0 - done), levels, q)
+        left = np.maximum(np.minimum.accumulate(median - grid), 0.0)
+        left[-1] = 0.0
+        self._remaining[index] = (grid, left)
+        return grid, left
 
     def next_action(self):
         """Return the next-action matrix with ``deviation`` spread over the other classes."""
@@ -121,10 +208,14 @@ class TaskModel:
 
     def to_json(self):
         """Return the file's dict (see the module docstring)."""
-        return {'schema': SCHEMA, 'class_names': list(self.class_names),
-                'mean_duration_s': [round(float(d), 4) for d in self.mean_duration_s],
-                'transitions': [[round(float(p), 6) for p in row] for row in self.transitions],
-                'deviation': float(self.deviation), 'source': self.source}
+        out = {'schema': SCHEMA, 'class_names': list(self.class_names),
+               'mean_duration_s': [round(float(d), 4) for d in self.mean_duration_s],
+               'transitions': [[round(float(p), 6) for p in row] for row in self.transitions],
+               'deviation': float(self.deviation), 'source': self.source}
+        if self.duration_quantiles_s is not None:
+            out['duration_quantiles_s'] = [[round(float(d), 4) for d in row]
+                                           for row in self.duration_quantiles_s]
+        return out
 
 
 def uniform(class_names, duration_s=DEFAULT_DURATION_S):
@@ -143,9 +234,10 @@ def fit(recordings, class_names, deviation=DEFAULT_DEVIATION, source=''):
     segments (touching segments of one label are one action). A transition is
     counted between consecutive segments of a recording; a duration from
     every segment that is not cut by the recording's start or end (the first
-    and the last of each), unless a class has no other. Classes never seen
-    leave evenly and last as long as the mean seen action. A label that is
-    not one of ``class_names`` raises TaskModelError naming it.
+    and the last of each), unless a class has no other; the same lengths give
+    ``duration_quantiles_s``. Classes never seen leave evenly and last as long
+    as the mean seen action (their quantiles: those of every seen action). A
+    label that is not one of ``class_names`` raises TaskModelError naming it.
     """
     names = tuple(class_names)
     index = {name: i for i, name in enumerate(names)}
@@ -173,12 +265,15 @@ def fit(recordings, class_names, deviation=DEFAULT_DEVIATION, source=''):
     overall = float(np.mean(seen))
     durations = tuple(float(np.mean(inner[i] or edge[i])) if (inner[i] or edge[i]) else overall
                       for i in range(n))
+    levels = np.asarray(QUANTILE_LEVELS)
+    quantiles = tuple(tuple(np.quantile(inner[i] or edge[i] or seen, levels).tolist())
+                      for i in range(n))
     np.fill_diagonal(counts, 0.0)
     totals = counts.sum(1, keepdims=True)
     even = (1.0 - np.eye(n)) / (n - 1)
     rows = np.where(totals > 0, counts / np.maximum(totals, 1e-12), even)
     return TaskModel(names, durations, tuple(map(tuple, rows)), deviation=float(deviation),
-                     source=source)
+                     source=source, duration_quantiles_s=quantiles)
 
 
 def sidecar_path(checkpoint_path):
@@ -199,10 +294,13 @@ def load(path):
         got = data.get('schema') if isinstance(data, dict) else type(data).__name__
         raise TaskModelError(f'{path}: schema {got!r}, expected {SCHEMA!r}')
     try:
+        quantiles = data.get('duration_quantiles_s')
         return TaskModel(tuple(data['class_names']), tuple(data['mean_duration_s']),
                          tuple(map(tuple, data['transitions'])),
                          deviation=float(data.get('deviation', DEFAULT_DEVIATION)),
-                         source=str(data.get('source', '')))
+                         source=str(data.get('source', '')),
+                         duration_quantiles_s=None if quantiles is None else tuple(
+                             map(tuple, quantiles)))
     except KeyError as exc:
         raise TaskModelError(f'{path}: no {exc.args[0]!r} field') from None
     except (TypeError, ValueError) as exc:

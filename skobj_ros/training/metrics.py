@@ -350,3 +350,120 @@ def stream_metrics(truth, raw, smoothed=None, step=None):
     if smoothed is not None:
         out.update({f'smoothed_{k}': v for k, v in segment_metrics(truth, smoothed, step).items()})
     return out
+
+
+# -- what comes next: the next action and when, as online action anticipation scores it ---------
+#
+# A cobot that fetches parts needs the next action some time before it starts.  The decisions
+# are ``(stamp_s, next_labels, next_in_s)``: each window's ranked ``next_actions`` labels (best
+# first; empty when it names none) and its ``next_in_s`` (seconds until the current action
+# ends; None when it gives none), in force from its stamp until the next window's.
+#
+# * ``next_top1_1s`` / ``next_top3_1s``: for each true action start s (one that directly
+#   follows another true action which was already going on at s - 1 s), is the action starting
+#   at s the first / among the first three ``next_actions`` of the window in force at s - 1 s?
+#   The fraction of those ``next_points_1s``; the same at 2 s (``_2s``).  A point before the
+#   first window, or whose window names no next action, is not scored.
+# * ``next_in_mae_s``: the mean absolute error of ``next_in_s`` against the true remaining time
+#   (the end of the true segment the window's stamp lies in, minus the stamp) over the
+#   ``next_in_windows`` windows inside true segments whose start and end are both true action
+#   boundaries (not the first or the last segment of the truth, cut by the recording).
+# * Baselines on the same points and windows: ``task_next_*`` names the ``successors`` of the
+#   *true* current action (a perfect recognizer of the current action plus the task model),
+#   ``frequent_next_*`` the ``frequent`` ranking (the most frequent successors overall, the
+#   same whatever the current action), and ``prior_next_in_mae_s`` the true current action's mean
+#   duration (``durations``) less its true elapsed time, floored at 0.
+# Pooled over streams the hits, points, errors and windows are summed.
+
+#: Seconds before a true action start at which the next action is scored (``next_top*_<h>s``).
+NEXT_HORIZONS_S = (1.0, 2.0)
+#: Ranks scored: top-1 and top-3.
+NEXT_RANKS = (1, 3)
+#: Keys of :func:`anticipation_metrics` (the system's, then the baselines').
+ANTICIPATION_KEYS = (
+    *(f'next_top{k}_{h:g}s' for h in NEXT_HORIZONS_S for k in NEXT_RANKS),
+    *(f'next_points_{h:g}s' for h in NEXT_HORIZONS_S), 'next_in_mae_s', 'next_in_windows',
+    *(f'{base}_next_top{k}_{h:g}s' for base in ('task', 'frequent')
+      for h in NEXT_HORIZONS_S for k in NEXT_RANKS),
+    'prior_next_in_mae_s')
+
+
+def anticipation_counts(truth: list, decisions: list, successors: dict = None,
+                        frequent: list = None, durations: dict = None) -> dict:
+    """
+    Return the countable evidence of one stream's next-action scores (see the comment above).
+
+    ``truth`` ``[(start_s, end_s, label)]``; ``decisions`` ``[(stamp_s, next_labels,
+    next_in_s)]``; ``successors`` {label: ranked next labels} and ``frequent`` (ranked
+    labels) are the baselines' rankings, ``durations`` {label: mean seconds} the prior's
+    (None: that baseline is not scored).
+    """
+    truth = merge_segments(truth)
+    decisions = sorted(((float(t), list(nxt or ()), rem) for t, nxt, rem in decisions),
+                       key=lambda d: d[0])
+    counts = {'points': dict.fromkeys(NEXT_HORIZONS_S, 0), 'abs_err_s': 0.0, 'windows': 0,
+              'prior_abs_err_s': 0.0, 'prior_windows': 0,
+              'baselines': {'task': successors is not None, 'frequent': frequent is not None},
+              **{f'hits_{who}': {(h, k): 0 for h in NEXT_HORIZONS_S for k in NEXT_RANKS}
+                 for who in ('next', 'task', 'frequent')}}
+    if not truth or not decisions:
+        return counts
+    stamps = np.array([t for t, _, _ in decisions])
+    for (a0, b0, before), (start, _, label) in zip(truth, truth[1:]):
+        if abs(b0 - start) > _EPS:
+            continue  # unlabelled time between them: no action that this one follows
+        for h in NEXT_HORIZONS_S:
+            at = start - h
+            i = int(np.searchsorted(stamps, at + _EPS, side='right')) - 1
+            if at < a0 - _EPS or i < 0 or not decisions[i][1]:
+                continue
+            counts['points'][h] += 1
+            ranked = {'next': decisions[i][1],
+                      'task': list((successors or {}).get(before, ())),
+                      'frequent': list(frequent or ())}
+            for who, names in ranked.items():
+                for k in NEXT_RANKS:
+                    counts[f'hits_{who}'][(h, k)] += label in names[:k]
+    starts = np.array([a for a, _, _ in truth])
+    for t, _, remaining in decisions:
+        k = int(np.searchsorted(starts, t + _EPS, side='right')) - 1
+        if not 0 < k < len(truth) - 1 or t >= truth[k][1]:
+            continue  # outside the truth, in a gap, or in a segment the recording cuts
+        start, end, label = truth[k]
+        if remaining is not None:
+            counts['abs_err_s'] += abs(float(remaining) - (end - t))
+            counts['windows'] += 1
+        if durations is not None and label in durations:
+            prior = max(0.0, float(durations[label]) - (t - start))
+            counts['prior_abs_err_s'] += abs(prior - (end - t))
+            counts['prior_windows'] += 1
+    return counts
+
+
+def pool_anticipation(counts) -> dict:
+    """Return the :data:`ANTICIPATION_KEYS` figures of one or more streams' counts."""
+    counts = list(counts)
+    out = {}
+    for h in NEXT_HORIZONS_S:
+        points = sum(c['points'][h] for c in counts)
+        out[f'next_points_{h:g}s'] = points
+        for who in ('next', 'task', 'frequent'):
+            for k in NEXT_RANKS:
+                hits = sum(c[f'hits_{who}'][(h, k)] for c in counts)
+                name = f'next_top{k}_{h:g}s' if who == 'next' else f'{who}_next_top{k}_{h:g}s'
+                scored = who == 'next' or all(c['baselines'][who] for c in counts)
+                out[name] = hits / points if points and scored else None
+    windows = sum(c['windows'] for c in counts)
+    out['next_in_windows'] = windows
+    out['next_in_mae_s'] = sum(c['abs_err_s'] for c in counts) / windows if windows else None
+    prior = sum(c['prior_windows'] for c in counts)
+    out['prior_next_in_mae_s'] = (sum(c['prior_abs_err_s'] for c in counts) / prior
+                                  if prior else None)
+    return {key: out[key] for key in ANTICIPATION_KEYS}
+
+
+def anticipation_metrics(truth: list, decisions: list, successors: dict = None,
+                         frequent: list = None, durations: dict = None) -> dict:
+    """Return the :data:`ANTICIPATION_KEYS` figures of one stream (arguments: the counts')."""
+    return pool_anticipation([anticipation_counts(truth, decisions, successors, frequent,
+                                                  durations)])
