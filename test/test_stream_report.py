@@ -22,12 +22,19 @@ def test_report_on_tiny_demo_bags_pools_the_bags(tmp_path, capsys):
     assert bags[0]['truth_switches_per_min'] == bags[1]['truth_switches_per_min']
     for b in bags + [pooled]:
         assert 0 <= b['smoothed_window_top1'] <= 1 and 0 <= b['smoothed_f1_25'] <= 1
+    # what comes next, per bag and pooled by its counts (4 s hold too few actions to score it:
+    # its values on hand-made streams are test_anticipation's)
+    from skobj_ros.training.metrics import ANTICIPATION_KEYS
+    assert all(set(ANTICIPATION_KEYS) <= set(b) for b in bags + [pooled])
+    for key in ('next_points_1s', 'next_points_2s', 'next_in_windows'):
+        assert pooled[key] == sum(b[key] for b in bags)
     # the bags are kept and reused; the text table names every bag and the pooled row
     before = {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
     assert stream_report.main(args[:-1]) == 0
     assert {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()} == before
     table = capsys.readouterr().out
     assert 'stream_s5_side_4s.mcap' in table and 'pooled' in table and 'F1@25' in table
+    assert 'what comes next' in table and 'next@1s' in table and 'prior MAE' in table
 
 
 def test_a_missing_bag_is_one_line_and_exit_2(tmp_path, capsys):

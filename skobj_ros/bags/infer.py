@@ -32,8 +32,10 @@ scores the stream as action-segmentation work does: segmental F1@{10,25,50},
 edit, delay to each new action, missed actions and switches per minute, for
 the raw and the smoothed decisions (:func:`stream_scores`; the keys are those
 of :func:`skobj_ros.training.metrics.stream_metrics`, merged into
-``InferReport.metrics``).  Any other truth source plugs in as a list of
-``(start_s, end_s, label)`` segments.
+``InferReport.metrics``), and what comes next: the next action a second or two
+before each true action start and the error of ``next_in_s``, beside their
+baselines (:func:`next_scores`: ``ANTICIPATION_KEYS`` of the same module).
+Any other truth source plugs in as a list of ``(start_s, end_s, label)`` segments.
 """
 
 from dataclasses import dataclass, field
@@ -183,6 +185,7 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wr
     report.metrics = score_windows(report.results, timeline)
     report.metrics['smoothed'] = score_windows(report.results, timeline, key='smoothed_label')
     report.metrics.update(stream_scores(report.results, truth, stride))
+    report.metrics.update(next_scores(report.results, truth, recognizer.smoother.task))
     return report
 
 
@@ -196,6 +199,24 @@ def stream_scores(results, segments, step=None):
     from skobj_ros.training.metrics import stream_metrics
     return stream_metrics(segments, [(r['stamp'], r['label']) for r in results],
                           [(r['stamp'], r['smoothed_label']) for r in results], step)
+
+
+def next_decisions(results: list) -> list:
+    """Return ``[(stamp, next action labels, next_in_s)]`` of ``action_result`` dicts."""
+    return [(r['stamp'], [n['label'] for n in r.get('next_actions') or ()], r.get('next_in_s'))
+            for r in results]
+
+
+def next_scores(results: list, segments: list, task) -> dict:
+    """
+    Return the next-action scores of ``results`` vs ``segments`` (``ANTICIPATION_KEYS``).
+
+    The baselines come from ``task``, the task model the recognizer used
+    (:func:`skobj_ros.core.anticipation.baselines`).
+    """
+    from skobj_ros.core.anticipation import baselines
+    from skobj_ros.training.metrics import anticipation_metrics
+    return anticipation_metrics(segments, next_decisions(results), **baselines(task))
 
 
 def label_at(timeline, stamps):

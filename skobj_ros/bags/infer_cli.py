@@ -155,6 +155,8 @@ def format_summary(report):
         if m.get('segments') is not None:
             lines.append(format_stream_line(m, ''))
             lines.append(format_stream_line(m, 'smoothed_'))
+        if 'next_in_mae_s' in m:
+            lines.append(format_next_line(m))
         known = {r['label'] for r in report.results} | set(
             report.results[0]['scores'] if report.results else ())
         unknown = sorted(set(m['per_class']) - known)
@@ -175,3 +177,24 @@ def format_stream_line(m, prefix):
             f'{m.get(prefix + "missed_segments")} of {m.get(prefix + "segments")} segments, '
             f'switches {num("switches_per_min", ".1f")}/min (truth '
             f'{num("truth_switches_per_min", ".1f")})')
+
+
+def format_next_line(m: dict) -> str:
+    """Return the line of the next-action scores in ``m`` and their baselines."""
+    def pct(key):
+        v = m.get(key)
+        return 'n/a' if v is None else f'{100 * v:.1f}'
+
+    def pair(prefix, h):
+        return f'{pct(f"{prefix}next_top1_{h}s")}/{pct(f"{prefix}next_top3_{h}s")} %'
+
+    def sec(key):
+        v = m.get(key)
+        return 'n/a' if v is None else f'{v:.2f} s'
+    return (f'next action top-1/top-3: 1 s before a true start {pair("", 1)} '
+            f'({m["next_points_1s"]} starts), 2 s before {pair("", 2)} '
+            f'({m["next_points_2s"]}); next_in_s error {sec("next_in_mae_s")} over '
+            f'{m["next_in_windows"]} windows | baselines: the task model on the true action '
+            f'{pair("task_", 1)}, {pair("task_", 2)}; the most frequent next action '
+            f'{pair("frequent_", 1)}, {pair("frequent_", 2)}; the duration prior '
+            f'{sec("prior_next_in_mae_s")}')

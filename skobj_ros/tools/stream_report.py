@@ -46,6 +46,14 @@ COLUMNS = (('top-1 raw', 'window_top1', '{:.1%}'), ('top-1', 'smoothed_window_to
            ('missed', 'smoothed_missed_segments', '{}'),
            ('switch/min', 'smoothed_switches_per_min', '{:.1f}'),
            ('truth/min', 'smoothed_truth_switches_per_min', '{:.1f}'))
+#: Columns of the what-comes-next table (docs/anticipation.md).
+NEXT_COLUMNS = (('next@1s', 'next_top1_1s', '{:.1%}'), ('top-3@1s', 'next_top3_1s', '{:.1%}'),
+                ('next@2s', 'next_top1_2s', '{:.1%}'), ('top-3@2s', 'next_top3_2s', '{:.1%}'),
+                ('starts', 'next_points_1s', '{}'), ('next_in MAE', 'next_in_mae_s', '{:.2f} s'),
+                ('task@1s', 'task_next_top1_1s', '{:.1%}'),
+                ('task@2s', 'task_next_top1_2s', '{:.1%}'),
+                ('freq@1s', 'frequent_next_top1_1s', '{:.1%}'),
+                ('prior MAE', 'prior_next_in_mae_s', '{:.2f} s'))
 
 
 def default_bags(bag_dir, seeds=DEFAULT_SEEDS, seconds=DEFAULT_SECONDS, views=None):
@@ -65,17 +73,20 @@ def default_bags(bag_dir, seeds=DEFAULT_SEEDS, seconds=DEFAULT_SECONDS, views=No
     return paths
 
 
-def score_bag(path, params, lag=CLOCK_LAG_SEC):
+def score_bag(path, params: dict, lag: float = CLOCK_LAG_SEC) -> tuple:
     """
     Run a fresh recognizer over one bag; return ``(metrics, counts, results, truth, task)``.
 
     ``counts`` are the raw and smoothed :func:`~skobj_ros.training.metrics.stream_counts`
+    and (``next``) the :func:`~skobj_ros.training.metrics.anticipation_counts`
     that pooling sums, ``truth`` the bag's segments, ``task`` the task model
     the recognizer filtered with (what a sweep replays); ValueError when the
     bag has no ground truth.
     """
-    from skobj_ros.bags.infer import build_recognizer, infer_bag
-    from skobj_ros.training.metrics import segments_from_timeline, stream_counts
+    from skobj_ros.bags.infer import build_recognizer, infer_bag, next_decisions
+    from skobj_ros.core.anticipation import baselines
+    from skobj_ros.training.metrics import (anticipation_counts, segments_from_timeline,
+                                            stream_counts)
     core = build_recognizer(params)
     with open_bag(path) as bag:
         report = infer_bag(bag, core, lag=lag)
@@ -85,6 +96,8 @@ def score_bag(path, params, lag=CLOCK_LAG_SEC):
     step = float(params['stride_sec'])
     counts = {prefix: stream_counts(truth, [(r['stamp'], r[key]) for r in report.results], step)
               for prefix, key in (('', 'label'), ('smoothed_', 'smoothed_label'))}
+    counts['next'] = anticipation_counts(truth, next_decisions(report.results),
+                                         **baselines(core.smoother.task))
     metrics = {k: v for k, v in report.metrics.items()
                if k not in ('windows', 'top1', 'mean_class_accuracy', 'per_class', 'smoothed')}
     return metrics, counts, report.results, truth, core.smoother.task
@@ -177,26 +190,28 @@ def _values(kind, text):
         raise ValueError(f'{text!r}: expected comma-separated {kind.__name__} values') from None
 
 
-def pool(counts_per_bag):
-    """Return the pooled raw and ``smoothed_`` figures of several bags' counts."""
-    from skobj_ros.training.metrics import pool_counts
+def pool(counts_per_bag) -> dict:
+    """Return the pooled raw, ``smoothed_`` and next-action figures of several bags' counts."""
+    from skobj_ros.training.metrics import pool_anticipation, pool_counts
+    counts_per_bag = list(counts_per_bag)
     out = {}
     for prefix in ('', 'smoothed_'):
         out.update({prefix + k: v for k, v in pool_counts(c[prefix]
                                                           for c in counts_per_bag).items()})
+    out.update(pool_anticipation(c['next'] for c in counts_per_bag))
     return out
 
 
-def format_table(rows):
+def format_table(rows: list, columns: tuple = COLUMNS) -> str:
     """Return the per-bag and pooled table, smoothed figures unless named raw."""
     def cell(m, key, fmt):
         v = m.get(key)
         return 'n/a' if v is None else fmt.format(v)
     names = [name for name, _ in rows]
     width = max(len(n) for n in names)
-    lines = [f'{"bag":<{width}}  ' + '  '.join(f'{t:>10}' for t, _, _ in COLUMNS)]
+    lines = [f'{"bag":<{width}}  ' + '  '.join(f'{t:>10}' for t, _, _ in columns)]
     for name, m in rows:
-        line = '  '.join(f'{cell(m, k, f):>10}' for _, k, f in COLUMNS)
+        line = '  '.join(f'{cell(m, k, f):>10}' for _, k, f in columns)
         lines.append(f'{name:<{width}}  {line}')
     return '\n'.join(lines)
 
@@ -300,5 +315,10 @@ def main(argv=None):
         print(json.dumps({'settings': settings, 'bags': per_bag, 'pooled': pooled}))
         return 0
     print(', '.join(f'{k} {v!r}' for k, v in settings.items()))
-    print(format_table([(b['bag'], b) for b in per_bag] + [('pooled', pooled)]))
+    rows = [(b['bag'], b) for b in per_bag] + [('pooled', pooled)]
+    print(format_table(rows))
+    print('\nwhat comes next (next_actions at 1 s / 2 s before each true action start; '
+          'baselines: the task model on the true action, the most frequent next action, the '
+          'duration prior):')
+    print(format_table(rows, NEXT_COLUMNS))
     return 0
