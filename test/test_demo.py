@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import pytest
+from skobj_ros.networks.checkpoint import read_checkpoint_meta
 from skobj_ros.paths import default_model_path
 from skobj_ros.tools.demo import label_at_end, stream_summary
 
@@ -51,6 +52,11 @@ def test_demo_runs_headless_and_the_bundled_model_beats_the_floor(small_checkpoi
     if bundled:  # a random small checkpoint only has to run
         assert int(found[2]) >= 10, proc.stdout
         assert float(found[1]) >= ACCURACY_FLOOR, proc.stdout
+        # beside each label, what the bundled task model expects next and when
+        nexts = re.findall(r' (?:ok|--)  next: (.+) in (\d+\.\d) s$', proc.stdout, re.M)
+        assert len(nexts) >= 10, proc.stdout
+        classes = read_checkpoint_meta(bundled)[0].class_names
+        assert all(label in classes and float(s) >= 0 for label, s in nexts), nexts
 
 
 def test_demo_with_masks_runs_segmenter_masks_through_mask_centers(small_checkpoint):

@@ -124,3 +124,30 @@ def test_render_size_gives_that_frame_size(demo_bag, tmp_path, capsys):
         assert render.main([str(demo_bag), '--out', str(out), '--size', bad, '--no-recognize',
                             '--quiet']) == 2
         assert why in capsys.readouterr().err
+
+
+def test_the_next_action_counts_down_between_windows():
+    window = {'stamp': 10.0, 'next_actions': [{'label': 'spin leg', 'probability': 0.9}],
+              'next_in_s': 1.5, 'next_source': 'task_model'}
+    assert render.next_line(window, 10.0) == 'next: spin leg in 1.5 s'
+    assert render.next_line(window, 10.24) == 'next: spin leg in 1.3 s'
+    assert render.next_line(window, 12.0) == 'next: spin leg in 0.0 s'  # due, never negative
+    assert render.next_line(dict(window, next_actions=[], next_in_s=None), 10.0) == ''
+    assert render.next_line(None, 10.0) == ''
+
+
+def test_render_draws_the_next_action_with_a_task_model(demo_bag, tmp_path, small_checkpoint):
+    from skobj_ros.core.task_model import fit, save
+    names = [f'action {i}' for i in range(5)]
+    task = tmp_path / 'script.task.json'
+    save(task, fit([[(2.0 * k, 2.0 * k + 2.0, names[k % 5]) for k in range(10)]], names))
+    out = tmp_path / 'next.avi'
+    assert render.main([str(demo_bag), '--out', str(out), '--width', '1280', '--quiet',
+                        '-p', f'model_path:={small_checkpoint}', '-p', 'min_frames:=4',
+                        '-p', f'task_model_path:={task}']) == 0
+    frames = frames_of(out)
+    # the next-action line's colour, under the labels on the left (MJPG is lossy)
+    color = np.array((230, 200, 120))
+    band = [int((np.abs(f[60:140, :640].astype(int) - color).sum(axis=2) < 60).sum())
+            for f in frames]
+    assert band[0] == 0 and max(band) > 50, band  # not before the first window, then drawn

@@ -63,6 +63,21 @@ def label_at_end(truth, results, key='label'):
     return [(gt, r.get(key, r['label'])) for gt, r in zip(gts, results)]
 
 
+def next_text(result: dict) -> str:
+    """
+    Return ``next: <label> in <s> s`` for an ``action_result`` (the first of ``next_actions``).
+
+    Empty for a result without the keys (a fused one); ``next: (no task model)``
+    when the recognizer has no script to tell it (``next_source`` none).
+    """
+    if 'next_source' not in result:
+        return ''
+    upcoming = result.get('next_actions') or ()
+    if not upcoming or result.get('next_in_s') is None:
+        return 'next: (no task model)'
+    return f'next: {upcoming[0]["label"]} in {result["next_in_s"]:.1f} s'
+
+
 def right_at_end(truth, results):
     """Return ``(windows naming the action at their end, windows with a truth)``."""
     pairs = [(gt, lab) for gt, lab in label_at_end(truth, results) if gt is not None]
@@ -416,7 +431,8 @@ def main(argv=None):
                 ok = gt == r['label']
                 took = f'  [{"+".join(r["cameras"])}]' if views else ''
                 print(f'{r["stamp"] - t_start:6.1f}  {r["label"]:<36} {r["score"]:5.2f}   '
-                      f'{gt or "?":<36} {"ok" if ok else "--"}{took}', flush=True)
+                      f'{gt or "?":<36} {"ok" if ok else "--"}{took}  {next_text(r)}'.rstrip(),
+                      flush=True)
             if rec.poll() is not None:
                 raise RuntimeError(f'the recognizer exited with code {rec.returncode}')
             if src.poll() is not None:

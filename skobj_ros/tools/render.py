@@ -10,8 +10,9 @@ tell which hand holds a part) and the object centers (one colour per
 class, every one legible on the canvas) of that frame, drawn on a dark
 canvas of the camera image's size scaled to ``--width`` (or fitted into
 ``--size WxH``, centred); the label and
-score of the newest window the recognizer had classified by then, and the
-ground-truth label when the bag has one. The labels come from
+score of the newest window the recognizer had classified by then with what
+it expects next (``next: <label> in <s> s``, counted down frame by frame from
+that window's ``next_in_s``), and the ground-truth label when the bag has one. The labels come from
 :func:`skobj_ros.bags.infer.infer_bag`, the same code path as ``infer-bag``
 (same parameters, same windows), run once before drawing; ``--no-recognize``
 skips it. So a person sees in a minute what a recording and the recognizer
@@ -140,6 +141,21 @@ class Canvas:
             y += size + 4
 
 
+def next_line(result: dict, stamp: float) -> str:
+    """
+    Return the picture's ``next: <label> in <s> s`` line for the window in force at ``stamp``.
+
+    The window's ``next_in_s`` less the time since its stamp (floored at 0),
+    so the countdown runs between windows; empty before the first window and
+    without a next action (no task model).
+    """
+    upcoming = (result or {}).get('next_actions') or ()
+    if not upcoming or result.get('next_in_s') is None:
+        return ''
+    left = max(0.0, result['next_in_s'] - (stamp - result['stamp']))
+    return f'next: {upcoming[0]["label"]} in {left:.1f} s'
+
+
 def _writer(out, fps, size):
     suffix = Path(out).suffix.lower()
     if suffix not in FOURCC:
@@ -217,6 +233,9 @@ def render(bag, out, width=960, params=None, roles=None, recognize=True, progres
                 lines.append((f'recognized: {r["label"]} ({r["score"]:.2f})' if r else
                               'recognized: (first window not yet full)',
                               (120, 230, 120) if ok else (120, 200, 255)))
+                upcoming = next_line(r, frame.stamp)
+                if upcoming:
+                    lines.append((upcoming, (230, 200, 120)))
             if truth[i] is not None:
                 lines.append((f'ground truth: {truth[i]}', (230, 230, 230)))
             writer.write(canvas.draw(frame, obj, lines, progress=(i + 1) / len(frames)))
