@@ -32,6 +32,8 @@ SCALE = {
     '--seconds 100 --segments 52': '--seconds 6 --segments 6',
     'test=friday,saturday': 'test=friday',
     '--epochs 6': '--epochs 1',
+    'cell/monday.mcap cell/tuesday.mcap cell/wednesday.mcap cell/thursday.mcap':
+        'cell/monday.mcap',
 }
 
 ELAN_EXPORT = '0.000\t1.520\tfetch part\n1.520\t4.000\tscrew leg\n'
@@ -103,6 +105,13 @@ def test_the_tutorial_runs_and_the_node_publishes_your_classes(tmp_path):
     offline = [json.loads(line) for line in (cell / 'friday.jsonl').read_text().splitlines()]
     assert offline and {r['label'] for r in offline} <= set(classes)
     assert set(offline[0]['scores']) == set(classes)
+    # The station's script, fit from the training session: what comes next is in its classes.
+    assert (tmp_path / 'runs' / 'cell' / 'best.task.json').is_file()
+    assert all(r['next_source'] == 'task_model' and r['next_in_s'] >= 0 for r in offline)
+    named = {n['label'] for r in offline for n in r['next_actions']}
+    assert named and named <= set(classes)
+    assert not any(r['smoothed_label'] in [n['label'] for n in r['next_actions']]
+                   for r in offline)
     with open_bag(cell / 'published.mcap') as bag:
         published = Counter(str(m.data) for _, m in bag.decoded(['/action']))
     assert published and set(published) <= set(classes), published

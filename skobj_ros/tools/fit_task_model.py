@@ -11,7 +11,10 @@ Counts which action follows which and how long each lasts
 * ``--synth N``: N streams of the synthetic LACK program (the bundled file).
 
 and writes ``NAME.task.json`` beside ``--model NAME.safetensors`` (or
-``--out``), where the recognizer finds it for ``smoothing_mode:=task``.
+``--out``), where the recognizer finds it for ``smoothing_mode:=task`` and for
+what comes next (``next_actions``, ``next_in_s``: docs/anticipation.md).
+``--label-map`` (the ``label,class`` file ``make-dataset`` reads) turns the
+recordings' labels into the model's classes first.
 The class names are the checkpoint's (or a ``--classes`` file's); a
 label outside them is an error naming the bag. Recordings should be
 whole sessions: a transition is counted between consecutive segments.
@@ -33,8 +36,30 @@ def class_names_of(model=None, classes=None):
     return tuple(read_checkpoint_meta(model)[0].class_names)
 
 
-def bag_recordings(bags, labels=None, topic=None):
-    """Return ``([segments per bag], description)`` from label topics or a segments CSV."""
+def bag_recordings(bags: list, labels: str = None, topic: str = None,
+                   label_map: str = None) -> tuple:
+    """
+    Return ``([segments per bag], description)`` from label topics or a segments CSV.
+
+    ``label_map``: a ``label,class`` file applied to every segment (an empty
+    class drops it; a label it does not list is a DatasetError naming it).
+    """
+    recordings, source = _bag_recordings(bags, labels, topic)
+    if not label_map:
+        return recordings, source
+    from skobj_ros.datasets.segments import DatasetError, read_label_map
+    mapping = read_label_map(label_map)
+    out = []
+    for segments in recordings:
+        for start, end, label in segments:
+            if label not in mapping:
+                raise DatasetError(f'label {label!r} at {start:.2f}-{end:.2f} s is not in the '
+                                   f'label map {label_map}')
+        out.append([(a, b, mapping[lab]) for a, b, lab in segments if mapping[lab]])
+    return out, f'{source}, mapped by {label_map}'
+
+
+def _bag_recordings(bags, labels=None, topic=None):
     from skobj_ros.bags.bagio import open_bag
     from skobj_ros.training.metrics import segments_from_timeline
     if labels:
@@ -84,6 +109,8 @@ def build_parser():
     parser.add_argument('--labels', help='segments CSV (bag,start_sec,end_sec,label) of BAGs')
     parser.add_argument('--ground-truth', help='label topic of the BAGs (default: the topic '
                                                'ending in "ground_truth")')
+    parser.add_argument('--label-map', help='label,class file turning the labels into the '
+                                            "model's classes (as make-dataset reads it)")
     parser.add_argument('--synth', type=int, default=0, metavar='N',
                         help='fit on N synthetic LACK streams instead of bags')
     parser.add_argument('--seed', type=int, default=2000, help='--synth stream seed')
@@ -108,7 +135,8 @@ def main(argv=None):
             raise TaskModelError('give either labelled BAGs or --synth N')
         names = class_names_of(args.model, args.classes)
         recordings, source = (synth_recordings(args.synth, args.seed) if args.synth else
-                              bag_recordings(args.bags, args.labels, args.ground_truth))
+                              bag_recordings(args.bags, args.labels, args.ground_truth,
+                                             args.label_map))
         model = fit(recordings, names, deviation=args.deviation, source=source)
         save(out, model)
     except (TaskModelError, DatasetError, BagError, CheckpointError, OSError) as exc:
