@@ -170,6 +170,17 @@ def test_fit_task_model_from_a_bag_is_what_the_recognizer_uses(tmp_path, capsys)
     err = capsys.readouterr().err
     assert err.startswith('fit-task-model: label ') and err.count('\n') == 1
     assert not sidecar_path(other).exists()
+    # the same bag through a label map into the checkpoint's classes: every leg step is 'x'
+    lmap = tmp_path / 'map.csv'
+    lmap.write_text('label,class\n' + ''.join(
+        f'{a},{"x" if "leg" in a else "y"}\n' for a in ACTIONS))
+    assert fit_task_model.main(['--model', str(other), str(bag), '--label-map', str(lmap)]) == 0
+    mapped = load(sidecar_path(other))
+    assert 'mapped by' in capsys.readouterr().out and mapped.class_names == ('x', 'y')
+    assert mapped.successors(0) == [(1, pytest.approx(1.0))]  # leg steps, then the rest
+    lmap.write_text('label,class\nflip table top,y\n')  # lists too few labels
+    assert fit_task_model.main(['--model', str(other), str(bag), '--label-map', str(lmap)]) == 2
+    assert 'is not in the label map' in capsys.readouterr().err
 
 
 def test_a_file_of_rounded_rows_loads_with_rows_that_sum_to_one(tmp_path):
