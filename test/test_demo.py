@@ -9,7 +9,7 @@ import sys
 import pytest
 from skobj_ros.networks.checkpoint import read_checkpoint_meta
 from skobj_ros.paths import default_model_path
-from skobj_ros.tools.demo import label_at_end, stream_summary
+from skobj_ros.tools.demo import label_at_end, next_text, stream_summary
 
 pytestmark = pytest.mark.ros
 ROOT = Path(__file__).resolve().parent.parent
@@ -28,6 +28,17 @@ def test_a_window_is_scored_by_the_action_at_its_end_as_on_every_stream():
         'smoothed, as published on action: 50.0%)')
     # published: b first named at 0.75 (0.55 s late), c never named
     assert 'delay to a new action 0.55 s median' in stream and 'missed 1 of 2 actions' in stream
+
+
+def test_the_next_line_names_what_follows_the_published_action():
+    r = {'label': 'spin leg', 'smoothed_label': 'spin leg', 'next_source': 'task_model',
+         'next_actions': [{'label': 'tighten leg', 'probability': 0.9}], 'next_in_s': 1.26}
+    assert next_text(r) == 'next: tighten leg in 1.3 s'
+    # the window already reads the next action; what comes next is still after the published
+    assert next_text(dict(r, label='tighten leg')) == 'next: tighten leg in 1.3 s (after spin leg)'
+    assert next_text(dict(r, next_actions=[], next_in_s=None, next_source='none')) == (
+        'next: (no task model)')
+    assert next_text({'label': 'spin leg', 'scores': {}}) == ''  # a fused result
 
 
 #: The bundled model is right on about three of four windows of the demo's default seed; chance is
@@ -53,7 +64,8 @@ def test_demo_runs_headless_and_the_bundled_model_beats_the_floor(small_checkpoi
         assert int(found[2]) >= 10, proc.stdout
         assert float(found[1]) >= ACCURACY_FLOOR, proc.stdout
         # beside each label, what the bundled task model expects next and when
-        nexts = re.findall(r' (?:ok|--)  next: (.+) in (\d+\.\d) s$', proc.stdout, re.M)
+        nexts = re.findall(r' (?:ok|--)  next: (.+?) in (\d+\.\d) s(?: \(after .+\))?$',
+                           proc.stdout, re.M)
         assert len(nexts) >= 10, proc.stdout
         classes = read_checkpoint_meta(bundled)[0].class_names
         assert all(label in classes and float(s) >= 0 for label, s in nexts), nexts

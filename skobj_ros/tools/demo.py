@@ -67,15 +67,19 @@ def next_text(result: dict) -> str:
     """
     Return ``next: <label> in <s> s`` for an ``action_result`` (the first of ``next_actions``).
 
-    Empty for a result without the keys (a fused one); ``next: (no task model)``
-    when the recognizer has no script to tell it (``next_source`` none).
+    What comes after the published action: where that is not the window's own
+    label (the line's), it is named, ``(after <published>)``. Empty for a
+    result without the keys (a fused one); ``next: (no task model)`` when the
+    recognizer has no script to tell it (``next_source`` none).
     """
     if 'next_source' not in result:
         return ''
     upcoming = result.get('next_actions') or ()
     if not upcoming or result.get('next_in_s') is None:
         return 'next: (no task model)'
-    return f'next: {upcoming[0]["label"]} in {result["next_in_s"]:.1f} s'
+    text = f'next: {upcoming[0]["label"]} in {result["next_in_s"]:.1f} s'
+    published = result.get('smoothed_label', result['label'])
+    return text if published == result['label'] else f'{text} (after {published})'
 
 
 def right_at_end(truth, results):
