@@ -8,8 +8,8 @@ import pytest
 from skobj_ros.core.anticipation import anticipate, baselines, next_probabilities, NONE
 from skobj_ros.core.recognizer import Recognizer, RecognizerConfig, Snapshot
 from skobj_ros.core.task_model import fit, load, QUANTILE_LEVELS, save, TaskModel, uniform
-from skobj_ros.training.metrics import (anticipation_counts, anticipation_metrics,
-                                        ANTICIPATION_KEYS, pool_anticipation)
+from skobj_ros.training.metrics import (anticipation_counts, ANTICIPATION_KEYS,
+                                        anticipation_metrics, pool_anticipation)
 
 NAMES = ('a', 'b', 'c', 'NA')
 #: a -> b -> c, then c -> a (70 %) or a pause (30 %); the pause -> a. Every action 2-4 s.
@@ -112,7 +112,7 @@ def test_baselines_rank_the_script():
     base = baselines(script())
     assert base['successors']['c'] == ['a', 'NA'] and base['successors']['a'] == ['b']
     assert base['frequent'][0] == 'a'  # a follows c and every pause
-    assert base['durations'] == {n: 3.0 for n in NAMES}
+    assert base['durations'] == dict.fromkeys(NAMES, 3.0)
 
 
 class _Meta:
@@ -162,7 +162,7 @@ def test_next_action_scores_on_a_hand_made_stream():
         nxt = {'a': ['b'], 'b': ['c', 'a'], 'c': ['NA', 'b', 'a']}[current]
         decisions.append((t, nxt, 1.0))
     m = anticipation_metrics(TRUTH, decisions, SUCCESSORS, ['a', 'b', 'c', 'NA'],
-                             {n: 3.0 for n in NAMES})
+                             dict.fromkeys(NAMES, 3.0))
     assert set(m) == set(ANTICIPATION_KEYS)
     # 1 s before b (2.0: a, says b), c (5.0: b, says c) and a (6.5: c, says NA, b, a)
     assert m['next_points_1s'] == 3
