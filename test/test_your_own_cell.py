@@ -61,6 +61,7 @@ def page_script():
 
 
 @pytest.mark.ros
+@pytest.mark.timeout(600)  # the tutorial's own limit below: ~80 s idle, over 300 s on 2 busy cores
 def test_the_tutorial_runs_and_the_node_publishes_your_classes(tmp_path):
     (tmp_path / 'models').symlink_to(ROOT / 'models')
     (tmp_path / 'monday_elan.txt').write_text(ELAN_EXPORT)
