@@ -165,11 +165,22 @@ def test_fit_task_model_from_a_bag_is_what_the_recognizer_uses(tmp_path, capsys)
     assert core.smoother.evidence_weight == 2.0
     # a checkpoint of other classes: one line naming the label, exit 2, no file
     other = tmp_path / 'other.safetensors'
-    make_random_checkpoint(other, class_names=['x', 'y'])
+    make_random_checkpoint(other, class_names=['legs', 'rest'])
     assert fit_task_model.main(['--model', str(other), str(bag)]) == 2
     err = capsys.readouterr().err
     assert err.startswith('fit-task-model: label ') and err.count('\n') == 1
     assert not sidecar_path(other).exists()
+    # the same bag through a label map into the checkpoint's classes: every leg step is 'legs'
+    lmap = tmp_path / 'map.csv'
+    lmap.write_text('label,class\n' + ''.join(
+        f'{a},{"legs" if "leg" in a else "rest"}\n' for a in ACTIONS))
+    assert fit_task_model.main(['--model', str(other), str(bag), '--label-map', str(lmap)]) == 0
+    mapped = load(sidecar_path(other))
+    assert 'mapped by' in capsys.readouterr().out and mapped.class_names == ('legs', 'rest')
+    assert mapped.successors(0) == [(1, pytest.approx(1.0))]  # leg steps, then the rest
+    lmap.write_text('label,class\nflip table top,rest\n')  # lists too few labels
+    assert fit_task_model.main(['--model', str(other), str(bag), '--label-map', str(lmap)]) == 2
+    assert 'is not in the label map' in capsys.readouterr().err
 
 
 def test_a_file_of_rounded_rows_loads_with_rows_that_sum_to_one(tmp_path):
