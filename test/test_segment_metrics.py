@@ -2,8 +2,8 @@
 
 import pytest
 from skobj_ros.training.metrics import (edit_score, merge_segments, pool_counts,
-                                        segment_metrics, segments_from_timeline, stream_counts,
-                                        stream_metrics)
+                                        scene_spread, segment_metrics, segments_from_timeline,
+                                        stream_counts, stream_metrics)
 
 
 def every_second(labels, t0=0.0):
@@ -87,3 +87,16 @@ def test_stream_metrics_has_smoothed_twins():
     m = stream_metrics(truth, every_second('aaaabaaaaa'), every_second('a' * 10))
     assert m['f1_25'] == pytest.approx(0.5) and m['smoothed_f1_25'] == 1.0
     assert m['smoothed_switches_per_min'] == 0.0
+
+
+def test_scene_spread_quantiles_and_a_bootstrap_over_scenes():
+    correct, windows = [9, 8, 5, 10, 0], [10, 10, 10, 10, 0]  # the empty scene is left out
+    f = scene_spread(correct, windows, resamples=500, seed=1)
+    assert f['scenes'] == 4 and f['min'] == 0.5 and f['median'] == pytest.approx(0.85)
+    assert f['p10'] == pytest.approx(0.5 + 0.3 * 0.3)  # linear between 0.5 and 0.8
+    assert f['pooled'] == pytest.approx(32 / 40)
+    assert 0.5 <= f['ci_low'] < f['pooled'] < f['ci_high'] <= 1.0
+    assert scene_spread(correct, windows, resamples=500, seed=1) == f  # seeded
+    assert scene_spread([], [])['pooled'] is None
+    with pytest.raises(ValueError):
+        scene_spread([1], [1, 2])

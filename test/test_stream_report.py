@@ -2,32 +2,64 @@
 
 import json
 
+import pytest
 from skobj_ros.core.params import default
-from skobj_ros.tools import stream_report
+from skobj_ros.tools import scene_sets, stream_report
 
 
-def test_report_on_tiny_demo_bags_pools_the_bags(tmp_path, capsys):
-    args = ['--seeds', '5', '--seconds', '4', '--views', 'top', 'side', '--bag-dir',
-            str(tmp_path), '-p', 'num_threads:=1', '-p', 'smoothing_mode:=agree', '--json']
+def test_the_scene_sets_are_disjoint_and_cover_views_and_paces():
+    test, validation = scene_sets.scenes('test'), scene_sets.scenes('validation')
+    assert len(test) == len(validation) >= 24
+    assert not {s.seed for s in test} & {s.seed for s in validation}
+    for scenes in (test, validation):
+        for view in ('top', 'front', 'side'):
+            paces = [s.speed for s in scenes if s.view == view]
+            assert len(paces) == 8 and min(paces) < 0.8 and max(paces) > 1.25
+    assert scene_sets.scenes('test', 3) == test[:3]  # a quick look uses the set's first scenes
+
+
+def test_report_on_tiny_scene_bags_pools_the_bags(tmp_path, capsys):
+    args = ['--scenes', '2', '--seconds', '4', '--bag-dir', str(tmp_path), '-p',
+            'num_threads:=1', '-p', 'smoothing_mode:=agree', '--json']
     assert stream_report.main(args) == 0
     out = json.loads(capsys.readouterr().out)
     bags = out['bags']
-    assert [b['bag'] for b in bags] == ['stream_s5_top_4s.mcap', 'stream_s5_side_4s.mcap']
+    assert [b['bag'] for b in bags] == [scene_sets.bag_name(s, 4.0)
+                                        for s in scene_sets.scenes('test', 2)]
     assert out['settings']['smoothing_windows'] == default('smoothing_windows')
+    assert out['scene_set'] == 'test' and out['scenes'] == 2
     pooled = out['pooled']
     for key in ('scored_windows', 'segments', 'smoothed_missed_segments'):
         assert pooled[key] == sum(b[key] for b in bags) and pooled[key] >= 0
     assert pooled['scored_windows'] > 0
-    # one scene filmed twice: the same truth, so the same truth switches in each view
-    assert bags[0]['truth_switches_per_min'] == bags[1]['truth_switches_per_min']
     for b in bags + [pooled]:
         assert 0 <= b['smoothed_window_top1'] <= 1 and 0 <= b['smoothed_f1_25'] <= 1
-    # the bags are kept and reused; the text table names every bag and the pooled row
+    spread = out['spread']['smoothed']
+    per_bag = sorted(b['smoothed_window_top1'] for b in bags)
+    assert spread['scenes'] == 2 and spread['min'] == pytest.approx(per_bag[0])
+    assert spread['ci_low'] <= spread['pooled'] <= spread['ci_high']
+    assert spread['pooled'] == pytest.approx(pooled['smoothed_window_top1'])
+    # the bags are kept and reused; the text table names every bag, the pooled row, the spread
     before = {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
     assert stream_report.main(args[:-1]) == 0
     assert {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()} == before
     table = capsys.readouterr().out
-    assert 'stream_s5_side_4s.mcap' in table and 'pooled' in table and 'F1@25' in table
+    assert bags[1]['bag'] in table and 'pooled' in table and 'F1@25' in table
+    assert 'p10' in table and 'bootstrap' in table
+
+
+def test_shifts_score_the_same_bags_under_each_shift(tmp_path, capsys):
+    args = ['--scenes', '1', '--seconds', '4', '--bag-dir', str(tmp_path), '-p',
+            'num_threads:=1', '--shifts', 'bystander', 'fps:12', '--json']
+    assert stream_report.main(args) == 0
+    rows = json.loads(capsys.readouterr().out)['shifts']
+    assert [r['shift'] for r in rows] == ['clean', 'bystander:1', 'fps:12']
+    # the worker rule keeps the bystander out: the same windows, the same labels
+    assert rows[1]['pooled'] == rows[0]['pooled']
+    assert rows[2]['pooled']['scored_windows'] > 0
+    assert (tmp_path / 'shifted' / 'fps_12').is_dir()
+    assert stream_report.main(['--shifts', 'bystander:x', str(tmp_path / 'no.mcap')]) == 2
+    assert 'bystander:x' in capsys.readouterr().err
 
 
 def test_a_missing_bag_is_one_line_and_exit_2(tmp_path, capsys):
@@ -37,7 +69,7 @@ def test_a_missing_bag_is_one_line_and_exit_2(tmp_path, capsys):
 
 
 def test_sweep_rows_equal_a_run_at_that_setting(tmp_path, capsys):
-    base = ['--seeds', '5', '--seconds', '4', '--views', 'top', '--bag-dir', str(tmp_path),
+    base = ['--scenes', '1', '--seconds', '4', '--bag-dir', str(tmp_path),
             '-p', 'num_threads:=1', '-p', 'stride_sec:=0.25', '--json']
     assert stream_report.main(base + ['--sweep', '--modes', 'agree,mean,task', '--windows',
                                       '1,3', '--switch-scores', '1,0.5',

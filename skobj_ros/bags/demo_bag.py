@@ -47,19 +47,45 @@ def write_stream_bag(out, stream, frames, fps, objects=True, start_ns=DEMO_START
     return frames
 
 
-def demo_stream(seconds=60.0, seed=0, views=None):
+#: Speed factors a scene's worker may be given (the generator draws 0.75-1.3).
+SPEED_RANGE = (0.4, 2.5)
+
+
+def scene_subject(seed, speed):
+    """
+    Return the worker of scene ``seed`` at pace ``speed`` (1 = the generator's middle pace).
+
+    Body and style are drawn from their own seed (``[seed, 1]``), so the same
+    scene seed at another speed is the same person working faster or slower.
+    """
+    import numpy as np
+    from skobj_ros.datasets.synth import make_subject
+    low, high = SPEED_RANGE
+    if not low <= float(speed) <= high:
+        raise ValueError(f'speed must be in [{low:g}, {high:g}], got {speed}')
+    subject = make_subject(np.random.default_rng([int(seed), 1]), f'scene{int(seed)}')
+    subject['speed'] = float(speed)
+    return subject
+
+
+def demo_stream(seconds=60.0, seed=0, views=None, view=None, speed=None):
     """
     Return ``(stream, frames)``: the demo's synthetic stream, at least ``seconds`` long.
 
     ``views`` (e.g. ``VIEWS``) also films it through those cameras, as
-    ``demo --cameras`` does (:func:`~skobj_ros.datasets.synth.generate_stream`).
+    ``demo --cameras`` does (:func:`~skobj_ros.datasets.synth.generate_stream`);
+    ``view`` films it through that one camera instead of a drawn one and
+    ``speed`` gives the worker that pace (:func:`scene_subject`; None: the
+    stream draws its worker, as the demo does).
     """
     from skobj_ros.datasets.synth import generate_stream
     if not 0 < seconds <= 3600:
         raise ValueError(f'seconds must be in (0, 3600], got {seconds}')
+    subject = None if speed is None else scene_subject(seed, speed)
     segments = max(2, int(seconds / 2) + 2)
     while True:
-        stream = generate_stream(n_segments=segments, seed=seed, views=views)
+        stream = generate_stream(n_segments=segments, seed=seed, views=views, view=view,
+                                 subject=subject)
         n = int(round(seconds * float(stream['fps'])))
         if stream['keypoint'].shape[1] >= n:
             return stream, n
@@ -71,7 +97,7 @@ def view_stream(stream, view):
     return dict(stream['views'][view], classes=stream['classes'], label=stream['label'])
 
 
-def make_demo_bag(out, seconds=60.0, seed=0, view=None):
+def make_demo_bag(out, seconds=60.0, seed=0, view=None, speed=None):
     """
     Write the demo bag from the synthetic stream; return ``(frames, labels used)``.
 
@@ -80,15 +106,22 @@ def make_demo_bag(out, seconds=60.0, seed=0, view=None):
     stamped and logged at the frame's time, so replay and infer-bag line
     up.  MCAP with zstd chunks; 60 s is about 1 MB.  ``view`` (top, front,
     side) writes what that camera of ``demo --cameras 3`` sees of the same
-    scene instead of the stream's own camera.
+    scene instead of the stream's own camera.  ``speed`` writes the scene of
+    ``stream-report``'s sets instead: the worker of :func:`scene_subject` at
+    that pace, filmed by one camera of kind ``view``.
     """
     from skobj_ros.datasets.synth import VIEWS
     if view is not None and view not in VIEWS:
         raise ValueError(f'view {view!r}: must be one of {", ".join(VIEWS)}')
-    stream, n = demo_stream(seconds, seed, VIEWS if view else None)
+    if speed is not None:
+        if view is None:
+            raise ValueError('speed needs a view (the scene sets film each scene with one camera)')
+        stream, n = demo_stream(seconds, seed, view=view, speed=speed)
+    else:
+        stream, n = demo_stream(seconds, seed, VIEWS if view else None)
+        stream = view_stream(stream, view) if view else stream
     names = stream['classes']
-    write_stream_bag(out, view_stream(stream, view) if view else stream, n,
-                     float(stream['fps']))
+    write_stream_bag(out, stream, n, float(stream['fps']))
     used = sorted({names[int(x)] for x in stream['label'][:n]})
     return n, used
 
@@ -105,10 +138,13 @@ def main(argv=None):
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--view', choices=('top', 'front', 'side'),
                         help="write this camera of demo --cameras 3 (default: the stream's own)")
+    parser.add_argument('--speed', type=float,
+                        help="the worker's pace (1 = the generator's middle; needs --view): a "
+                             "scene of stream-report's sets, filmed by one camera of that kind")
     args = parser.parse_args(argv)
     try:
         frames, used = make_demo_bag(args.out, seconds=args.seconds, seed=args.seed,
-                                     view=args.view)
+                                     view=args.view, speed=args.speed)
     except (BagError, ValueError) as exc:
         print(f'make-demo-bag: {exc}', file=sys.stderr)
         return 2

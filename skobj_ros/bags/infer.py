@@ -107,7 +107,7 @@ def build_recognizer(params):
 
 # -- inference ------------------------------------------------------------------------------------
 def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wrap=None,
-              segments=None):
+              segments=None, batch=1):
     """
     Run ``recognizer`` over an open bag; return an InferReport (results in window order).
 
@@ -120,6 +120,12 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wr
     called for each window as it is produced (to stream JSON lines out);
     ``wrap(messages, total)`` may wrap the message iterator (a progress bar).
     Each result's ``latency_ms`` is its compute time (encode + inference).
+
+    ``batch`` > 1 classifies that many windows in one forward pass
+    (:func:`~skobj_ros.core.cameras.run_batch`): the windows, their order and
+    the smoothing are the same (a window's cut never depends on an earlier
+    window's result), only faster on a long bag; ``latency_ms`` is then the
+    window's encoding plus its share of the pass.
     """
     from skobj_ros.core.inputs import InputMonitor
     roles = roles or bag.pick_roles()
@@ -130,6 +136,22 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wr
     t_start = time.perf_counter()
     next_k = None
     newest, oldest = -math.inf, math.inf
+    pending = []
+
+    def flush():
+        from skobj_ros.core.cameras import run_batch
+        if not pending:
+            return
+        t0 = time.perf_counter()
+        results = run_batch([(recognizer, snap) for snap in pending], recognizer.backend)
+        share = (time.perf_counter() - t0) * 1e3 / len(pending)
+        pending.clear()
+        for result in results:
+            result['latency_ms'] = round(share, 3)
+            inputs.count_windows()
+            report.results.append(result)
+            if on_result is not None:
+                on_result(result)
 
     def tick(k):
         now = k * stride
@@ -138,13 +160,9 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wr
         if snap is None:
             inputs.skip(why)
             return
-        t0 = time.perf_counter()
-        result = recognizer.run(snap)
-        result['latency_ms'] = round((time.perf_counter() - t0) * 1e3, 3)
-        inputs.count_windows()
-        report.results.append(result)
-        if on_result is not None:
-            on_result(result)
+        pending.append(snap)
+        if len(pending) >= batch:
+            flush()
 
     messages = bag.decoded(topics)
     if wrap is not None:
@@ -171,6 +189,7 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wr
         while next_k * stride < max(newest, (bag.end_ns or 0) * 1e-9) + stride - 1e-9:
             tick(next_k)
             next_k += 1
+    flush()
     report.seconds = time.perf_counter() - t_start
     from skobj_ros.training.metrics import segments_from_timeline, segments_timeline
     if segments is not None and math.isfinite(oldest):

@@ -350,3 +350,44 @@ def stream_metrics(truth, raw, smoothed=None, step=None):
     if smoothed is not None:
         out.update({f'smoothed_{k}': v for k, v in segment_metrics(truth, smoothed, step).items()})
     return out
+
+
+#: Resamples of :func:`scene_spread`'s bootstrap interval (seeded: the same counts, the same
+#: interval).
+BOOTSTRAP_RESAMPLES = 2000
+
+
+def scene_spread(correct, windows, confidence=0.95, resamples=BOOTSTRAP_RESAMPLES, seed=0):
+    """
+    Return how window top-1 varies over scenes: per-scene quantiles and a bootstrap interval.
+
+    ``correct`` / ``windows``: per scene (bag), the windows right and scored.
+    ``min``, ``p10``, ``median`` are quantiles of the per-scene top-1
+    (numpy's linear interpolation; scenes without a scored window are left
+    out); ``pooled`` is sum(correct) / sum(windows); ``ci_low`` / ``ci_high``
+    the ``confidence`` percentile interval of the pooled top-1 when the scenes
+    are resampled with replacement (a cluster bootstrap: windows of one scene
+    are not independent, scenes are). ``scenes`` counts the scenes used. All
+    fractions are None without a scored scene.
+    """
+    correct = np.asarray(correct, np.float64)
+    windows = np.asarray(windows, np.float64)
+    if correct.shape != windows.shape:
+        raise ValueError(f'{correct.size} correct counts but {windows.size} window counts')
+    if not 0 < confidence < 1:
+        raise ValueError(f'confidence must be in (0, 1), got {confidence!r}')
+    keep = windows > 0
+    correct, windows = correct[keep], windows[keep]
+    out = {'scenes': int(keep.sum()), 'min': None, 'p10': None, 'median': None,
+           'pooled': None, 'ci_low': None, 'ci_high': None, 'confidence': confidence}
+    if not windows.size:
+        return out
+    top1 = correct / windows
+    draw = np.random.default_rng(seed).integers(0, windows.size, (int(resamples), windows.size))
+    pooled = correct[draw].sum(axis=1) / windows[draw].sum(axis=1)
+    tail = 100.0 * (1.0 - confidence) / 2.0
+    out.update(min=float(top1.min()), p10=float(np.percentile(top1, 10)),
+               median=float(np.median(top1)), pooled=float(correct.sum() / windows.sum()),
+               ci_low=float(np.percentile(pooled, tail)),
+               ci_high=float(np.percentile(pooled, 100.0 - tail)))
+    return out
