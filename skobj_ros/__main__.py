@@ -41,6 +41,8 @@ COMMANDS = {
                'replay a bag (--rate, --loop, --clock for use_sim_time)'),
     'infer-bag': ('skobj_ros.bags.infer_cli', 'main',
                   'recognize a bag offline (JSON lines; top-1/mAcc with ground truth)'),
+    'perturb': ('skobj_ros.bags.perturb', 'main',
+                'a bag through a real camera pipeline: noise, bystanders, lost objects, fps'),
     'stream-report': ('skobj_ros.tools.stream_report', 'main',
                       'stream scores per bag and pooled: top-1, segment F1, delay, switches'),
     'fit-task-model': ('skobj_ros.tools.fit_task_model', 'main',
