@@ -19,11 +19,12 @@
     sync_slop: 0.05
     object_mode: ""             # "" = the model's | all | most_relevant
     object_score_threshold: 0.1
+    keypoint_score_threshold: 0.3 # joints below are missing (0 for OpenPose-style score-0 output)
     object_timeout_sec: 1.0
     image_width: 1920
     image_height: 1080
     max_persons: 8
-    person_selection: auto      # auto = the model's | all | active (one worker per frame)
+    person_selection: worker    # worker (at the parts) | all | active (IKEA ASM's) | auto (the model's)
     smoothing_windows: 3        # action is decided over the last k windows; 1 = raw labels
     smoothing_mode: task        # task (filter through the task model) | agree (newest k agree) | mean
     switch_score: 0.6           # agree: a window this sure of a new class switches at once; 1 = off

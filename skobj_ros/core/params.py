@@ -25,6 +25,13 @@ from pathlib import Path
 from skobj_ros.core.persons import PERSON_SELECTION_CHOICES
 from skobj_ros.layout import OBJECT_MODES
 
+#: The keypoint score floor's range and default, written once: the node's parameter below,
+#: the checkpoint field, training and the encoder's first transform
+#: (:class:`~skobj_ros.encoding.pipeline.DropWeakJoints`) read them here. A joint scored below
+#: the floor is missing; a checkpoint written before the floor existed means 0.
+KEYPOINT_SCORE_RANGE = (0.0, 1.0)
+KEYPOINT_SCORE_THRESHOLD = 0.3
+
 
 @dataclass(frozen=True)
 class Param:
@@ -86,6 +93,9 @@ PARAMS = (
           choices=('',) + OBJECT_MODES),
     Param('object_score_threshold', 0.1, 'objects below this score are ignored',
           bounds=(0.0, 1.0)),
+    Param('keypoint_score_threshold', KEYPOINT_SCORE_THRESHOLD,
+          'joints scored below this are missing (crop box, heatmaps, skeleton image, worker '
+          'rule); see README "Topic contract" for your estimator', bounds=KEYPOINT_SCORE_RANGE),
     Param('object_timeout_sec', 1.0,
           'no object message for this long = object stream silent (skeleton-only, warned)',
           bounds=(0.01, 3600.0)),
@@ -94,9 +104,10 @@ PARAMS = (
     Param('image_height', 1080, 'camera image height, pixels', bounds=(1, 100000)),
     Param('max_persons', 8, 'persons per window encoded (the most persistent tracks)',
           bounds=(1, 64)),
-    Param('person_selection', 'auto',
-          "persons encoded: all (up to max_persons tracks), active (each frame's active worker, "
-          "IKEA ASM's rule) or auto = what the checkpoint was trained with",
+    Param('person_selection', 'worker',
+          'persons encoded: worker (the track whose wrists are at the parts and move, held over '
+          "the window), all (up to max_persons tracks), active (each frame's person nearest the "
+          "image centre, IKEA ASM's rule) or auto = what the checkpoint was trained with",
           choices=PERSON_SELECTION_CHOICES),
     Param('smoothing_windows', 3,
           'k: action is decided over the last k windows by smoothing_mode (restarted on a '

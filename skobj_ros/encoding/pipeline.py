@@ -22,6 +22,8 @@ training can be seeded.
 
 import numpy as np
 
+# The floor's range and default live in the parameter table (written once there).
+from skobj_ros.core.params import KEYPOINT_SCORE_RANGE, KEYPOINT_SCORE_THRESHOLD
 from skobj_ros.layout import (COCO17_LEFT, COCO17_RIGHT, IKEA_OBJECT_CLASSES, LEFT_WRIST,
                               MODALITIES, NUM_JOINTS, OBJECT_MODES, RIGHT_WRIST)
 
@@ -204,6 +206,38 @@ class Compose:
 
 #: The range of ``end_density`` (1 = PYSKL's uniform sampling), checked wherever it is set.
 END_DENSITY_RANGE = (1.0, 8.0)
+
+
+class DropWeakJoints:
+    """
+    Joints scored below ``threshold`` are missing: score 0 at (0, 0), the package's convention.
+
+    The first transform of every encoder (:func:`~skobj_ros.encoding.pipeline_for`),
+    so a joint an estimator publishes with a low score where it saw nothing
+    (MMPose, RTMPose and MediaPipe publish all 17) widens no crop box, draws
+    no heatmap peak, fills no skeleton-image row and picks no object for the
+    wrists. 0 keeps every joint (only score 0 is missing).
+    """
+
+    def __init__(self, threshold=KEYPOINT_SCORE_THRESHOLD):
+        low, high = KEYPOINT_SCORE_RANGE
+        if not low <= float(threshold) <= high:
+            raise ValueError(f'keypoint_score_threshold must be in [{low:g}, {high:g}], got '
+                             f'{threshold!r}')
+        self.threshold = float(threshold)
+
+    def __call__(self, clip):
+        out = dict(clip)
+        if not self.threshold or 'keypoint_score' not in clip:
+            return out
+        score = np.asarray(clip['keypoint_score'])
+        weak = score < self.threshold
+        if not weak.any():
+            return out
+        out['keypoint_score'] = np.where(weak, 0, score).astype(score.dtype, copy=False)
+        out['keypoint'] = np.where(weak[..., None], 0, np.asarray(clip['keypoint'])).astype(
+            np.asarray(clip['keypoint']).dtype, copy=False)
+        return out
 
 
 class UniformSampleFrames:

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import safetensors.torch
 from skobj_ros import families
+from skobj_ros.core.params import KEYPOINT_SCORE_RANGE, KEYPOINT_SCORE_THRESHOLD
 from skobj_ros.errors import one_line
 from skobj_ros.layout import COCO17_JOINTS, IKEA_OBJECT_CLASSES, MODALITIES, OBJECT_MODES
 from skobj_ros.networks.checkfile import (MAX_HEADER_BYTES,  # noqa: F401
@@ -34,7 +35,7 @@ from torch import nn
 
 #: Version of the metadata layout; bumped when a field changes meaning.  Schema 2 added
 #: the model type and the 2D-CNN's encoding settings; schema-1 files are PC3D.
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 #: The model families (:mod:`skobj_ros.families`): PoseConv3D's SlowOnly (heatmaps) and
 #: VA-CNN's ResNet-50, the two classifiers of the paper.
 MODEL_TYPES = families.NAMES
@@ -45,6 +46,9 @@ _SCHEMA_2_FIELDS = {'model_type': families.pc3d.FAMILY.name, 'c_min': None, 'c_m
 #: Fields schema 3 added (the frame sampling), with the value a schema-2 file means: None, the
 #: family's default (pc3d: end_density 1, uniform sampling as before).
 _SCHEMA_3_FIELDS = {'end_density': None}
+#: Fields schema 4 added (the keypoint score floor), with the value a schema-3 file means:
+#: every joint with a score above 0 counted, as before the floor existed.
+_SCHEMA_4_FIELDS = {'keypoint_score_threshold': 0.0}
 #: Header-metadata key holding the ModelMeta JSON.
 METADATA_KEY = 'skobj_ros'
 
@@ -90,6 +94,7 @@ class ModelMeta:
     end_density: float = None
     object_mode: str = None
     object_score_threshold: float = 0.1
+    keypoint_score_threshold: float = KEYPOINT_SCORE_THRESHOLD
     base_channels: int = None
     stage_blocks: tuple = None
     in_channels: int = None
@@ -122,6 +127,8 @@ class ModelMeta:
         family.check_settings(self, put)
         put('object_score_threshold', float_field(
             'object_score_threshold', self.object_score_threshold, 0.0, 1.0))
+        put('keypoint_score_threshold', float_field(
+            'keypoint_score_threshold', self.keypoint_score_threshold, *KEYPOINT_SCORE_RANGE))
         int_field('base_channels', self.base_channels, 1, 1024)
         blocks = len(family.defaults['stage_blocks'])
         put('stage_blocks', ints_field('stage_blocks', self.stage_blocks, blocks, 1, 64))
@@ -182,7 +189,9 @@ class ModelMeta:
         if d.get('schema') == 1:  # written before the 2D-CNN existed: a PC3D checkpoint
             d = {**_SCHEMA_2_FIELDS, **d, 'schema': 2}
         if d.get('schema') == 2:  # written before end_density existed: uniform sampling
-            d = {**_SCHEMA_3_FIELDS, **d, 'schema': SCHEMA_VERSION}
+            d = {**_SCHEMA_3_FIELDS, **d, 'schema': 3}
+        if d.get('schema') == 3:  # written before the keypoint floor existed: no floor
+            d = {**_SCHEMA_4_FIELDS, **d, 'schema': SCHEMA_VERSION}
         missing = [n for n in names if n not in d]
         if missing:
             raise CheckpointError(f'metadata field {missing[0]!r} is missing')
