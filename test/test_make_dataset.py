@@ -47,7 +47,7 @@ def test_segments_become_clips_of_the_frames_the_node_parses(cell, tmp_path, cap
     assert code == 0
     data = load_annotations(out)
     assert data['classes'] == ('fasten', 'fetch', 'idle')  # sorted labels
-    assert data['person_selection'] == 'all'
+    assert data['person_selection'] == 'worker'  # the default rule
     clips = {a['frame_dir']: a for a in data['annotations']}
     assert [clips[d]['bag'] for d in data['split']['train']] == ['monday', 'monday']
     assert [clips[d]['bag'] for d in data['split']['test']] == ['tuesday', 'tuesday']

@@ -45,6 +45,7 @@ class RecognizerConfig:
     sync_slop: float = default('sync_slop')
     object_mode: str = default('object_mode')  # '' = the checkpoint's mode
     object_score_threshold: float = default('object_score_threshold')
+    keypoint_score_threshold: float = default('keypoint_score_threshold')  # joints below: missing
     image_width: int = default('image_width')
     image_height: int = default('image_height')
     max_persons: int = default('max_persons')
@@ -77,6 +78,8 @@ class Snapshot:
     persons: int
     object_frames: int
     newest_received: float
+    person_track: int = None     # the worker's track id (person_selection worker)
+    person_tracks: tuple = ()    # every track id encoded
 
 
 class Recognizer:
@@ -92,6 +95,8 @@ class Recognizer:
         self.sync = Synchronizer(self.config.sync_slop,
                                  buffer_sec=max(10.0, 2 * self.config.window_sec))
         self._last_end = float('-inf')  # stamp of the newest frame already classified
+        self._worker = None  # the track id the last window held as the worker
+        self._worker_since = None  # stamp of the first window that held it
         self.smoother = LabelSmoother(meta.class_names, task=task, **settings_of(self.config))
         self._build_pipeline()
 
@@ -112,7 +117,8 @@ class Recognizer:
     def _pipeline_for(self, config):
         """Return the checkpoint's encoder under ``config``; ValueError if it cannot be built."""
         return pipeline_for(self.meta, object_mode=config.object_mode or self.meta.object_mode,
-                            object_score_threshold=config.object_score_threshold)
+                            object_score_threshold=config.object_score_threshold,
+                            keypoint_score_threshold=config.keypoint_score_threshold)
 
     def reconfigure(self, **changes):
         """Apply runtime changes atomically; raise ValueError and keep the old ones if bad."""
@@ -136,6 +142,7 @@ class Recognizer:
         reason = self.window.push(skeletons)
         if reason:
             self.smoother.reset()  # a window reset starts a new stream for the labels too
+            self._worker = self._worker_since = None
         if reason == 'backwards':
             self._last_end = float('-inf')
             newest = self.sync.newest_stamp
@@ -195,7 +202,12 @@ class Recognizer:
         clip = frames_to_clip(
             paired, num_joints=len(self.meta.joint_names),
             img_shape=(self.config.image_height, self.config.image_width),
-            max_persons=self.config.max_persons, person_selection=self.person_selection)
+            max_persons=self.config.max_persons, person_selection=self.person_selection,
+            score_floor=self.config.keypoint_score_threshold,
+            object_threshold=self.config.object_score_threshold, prefer=self._worker,
+            held_sec=0.0 if self._worker_since is None else end - self._worker_since)
+        if clip['person_track'] is not None and clip['person_track'] != self._worker:
+            self._worker, self._worker_since = clip['person_track'], end
         snap = Snapshot(
             clip=clip,
             stamp=float(end),
@@ -204,6 +216,8 @@ class Recognizer:
             persons=int(clip['keypoint'].shape[0]),
             object_frames=sum(1 for f in paired if f.objects is not None),
             newest_received=max(f.received for f in frames),
+            person_track=clip['person_track'],
+            person_tracks=tuple(clip['person_tracks']),
         )
         return snap, None
 
@@ -253,6 +267,8 @@ class Recognizer:
             'object_frames': snap.object_frames,
             'object_mode': self.object_mode,
             'person_selection': self.person_selection,
+            'person_track': snap.person_track,
+            'person_tracks': list(snap.person_tracks),
             'modality': self.meta.modality,
             'model_type': self.meta.model_type,
             'encode_ms': round(encode_ms, 3),

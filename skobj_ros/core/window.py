@@ -12,7 +12,7 @@ import bisect
 import numpy as np
 
 from skobj_ros.core.frames import Frame
-from skobj_ros.core.persons import active_rows, min_area_for
+from skobj_ros.core.persons import active_rows, min_area_for, PERSON_SELECTIONS, select_worker
 
 
 class SlidingWindow:
@@ -121,7 +121,8 @@ def _skeletons_of(frame):
 
 
 def frames_to_clip(frames, num_joints=17, img_shape=(1080, 1920), max_persons=8,
-                   person_selection='all'):
+                   person_selection='all', score_floor=0.0, object_threshold=0.1, prefer=None,
+                   held_sec=0.0):
     """
     Return the clip dict of a window of frames (Frame, or Skeletons for no objects).
 
@@ -129,11 +130,17 @@ def frames_to_clip(frames, num_joints=17, img_shape=(1080, 1920), max_persons=8,
     track keeps its row across frames; a person absent from a frame has
     score 0 there.  With more than ``max_persons`` ids the ones present in
     the most frames are kept (ties: smaller id), because briefly seen ids are
-    usually spurious detections.  ``person_selection='active'`` keeps one row
-    instead: each frame's active person (:mod:`skobj_ros.core.persons`, IKEA
-    ASM's rule), whoever it is.  ``K`` is the most object instances of any
-    frame; a frame with ``objects`` None or empty is all padding (score 0,
-    class -1).  A window with no persons gives ``M = 0``.
+    usually spurious detections.  ``person_selection='worker'`` keeps one
+    track of those, the worker's (:func:`~skobj_ros.core.persons.worker_rows`:
+    joints below ``score_floor`` and objects below ``object_threshold`` do
+    not count; ``prefer`` is the track id that was the worker for the last
+    ``held_sec`` seconds);
+    ``'active'`` keeps each frame's active person (IKEA ASM's rule), whoever
+    it is.  ``K`` is the most object instances of any frame; a frame with
+    ``objects`` None or empty is all padding (score 0, class -1).  A window
+    with no persons gives ``M = 0``.  ``person_tracks`` lists the track ids
+    encoded and ``person_track`` is the worker's id (``worker``; None
+    otherwise, and when nobody is seen).
     """
     skeletons = [_skeletons_of(f) for f in frames]
     objects = [f.objects if isinstance(f, Frame) else None for f in frames]
@@ -143,12 +150,9 @@ def frames_to_clip(frames, num_joints=17, img_shape=(1080, 1920), max_persons=8,
         if s.keypoints.shape[1:] != (num_joints, 2) or s.scores.shape[1:] != (num_joints,):
             raise ValueError(f'frame at {s.stamp} has keypoints {s.keypoints.shape}, '
                              f'scores {s.scores.shape}; expected {num_joints} joints')
-    if person_selection == 'active':
-        keypoint, keypoint_score = _active_person(skeletons, counts, num_joints, img_shape)
-    elif person_selection == 'all':
-        keypoint, keypoint_score = _tracked_persons(skeletons, counts, num_joints, max_persons)
-    else:
-        raise ValueError(f'person_selection={person_selection!r}: must be all or active')
+    if person_selection not in PERSON_SELECTIONS:
+        raise ValueError(f'person_selection={person_selection!r}: must be one of '
+                         f'{PERSON_SELECTIONS}')
 
     sizes = np.fromiter((0 if o is None else o.num_objects for o in objects),
                         dtype=np.int64, count=t)
@@ -163,24 +167,36 @@ def frames_to_clip(frames, num_joints=17, img_shape=(1080, 1920), max_persons=8,
         object_xy[frame_idx, slot] = np.concatenate([o.xy for o in present])
         object_score[frame_idx, slot] = np.concatenate([o.scores for o in present])
         object_class[frame_idx, slot] = np.concatenate([o.class_ids for o in present])
-    return {
-        'keypoint': keypoint,
-        'keypoint_score': keypoint_score,
+    clip = {
         'object_xy': object_xy,
         'object_score': object_score,
         'object_class': object_class,
         'img_shape': (int(img_shape[0]), int(img_shape[1])),
         'total_frames': t,
     }
+    if person_selection == 'active':
+        clip['keypoint'], clip['keypoint_score'], ids = _active_person(skeletons, counts,
+                                                                       num_joints, img_shape)
+        clip['person_tracks'], clip['person_track'] = ids, None
+        return clip
+    clip['keypoint'], clip['keypoint_score'], ids = _tracked_persons(skeletons, counts,
+                                                                     num_joints, max_persons)
+    if person_selection == 'worker':
+        clip['person_id'] = ids
+        clip = select_worker(clip, score_floor, object_threshold, prefer, held_sec)
+        del clip['person_id']
+        return clip
+    clip['person_tracks'], clip['person_track'] = [int(i) for i in ids], None
+    return clip
 
 
 def _tracked_persons(skeletons, counts, num_joints, max_persons):
-    """Return ``keypoint [M, T, V, 2]`` and ``keypoint_score [M, T, V]``: one row per track."""
+    """Return ``keypoint [M, T, V, 2]``, ``keypoint_score [M, T, V]``, ids ``[M]``: row = track."""
     t = len(skeletons)
     total = int(counts.sum())
     if not total:
         return (np.zeros((0, t, num_joints, 2), np.float32),
-                np.zeros((0, t, num_joints), np.float32))
+                np.zeros((0, t, num_joints), np.float32), np.zeros(0, np.int64))
     ids = np.concatenate([np.asarray(s.persons, dtype=np.int64) for s in skeletons])
     kps = np.concatenate([s.keypoints for s in skeletons]).astype(np.float32, copy=False)
     scs = np.concatenate([s.scores for s in skeletons]).astype(np.float32, copy=False)
@@ -195,16 +211,20 @@ def _tracked_persons(skeletons, counts, num_joints, max_persons):
     keypoint_score = np.zeros((unique.size, t, num_joints), np.float32)
     keypoint[rows[keep], frame_of[keep]] = kps[keep]
     keypoint_score[rows[keep], frame_of[keep]] = scs[keep]
-    return keypoint, keypoint_score
+    return keypoint, keypoint_score, unique
 
 
 def _active_person(skeletons, counts, num_joints, img_shape):
-    """Return ``keypoint [1, T, V, 2]``, ``keypoint_score [1, T, V]``: each frame's active one."""
+    """
+    Return ``keypoint [1, T, V, 2]``, ``keypoint_score [1, T, V]``: each frame's active one.
+
+    The third value lists the track ids chosen, first seen first.
+    """
     t = len(skeletons)
     total = int(counts.sum())
     if not total:
         return (np.zeros((0, t, num_joints, 2), np.float32),
-                np.zeros((0, t, num_joints), np.float32))
+                np.zeros((0, t, num_joints), np.float32), [])
     m = int(counts.max())
     frame_of = np.repeat(np.arange(t), counts)
     slot = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
@@ -221,4 +241,5 @@ def _active_person(skeletons, counts, num_joints, img_shape):
     keypoint_score = np.zeros((1, t, num_joints), np.float32)
     keypoint[0, has] = kp[has, rows[has]]
     keypoint_score[0, has] = sc[has, rows[has]]
-    return keypoint, keypoint_score
+    chosen = [int(np.asarray(skeletons[f].persons)[rows[f]]) for f in has.tolist()]
+    return keypoint, keypoint_score, list(dict.fromkeys(chosen))

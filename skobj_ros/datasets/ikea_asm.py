@@ -5,8 +5,9 @@ Import the IKEA ASM release: trimmed clips as an annotation pickle, or one scan 
 layout that ``train``, ``evaluate`` and ``ablation`` read, with the object
 fields of the synthetic set (see :mod:`skobj_ros.datasets.synth`): one clip
 per action segment and camera view, holding the Keypoint R-CNN skeleton of
-the person the official loader keeps and the centers of mass of the
-furniture-part masks.  ``--bag OUT.mcap --scan F/S --view V`` writes one whole
+the worker (``--persons active``: the person the official loader keeps, the
+paper's protocol) and the centers of mass of the furniture-part masks.
+``--bag OUT.mcap --scan F/S --view V`` writes one whole
 scan as a bag in the topic contract, with its per-frame labels on
 ``/ground_truth``, for ``infer-bag`` and ``replay``.
 
@@ -48,6 +49,9 @@ OBJECT_SOURCES = ('gt', 'none')
 OBJECT_VIEWS = ('top', 'own', 'copy-top')
 LABEL_SETS = ('actions', 'verbs')
 BAG_PERSONS = ('selected', 'all')
+#: Which person a clip holds: the worker (the package's rule) or the official loader's active
+#: person (the paper's protocol).
+PERSONS = ('worker', 'active')
 _PATTERN_KEYS = frozenset(('root', 'furniture', 'scan', 'scan_path', 'view'))
 # gt_segments.json's "subset" values (toolbox/export_action_gt_db_to_json.py) -> split names.
 _SUBSETS = {'training': 'train', 'testing': 'test', 'train': 'train', 'test': 'test'}
@@ -66,6 +70,7 @@ class Options:
     pose_scores: str = rel.SCORE_MAPS[0]
     segments: str = None
     segment_end: str = rel.SEGMENT_ENDS[0]
+    persons: str = PERSONS[0]
     train_file: str = rel.TRAIN_FILE
     test_file: str = rel.TEST_FILE
     fps: float = rel.FPS
@@ -92,6 +97,8 @@ class Options:
             raise ValueError(f'--pose-scores must be one of {rel.SCORE_MAPS}')
         if self.segment_end not in rel.SEGMENT_ENDS:
             raise ValueError(f'--segment-end must be one of {rel.SEGMENT_ENDS}')
+        if self.persons not in PERSONS:
+            raise ValueError(f'--persons must be one of {PERSONS}')
         if not (self.fps > 0 and np.isfinite(self.fps)):
             raise ValueError(f'--fps must be > 0, got {self.fps}')
         if self.objects not in OBJECT_SOURCES:
@@ -201,13 +208,22 @@ def read_people(folder, frames, have):
     return [rel.read_pose_file(rel.pose_path(folder, f)) for f in frames]
 
 
-def select_people(people, stats, score_map, center):
+def select_people(people, stats, score_map, center, persons='worker', objects=None):
     """
-    Return keypoints ``[T, 1, 17, 2]`` and scores ``[T, 1, 17]`` of the loader's active person.
+    Return keypoints ``[T, 1, 17, 2]`` and scores ``[T, 1, 17]`` of one person of a segment.
 
-    A frame without a detection gets score 0 and coordinates 0 (a missing
-    person, as everywhere in this package).
+    ``persons`` ``worker`` (the default): the detections are linked into
+    tracks (:func:`~skobj_ros.core.persons.link_tracks`; the release has no
+    track ids) and the worker's is kept (:func:`~skobj_ros.core.persons.select_worker`,
+    with ``objects``: the clip's padded object arrays, when the view has
+    them); ``active``: each frame's active person, the official loader's
+    rule (the paper's protocol). A frame without a detection gets score 0
+    and coordinates 0 (a missing person, as everywhere in this package).
     """
+    if persons not in PERSONS:
+        raise ValueError(f'--persons must be one of {PERSONS}')
+    if persons == 'worker':
+        return _worker_of(people, stats, score_map, center, objects)
     t = len(people)
     kp = np.zeros((t, 1, NUM_JOINTS, 2), np.float32)
     score = np.zeros((t, 1, NUM_JOINTS), np.float32)
@@ -221,6 +237,28 @@ def select_people(people, stats, score_map, center):
         kp[i, 0] = xy[k]
         score[i, 0] = rel.map_scores(raw[k], score_map)
     return kp, score
+
+
+def _worker_of(people, stats, score_map, center, objects=None):
+    """Return the worker's joints of a segment's detections (see :func:`select_people`)."""
+    from skobj_ros.core.persons import link_tracks, select_worker
+    from skobj_ros.core.params import KEYPOINT_SCORE_THRESHOLD
+    t = len(people)
+    for xy, _, _ in people:
+        if len(xy) == 0:
+            stats['frames without a detected person'] += 1
+        elif len(xy) > 1:
+            stats['frames with several people (worker rule applied)'] += 1
+    kp, score = all_people(people, score_map)
+    kp, score = link_tracks(kp, score, KEYPOINT_SCORE_THRESHOLD)
+    clip = {'keypoint': kp, 'keypoint_score': score, 'total_frames': t,
+            'img_shape': (int(2 * center[1]), int(2 * center[0])), **(objects or {})}
+    chosen = select_worker(clip, KEYPOINT_SCORE_THRESHOLD)
+    out_kp = np.zeros((t, 1, NUM_JOINTS, 2), np.float32)
+    out_score = np.zeros((t, 1, NUM_JOINTS), np.float32)
+    if len(chosen['keypoint']):
+        out_kp[:, 0], out_score[:, 0] = chosen['keypoint'][0], chosen['keypoint_score'][0]
+    return out_kp, out_score
 
 
 # --------------------------------------------------------------------------- objects
@@ -330,7 +368,9 @@ def build_dataset(root, options):
                             continue
                         frames = np.arange(start, end + 1)
                         people = read_people(folder, frames, have)
-                        kp, score = select_people(people, stats, options.pose_scores, center)
+                        padded = None if objects is None else pad_objects(objects, frames)
+                        kp, score = select_people(people, stats, options.pose_scores, center,
+                                                  options.persons, padded)
                         frame_dir = f'{scan}/{view}/{start:06d}-{end:06d}'
                         base, n = frame_dir, 1
                         while frame_dir in dirs:
@@ -357,7 +397,7 @@ def build_dataset(root, options):
     data = {
         'split': split, 'annotations': annotations, 'classes': names,
         'object_classes': IKEA_OBJECT_CLASSES,
-        'person_selection': 'active',  # the official loader's one person per frame
+        'person_selection': options.persons,  # worker, or the official loader's active one
         'generator': {
             'name': 'skobj_ros.ikea_asm', 'version': VERSION, 'seed': None,
             'parameters': {
@@ -366,6 +406,7 @@ def build_dataset(root, options):
                 'labels': options.labels, 'drop_na': options.drop_na,
                 'pose_subdir': options.pose_subdir, 'pose_scores': options.pose_scores,
                 'segment_end': options.segment_end, 'fps': options.fps,
+                'persons': options.persons,
                 'release_classes': list(release.classes),
             },
         },
@@ -408,7 +449,7 @@ def export_bag(root, options, scan, view, out, persons='selected'):
 
     Every frame of the view is a message, stamped ``i / fps`` after a fixed
     start (the demo bag's writer, :func:`skobj_ros.bags.demo_bag.write_stream_bag`).
-    ``persons``: ``selected`` publishes the official loader's active person
+    ``persons``: ``selected`` publishes the person ``options.persons`` picks
     (what the imported clips hold), ``all`` every detection of the frame, as
     a live pose estimator would (ids are the detection rank; the release
     has no tracks).  With ``--objects none`` the bag has no object topic.
@@ -430,7 +471,9 @@ def export_bag(root, options, scan, view, out, persons='selected'):
     objects, sourced = view_objects(release, scan, view)
     center = (rel.IMG_SHAPE[1] / 2.0, rel.IMG_SHAPE[0] / 2.0)
     if persons == 'selected':
-        kp, score = select_people(people, release.stats, options.pose_scores, center)
+        padded = None if objects is None else pad_objects(objects, frames)
+        kp, score = select_people(people, release.stats, options.pose_scores, center,
+                                  options.persons, padded)
         kp, score = kp.transpose(1, 0, 2, 3), score.transpose(1, 0, 2)
     else:
         kp, score = all_people(people, options.pose_scores)
@@ -449,7 +492,8 @@ def build_parser():
     p = command_parser(
         'import-ikea-asm',
         description='Import the IKEA ASM release: one trimmed clip per action segment and view '
-                    '(Keypoint R-CNN skeleton of the active person + centers of mass of the '
+                    '(Keypoint R-CNN skeleton of the worker, or with --persons active the '
+                    "official loader's person, + centers of mass of the "
                     'part masks) as an annotation pickle for train/evaluate/ablation, or one '
                     'scan as a bag (--bag) for infer-bag and replay. See docs/ikea-asm.md.')
     p.add_argument('root', help='the release folder (holds indexing_files/, gt_segments.json)')
@@ -473,6 +517,10 @@ def build_parser():
     p.add_argument('--pose-scores', choices=rel.SCORE_MAPS, default=rel.SCORE_MAPS[0],
                    help='raw keypoint score -> [0, 1]: logistic (Keypoint R-CNN logits, '
                         'default) or clip (scores already in [0, 1])')
+    p.add_argument('--persons', choices=PERSONS, default=PERSONS[0],
+                   help="the person a clip holds: worker (the package's rule: the track at the "
+                        "parts, as the node's default) or active (the official loader's person "
+                        "nearest the image centre: the paper's protocol)")
     p.add_argument('--segments', help='segments json (default ROOT/gt_segments.json)')
     p.add_argument('--segment-end', choices=rel.SEGMENT_ENDS, default=rel.SEGMENT_ENDS[0],
                    help="how a segment's end is meant (default inclusive, as the release's "
@@ -483,7 +531,8 @@ def build_parser():
     p.add_argument('--scan', metavar='FURNITURE/SCAN', help='the scan of --bag')
     p.add_argument('--view', default=rel.TOP_VIEW, help='the view of --bag (default dev3)')
     p.add_argument('--bag-persons', choices=BAG_PERSONS, default='selected',
-                   help='persons in the bag: the active person (default) or every detection')
+                   help='persons in the bag: the person --persons selects (default) or every '
+                        'detection')
     p.add_argument('--fps', type=float, default=rel.FPS,
                    help=f"frame rate of the bag stamps (default {rel.FPS:g}, the release's)")
     p.add_argument('--quiet', action='store_true', help='no progress bar')
@@ -503,7 +552,7 @@ def main(argv=None):
         views=tuple(args.views), objects=args.objects, object_views=args.object_views,
         labels=args.labels, drop_na=args.drop_na, pose_subdir=args.pose_subdir,
         pose_scores=args.pose_scores, segments=args.segments, segment_end=args.segment_end,
-        train_file=args.train_file, test_file=args.test_file, fps=args.fps,
+        persons=args.persons, train_file=args.train_file, test_file=args.test_file, fps=args.fps,
         progress=not args.quiet)
     from skobj_ros.bags.bagio import BagError
     try:

@@ -52,7 +52,7 @@ import sys
 
 import numpy as np
 
-from skobj_ros.core.persons import PERSON_SELECTIONS
+from skobj_ros.core.persons import DEFAULT_SELECTION, PERSON_SELECTIONS
 from skobj_ros.datasets.segments import (apply_label_map, bag_names, DatasetError,
                                          label_in_force, match_bag, read_classes,
                                          read_label_map, read_segments_csv, segments_from_truth,
@@ -67,7 +67,8 @@ class Options:
 
     windows: tuple = None          # (window_sec, stride_sec) or None
     min_frames: int = 8
-    person_selection: str = 'all'
+    person_selection: str = DEFAULT_SELECTION
+    keypoint_score_threshold: float = None  # None: the node's default
     max_persons: int = 8
     sync_slop: float = 0.05
     image_width: int = 1920
@@ -198,14 +199,38 @@ def read_views(path, name, options, truth_topic=None):
 
 # --------------------------------------------------------------------------- clips
 
-def _clip(view, lo, hi, label, options, frame_dir, extra):
-    """Return the clip of frames ``[lo, hi)`` of ``view``, or None without a person."""
+def _floor(options):
+    from skobj_ros.core.params import default
+    value = options.keypoint_score_threshold
+    return default('keypoint_score_threshold') if value is None else float(value)
+
+
+def _clip(view, lo, hi, label, options, frame_dir, extra, worker=None):
+    """
+    Return the clip of frames ``[lo, hi)`` of ``view``, or None without a person.
+
+    ``worker`` (a dict, ``track`` and ``since``) carries the worker rule's
+    track from one window of the view to the next, as the node does.
+    """
+    from skobj_ros.core.params import default
     from skobj_ros.core.window import frames_to_clip
     from skobj_ros.layout import NUM_JOINTS
-    clip = frames_to_clip(view.frames[lo:hi], num_joints=NUM_JOINTS,
+    frames = view.frames[lo:hi]
+    worker = {} if worker is None else worker
+    since = worker.get('since')
+    clip = frames_to_clip(frames, num_joints=NUM_JOINTS,
                           img_shape=(options.image_height, options.image_width),
                           max_persons=options.max_persons,
-                          person_selection=options.person_selection)
+                          person_selection=options.person_selection,
+                          score_floor=_floor(options),
+                          object_threshold=default('object_score_threshold'),
+                          prefer=worker.get('track'),
+                          held_sec=0.0 if since is None or not frames else
+                          frames[-1].stamp - since)
+    track = clip.pop('person_track', None)
+    clip.pop('person_tracks', None)
+    if track is not None and track != worker.get('track') and frames:
+        worker.update(track=track, since=frames[-1].stamp)
     if clip['keypoint'].shape[0] == 0 or not (clip['keypoint_score'] > 0).any():
         return None
     clip.update({'label': label, 'frame_dir': frame_dir, 'bag': view.bag,
@@ -253,7 +278,7 @@ def window_clips(view, segments, index, options, stats):
     times = stamps[ends - 1] - view.t0
     labels = label_in_force(segments, times.tolist())
     stamp_list = stamps.tolist()
-    out = []
+    out, worker = [], {}
     for k, (hi, label) in enumerate(zip(ends.tolist(), labels)):
         if label is None:
             stats['windows ending in unlabelled time (not clips)'] += 1
@@ -265,7 +290,7 @@ def window_clips(view, segments, index, options, stats):
         t_end = stamp_list[hi - 1] - view.t0
         tag = f'{view.bag}/{view.camera or "camera"}/win{k:05d}_{t_end:.2f}'
         clip = _clip(view, lo, hi, index[label], options, tag,
-                     {'window_end': float(t_end), 'action': label})
+                     {'window_end': float(t_end), 'action': label}, worker)
         if clip is None:
             stats['dropped windows: no person seen'] += 1
             continue
@@ -373,6 +398,10 @@ def build_dataset(bags, options, labels, split=None, test_fraction=None, seed=0)
     if options.person_selection not in PERSON_SELECTIONS:
         raise DatasetError(f'--persons {options.person_selection!r}: must be one of '
                            f'{PERSON_SELECTIONS}')
+    from skobj_ros.core.params import check_value
+    why = check_value('keypoint_score_threshold', _floor(options))
+    if why:
+        raise DatasetError(f'--keypoint-score-threshold: {why}')
     if options.min_frames < 1:
         raise DatasetError(f'--min-frames {options.min_frames}: must be at least 1')
     names = bag_names(bags)
@@ -439,6 +468,7 @@ def build_dataset(bags, options, labels, split=None, test_fraction=None, seed=0)
                 'windows': None if not options.windows else list(options.windows),
                 'min_frames': options.min_frames,
                 'person_selection': options.person_selection,
+                'keypoint_score_threshold': _floor(options),
                 'max_persons': options.max_persons, 'sync_slop': options.sync_slop,
                 'image_size': [options.image_width, options.image_height],
                 'cameras': list(options.cameras),
@@ -506,10 +536,15 @@ def build_parser():
     p.add_argument('--min-frames', type=int, default=default('min_frames'),
                    help='drop segments and windows with fewer skeleton frames (default: the '
                         "node's min_frames)")
-    p.add_argument('--persons', choices=PERSON_SELECTIONS, default='all',
-                   help='all persons (up to --max-persons tracks, as the node by default) or '
-                        "each frame's active person (IKEA ASM's rule); recorded in the data "
-                        'and so in the model (person_selection auto)')
+    p.add_argument('--persons', choices=PERSON_SELECTIONS, default=DEFAULT_SELECTION,
+                   help="the worker (the node's default rule: the track at the parts, held over "
+                        'the window), all persons (up to --max-persons tracks) or each '
+                        "frame's active person (IKEA ASM's rule); recorded in the data and so "
+                        'in the model (person_selection auto)')
+    p.add_argument('--keypoint-score-threshold', type=float,
+                   default=default('keypoint_score_threshold'),
+                   help="joints scored below this do not count for the worker rule (the node's "
+                        'parameter)')
     p.add_argument('--max-persons', type=int, default=default('max_persons'))
     p.add_argument('--sync-slop', type=float, default=default('sync_slop'))
     p.add_argument('--image-width', type=int, default=default('image_width'))
@@ -536,6 +571,7 @@ def main(argv=None):
         options = Options(
             windows=parse_windows(args.windows) if args.windows else None,
             min_frames=args.min_frames, person_selection=args.persons,
+            keypoint_score_threshold=args.keypoint_score_threshold,
             max_persons=args.max_persons, sync_slop=args.sync_slop,
             image_width=args.image_width, image_height=args.image_height, cameras=cameras,
             skeletons=args.skeletons, objects=args.objects)

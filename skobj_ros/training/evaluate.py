@@ -141,13 +141,20 @@ def predict(model, clips, pipeline, device, precision='auto', batch_size=16, qui
 
 
 def evaluate_model(model, meta, clips, device=None, precision='auto', batch_size=16,
-                   object_mode=None, quiet=True):
-    """Return :func:`summarize` of a model on annotated clips (labels from ``clip['label']``)."""
+                   object_mode=None, quiet=True, person_selection=None):
+    """
+    Return :func:`summarize` of a model on annotated clips (labels from ``clip['label']``).
+
+    The clips' persons are selected as the model was trained (``person_selection``
+    None: the checkpoint's record, :func:`~skobj_ros.core.persons.trained_selection`).
+    """
     device = device or resolve_device()
     check_modality(clips, meta.modality)
+    from skobj_ros.core.persons import trained_selection
     from skobj_ros.encoding import pipeline_for
-    probs = predict(model, clips, pipeline_for(meta, object_mode), device, precision,
-                    batch_size, quiet=quiet)
+    selection = person_selection or trained_selection(meta)
+    probs = predict(model, clips, pipeline_for(meta, object_mode, person_selection=selection),
+                    device, precision, batch_size, quiet=quiet)
     labels = np.array([int(c['label']) for c in clips], np.int64)
     preds = probs.argmax(axis=1) if len(clips) else np.zeros(0, np.int64)
     return summarize(labels, preds, meta.class_names)

@@ -47,6 +47,8 @@ import time
 
 import numpy as np
 from skobj_ros import families
+from skobj_ros.core.params import KEYPOINT_SCORE_RANGE, KEYPOINT_SCORE_THRESHOLD
+from skobj_ros.core.persons import DEFAULT_SELECTION, PERSON_SELECTIONS
 from skobj_ros.datasets.annotations import (check_modality, class_names_of, DataError,
                                             load_annotations, split_clips)
 from skobj_ros.encoding.pipeline import END_DENSITY_RANGE
@@ -96,6 +98,9 @@ class TrainConfig:
     sigma: float = 0.6
     end_density: float = None   # pc3d: None = 1, PYSKL's uniform frame sampling
     object_score_threshold: float = 0.1
+    keypoint_score_threshold: float = KEYPOINT_SCORE_THRESHOLD  # joints below it are missing
+    person_selection: str = None  # None: the data set's record, else DEFAULT_SELECTION
+    shift_augment: float = 0.0    # probability of each camera-pipeline shift (encoding/shifts.py)
     train_split: str = 'train'
     test_split: str = 'test'
     eval_batch_size: int = 16
@@ -134,6 +139,11 @@ class TrainConfig:
             ('label_smoothing', 0 <= self.label_smoothing < 1, 'in [0, 1)'),
             ('temporal_crop', self.temporal_crop >= 0, 'non-negative'),
             ('temporal_crop_prob', 0 <= self.temporal_crop_prob <= 1, 'in [0, 1]'),
+            ('keypoint_score_threshold', KEYPOINT_SCORE_RANGE[0] <= self.keypoint_score_threshold
+             <= KEYPOINT_SCORE_RANGE[1], 'in [{:g}, {:g}]'.format(*KEYPOINT_SCORE_RANGE)),
+            ('person_selection', self.person_selection in (None,) + PERSON_SELECTIONS,
+             f'one of {PERSON_SELECTIONS}'),
+            ('shift_augment', 0 <= self.shift_augment <= 1, 'in [0, 1]'),
         )
         for name, ok, why in checks:
             if not ok:
@@ -205,7 +215,8 @@ class TrainBatches:
         self.clips = clips
         self.config = config
         self.rng = rng
-        self.pipeline = pipeline_for(meta, train=True, rng=rng)
+        self.pipeline = pipeline_for(meta, train=True, rng=rng, augment=config.shift_augment,
+                                     person_selection=config.person_selection)
         self.crop_frames = int(round(config.temporal_crop * FPS))
         self.labels = np.array([int(c['label']) for c in clips], np.int64)
 
@@ -264,6 +275,7 @@ def make_meta(config, class_names, object_classes, provenance, fitted=None):
         class_names=tuple(class_names), joint_names=COCO17_JOINTS,
         object_classes=tuple(object_classes), modality=config.modality,
         object_mode=config.object_mode, object_score_threshold=config.object_score_threshold,
+        keypoint_score_threshold=config.keypoint_score_threshold,
         base_channels=config.base_channels, stage_blocks=config.stage_blocks,
         model_type=family.name, provenance=provenance,
         **family.settings_of(config), **(fitted or {}))
@@ -462,6 +474,8 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
         config = TrainConfig.from_dict(state['config'])
     config = config or TrainConfig()
     data, train_clips, test_clips = load_splits(data_path, config)
+    if config.person_selection is None:  # who the clips show: the data's record, else the worker
+        config.person_selection = data.get('person_selection') or DEFAULT_SELECTION
     data_sha = file_sha256(data_path)
     if state is not None and state['dataset']['sha256'] != data_sha:
         raise TrainError(f'cannot resume: {data_path} is not the data set the run started on '
@@ -518,7 +532,7 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
                     'generator_parameters': _json_safe(
                         data.get('generator', {}).get('parameters')),
                     # Who the clips show: the node's person_selection 'auto' reads it back.
-                    'person_selection': data.get('person_selection', 'all')}
+                    'person_selection': config.person_selection}
 
     def provenance(metrics, epoch, wall):
         return {'command': command, 'seed': config.seed, 'dataset': dataset_info,
@@ -553,7 +567,8 @@ def train(data_path, out_dir, config=None, resume=None, argv=None, overwrite=Fal
         bar.close()
         train_time = time.perf_counter() - t_epoch
         summary = evaluate_model(model, meta, test_clips, dev, config.precision,
-                                 config.eval_batch_size) if test_clips else None
+                                 config.eval_batch_size,
+                                 person_selection=config.person_selection) if test_clips else None
         model.train()
         wall = wall_before + time.perf_counter() - t_session
         row = {'epoch': epoch + 1, 'step': step, 'loss': float(np.mean(losses)),
@@ -701,6 +716,16 @@ def _parser():
     p.add_argument('--seed', type=int)
     p.add_argument('--temporal-crop', type=float, metavar='SEC',
                    help='train on random SEC-second slices of longer clips (prob. 0.5)')
+    p.add_argument('--persons', dest='person_selection', choices=PERSON_SELECTIONS,
+                   help="the persons a clip's encoding keeps (default: what the data set "
+                        f'records, else {DEFAULT_SELECTION}); recorded in the checkpoint for '
+                        "the node's person_selection auto")
+    p.add_argument('--keypoint-score-threshold', type=float, metavar='S',
+                   help='joints scored below S are missing (default '
+                        f"{KEYPOINT_SCORE_THRESHOLD:g}, the node's parameter's)")
+    p.add_argument('--shift-augment', type=float, metavar='P',
+                   help='train-time camera-pipeline shifts: each shift of perturb drawn with '
+                        'probability P per training clip at a random strength (default 0 = off)')
     p.add_argument('--train-split')
     p.add_argument('--test-split')
     p.add_argument('--threads', type=int, default=2, help='torch CPU threads (default 2)')
