@@ -72,19 +72,22 @@ def cut_windows(stream, count, window_frames, rng, name, label='majority'):
     return out
 
 
-def stream_windows(count, seed, window_sec=2.0, segments=None, per_stream=16, label='majority'):
+def stream_windows(count, seed, window_sec=2.0, segments=None, per_stream=16, label='majority',
+                   randomize=None):
     """
     Return ``count`` windows cut from streams seeded ``[seed, 0]``, ``[seed, 1]``, ...
 
     ``segments`` None plays the whole LACK-style program once per stream, so the
     windows have the class mix of the demo stream (leg handling dominates).
+    ``randomize`` (``demo`` or ``wide``) is the streams' randomization
+    (:func:`~skobj_ros.datasets.synth.generate_stream`).
     """
     windows, index = [], 0
     while len(windows) < count:
         ss = np.random.SeedSequence([int(seed), index])
         stream_seed, cut_seed = ss.spawn(2)
         stream = generate_stream(n_segments=segments,
-                                 seed=np.random.default_rng(stream_seed))
+                                 seed=np.random.default_rng(stream_seed), randomize=randomize)
         frames = int(round(window_sec * float(stream['fps'])))
         take = min(per_stream, count - len(windows))
         windows += cut_windows(stream, take, frames, np.random.default_rng(cut_seed),
@@ -93,16 +96,19 @@ def stream_windows(count, seed, window_sec=2.0, segments=None, per_stream=16, la
     return windows[:count]
 
 
-def add_stream_windows(data, count, seed, window_sec=2.0, split='train', label='majority'):
+def add_stream_windows(data, count, seed, window_sec=2.0, split='train', label='majority',
+                       randomize=None, per_stream=16):
     """Append ``count`` stream windows to ``data``'s ``split`` (in place); return ``data``."""
-    windows = stream_windows(count, seed, window_sec, label=label)
+    windows = stream_windows(count, seed, window_sec, label=label, randomize=randomize,
+                             per_stream=per_stream)
     data['annotations'] = list(data['annotations']) + windows
     data['split'] = dict(data['split'])
     names = [w['frame_dir'] for w in windows]
     data['split'][split] = list(data['split'].get(split, [])) + names
     data.setdefault('generator', {})['stream_windows'] = {
         'count': int(count), 'seed': int(seed), 'window_sec': float(window_sec),
-        'split': split, 'label': label}
+        'split': split, 'label': label, 'randomization': randomize or 'demo',
+        'per_stream': int(per_stream)}
     return data
 
 
@@ -119,12 +125,18 @@ def main(argv=None):
     parser.add_argument('--window-sec', type=float, default=2.0)
     parser.add_argument('--label', choices=LABELS, default='majority',
                         help='window label: its majority (default) or the action at its end')
+    parser.add_argument('--randomization', choices=('demo', 'wide'), default='demo',
+                        help="the streams' randomization: demo (the demo's) or wide (worker, "
+                             'camera all around the bench, estimator styles widened)')
+    parser.add_argument('--per-stream', type=int, default=16,
+                        help='windows cut from each stream (fewer: more streams, more scenes)')
     parser.add_argument('--split', default='train',
                         help='split the windows join (test: a stream validation set for '
                              'evaluate)')
     args = parser.parse_args(argv)
     data = add_stream_windows(load_annotations(args.data), args.windows, args.seed,
-                              args.window_sec, args.split, args.label)
+                              args.window_sec, args.split, args.label, args.randomization,
+                              args.per_stream)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     save_annotations(args.out, data)
     labels = [a['label'] for a in data['annotations'][-args.windows:]]

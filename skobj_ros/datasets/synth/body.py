@@ -2,26 +2,29 @@
 
 import numpy as np
 from skobj_ros.datasets.synth.common import (_noise, _rot_z, _smooth, _smoothstep, _tau, _unit,
-                                             FPS, TOP_HALF)
+                                             FPS, randomization, TOP_HALF)
 from skobj_ros.layout import NUM_JOINTS
 
 
 # subjects
 
-def make_subject(rng, subject_id='s0'):
+def make_subject(rng, subject_id='s0', randomize=None):
     """
     Draw a subject: body size and proportions, speed, handedness and style.
 
     Train and test splits draw their subjects from disjoint seed streams, so
     a model is tested on bodies and movement styles it never saw.
+    ``randomize`` (a :class:`~skobj_ros.datasets.synth.common.Randomization`
+    or its name) sets the ranges of height and speed.
     """
+    r = randomization(randomize)
     return {
         'id': str(subject_id),
-        'height': float(rng.uniform(1.55, 1.95)),
+        'height': float(rng.uniform(*r.height)),
         'shoulder': float(rng.uniform(0.9, 1.12)),
         'hip': float(rng.uniform(0.9, 1.15)),
         'arm': float(rng.uniform(0.93, 1.07)),
-        'speed': float(rng.uniform(0.75, 1.3)),
+        'speed': float(rng.uniform(*r.speed)),
         'handedness': 'left' if rng.random() < 0.25 else 'right',
         'amplitude': float(rng.uniform(0.8, 1.25)),
         'sway': float(rng.uniform(0.005, 0.02)),

@@ -43,8 +43,13 @@ def main(argv=None):
     parser.add_argument('--test-subjects', type=int, default=5,
                         help='distinct subjects in the test split (disjoint from train)')
     parser.add_argument('--fps', type=int, default=FPS, help='frame rate')
-    parser.add_argument('--bystander-prob', type=float, default=0.07,
-                        help='probability of a second person in a clip')
+    parser.add_argument('--bystander-prob', type=float,
+                        help='probability of a bystander in a clip (default: the '
+                             "randomization's, 0.07 for demo)")
+    parser.add_argument('--randomization', choices=('demo', 'wide'), default='demo',
+                        help="how widely clips vary: demo (the demo's) or wide (cameras all "
+                             'around the bench, slower and faster workers, body sizes, '
+                             'always-17 estimators, bystanders, walkers, co-workers)')
     parser.add_argument('--quiet', action='store_true',
                         help='no progress bar (there is none either when stderr is no terminal)')
     args = parser.parse_args(argv)
@@ -55,7 +60,7 @@ def main(argv=None):
         data = generate_dataset(args.train, args.test, seed=args.seed,
                                 n_subjects=(args.train_subjects, args.test_subjects),
                                 fps=args.fps, bystander_prob=args.bystander_prob,
-                                on_clip=bar.update)
+                                on_clip=bar.update, randomize=args.randomization)
     elapsed = time.perf_counter() - t0
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

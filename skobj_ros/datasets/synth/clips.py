@@ -4,7 +4,7 @@ import numpy as np
 from skobj_ros.datasets.synth.body import (_body_idle, _dominant_hand, _pose, _PROGRAMS,
                                            make_subject)
 from skobj_ros.datasets.synth.common import (_label_index, _rot_z, _SPECS, _STREAMS, ACTIONS, FPS,
-                                             IMG_SHAPE, VERSION, VIEWS)
+                                             IMG_SHAPE, randomization, VERSION, VIEWS)
 from skobj_ros.datasets.synth.detector import _detect, _keypoint_noise, _project, _sample_camera
 from skobj_ros.datasets.synth.scene import _SCENES, _SCRIPTS
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
@@ -25,6 +25,46 @@ def _bystander(rng, n, fps, side):
     return j @ _rot_z(rng.uniform(-np.pi, np.pi)).T + off
 
 
+def _walker(rng, n, fps, randomize):
+    """Return the joints of a person walking through the scene at 1.1-1.6 m/s, passing mid-clip."""
+    from skobj_ros.datasets.synth.body import _rest
+    sub = make_subject(rng, 'walker', randomize)
+    t = (np.arange(n) - n / 2) / fps
+    speed = rng.uniform(1.1, 1.6) * (1.0 if rng.random() < 0.5 else -1.0)
+    depth = rng.uniform(0.9, 2.2)
+    root = np.stack([speed * t + rng.uniform(-0.5, 0.5), np.full(n, depth)], -1)
+    w = _rest(sub, root, rng, fps)
+    focus = np.concatenate([root + [np.sign(speed) * 2.0, 0.0],
+                            np.full((n, 1), 0.85 * sub['height'])], 1)
+    return _pose(sub, root, w, focus, np.zeros(n), fps)
+
+
+def _coworker(rng, n, fps, img_shape, randomize, label):
+    """
+    Return a second worker doing another action at a bench of his own beside, with his parts.
+
+    Returns ``(joints [n, 17, 3], tracks [N, n, 3], held [N, n], classes)``;
+    his program is cut or held at its last frame to ``n`` frames.
+    """
+    other = int(rng.integers(len(ACTIONS) - 1))
+    other += other >= label
+    _, scene_kind, script, program, cls = _SPECS[other]
+    sub = make_subject(rng, 'coworker', randomize)
+    st = _streams(rng)
+    side = 1.0 if rng.random() < 0.5 else -1.0
+    scene = _SCENES[scene_kind](cls, st['scene'], st['background'], sub, side)
+    out = _SCRIPTS[script](scene, st['scene'], sub, fps)
+    body = _PROGRAMS[program](out, scene, st['body'], sub, fps)
+    j = _pose(sub, body['root'], body['w'], body['focus'], body['lean'], fps)
+    tracks, held = _tracks(scene['objects'], out['moved'], out['n'])
+    keep = np.minimum(np.arange(n), out['n'] - 1)
+    turn = _rot_z(rng.uniform(-0.6, 0.6))
+    offset = np.array([side * rng.uniform(1.5, 2.4), rng.uniform(-0.3, 0.6), 0.0])
+    j = j[keep] @ turn.T + offset
+    tracks = tracks[:, keep] @ turn.T + offset
+    return j, tracks, held[:, keep], [o['cls'] for o in scene['objects']]
+
+
 def _tracks(objects, moved, n):
     tracks = np.repeat(np.array([o['pos'] for o in objects]).reshape(-1, 1, 3), n, 1)
     held = np.zeros((len(objects), n), bool)
@@ -33,9 +73,9 @@ def _tracks(objects, moved, n):
     return tracks, held
 
 
-def _render(persons, tracks, classes, held, cam, st, img_shape, fps):
+def _render(persons, tracks, classes, held, cam, st, img_shape, fps, randomize=None):
     clean = _project(np.stack(persons), cam)
-    kp, ks = _keypoint_noise(clean, st['keypoint'], img_shape)
+    kp, ks = _keypoint_noise(clean, st['keypoint'], img_shape, randomize)
     det = _detect(_project(tracks, cam), classes, held, st['object'], img_shape, fps)
     clip = {
         'keypoint': kp, 'keypoint_score': ks,
@@ -48,25 +88,34 @@ def _render(persons, tracks, classes, held, cam, st, img_shape, fps):
 
 
 def generate_clip(label, rng, subject=None, view=None, fps=FPS, img_shape=IMG_SHAPE,
-                  bystander_prob=0.07, truth=False):
+                  bystander_prob=None, truth=False, randomize=None):
     """
     Generate one trimmed clip of ``label`` (index or name) as a clip dict.
 
     ``rng`` is a ``numpy.random.Generator``; ``subject`` comes from
-    ``make_subject`` and ``view`` is one of ``VIEWS`` (both drawn from
-    ``rng`` when None).  With ``truth`` the dict also holds ``'truth'``: the
-    3D joints, clean keypoints, part tracks and, per detection slot, whether
-    it is a false positive -- for tests and plots, not for training.
+    ``make_subject`` and ``view`` is one of ``VIEWS`` or ``around`` (both
+    drawn from ``rng`` when None).  ``randomize`` (a
+    :class:`~skobj_ros.datasets.synth.common.Randomization` or its name,
+    default ``demo``) sets how widely the rest is drawn; ``bystander_prob``
+    overrides its bystander share.  With ``truth`` the dict also holds
+    ``'truth'``: the 3D joints, clean keypoints, part tracks and, per
+    detection slot, whether it is a false positive -- for tests and plots,
+    not for training.
     """
+    r = randomization(randomize)
     label = _label_index(label)
+    if bystander_prob is None:
+        bystander_prob = r.bystander
     if subject is None:
-        subject = make_subject(rng, 'random')
+        subject = make_subject(rng, 'random', r)
     if view is None:
         view = VIEWS[int(rng.integers(len(VIEWS)))]
+        if r.around and rng.random() < r.around:
+            view = 'around'
     st = _streams(rng)
     _, scene_kind, script, program, cls = _SPECS[label]
     sc = st['scene']
-    cam = _sample_camera(sc, view, img_shape)
+    cam = _sample_camera(sc, view, img_shape, r)
     sgn = _dominant_hand(subject)[1]
     side = sgn if sc.random() < 0.75 else -sgn
     scene = _SCENES[scene_kind](cls, sc, st['background'], subject, side)
@@ -77,7 +126,15 @@ def generate_clip(label, rng, subject=None, view=None, fps=FPS, img_shape=IMG_SH
         persons.append(_bystander(st['extra'], out['n'], fps, side))
     tracks, held = _tracks(scene['objects'], out['moved'], out['n'])
     classes = [o['cls'] for o in scene['objects']]
-    clip, clean, det = _render(persons, tracks, classes, held, cam, st, img_shape, fps)
+    if r.walker and st['extra'].random() < r.walker:
+        persons.append(_walker(st['extra'], out['n'], fps, r))
+    if r.coworker and st['extra'].random() < r.coworker:
+        j, more, more_held, more_cls = _coworker(st['extra'], out['n'], fps, img_shape, r, label)
+        persons.append(j)
+        tracks = np.concatenate([tracks, more])
+        held = np.concatenate([held, more_held])
+        classes = classes + more_cls
+    clip, clean, det = _render(persons, tracks, classes, held, cam, st, img_shape, fps, r)
     clip['label'] = label
     if truth:
         clip['truth'] = {
@@ -93,7 +150,7 @@ def generate_clip(label, rng, subject=None, view=None, fps=FPS, img_shape=IMG_SH
 # data sets
 
 def generate_dataset(n_train, n_test, seed=0, n_subjects=(10, 5), fps=FPS, img_shape=IMG_SHAPE,
-                     bystander_prob=0.07, labels=None, on_clip=None):
+                     bystander_prob=None, labels=None, on_clip=None, randomize=None):
     """
     Generate a PYSKL-style annotation dict with subject-disjoint splits.
 
@@ -101,7 +158,12 @@ def generate_dataset(n_train, n_test, seed=0, n_subjects=(10, 5), fps=FPS, img_s
     split from independent seed streams, and every clip has its own seed,
     so a clip does not change when other clips are added. ``on_clip()``
     (optional) is called after each clip (a progress bar); it draws nothing.
+    ``randomize`` (``demo`` or ``wide``): see :func:`generate_clip`; with
+    ``wide`` a share of the clips is filmed from ``around`` the bench.
     """
+    r = randomization(randomize)
+    if bystander_prob is None:
+        bystander_prob = r.bystander
     labels = (tuple(range(len(ACTIONS))) if labels is None
               else tuple(_label_index(x) for x in labels))
     annotations, split, subjects_out = [], {}, {}
@@ -109,23 +171,25 @@ def generate_dataset(n_train, n_test, seed=0, n_subjects=(10, 5), fps=FPS, img_s
     for si, (name, count, n_sub) in enumerate(splits):
         sub_seq, clip_seq = np.random.SeedSequence([int(seed), si]).spawn(2)
         srng = np.random.default_rng(sub_seq)
-        subjects = [make_subject(srng, f'{name}{k:02d}') for k in range(max(n_sub, 1))]
+        subjects = [make_subject(srng, f'{name}{k:02d}', r) for k in range(max(n_sub, 1))]
         crng = np.random.default_rng(clip_seq)
         lab = np.resize(np.array(labels), count)
         crng.shuffle(lab)
         who = np.resize(np.arange(len(subjects)), count)
         crng.shuffle(who)
-        views = crng.integers(0, len(VIEWS), count)
+        views = [VIEWS[v] for v in crng.integers(0, len(VIEWS), count)]
+        if r.around:
+            views = ['around' if u < r.around else v for v, u in zip(views, crng.random(count))]
         seeds = clip_seq.spawn(count)
         split[name] = []
         for i in range(count):
             sub = subjects[who[i]]
             clip = generate_clip(int(lab[i]), np.random.default_rng(seeds[i]), sub,
-                                 VIEWS[views[i]], fps, img_shape, bystander_prob)
+                                 views[i], fps, img_shape, bystander_prob, randomize=r)
             clip['frame_dir'] = f'synth_{name}_{i:05d}'
             clip['original_shape'] = clip['img_shape']
             clip['subject'] = sub['id']
-            clip['view'] = VIEWS[views[i]]
+            clip['view'] = views[i]
             annotations.append(clip)
             split[name].append(clip['frame_dir'])
             if on_clip is not None:
@@ -142,7 +206,7 @@ def generate_dataset(n_train, n_test, seed=0, n_subjects=(10, 5), fps=FPS, img_s
                 'n_train': int(n_train), 'n_test': int(n_test),
                 'n_subjects': tuple(int(x) for x in n_subjects), 'fps': fps,
                 'img_shape': tuple(img_shape), 'bystander_prob': bystander_prob,
-                'labels': labels, 'views': VIEWS,
+                'labels': labels, 'views': VIEWS, 'randomization': r.name,
             },
             'subjects': subjects_out,
         },

@@ -1,6 +1,7 @@
 """Constants, the action table and small numeric helpers shared by the synthetic generator."""
 
 from collections import namedtuple
+from dataclasses import dataclass
 
 import numpy as np
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
@@ -89,6 +90,58 @@ _JOINT_SCORE = np.array([0.9, 0.88, 0.88, 0.8, 0.8, 0.85, 0.85, 0.75, 0.75, 0.68
                          0.72, 0.72, 0.62, 0.62, 0.52, 0.52])
 _JOINT_MISS = np.array([0.01, 0.012, 0.012, 0.03, 0.03, 0.01, 0.01, 0.02, 0.02, 0.045,
                         0.045, 0.02, 0.02, 0.035, 0.035, 0.06, 0.06])
+
+
+@dataclass(frozen=True)
+class Randomization:
+    """
+    How widely the generator varies what it draws; the defaults are the demo's (``demo``).
+
+    Ranges are ``(low, high)`` of uniform draws. ``around`` is the share of
+    clips and streams without a given view filmed from any azimuth around the
+    bench (view name ``around``) instead of the top / front / side cameras;
+    ``always17`` the share of persons whose estimator publishes every joint
+    (the missed ones at arbitrary places with a low score, ``perturb``'s
+    ``low-joints``); ``walker`` and ``coworker`` the share of clips with a
+    person walking through and with a second worker doing another action
+    beside, each with its own parts. ``demo`` draws exactly what the
+    generator drew before the others existed (the same seed, the same clip).
+    """
+
+    name: str = 'demo'
+    height: tuple = (1.55, 1.95)
+    speed: tuple = (0.75, 1.3)
+    camera_scale: tuple = (330.0, 460.0)
+    camera_dist: tuple = (2.5, 4.5)
+    around: float = 0.0
+    pose_noise: tuple = (0.003, 0.008)
+    joint_miss: tuple = (0.5, 1.5)
+    always17: float = 0.0
+    bystander: float = 0.07
+    walker: float = 0.0
+    coworker: float = 0.0
+
+
+#: ``demo``: the generator as the demo, the tests and the scene sets use it; ``wide``: every
+#: range widened for training models that must hold on scenes and pipelines they never saw.
+RANDOMIZATIONS = {
+    'demo': Randomization(),
+    'wide': Randomization(name='wide', height=(1.45, 2.02), speed=(0.55, 1.6),
+                          camera_scale=(230.0, 560.0), camera_dist=(2.0, 6.0), around=0.35,
+                          pose_noise=(0.002, 0.02), joint_miss=(0.3, 4.0), always17=0.25,
+                          bystander=0.2, walker=0.1, coworker=0.12),
+}
+
+
+def randomization(value=None):
+    """Return the :class:`Randomization` of a name, itself, or the demo's for None."""
+    if value is None:
+        return RANDOMIZATIONS['demo']
+    if isinstance(value, Randomization):
+        return value
+    if value not in RANDOMIZATIONS:
+        raise ValueError(f'randomization {value!r}: must be one of {", ".join(RANDOMIZATIONS)}')
+    return RANDOMIZATIONS[value]
 
 
 # small helpers

@@ -2,15 +2,18 @@
 
 import numpy as np
 from skobj_ros.datasets.synth.common import (_CONFUSABLE, _JOINT_MISS, _JOINT_SCORE, _noise, _runs,
-                                             VIEWS)
+                                             randomization, VIEWS)
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
 
 
 # cameras
 
-def _sample_camera(rng, view, img_shape):
+def _sample_camera(rng, view, img_shape, randomize=None):
     h, w = img_shape
-    if view == 'front':
+    r = randomization(randomize)
+    if view == 'around':  # anywhere around the bench, from near the floor to nearly overhead
+        beta, elev = rng.uniform(-np.pi, np.pi), rng.uniform(0.05, 1.3)
+    elif view == 'front':
         beta, elev = np.pi + rng.uniform(-0.6, 0.6), rng.uniform(0.1, 0.4)
     elif view == 'side':
         beta = (np.pi / 2 if rng.random() < 0.5 else -np.pi / 2) + rng.uniform(-0.45, 0.45)
@@ -18,11 +21,11 @@ def _sample_camera(rng, view, img_shape):
     elif view == 'top':
         beta, elev = np.pi + rng.uniform(-1.0, 1.0), rng.uniform(0.8, 1.2)
     else:
-        raise ValueError(f'view must be one of {VIEWS}, got {view!r}')
+        raise ValueError(f"view must be one of {VIEWS} or 'around', got {view!r}")
     return {
         'view': view, 'beta': float(beta), 'elev': float(elev),
-        'scale': float(rng.uniform(330.0, 460.0) * w / 1920.0),
-        'dist': float(rng.uniform(2.5, 4.5)),
+        'scale': float(rng.uniform(*r.camera_scale) * w / 1920.0),
+        'dist': float(rng.uniform(*r.camera_dist)),
         'center': (float(rng.uniform(0.38, 0.62) * w), float(rng.uniform(0.42, 0.56) * h)),
         'ref': np.array([0.0, 0.35, 0.75]),
     }
@@ -43,12 +46,18 @@ def _project(p, cam):
 
 # detector noise
 
-def _keypoint_noise(kp, rng, img_shape):
-    """Turn clean projected joints ``[M, T, V, 2]`` into pose-estimator output."""
+def _keypoint_noise(kp, rng, img_shape, randomize=None):
+    """
+    Turn clean projected joints ``[M, T, V, 2]`` into pose-estimator output.
+
+    ``randomize`` sets the noise and miss ranges and the share of persons
+    seen by an always-17 estimator (``perturb``'s ``low-joints`` style).
+    """
+    r = randomization(randomize)
     m, n, v, _ = kp.shape
     h, w = img_shape
     span = np.maximum(kp[..., 1].max(axis=(1, 2)) - kp[..., 1].min(axis=(1, 2)), 50.0)
-    sigma = (span * rng.uniform(0.003, 0.008, size=m))[:, None, None, None]
+    sigma = (span * rng.uniform(*r.pose_noise, size=m))[:, None, None, None]
     xy = kp + rng.normal(size=kp.shape) * sigma
     outlier = rng.random((m, n, v)) < 0.004
     xy += outlier[..., None] * rng.normal(size=kp.shape) * 8.0 * sigma
@@ -56,7 +65,7 @@ def _keypoint_noise(kp, rng, img_shape):
              + rng.normal(0.0, 0.08, size=(m, n, v)))
     score = np.clip(score, 0.05, 0.99)
     run = int(rng.integers(1, 5))
-    rate = _JOINT_MISS * rng.uniform(0.5, 1.5, size=(m, 1, 1))
+    rate = np.minimum(_JOINT_MISS * rng.uniform(*r.joint_miss, size=(m, 1, 1)), 0.5)
     start = rng.random((m, v, n)) < rate.transpose(0, 2, 1) / run
     miss = _runs(start, run).transpose(0, 2, 1)
     miss |= (rng.random((m, n)) < 0.01)[..., None]
@@ -65,6 +74,14 @@ def _keypoint_noise(kp, rng, img_shape):
     xy = np.clip(xy, 0.0, [w - 1.0, h - 1.0])
     score[miss] = 0.0
     xy[miss] = 0.0
+    if r.always17:
+        from skobj_ros.encoding.shifts import LowJoints
+        style = np.flatnonzero(rng.random(m) < r.always17)
+        if len(style):
+            clip = LowJoints(rng.uniform(0.0, 0.1))(
+                {'keypoint': xy[style], 'keypoint_score': score[style], 'img_shape': (h, w),
+                 'total_frames': n}, rng)
+            xy[style], score[style] = clip['keypoint'], clip['keypoint_score']
     return xy.astype(np.float32), score.astype(np.float32)
 
 

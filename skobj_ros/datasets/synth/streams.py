@@ -4,7 +4,8 @@ import numpy as np
 from skobj_ros.datasets.synth.body import _dominant_hand, _pose, _PROGRAMS, make_subject
 from skobj_ros.datasets.synth.clips import _render, _streams
 from skobj_ros.datasets.synth.common import (_label_index, _smoothstep, _SPECS, ACTIONS, FLOOR_Z,
-                                             FPS, IMG_SHAPE, LEG, SHELF, TABLE_TOP, TABLE_Z, VIEWS)
+                                             FPS, IMG_SHAPE, LEG, randomization, SHELF, TABLE_TOP,
+                                             TABLE_Z, VIEWS)
 from skobj_ros.datasets.synth.detector import _project, _sample_camera
 from skobj_ros.datasets.synth.scene import _leg_slots, _obj, _SCRIPTS
 
@@ -122,7 +123,7 @@ def _update_table(world, target, ctx):
 
 
 def generate_stream(labels=None, n_segments=None, seed=0, fps=FPS, subject=None, view=None,
-                    img_shape=IMG_SHAPE, blend_s=0.5, truth=False, views=None):
+                    img_shape=IMG_SHAPE, blend_s=0.5, truth=False, views=None, randomize=None):
     """
     Generate a continuous recording of back-to-back actions with per-frame labels.
 
@@ -142,18 +143,26 @@ def generate_stream(labels=None, n_segments=None, seed=0, fps=FPS, subject=None,
     camera's clip arrays (its own camera pose, keypoint noise and detector
     errors; the same body, parts and labels). The main stream is unchanged
     by it (the extra cameras draw from their own random streams).
+
+    ``randomize`` (``demo``, the default, or ``wide``; see
+    :class:`~skobj_ros.datasets.synth.common.Randomization`) sets the ranges
+    of the worker, the camera (``wide``: a share filmed from ``around`` the
+    bench) and the pose estimator's noise and style.
     """
+    r = randomization(randomize)
     rng = np.random.default_rng(seed)
     if subject is None:
-        subject = make_subject(rng, 'stream')
+        subject = make_subject(rng, 'stream', r)
     if view is None:
         view = VIEWS[int(rng.integers(len(VIEWS)))]
+        if r.around and rng.random() < r.around:
+            view = 'around'
     if labels is None:
         labels = _assembly_program(rng, n_segments)
     labels = [_label_index(x) for x in labels]
     if not labels:
         raise ValueError('a stream needs at least one segment')
-    cam = _sample_camera(rng, view, img_shape)
+    cam = _sample_camera(rng, view, img_shape, r)
     world = _initial_world(rng, subject)
     origin = np.zeros(3)
     held_idx, last = None, None
@@ -221,14 +230,14 @@ def generate_stream(labels=None, n_segments=None, seed=0, fps=FPS, subject=None,
     st = _streams(rng)
     persons = [np.concatenate(joints, 0)]
     classes = [o['cls'] for o in world]
-    clip, clean, det = _render(persons, full, classes, held, cam, st, img_shape, fps)
+    clip, clean, det = _render(persons, full, classes, held, cam, st, img_shape, fps, r)
     if views is not None:
         clip['views'] = {}
         for i, name in enumerate(views):
             vrng = np.random.default_rng([int(seed), 1 + i])
-            vcam = _sample_camera(vrng, name, img_shape)
+            vcam = _sample_camera(vrng, name, img_shape, r)
             clip['views'][name] = _render(persons, full, classes, held, vcam, _streams(vrng),
-                                          img_shape, fps)[0]
+                                          img_shape, fps, r)[0]
     if truth:
         clip['truth'] = {
             'joints3d': np.stack(persons), 'keypoint': clean.astype(np.float32),
