@@ -24,7 +24,8 @@ LABELS = ['action 0', 'action 1', 'action 2']
 RESULT_KEYS = {'schema', 'stamp', 'window_start', 'label', 'label_index', 'score', 'scores',
                'frames', 'persons', 'object_frames', 'object_mode', 'modality', 'encode_ms',
                'inference_ms', 'latency_ms', 'model', 'model_type', 'smoothed_label',
-               'smoothed_score', 'smoothing_windows', 'action_started', 'person_selection'}
+               'smoothed_score', 'smoothing_windows', 'action_started', 'person_selection',
+               'person_track', 'person_tracks'}
 
 
 def frame_ns(i):

@@ -312,3 +312,23 @@ def test_cli_writes_a_loadable_file_and_prints_counts(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         synth.main(['--help'])
     assert e.value.code == 0
+
+
+def test_the_wide_randomization_widens_and_demo_is_the_default():
+    from skobj_ros.datasets.synth.common import randomization
+    wide = synth.generate_dataset(45, 0, seed=3, randomize='wide')
+    views = {a['view'] for a in wide['annotations']}
+    assert 'around' in views and views <= {'top', 'front', 'side', 'around'}
+    assert max(a['keypoint'].shape[0] for a in wide['annotations']) >= 2  # others in view
+    assert wide['generator']['parameters']['randomization'] == 'wide'
+    low = [((a['keypoint_score'] > 0) & (a['keypoint_score'] <= 0.3)).mean()
+           for a in wide['annotations']]
+    assert max(low) > 0.05  # some persons come from an always-17 estimator
+    speeds = [s['speed'] for s in wide['generator']['subjects']['train']]
+    assert min(speeds) >= randomization('wide').speed[0]
+    demo = synth.generate_dataset(6, 0, seed=3)
+    again = synth.generate_dataset(6, 0, seed=3, randomize='demo')
+    for a, b in zip(demo['annotations'], again['annotations']):
+        np.testing.assert_array_equal(a['keypoint'], b['keypoint'])
+    with pytest.raises(ValueError, match='randomization'):
+        synth.generate_dataset(1, 0, randomize='huge')

@@ -220,3 +220,22 @@ def test_init_with_other_classes_keeps_the_backbone_and_makes_a_new_head(tiny_ru
     head = 'cls_head.fc_cls.weight'
     assert torch.allclose(new[head][1], old[head][flip], atol=1e-6)
     assert new[head].shape[0] == 2
+
+
+def test_shift_augment_person_rule_and_floor_are_trained_and_recorded(tiny_data, tmp_path):
+    config = tiny_config(epochs=1, shift_augment=0.5, keypoint_score_threshold=0.25)
+    runs = [train(tiny_data, tmp_path / f'run{i}', config, progress=False, threads=1,
+                  device='cpu') for i in range(2)]
+    # seeded: the shifts draw from the run's one generator, so a run is reproducible
+    assert runs[0]['history'][0]['loss'] == runs[1]['history'][0]['loss']
+    _, meta, _ = load_checkpoint(tmp_path / 'run0' / 'last.safetensors')
+    assert meta.keypoint_score_threshold == 0.25
+    assert meta.provenance['dataset']['person_selection'] == 'worker'  # synth records none
+    assert meta.provenance['config']['shift_augment'] == 0.5
+    plain = train(tiny_data, tmp_path / 'plain', tiny_config(epochs=1), progress=False,
+                  threads=1, device='cpu')
+    assert plain['history'][0]['loss'] != runs[0]['history'][0]['loss']
+    with pytest.raises(TrainError, match='shift_augment'):
+        tiny_config(shift_augment=1.5)
+    with pytest.raises(TrainError, match='person_selection'):
+        tiny_config(person_selection='everyone')

@@ -140,18 +140,20 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wr
 
     def flush():
         from skobj_ros.core.cameras import run_batch
-        if not pending:
-            return
-        t0 = time.perf_counter()
-        results = run_batch([(recognizer, snap) for snap in pending], recognizer.backend)
-        share = (time.perf_counter() - t0) * 1e3 / len(pending)
+        # a short last batch goes one window at a time: engines compiled for one shape
+        # (OpenVINO) would otherwise compile once more for each new batch size
+        groups = [pending[:]] if len(pending) == batch else [[snap] for snap in pending]
         pending.clear()
-        for result in results:
-            result['latency_ms'] = round(share, 3)
-            inputs.count_windows()
-            report.results.append(result)
-            if on_result is not None:
-                on_result(result)
+        for group in groups:
+            t0 = time.perf_counter()
+            results = run_batch([(recognizer, snap) for snap in group], recognizer.backend)
+            share = (time.perf_counter() - t0) * 1e3 / len(group)
+            for result in results:
+                result['latency_ms'] = round(share, 3)
+                inputs.count_windows()
+                report.results.append(result)
+                if on_result is not None:
+                    on_result(result)
 
     def tick(k):
         now = k * stride

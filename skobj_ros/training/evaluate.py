@@ -141,20 +141,24 @@ def predict(model, clips, pipeline, device, precision='auto', batch_size=16, qui
 
 
 def evaluate_model(model, meta, clips, device=None, precision='auto', batch_size=16,
-                   object_mode=None, quiet=True, person_selection=None):
+                   object_mode=None, quiet=True, person_selection=None,
+                   keypoint_score_threshold=None):
     """
     Return :func:`summarize` of a model on annotated clips (labels from ``clip['label']``).
 
     The clips' persons are selected as the model was trained (``person_selection``
-    None: the checkpoint's record, :func:`~skobj_ros.core.persons.trained_selection`).
+    None: the checkpoint's record, :func:`~skobj_ros.core.persons.trained_selection`),
+    and joints below its keypoint floor dropped (``keypoint_score_threshold``
+    None: the checkpoint's).
     """
     device = device or resolve_device()
     check_modality(clips, meta.modality)
     from skobj_ros.core.persons import trained_selection
     from skobj_ros.encoding import pipeline_for
     selection = person_selection or trained_selection(meta)
-    probs = predict(model, clips, pipeline_for(meta, object_mode, person_selection=selection),
-                    device, precision, batch_size, quiet=quiet)
+    pipeline = pipeline_for(meta, object_mode, person_selection=selection,
+                            keypoint_score_threshold=keypoint_score_threshold)
+    probs = predict(model, clips, pipeline, device, precision, batch_size, quiet=quiet)
     labels = np.array([int(c['label']) for c in clips], np.int64)
     preds = probs.argmax(axis=1) if len(clips) else np.zeros(0, np.int64)
     return summarize(labels, preds, meta.class_names)
@@ -176,6 +180,10 @@ def main(argv=None):
     parser.add_argument('--confusion', metavar='PNG', help='write the confusion matrix here')
     parser.add_argument('--object-mode', choices=('all', 'most_relevant'),
                         help="override the checkpoint's object mode")
+    parser.add_argument('--persons', choices=('worker', 'all', 'active'),
+                        help="persons each clip keeps (default: the checkpoint's training choice)")
+    parser.add_argument('--keypoint-score-threshold', type=float, metavar='S',
+                        help="joints scored below S are missing (default: the checkpoint's)")
     parser.add_argument('--precision', choices=PRECISIONS, default='auto',
                         help='auto = bf16 where native (AMX, AVX512-BF16, CUDA), else fp32')
     parser.add_argument('--batch-size', type=int, default=16)
@@ -204,7 +212,9 @@ def main(argv=None):
         device = resolve_device(args.device)
         model.to(device).to(memory_format=memory_format(meta))
         summary = evaluate_model(model, meta, clips, device, args.precision, args.batch_size,
-                                 args.object_mode, quiet=args.quiet)
+                                 args.object_mode, quiet=args.quiet,
+                                 person_selection=args.persons,
+                                 keypoint_score_threshold=args.keypoint_score_threshold)
     except (CheckpointError, DataError, ValueError) as exc:
         print(f'evaluate: {exc}', file=sys.stderr)
         return 2
