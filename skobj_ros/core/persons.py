@@ -267,7 +267,8 @@ def worker_rows(keypoint, keypoint_score, object_xy=None, object_score=None, img
         return -1, rows
     anchor = int(np.argmax(score))
     seen, box, size = parts['seen'], parts['box'], parts['size']
-    rows[seen[anchor]] = anchor
+    # the anchor's every frame with a joint goes in (seen or not: its few joints are still its)
+    rows[(np.asarray(keypoint_score) > 0).any(axis=-1)[anchor]] = anchor
     mid = np.stack([(box[..., 0] + box[..., 2]) / 2, (box[..., 1] + box[..., 3]) / 2], -1)
     frames = np.flatnonzero(seen[anchor])
     if not len(frames):

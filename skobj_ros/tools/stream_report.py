@@ -288,7 +288,11 @@ def format_table(rows):
 
 
 def _score_all(bags, params, core, results_dir=None, quiet=False, tag=''):
-    """Score every bag with a fresh recognizer over ``core``; return per-bag rows, counts, runs."""
+    """
+    Score every bag with a fresh recognizer over ``core``; return per-bag rows, counts, runs.
+
+    Says each bag on stderr as it is done (``--json`` keeps stdout for the one object).
+    """
     per_bag, counts, runs, task = [], [], [], None
     for path in bags:
         metrics, c, results, truth, task = score_bag(path, params, core=core)
@@ -389,12 +393,12 @@ def main(argv=None):
             for path in args.bags:
                 open_bag(path).close()  # a bad bag is refused before the model loads
             core = build_recognizer(params)
-            per_bag, counts, runs, task = _score_all(bags, params, core, args.results, args.json)
+            per_bag, counts, runs, task = _score_all(bags, params, core, args.results)
             shift_rows = []
             for shift in shifts or ():
                 base = fresh_recognizer(core, **shift.params())
                 moved = shifted_bags(bags, shift, bag_dir)
-                _, c, _, _ = _score_all(moved, params, base, args.results, args.json,
+                _, c, _, _ = _score_all(moved, params, base, args.results,
                                         tag=shift.spec.replace(':', '_'))
                 shift_rows.append({'shift': shift.spec, 'pooled': pool(c), 'spread': spread(c)})
     except (BagError, CheckpointError, ValueError, OSError) as exc:
