@@ -142,3 +142,16 @@ def test_perturb_refuses_bad_input_with_one_line_and_writes_nothing(bag, tmp_pat
         assert not out.exists()
     assert cli(['perturb', str(bag), '--shift', 'noise', '--out', str(bag)]) == 2
     assert 'exists' in capsys.readouterr().err
+
+
+def test_a_bag_without_objects_takes_every_shift(stream, tmp_path):
+    bag = tmp_path / 'skeletons_only.mcap'
+    write_stream_bag(bag, stream, 100, 25.0, objects=False)
+    out = tmp_path / 'moved.mcap'
+    specs = ['co-worker:1', 'false-objects', 'late-objects', 'fps:10', 'id-switch:30',
+             'miss-objects']
+    assert cli(['perturb', str(bag), *[a for s in specs for a in ('--shift', s)],
+                '--out', str(out)]) == 0
+    with open_bag(out) as b:
+        assert set(b.topics) == {'/skeletons', '/ground_truth'}
+        assert b.topics['/skeletons'].count == 40

@@ -493,8 +493,10 @@ class FrameRate(Shift):
 
     @staticmethod
     def _keep(times, fps):
+        if not len(times):
+            return np.zeros(0, bool)
         slot = np.floor((times - times[0]) * fps + 1e-6)
-        return np.concatenate([[True], slot[1:] != slot[:-1]]) if len(times) else times > 0
+        return np.concatenate([[True], slot[1:] != slot[:-1]])
 
     def apply(self, clip, rng):
         keep = self._keep(frame_times(clip), self.value)
