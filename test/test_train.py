@@ -292,3 +292,22 @@ def test_ctrl_c_says_what_the_run_kept_and_exits_130(tiny_data, tmp_path):
         f'interrupted before an epoch ended: nothing new written in {tmp_path / "empty"} '
         '(checkpoints are written at the end of each epoch)')
     assert interrupted_line(out, since=time.time() + 60).startswith('interrupted before')
+
+
+def test_shift_augment_person_rule_and_floor_are_trained_and_recorded(tiny_data, tmp_path):
+    config = tiny_config(epochs=1, shift_augment=0.5, keypoint_score_threshold=0.25)
+    runs = [train(tiny_data, tmp_path / f'run{i}', config, progress=False, threads=1,
+                  device='cpu') for i in range(2)]
+    # seeded: the shifts draw from the run's one generator, so a run is reproducible
+    assert runs[0]['history'][0]['loss'] == runs[1]['history'][0]['loss']
+    _, meta, _ = load_checkpoint(tmp_path / 'run0' / 'last.safetensors')
+    assert meta.keypoint_score_threshold == 0.25
+    assert meta.provenance['dataset']['person_selection'] == 'worker'  # synth records none
+    assert meta.provenance['config']['shift_augment'] == 0.5
+    plain = train(tiny_data, tmp_path / 'plain', tiny_config(epochs=1), progress=False,
+                  threads=1, device='cpu')
+    assert plain['history'][0]['loss'] != runs[0]['history'][0]['loss']
+    with pytest.raises(TrainError, match='shift_augment'):
+        tiny_config(shift_augment=1.5)
+    with pytest.raises(TrainError, match='person_selection'):
+        tiny_config(person_selection='everyone')

@@ -16,6 +16,8 @@ import time
 from typing import Any, List, Optional, Sequence
 
 from skobj_ros import families
+from skobj_ros.core.params import KEYPOINT_SCORE_THRESHOLD
+from skobj_ros.core.persons import DEFAULT_SELECTION, PERSON_SELECTIONS
 from skobj_ros.layout import MODALITIES, OBJECT_MODES
 
 
@@ -74,6 +76,16 @@ def _parser():  # noqa: ANN202 - argparse's parser
     p.add_argument('--seed', type=int)
     p.add_argument('--temporal-crop', type=float, metavar='SEC',
                    help='train on random SEC-second slices of longer clips (prob. 0.5)')
+    p.add_argument('--persons', dest='person_selection', choices=PERSON_SELECTIONS,
+                   help="the persons a clip's encoding keeps (default: what the data set "
+                        f'records, else {DEFAULT_SELECTION}); recorded in the checkpoint for '
+                        "the node's person_selection auto")
+    p.add_argument('--keypoint-score-threshold', type=float, metavar='S',
+                   help='joints scored below S are missing (default '
+                        f"{KEYPOINT_SCORE_THRESHOLD:g}, the node's parameter's)")
+    p.add_argument('--shift-augment', type=float, metavar='P',
+                   help='train-time camera-pipeline shifts: each shift of perturb drawn with '
+                        'probability P per training clip at a random strength (default 0 = off)')
     p.add_argument('--train-split')
     p.add_argument('--test-split')
     p.add_argument('--threads', type=int, default=2,

@@ -14,6 +14,8 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any, Mapping, Optional
 
 from skobj_ros import families
+from skobj_ros.core.params import KEYPOINT_SCORE_RANGE, KEYPOINT_SCORE_THRESHOLD
+from skobj_ros.core.persons import PERSON_SELECTIONS
 from skobj_ros.encoding.pipeline import END_DENSITY_RANGE
 from skobj_ros.layout import MODALITIES, OBJECT_MODES
 from skobj_ros.training.device import PRECISIONS
@@ -61,6 +63,9 @@ class TrainConfig:
     sigma: float = 0.6
     end_density: Optional[float] = None   # pc3d: None = 1, PYSKL's uniform frame sampling
     object_score_threshold: float = 0.1
+    keypoint_score_threshold: float = KEYPOINT_SCORE_THRESHOLD  # joints below it are missing
+    person_selection: Optional[str] = None  # None: the data set's record, else DEFAULT_SELECTION
+    shift_augment: float = 0.0  # probability of each camera-pipeline shift (encoding/shifts.py)
     train_split: str = 'train'
     test_split: str = 'test'
     eval_batch_size: int = 16
@@ -101,6 +106,11 @@ class TrainConfig:
             ('dropout', 0 <= self.dropout < 1, 'in [0, 1)'),
             ('temporal_crop', self.temporal_crop >= 0, 'non-negative'),
             ('temporal_crop_prob', 0 <= self.temporal_crop_prob <= 1, 'in [0, 1]'),
+            ('keypoint_score_threshold', KEYPOINT_SCORE_RANGE[0] <= self.keypoint_score_threshold
+             <= KEYPOINT_SCORE_RANGE[1], 'in [{:g}, {:g}]'.format(*KEYPOINT_SCORE_RANGE)),
+            ('person_selection', self.person_selection in (None,) + PERSON_SELECTIONS,
+             f'one of {PERSON_SELECTIONS}'),
+            ('shift_augment', 0 <= self.shift_augment <= 1, 'in [0, 1]'),
         )
         for name, ok, why in checks:
             if not ok:

@@ -90,7 +90,8 @@ class TrainSet:
         self.clips = list(clips)
         self.config = config
         self.rng = np.random.Generator(np.random.PCG64(0))
-        self.pipeline = pipeline_for(meta, train=True, rng=self.rng)
+        self.pipeline = pipeline_for(meta, train=True, rng=self.rng, augment=config.shift_augment,
+                                     person_selection=config.person_selection)
         self.crop_frames = int(round(config.temporal_crop * FPS))
         self.labels = np.array([int(c['label']) for c in clips], np.int64)
 

@@ -36,7 +36,7 @@ from pathlib import Path
 import platform
 import sys
 import time
-from typing import Any, Dict, Iterable, Optional, Sequence, TextIO, Tuple
+from typing import Any, Dict, Iterable, Mapping, Optional, Sequence, TextIO, Tuple
 
 import numpy as np
 from skobj_ros import families
@@ -67,6 +67,7 @@ def make_meta(config: TrainConfig, class_names: Sequence[str], object_classes: S
         class_names=tuple(class_names), joint_names=COCO17_JOINTS,
         object_classes=tuple(object_classes), modality=config.modality,
         object_mode=config.object_mode, object_score_threshold=config.object_score_threshold,
+        keypoint_score_threshold=config.keypoint_score_threshold,
         base_channels=config.base_channels, stage_blocks=config.stage_blocks,
         model_type=family.name, provenance=provenance,
         **family.settings_of(config), **(fitted or {}))
@@ -163,6 +164,13 @@ def per_process_batch(config: TrainConfig, world: distributed.World) -> int:
     return config.batch_size // world.world_size
 
 
+def settle_person_selection(config: TrainConfig, data: Mapping[str, Any]) -> None:
+    """Set a ``person_selection`` of None to who the clips show: the data's record, else worker."""
+    if config.person_selection is None:
+        from skobj_ros.core.persons import DEFAULT_SELECTION
+        config.person_selection = data.get('person_selection') or DEFAULT_SELECTION
+
+
 def evaluate_split(model: Any, meta: Any, clips: Sequence[dict], device: Any,
                    config: TrainConfig, world: distributed.World) -> Dict[str, Any]:
     """
@@ -174,7 +182,8 @@ def evaluate_split(model: Any, meta: Any, clips: Sequence[dict], device: Any,
     from skobj_ros.encoding import pipeline_for
     distributed.sync_buffers(world, model)
     net = distributed.unwrap(model)
-    probs = predict(net, shard(clips, world.rank, world.world_size), pipeline_for(meta),
+    pipeline = pipeline_for(meta, person_selection=config.person_selection)
+    probs = predict(net, shard(clips, world.rank, world.world_size), pipeline,
                     device, config.precision, config.eval_batch_size)
     preds = unshard([p.argmax(axis=1) for p in distributed.gather(world, probs)], len(clips))
     labels = np.array([int(c['label']) for c in clips], np.int64)
@@ -207,6 +216,7 @@ def train(data_path: Any, out_dir: Any, config: Optional[TrainConfig] = None,
         config = TrainConfig.from_dict(state['config'])
     config = config or TrainConfig()
     data, train_clips, test_clips = load_splits(data_path, config)
+    settle_person_selection(config, data)
     data_sha = file_sha256(data_path)
     if state is not None and state['dataset']['sha256'] != data_sha:
         raise TrainError(f'cannot resume: {data_path} is not the data set the run started on '
@@ -272,7 +282,7 @@ def train(data_path: Any, out_dir: Any, config: Optional[TrainConfig] = None,
                     'generator_parameters': json_safe(
                         data.get('generator', {}).get('parameters')),
                     # Who the clips show: the node's person_selection 'auto' reads it back.
-                    'person_selection': data.get('person_selection', 'all')}
+                    'person_selection': config.person_selection}
 
     def provenance(metrics: Dict[str, Any], epoch: int, wall: float) -> Dict[str, Any]:
         return {'command': command, 'seed': config.seed, 'dataset': dataset_info,
@@ -412,6 +422,7 @@ def benchmark(data_path: Any, config: TrainConfig, steps: int = 5, threads: int 
     from skobj_ros.networks.checkpoint import build_model
     stream = stream or sys.stderr
     data, train_clips, _ = load_splits(data_path, config)
+    settle_person_selection(config, data)
     dev = resolve_device(device)
     optional_threads(threads, dev)
     if not quiet:
