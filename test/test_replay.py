@@ -2,6 +2,7 @@
 
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -19,9 +20,10 @@ from rosharness import (objects_msg, RELIABLE, ResultCollector, skeleton_msg, Sp
                         wait_until)
 from sensor_msgs.msg import PointCloud2
 from skobj_ros.bags import demo_bag, infer as offline
-from skobj_ros.bags.bagio import open_bag
+from skobj_ros.bags.bagio import BagWriter, open_bag
 from skobj_ros.messages.clouds import skeletons_from_cloud
 from skobj_ros.nodes.recognizer_node import RecognizerNode
+from skobj_ros.nodes.recorder_node import RecorderNode
 from skobj_ros.nodes.replayer_node import ReplayerNode
 
 pytestmark = pytest.mark.ros
@@ -149,6 +151,77 @@ def test_record_then_replay_round_trip(ros_context, tools, tmp_path, storage, si
                        f'{ns}/objects': ReliabilityPolicy.BEST_EFFORT}
 
 
+def test_a_recorder_killed_mid_stream_keeps_what_it_had_synced(ros_context, tools, tmp_path):
+    """A kill -9 of record costs at most its last chunk: >= 90 % of what came before survives."""
+    ns = '/kill9'
+    node = rclpy.create_node('kill9', context=ros_context)
+    pub = node.create_publisher(PointCloud2, f'{ns}/skeletons', RELIABLE)
+    spin = SpinThread(node)
+    bag = tmp_path / 'killed.mcap'
+    published, stop = [], threading.Event()
+
+    def camera():  # 50 Hz until the test ends, through the kill
+        rng = np.random.default_rng(0)
+        while not stop.is_set():
+            stamp = 1000.0 + 0.02 * len(published)
+            pub.publish(skeleton_msg(stamp, rng=rng))
+            published.append(stamp)
+            stop.wait(0.02)
+    thread = threading.Thread(target=camera)
+    try:
+        rec = tools('record', bag, '--topics', f'{ns}/skeletons')
+        assert wait_until(lambda: pub.get_subscription_count() == 1, timeout=30), rec.proc.poll()
+        thread.start()
+        assert wait_until(lambda: len(published) >= 450, timeout=120)
+        before = len(published)
+        rec.proc.kill()
+        assert rec.proc.wait(timeout=10) == -signal.SIGKILL
+        assert wait_until(lambda: len(published) >= before + 10)  # mid-stream: it goes on
+    finally:
+        stop.set()
+        if thread.is_alive():
+            thread.join()
+        spin.stop()
+        node.destroy_node()
+    with open_bag(bag) as b:
+        assert b.recovered and 'recovered a recording cut off' in b.recovered
+        got = [skeletons_from_cloud(msg).stamp for _, msg in b.decoded()]
+    assert len(got) >= 0.9 * before, (len(got), before)
+    assert got == pytest.approx(published[:len(got)])  # the stream's beginning, in order
+
+
+def test_record_warns_at_once_about_a_topic_nobody_publishes(ros_context, tools, tmp_path):
+    node = rclpy.create_node('typo', context=ros_context)
+    pub = node.create_publisher(PointCloud2, '/typo/skeletons', RELIABLE)
+    spin = SpinThread(node)
+    try:
+        rec = tools('record', tmp_path / 'typo.mcap', '--topics', '/typo/skeletonz',
+                    '/typo/skeletons', '--duration', '4')
+        assert wait_until(lambda: pub.get_subscription_count() == 1, timeout=30), rec.proc.poll()
+        assert rec.stop(signum=None, timeout=60) == 0, rec.err
+        # What the warning names: the nearest topics the recorder's graph shows a publisher on.
+        recorder = RecorderNode(BagWriter(tmp_path / 'probe.mcap'), ['/typo/skeletonz'],
+                                context=ros_context)
+        try:
+            assert wait_until(lambda: recorder.count_publishers('/typo/skeletons') == 1)
+            logged = []
+            recorder.get_logger().warning = logged.append
+            recorder.warn_missing()
+        finally:
+            recorder.destroy_node()
+    finally:
+        spin.stop()
+        node.destroy_node()
+    lines = rec.err.splitlines()
+    warns = [i for i, line in enumerate(lines) if 'WARN' in line and 'skeletonz' in line]
+    assert len(warns) == 1, rec.err
+    assert 'no publisher on /typo/skeletonz after 2 s' in lines[warns[0]]
+    end = next(i for i, line in enumerate(lines) if 'never saw a publisher' in line)
+    assert warns[0] < end  # said while recording, not only at the end
+    assert logged == ['no publisher on /typo/skeletonz after 2 s (nearest topics with a '
+                      'publisher: /typo/skeletons); still waiting for one']
+
+
 # A warm model: a cold first window can take longer than a stride on a loaded machine and the
 # tick after it is skipped as busy.
 PARAMS = {'stride_sec': 0.5, 'window_sec': 1.0, 'min_frames': 5, 'qos': 'reliable',
@@ -165,8 +238,8 @@ def demo(tmp_path_factory):
 class SimCell:
     """A sim-time recognizer in namespace ``name`` plus a collector of its results."""
 
-    def __init__(self, context, checkpoint, name):
-        overrides = [Parameter(k, value=v) for k, v in PARAMS.items()]
+    def __init__(self, context, checkpoint, name, **params):
+        overrides = [Parameter(k, value=v) for k, v in dict(PARAMS, **params).items()]
         overrides += [Parameter('model_path', value=str(checkpoint)),
                       Parameter('use_sim_time', value=True)]
         self.node = RecognizerNode(context=context, namespace=name,
@@ -188,9 +261,21 @@ class SimCell:
         self.node.destroy_node()
 
 
+@pytest.fixture(scope='module')
+def scripted_task(small_checkpoint, tmp_path_factory):
+    """Return a task model file for the small checkpoint: action 0 -> 1 -> ... -> 4 -> 0."""
+    from skobj_ros.core.task_model import fit, save
+    names = [f'action {i}' for i in range(5)]
+    script = [(2.0 * k, 2.0 * k + 1.5 + 0.25 * (k % 3), names[k % 5]) for k in range(20)]
+    path = tmp_path_factory.mktemp('task') / 'scripted.task.json'
+    save(path, fit([script], names))
+    return path
+
+
 @pytest.fixture
-def sim_cell(ros_context, small_checkpoint, request):
-    cell = SimCell(ros_context, small_checkpoint, f'sim_{request.node.name[5:20]}')
+def sim_cell(ros_context, small_checkpoint, scripted_task, request):
+    cell = SimCell(ros_context, small_checkpoint, f'sim_{request.node.name[5:20]}',
+                   task_model_path=str(scripted_task))
     yield cell
     cell.close()
 
@@ -202,12 +287,13 @@ def replay_args(bag, ns, *extra):
 
 
 def test_replay_with_clock_gives_the_windows_of_infer_bag(sim_cell, tools, demo,
-                                                          small_checkpoint):
+                                                          small_checkpoint, scripted_task):
     ns = sim_cell.node.get_namespace().strip('/')
     play = tools(*replay_args(demo, ns))
     assert play.stop(signum=None, timeout=60) == 0, play.err
     online = sim_cell.settled()
-    params = offline.resolve_params(dict(PARAMS, model_path=str(small_checkpoint)))
+    params = offline.resolve_params(dict(PARAMS, model_path=str(small_checkpoint),
+                                         task_model_path=str(scripted_task)))
     with open_bag(demo) as bag:
         report = offline.infer_bag(bag, offline.build_recognizer(params))
     offline_by_stamp = {r['stamp']: r for r in report.results}
@@ -235,6 +321,12 @@ def test_replay_with_clock_gives_the_windows_of_infer_bag(sim_cell, tools, demo,
                 o['smoothed_label'], o['smoothing_windows']) == (
                 o['smoothed_label'], j + 1 if task else min(3, j + 1))
             assert abs(r['smoothed_score'] - o['smoothed_score']) < 1e-5
+            # what comes next is the core's too: the same next actions and countdown
+            assert r['next_source'] == o['next_source'] == 'task_model'
+            assert [n['label'] for n in r['next_actions']] == [
+                n['label'] for n in o['next_actions']]
+            assert r['smoothed_label'] not in [n['label'] for n in r['next_actions']]
+            assert abs(r['next_in_s'] - o['next_in_s']) < 1e-3
             compared += 1
     assert compared >= 3
     assert sim_cell.results.labels[:len(online)] == [r['smoothed_label'] for r in online]
@@ -255,6 +347,11 @@ def test_loop_jumps_the_clock_back_and_the_recognizer_keeps_going(sim_cell, tool
         return jumps and len(stamps) - jumps[0] >= 7
     assert wait_until(after_jump, timeout=40), [r['stamp'] for r in sim_cell.results.results]
     assert play.stop(signal.SIGINT) == 0, play.err
+    # Interrupted in a later pass: it says how far it got, not "replayed".
+    got = re.search(r'replay interrupted: \S+ played to (\d+\.\d) s of (\d+\.\d) s \(pass '
+                    r'(\d+)\)', play.err)
+    assert got and float(got[1]) <= float(got[2]) and int(got[3]) >= 2, play.err
+    assert 'replayed' not in play.err
     results = sim_cell.settled()
     stamps = [r['stamp'] for r in results]
     jumps = [i for i in range(1, len(stamps)) if stamps[i] < stamps[i - 1]] + [len(stamps)]

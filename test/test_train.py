@@ -252,3 +252,62 @@ def test_a_run_first_says_device_precision_and_threads(tiny_data, tmp_path):
     first = stream.getvalue().splitlines()[0]
     assert re.match(r'train: device cpu, precision (fp32|bf16) \(auto: [^)]*\), 1 threads, '
                     r'world size 1, 0 loader workers$', first), first
+
+
+def test_ctrl_c_says_what_the_run_kept_and_exits_130(tiny_data, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    out = tmp_path / 'run'
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'skobj_ros', 'train', '--data', str(tiny_data), '--out', str(out),
+         '--clip-len', '8', '--size', '24', '--base-channels', '4', '--epochs', '500',
+         '--batch-size', '4', '--precision', 'fp32', '--threads', '1', '--no-progress'],
+        env=dict(os.environ), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        log = out / 'log.jsonl'
+        while not (log.exists() and log.read_text().count('\n') >= 1):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+            time.sleep(0.1)  # polling the log file for the first finished epoch
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, err
+    last, best = out / 'last.safetensors', out / 'best.safetensors'
+    done = load_checkpoint(last)[1].provenance['epochs']
+    assert done >= 1
+    line = err.strip().splitlines()[-1]
+    assert line.startswith(f'train: interrupted in epoch {done + 1} of 500: kept {last} (epoch '
+                           f'{done}; --resume {last} continues the run) and {best} (epoch '), err
+    # Before any epoch ended (or only older files there): nothing is claimed.
+    from skobj_ros.tools.train import interrupted_line
+    assert interrupted_line(tmp_path / 'empty') == (
+        f'interrupted before an epoch ended: nothing new written in {tmp_path / "empty"} '
+        '(checkpoints are written at the end of each epoch)')
+    assert interrupted_line(out, since=time.time() + 60).startswith('interrupted before')
+
+
+def test_shift_augment_person_rule_and_floor_are_trained_and_recorded(tiny_data, tmp_path):
+    config = tiny_config(epochs=1, shift_augment=0.5, keypoint_score_threshold=0.25)
+    runs = [train(tiny_data, tmp_path / f'run{i}', config, progress=False, threads=1,
+                  device='cpu') for i in range(2)]
+    # seeded: the shifts draw from the run's one generator, so a run is reproducible
+    assert runs[0]['history'][0]['loss'] == runs[1]['history'][0]['loss']
+    _, meta, _ = load_checkpoint(tmp_path / 'run0' / 'last.safetensors')
+    assert meta.keypoint_score_threshold == 0.25
+    assert meta.provenance['dataset']['person_selection'] == 'worker'  # synth records none
+    assert meta.provenance['config']['shift_augment'] == 0.5
+    plain = train(tiny_data, tmp_path / 'plain', tiny_config(epochs=1), progress=False,
+                  threads=1, device='cpu')
+    assert plain['history'][0]['loss'] != runs[0]['history'][0]['loss']
+    with pytest.raises(TrainError, match='shift_augment'):
+        tiny_config(shift_augment=1.5)
+    with pytest.raises(TrainError, match='person_selection'):
+        tiny_config(person_selection='everyone')

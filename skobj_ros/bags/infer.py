@@ -32,8 +32,10 @@ scores the stream as action-segmentation work does: segmental F1@{10,25,50},
 edit, delay to each new action, missed actions and switches per minute, for
 the raw and the smoothed decisions (:func:`stream_scores`; the keys are those
 of :func:`skobj_ros.training.metrics.stream_metrics`, merged into
-``InferReport.metrics``).  Any other truth source plugs in as a list of
-``(start_s, end_s, label)`` segments.
+``InferReport.metrics``), and what comes next: the next action a second or two
+before each true action start and the error of ``next_in_s``, beside their
+baselines (:func:`next_scores`: ``ANTICIPATION_KEYS`` of the same module).
+Any other truth source plugs in as a list of ``(start_s, end_s, label)`` segments.
 """
 
 from dataclasses import dataclass, field
@@ -66,6 +68,15 @@ class InferReport:
     seconds: float = 0.0
     ground_truth: list = field(default_factory=list)  # (log time s, label) in log order
     metrics: dict = None
+    truth_source: str = None  # where the scored truth came from: the topic, or 'segments'
+    truth_labels: list = field(default_factory=list)  # the truth's labels, sorted
+    classes: tuple = ()  # the model's class names
+
+    @property
+    def unknown_labels(self):
+        """Return the truth's labels that are not classes of the model (they score as wrong)."""
+        known = set(self.classes)
+        return [label for label in self.truth_labels if label not in known]
 
     @property
     def rejected(self):
@@ -107,7 +118,7 @@ def build_recognizer(params):
 
 # -- inference ------------------------------------------------------------------------------------
 def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wrap=None,
-              segments=None):
+              segments=None, batch=1):
     """
     Run ``recognizer`` over an open bag; return an InferReport (results in window order).
 
@@ -120,16 +131,41 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wr
     called for each window as it is produced (to stream JSON lines out);
     ``wrap(messages, total)`` may wrap the message iterator (a progress bar).
     Each result's ``latency_ms`` is its compute time (encode + inference).
+
+    ``batch`` > 1 classifies that many windows in one forward pass
+    (:func:`~skobj_ros.core.cameras.run_batch`): the windows, their order and
+    the smoothing are the same (a window's cut never depends on an earlier
+    window's result), only faster on a long bag; ``latency_ms`` is then the
+    window's encoding plus its share of the pass.
     """
     from skobj_ros.core.inputs import InputMonitor
     roles = roles or bag.pick_roles()
     inputs = InputMonitor({'': recognizer})
-    report = InferReport(roles=roles, inputs=inputs)
+    report = InferReport(roles=roles, inputs=inputs,
+                         classes=tuple(recognizer.meta.class_names))
     stride = recognizer.config.stride_sec
     topics = [t for t in (roles.skeletons, roles.objects, roles.ground_truth) if t]
     t_start = time.perf_counter()
     next_k = None
     newest, oldest = -math.inf, math.inf
+    pending = []
+
+    def flush():
+        from skobj_ros.core.cameras import run_batch
+        # a short last batch goes one window at a time: engines compiled for one shape
+        # (OpenVINO) would otherwise compile once more for each new batch size
+        groups = [pending[:]] if len(pending) == batch else [[snap] for snap in pending]
+        pending.clear()
+        for group in groups:
+            t0 = time.perf_counter()
+            results = run_batch([(recognizer, snap) for snap in group], recognizer.backend)
+            share = (time.perf_counter() - t0) * 1e3 / len(group)
+            for result in results:
+                result['latency_ms'] = round(share, 3)
+                inputs.count_windows()
+                report.results.append(result)
+                if on_result is not None:
+                    on_result(result)
 
     def tick(k):
         now = k * stride
@@ -138,13 +174,9 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wr
         if snap is None:
             inputs.skip(why)
             return
-        t0 = time.perf_counter()
-        result = recognizer.run(snap)
-        result['latency_ms'] = round((time.perf_counter() - t0) * 1e3, 3)
-        inputs.count_windows()
-        report.results.append(result)
-        if on_result is not None:
-            on_result(result)
+        pending.append(snap)
+        if len(pending) >= batch:
+            flush()
 
     messages = bag.decoded(topics)
     if wrap is not None:
@@ -171,18 +203,23 @@ def infer_bag(bag, recognizer, roles=None, lag=CLOCK_LAG_SEC, on_result=None, wr
         while next_k * stride < max(newest, (bag.end_ns or 0) * 1e-9) + stride - 1e-9:
             tick(next_k)
             next_k += 1
+    flush()
     report.seconds = time.perf_counter() - t_start
     from skobj_ros.training.metrics import segments_from_timeline, segments_timeline
     if segments is not None and math.isfinite(oldest):
         truth = [(oldest + a, oldest + b, label) for a, b, label in segments]
         timeline = segments_timeline(truth)
+        report.truth_source = 'segments'
     elif report.ground_truth:
         truth, timeline = segments_from_timeline(report.ground_truth), report.ground_truth
+        report.truth_source = roles.ground_truth
     else:
         return report
+    report.truth_labels = sorted({label for _, _, label in truth})
     report.metrics = score_windows(report.results, timeline)
     report.metrics['smoothed'] = score_windows(report.results, timeline, key='smoothed_label')
     report.metrics.update(stream_scores(report.results, truth, stride))
+    report.metrics.update(next_scores(report.results, truth, recognizer.smoother.task))
     return report
 
 
@@ -196,6 +233,24 @@ def stream_scores(results, segments, step=None):
     from skobj_ros.training.metrics import stream_metrics
     return stream_metrics(segments, [(r['stamp'], r['label']) for r in results],
                           [(r['stamp'], r['smoothed_label']) for r in results], step)
+
+
+def next_decisions(results: list) -> list:
+    """Return ``[(stamp, next action labels, next_in_s)]`` of ``action_result`` dicts."""
+    return [(r['stamp'], [n['label'] for n in r.get('next_actions') or ()], r.get('next_in_s'))
+            for r in results]
+
+
+def next_scores(results: list, segments: list, task) -> dict:
+    """
+    Return the next-action scores of ``results`` vs ``segments`` (``ANTICIPATION_KEYS``).
+
+    The baselines come from ``task``, the task model the recognizer used
+    (:func:`skobj_ros.core.anticipation.baselines`).
+    """
+    from skobj_ros.core.anticipation import baselines
+    from skobj_ros.training.metrics import anticipation_metrics
+    return anticipation_metrics(segments, next_decisions(results), **baselines(task))
 
 
 def label_at(timeline, stamps):

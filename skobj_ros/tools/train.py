@@ -12,9 +12,12 @@ import json
 import math
 from pathlib import Path
 import sys
-from typing import List, Optional, Sequence
+import time
+from typing import Any, List, Optional, Sequence
 
 from skobj_ros import families
+from skobj_ros.core.params import KEYPOINT_SCORE_THRESHOLD
+from skobj_ros.core.persons import DEFAULT_SELECTION, PERSON_SELECTIONS
 from skobj_ros.layout import MODALITIES, OBJECT_MODES
 
 
@@ -73,6 +76,16 @@ def _parser():  # noqa: ANN202 - argparse's parser
     p.add_argument('--seed', type=int)
     p.add_argument('--temporal-crop', type=float, metavar='SEC',
                    help='train on random SEC-second slices of longer clips (prob. 0.5)')
+    p.add_argument('--persons', dest='person_selection', choices=PERSON_SELECTIONS,
+                   help="the persons a clip's encoding keeps (default: what the data set "
+                        f'records, else {DEFAULT_SELECTION}); recorded in the checkpoint for '
+                        "the node's person_selection auto")
+    p.add_argument('--keypoint-score-threshold', type=float, metavar='S',
+                   help='joints scored below S are missing (default '
+                        f"{KEYPOINT_SCORE_THRESHOLD:g}, the node's parameter's)")
+    p.add_argument('--shift-augment', type=float, metavar='P',
+                   help='train-time camera-pipeline shifts: each shift of perturb drawn with '
+                        'probability P per training clip at a random strength (default 0 = off)')
     p.add_argument('--train-split')
     p.add_argument('--test-split')
     p.add_argument('--threads', type=int, default=2,
@@ -107,27 +120,43 @@ def _is_main() -> bool:
     return int(os.environ.get('RANK', '0') or 0) == 0
 
 
-def _kept(out: Optional[str]) -> str:
-    """Return what an interrupted run left in ``out``, in one sentence."""
-    if not out:
-        return 'nothing was written'
-    last = Path(out) / 'last.safetensors'
-    state = Path(out) / 'last.state.json'
-    if not (last.is_file() and state.is_file()):
-        return f'no epoch had ended, nothing kept in {out}'
-    epoch = json.loads(state.read_text()).get('epoch')
-    return (f'kept {last} after epoch {epoch} (and best.safetensors); continue with '
-            f'--resume {last}')
+def interrupted_line(out_dir: Any, since: float = 0.0) -> str:
+    """
+    Return what a run stopped by Ctrl-C kept in ``out_dir``: its checkpoints, or nothing.
+
+    Checkpoints are written (atomically) at the end of each epoch, so the
+    epoch in progress is lost and every finished one is kept; files older
+    than ``since`` (``time.time()`` at the start) are not this session's.
+    """
+    from skobj_ros.networks.checkpoint import CheckpointError, read_checkpoint_meta
+    out_dir = Path(out_dir)
+    last, best = out_dir / 'last.safetensors', out_dir / 'best.safetensors'
+    try:
+        if last.stat().st_mtime < since:
+            raise FileNotFoundError(last)
+        prov = read_checkpoint_meta(last)[0].provenance
+        kept = read_checkpoint_meta(best)[0].provenance['metrics']
+    except (CheckpointError, OSError, KeyError, ValueError):
+        return (f'interrupted before an epoch ended: nothing new written in {out_dir} '
+                '(checkpoints are written at the end of each epoch)')
+    macc = kept.get('mAcc')
+    when = (f'in epoch {prov["epochs"] + 1} of {prov["epochs_planned"]}'
+            if prov['epochs'] < prov['epochs_planned'] else 'after its last epoch')
+    return (f'interrupted {when}: kept {last} '
+            f'(epoch {prov["epochs"]}; --resume {last} continues the run) and {best} (epoch '
+            f'{kept.get("epoch")}' + (f', mAcc {100 * macc:.1f} %' if macc is not None else '')
+            + ')')
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Run ``python -m skobj_ros train``."""
+    """Run ``python -m skobj_ros train``; Ctrl-C says what the run kept and exits 130."""
     from skobj_ros.datasets.annotations import DataError
     from skobj_ros.training.config import config_from_args, TrainError
     from skobj_ros.training.loop import benchmark, fmt_minutes, train
     argv: List[str] = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
     out = args.out or (str(Path(args.resume).parent) if args.resume else None)
+    started = time.time()
     try:
         if args.benchmark:
             print(json.dumps(benchmark(args.data, config_from_args(args), args.benchmark,
@@ -154,7 +183,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 2
     except KeyboardInterrupt:
         if _is_main():
-            print(f'train: interrupted; {_kept(out)}', file=sys.stderr)
+            print(f'\ntrain: {interrupted_line(out, started) if out else "interrupted"}',
+                  file=sys.stderr)
         return 130
     if not _is_main():
         return 0
