@@ -53,16 +53,3 @@ def command_parser(command, **kwargs):
     """Return the ArgumentParser of ``command`` (program name as invoked, defaults shown)."""
     kwargs.setdefault('formatter_class', HelpFormatter)
     return CommandParser(prog=program(command), **kwargs)
-
-
-def progress(iterable=None, total=None, desc=None, unit='it', quiet=False):
-    """
-    Return a tqdm progress bar on stderr over ``iterable``, off with ``quiet`` or without a TTY.
-
-    One rule for every long command: a bar where a person watches, nothing
-    in logs, pipes and tests (stdout stays the command's output).
-    """
-    import sys
-    from tqdm import tqdm
-    return tqdm(iterable, total=total, desc=desc, unit=unit, file=sys.stderr, leave=False,
-                disable=quiet or not sys.stderr.isatty(), dynamic_ncols=True)

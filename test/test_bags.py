@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import PointCloud2
-from skobj_ros.bags import demo_bag, infer as offline, infer_cli, playback
+from skobj_ros.bags import demo_bag, infer as offline, playback
 from skobj_ros.bags.bagio import (BagError, BagWriter, CLOCK_LAG_SEC, jazzy_typestore, open_bag,
                                   playback_qos, POINTCLOUD2, STRING)
 from skobj_ros.messages.clouds import objects_to_cloud, skeletons_from_cloud, skeletons_to_cloud
 from skobj_ros.messages.qos import QosSpec
 from skobj_ros.nodes import replayer_node
+from skobj_ros.tools import infer_bag as infer_cli
 from std_msgs.msg import String
 
 T0_NS = 1_700_000_000 * 1_000_000_000
@@ -514,7 +515,7 @@ def test_replay_infer_bag_and_make_dataset_read_a_killed_recording_and_say_so(
         tmp_path, labelled_checkpoint, capsys):
     import subprocess
     import sys
-    from skobj_ros.datasets import make_dataset
+    from skobj_ros.tools import make_dataset
     path = tmp_path / 'killed.mcap'
     synced, _ = killed_recording(path)
     out = tmp_path / 'r.jsonl'

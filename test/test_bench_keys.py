@@ -2,7 +2,7 @@
 
 import json
 
-from skobj_ros import bench
+from skobj_ros.bench import runner as bench
 from skobj_ros.bench.keys import all_keys, complete
 from skobj_ros.bench.scaling import report_keys
 

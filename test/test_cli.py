@@ -89,7 +89,7 @@ class _Terminal:
 
 def test_progress_bars_go_to_a_terminal_only_and_quiet_turns_them_off(monkeypatch, tmp_path,
                                                                       capsys):
-    from skobj_ros.datasets.synth import cli as synth_cli
+    from skobj_ros.tools import synth as synth_cli
     argv = ['--out', str(tmp_path / 's.pkl'), '--train', '4', '--test', '2']
     terminal = _Terminal()
     monkeypatch.setattr(sys, 'stderr', terminal)

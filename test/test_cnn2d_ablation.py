@@ -3,7 +3,8 @@
 import json
 
 from skobj_ros.datasets.verbs import VERBS
-from skobj_ros.training.ablation import format_table, main, relabel_by_verb, ROWS, run_ablation
+from skobj_ros.tools.ablation import main
+from skobj_ros.training.ablation import format_table, relabel_by_verb, ROWS, run_ablation
 from skobj_ros.training.config import TrainConfig
 
 #: The paper's Table 1 (IKEA ASM, ground-truth objects): (2D-CNN, PC3D) (mAcc, top1).
@@ -71,7 +72,7 @@ def test_model_flag_is_an_alias_of_models(monkeypatch, tmp_path):
     def fake_run(data_path, out_dir, base_config, rows=None, configs=None, **kwargs):
         seen.update(configs=configs, rows=rows)
         return []
-    monkeypatch.setattr('skobj_ros.training.ablation.run_ablation', fake_run)
+    monkeypatch.setattr('skobj_ros.tools.ablation.run_ablation', fake_run)
     assert main(['--data', 'x.pkl', '--out', str(tmp_path), '--model', 'cnn2d', '--rows',
                  'skeleton,both_most_relevant', '--cnn2d-size', '64']) == 0
     assert list(seen['configs']) == ['cnn2d']

@@ -7,9 +7,9 @@ import pytest
 from skobj_ros.datasets import synth
 from skobj_ros.datasets.annotations import check_modality, DataError
 from skobj_ros.networks.checkpoint import make_random_checkpoint
+from skobj_ros.tools.evaluate import main
 from skobj_ros.training.ablation import format_table, ROWS, run_ablation
 from skobj_ros.training.config import TrainConfig
-from skobj_ros.training.evaluate import main
 from skobj_ros.training.metrics import (confusion_matrix, format_summary, mean_class_accuracy,
                                         per_class_accuracy, summarize, top1_accuracy)
 

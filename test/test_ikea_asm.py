@@ -6,9 +6,10 @@ import pickle
 import numpy as np
 import pytest
 
-from skobj_ros.datasets import ikea_asm, ikea_asm_release as rel
+from skobj_ros.datasets import ikea_asm_release as rel
 from skobj_ros.datasets.verbs import IKEA_ASM_ACTIONS, verb_classes, verb_of, VERBS
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
+from skobj_ros.tools import import_ikea_asm
 
 N_FRAMES = 40
 TRAIN = ('Lack_TV_Bench/0001_white_floor', 'Kallax_Shelf_Drawer/0002_oak_table')
@@ -141,7 +142,7 @@ def release(tmp_path_factory):
 
 
 def run(root, out, *extra):
-    return ikea_asm.main([str(root), '--out', str(out), '--quiet', *extra])
+    return import_ikea_asm.main([str(root), '--out', str(out), '--quiet', *extra])
 
 
 @pytest.fixture(scope='module')
@@ -454,7 +455,7 @@ def test_bad_options_exit_2(release, tmp_path, capsys):
     for extra in cases:
         assert run(release, tmp_path / 'o.pkl', *extra) == 2
         assert len(capsys.readouterr().err.strip().splitlines()) == 1
-    assert ikea_asm.main([str(release), '--quiet']) == 2
+    assert import_ikea_asm.main([str(release), '--quiet']) == 2
     assert not (tmp_path / 'o.pkl').exists()
 
 
@@ -496,13 +497,13 @@ def test_training_loader_and_encoder_read_the_pickle(release, tmp_path):
 
 
 def test_bag_of_a_scan_is_scored_by_infer_bag(release, tmp_path, capsys):
-    from skobj_ros.bags import infer_cli
+    from skobj_ros.tools import infer_bag as infer_cli
     from skobj_ros.bags.bagio import open_bag
     from skobj_ros.networks.checkpoint import make_random_checkpoint
     bag_path = tmp_path / 'scan.mcap'
     scan = TRAIN[0]
-    assert ikea_asm.main([str(release), '--bag', str(bag_path), '--scan', scan, '--view', 'dev3',
-                          '--quiet']) == 0
+    assert import_ikea_asm.main([str(release), '--bag', str(bag_path), '--scan', scan,
+                                 '--view', 'dev3', '--quiet']) == 0
     classes = ('NA',) + tuple(sorted(IKEA_ASM_ACTIONS))
     with open_bag(bag_path) as bag:
         assert {t: i.count for t, i in bag.topics.items()} == {
@@ -529,8 +530,9 @@ def test_bag_of_a_scan_is_scored_by_infer_bag(release, tmp_path, capsys):
     assert 'ground truth /ground_truth' in printed and 'not classes of this model' not in printed
     # Every detection instead of the active person: three persons a frame.
     all_path = tmp_path / 'all.mcap'
-    assert ikea_asm.main([str(release), '--bag', str(all_path), '--scan', scan, '--quiet',
-                          '--bag-persons', 'all', '--objects', 'none', '--fps', '30']) == 0
+    assert import_ikea_asm.main([str(release), '--bag', str(all_path), '--scan', scan,
+                                 '--quiet', '--bag-persons', 'all', '--objects', 'none',
+                                 '--fps', '30']) == 0
     with open_bag(all_path) as bag:
         assert set(bag.topics) == {'/skeletons', '/ground_truth'}
         widths = [msg.width for _, msg in bag.decoded(['/skeletons'])]
@@ -539,12 +541,12 @@ def test_bag_of_a_scan_is_scored_by_infer_bag(release, tmp_path, capsys):
 
 def test_command_is_registered():
     from skobj_ros.__main__ import COMMANDS
-    assert COMMANDS['import-ikea-asm'][:2] == ('skobj_ros.datasets.ikea_asm', 'main')
+    assert COMMANDS['import-ikea-asm'][:2] == ('skobj_ros.tools.import_ikea_asm', 'main')
 
 
 def test_evaluate_scores_an_imported_file_with_a_33_class_model(release, tmp_path, capsys):
     from skobj_ros.networks.checkpoint import make_random_checkpoint
-    from skobj_ros.training import evaluate
+    from skobj_ros.tools import evaluate
     out = tmp_path / 'top.pkl'
     assert run(release, out, '--object-views', 'top') == 0
     classes = pickle.loads(out.read_bytes())['classes']

@@ -129,7 +129,8 @@ def test_openvino_bf16_only_where_native(pc3d):
 def test_int8_agrees_with_fp32_and_is_found_beside_its_checkpoint(cnn2d, tmp_path):
     from skobj_ros.backends import make_backend
     from skobj_ros.backends.onnx_export import read_metadata, with_metadata
-    from skobj_ros.backends.quantize import encode_windows, find_int8, int8_path, quantize_model
+    from skobj_ros.backends.quantize import find_int8, int8_path
+    from skobj_ros.training.quantize import encode_windows, quantize_model
     from skobj_ros.datasets import synth
     model, meta, cid, image, path = cnn2d
     clips = synth.generate_dataset(16, 16, seed=3)['annotations']

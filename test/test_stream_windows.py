@@ -54,7 +54,7 @@ def test_learning_curve_png(tmp_path):
 
 def test_stream_windows_cli_can_build_a_stream_validation_split(tmp_path):
     from skobj_ros.datasets.annotations import load_annotations, save_annotations
-    from skobj_ros.datasets.stream_windows import main
+    from skobj_ros.tools.stream_windows import main
     src, out = tmp_path / 'empty.pkl', tmp_path / 'val.pkl'
     save_annotations(src, generate_dataset(0, 0, seed=3, n_subjects=(1, 1)))
     assert main(['--data', str(src), '--out', str(out), '--windows', '4', '--seed', '9',

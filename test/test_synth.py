@@ -6,6 +6,7 @@ import pytest
 
 from skobj_ros.datasets import synth
 from skobj_ros.layout import IKEA_OBJECT_CLASSES, LEFT_WRIST, NUM_JOINTS, RIGHT_WRIST
+from skobj_ros.tools import synth as synth_command
 
 # IKEA ASM's 33 atomic actions (Ben-Shabat et al., WACV 2021).
 IKEA_ASM_ACTIONS = {
@@ -304,13 +305,14 @@ def test_default_stream_program_and_parts_stay_put():
 
 def test_cli_writes_a_loadable_file_and_prints_counts(tmp_path, capsys):
     out = tmp_path / 'd' / 'synth.pkl'
-    assert synth.main(['--out', str(out), '--train', '15', '--test', '15', '--seed', '1']) == 0
+    assert synth_command.main(['--out', str(out), '--train', '15', '--test', '15',
+                               '--seed', '1']) == 0
     data = synth.load_annotations(out)
     assert len(data['split']['train']) == len(data['split']['test']) == 15
     text = capsys.readouterr().out
     assert 'pick up leg' in text and 'total' in text and str(out) in text
     with pytest.raises(SystemExit) as e:
-        synth.main(['--help'])
+        synth_command.main(['--help'])
     assert e.value.code == 0
 
 

@@ -13,8 +13,9 @@ scikit-learn and eight more packages for the same QDQ result).
 PC3D is quantized behind the sparse stem (the ``after_stem`` export): the
 stem stays the fp32 sparse kernel, everything after it runs int8.
 
-``quantize CHECKPOINT --data ANNOTATIONS.pkl`` (the command:
-:mod:`skobj_ros.tools.quantize`) calibrates on windows of the
+``quantize CHECKPOINT --data ANNOTATIONS.pkl`` (the command,
+:mod:`skobj_ros.tools.quantize`, over :mod:`skobj_ros.training.quantize`,
+which feeds this module encoded windows) calibrates on windows of the
 data's train split, scores fp32 against int8 on its held-out split (top-1
 agreement, mAcc of both) and writes ``<checkpoint>.int8.onnx`` beside the
 checkpoint, with those figures and the checkpoint id in its
@@ -27,22 +28,13 @@ other weights.
 import os
 from pathlib import Path
 import tempfile
-import time
-from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple, TYPE_CHECKING, Union
+from typing import Dict, Iterable, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
-from numpy.typing import ArrayLike
-from skobj_ros.backends.base import Backend
-from skobj_ros.backends.onnx_export import cached_export, INPUT, read_metadata, with_metadata
-from skobj_ros.backends.peers import PEER_ENGINES, PeerBackend
-from skobj_ros.encoding.factory import pipeline_for
+from skobj_ros.backends.onnx_export import INPUT, read_metadata
+from skobj_ros.backends.peers import PeerBackend
 from skobj_ros.networks.checkfile import beside
-from skobj_ros.training.metrics import summarize
 import torch
-from torch import nn
-
-if TYPE_CHECKING:  # types only: networks.checkpoint reads the family registry, which loads this
-    from skobj_ros.networks.checkpoint import ModelMeta
 
 #: ``auto`` refuses an int8 model whose top-1 agreement with fp32 (held-out) is below this.
 MIN_AGREEMENT = 0.99
@@ -132,47 +124,3 @@ def quantize_onnx(fp32_path: Union[str, Path], inputs: Sequence[np.ndarray]) -> 
                         # and in ORT 1.32 that option drops the windows before the last chunk.
                         extra_options={'WeightSymmetric': True, 'ActivationSymmetric': False})
         return Path(out).read_bytes()
-
-
-def compare(fp32: Backend, int8: Backend, windows: Sequence[np.ndarray], labels: ArrayLike,
-            class_names: Sequence[str]) -> Dict[str, Any]:
-    """Return top-1 agreement of ``int8`` with ``fp32`` and the mAcc of both on ``windows``."""
-    a = np.array([fp32.logits(w).argmax() for w in windows])
-    b = np.array([int8.logits(w).argmax() for w in windows])
-    labels = np.asarray(labels, np.int64)
-    return {'top1_agreement': float(np.mean(a == b)), 'windows': len(windows),
-            'macc_fp32': summarize(labels, a, class_names)['mAcc'],
-            'macc_int8': summarize(labels, b, class_names)['mAcc']}
-
-
-def encode_windows(meta: 'ModelMeta', clips: Iterable[Dict[str, Any]]) -> List[np.ndarray]:
-    """Return the encoded windows of ``clips`` through ``meta``'s encoder (one each)."""
-    pipeline = pipeline_for(meta)
-    return [pipeline(dict(c))['imgs'] for c in clips]
-
-
-def quantize_model(model: nn.Module, meta: 'ModelMeta', calibration: Sequence[np.ndarray],
-                   held_out: Optional[Sequence[np.ndarray]] = None,
-                   labels: Optional[ArrayLike] = None, engine: str = 'openvino',
-                   stem: Optional[str] = None) -> Tuple[bytes, Dict[str, Any]]:
-    """
-    Quantize ``model``; return ``(int8 bytes, figures)`` (figures: agreement, mAcc, timing).
-
-    ``calibration`` and ``held_out`` are encoded windows; the figures compare
-    fp32 and int8 on ``held_out`` (with ``labels`` for mAcc) in ``engine``.
-    """
-    shape = tuple(calibration[0].shape)
-    t0 = time.perf_counter()
-    fp32 = PEER_ENGINES[engine](model, input_shape=shape, stem=stem)
-    inputs = part_inputs(fp32, calibration)
-    data = quantize_onnx(cached_export(model, shape, fp32.part), inputs)
-    figures = {'part': fp32.part, 'precision': 'int8', 'calibration_windows': len(calibration),
-               'quantize_s': round(time.perf_counter() - t0, 1)}
-    if held_out:
-        with tempfile.TemporaryDirectory(prefix='skobj_int8_') as tmp:
-            path = Path(tmp) / 'm.int8.onnx'
-            path.write_bytes(with_metadata(data, {'part': fp32.part, 'precision': 'int8'}))
-            int8 = PEER_ENGINES[engine](model, input_shape=shape, onnx_path=path, stem=stem)
-            labels = labels if labels is not None else [0] * len(held_out)
-            figures.update(compare(fp32, int8, held_out, labels, meta.class_names))
-    return data, figures

@@ -5,12 +5,6 @@ Skeletons, objects and a ground-truth label topic, stamped and logged at
 each frame's time, so ``replay`` and ``infer-bag`` line up.
 """
 
-from pathlib import Path
-import sys
-
-from skobj_ros.bags.bagio import BagError
-
-
 #: Header stamp of the demo bag's first frame (fixed, so the same seed gives the same bag).
 DEMO_START_NS = 1_700_000_000 * 1_000_000_000
 DEMO_TOPICS = ('/skeletons', '/objects', '/ground_truth')
@@ -124,31 +118,3 @@ def make_demo_bag(out, seconds=60.0, seed=0, view=None, speed=None):
     write_stream_bag(out, stream, n, float(stream['fps']))
     used = sorted({names[int(x)] for x in stream['label'][:n]})
     return n, used
-
-
-def main(argv=None):
-    """Run ``python -m skobj_ros make-demo-bag OUT.mcap``."""
-    from skobj_ros.cli import command_parser
-    parser = command_parser(
-        'make-demo-bag',
-        description='Write a demo bag (MCAP) of the synthetic assembly stream: skeletons, '
-                    'objects and a ground_truth label topic.')
-    parser.add_argument('out', help='output: a file ending in .mcap, or a new folder')
-    parser.add_argument('--seconds', type=float, default=60.0)
-    parser.add_argument('--seed', type=int, default=0)
-    parser.add_argument('--view', choices=('top', 'front', 'side'),
-                        help="write this camera of demo --cameras 3 (default: the stream's own)")
-    parser.add_argument('--speed', type=float,
-                        help="the worker's pace (1 = the generator's middle; needs --view): a "
-                             "scene of stream-report's sets, filmed by one camera of that kind")
-    args = parser.parse_args(argv)
-    try:
-        frames, used = make_demo_bag(args.out, seconds=args.seconds, seed=args.seed,
-                                     view=args.view, speed=args.speed)
-    except (BagError, ValueError) as exc:
-        print(f'make-demo-bag: {exc}', file=sys.stderr)
-        return 2
-    size = sum(p.stat().st_size for p in Path(args.out).rglob('*')) if Path(args.out).is_dir() \
-        else Path(args.out).stat().st_size
-    print(f'wrote {args.out}: {frames} frames, {len(used)} labels, {size / 1e6:.2f} MB')
-    return 0

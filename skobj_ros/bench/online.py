@@ -3,7 +3,7 @@ Online benchmark: the real recognizer node fed at 30 Hz by a publisher process.
 
 The node runs on a SingleThreadedExecutor (as ``main`` runs it), with its
 own inference thread; the publisher is a child process
-(:mod:`skobj_ros.bench.publisher`) so the two never share a GIL. A client
+(:mod:`skobj_ros.tools.bench_publisher`) so the two never share a GIL. A client
 node on the same executor collects ``action_result``. Dropped = sent minus
 received by the node; rejected = the node's rejection counters. The
 caller must have set the ROS environment (localhost only, a private
@@ -22,7 +22,6 @@ between ops (see ``InferenceWorker``) and would make the node look slower
 than it is.
 """
 
-import argparse
 import json
 import os
 import subprocess
@@ -98,8 +97,9 @@ def run_online(model_path, seconds=60.0, backend='auto', stride=0.2, rate=30.0, 
             f'{seconds:.0f} s at {rate:g} Hz ...')
         try:
             publisher = subprocess.run(
-                [sys.executable, '-m', 'skobj_ros.bench.publisher', '--seconds', str(seconds),
-                 '--rate', str(rate), '--persons', str(persons), '--per-class', str(per_class),
+                [sys.executable, '-m', 'skobj_ros.tools.bench_publisher',
+                 '--seconds', str(seconds), '--rate', str(rate), '--persons', str(persons),
+                 '--per-class', str(per_class),
                  '--namespace', namespace, '--cameras', ','.join(cameras)],
                 capture_output=True, text=True, timeout=seconds + 120)
             lines = publisher.stdout.strip().splitlines()
@@ -215,7 +215,7 @@ def prepare_int8(model_path, tmp, log=print, calibration=64, held_out=100):
     from skobj_ros.backends.quantize import find_int8
     from skobj_ros.datasets import synth
     from skobj_ros.networks.checkpoint import read_checkpoint_meta
-    from skobj_ros.tools.quantize import quantize_checkpoint
+    from skobj_ros.training.quantize import quantize_checkpoint
     _, checkpoint_id = read_checkpoint_meta(str(model_path))
     found, why = find_int8(str(model_path), checkpoint_id)
     if found is not None:
@@ -237,7 +237,7 @@ def run_fresh(model_path, seconds=60.0, num_threads=0, cameras=(), stride=None):
     extra = ['--cameras', ','.join(cameras)] if cameras else []
     extra += ['--stride', str(stride)] if stride else []
     proc = subprocess.run(
-        [sys.executable, '-m', 'skobj_ros.bench.online', str(model_path), '--seconds',
+        [sys.executable, '-m', 'skobj_ros.tools.bench_online', str(model_path), '--seconds',
          str(seconds), '--threads', str(num_threads), *extra],
         stdout=subprocess.PIPE, stderr=None, text=True, timeout=seconds + 300,
         env=dict(os.environ))
@@ -245,28 +245,3 @@ def run_fresh(model_path, seconds=60.0, num_threads=0, cameras=(), stride=None):
     if proc.returncode or not lines:
         raise RuntimeError(f'online run failed (exit {proc.returncode})')
     return json.loads(lines[-1])
-
-
-def main(argv=None):
-    """Run the online benchmark in this process; print its figures as one JSON line."""
-    parser = argparse.ArgumentParser(prog='python -m skobj_ros.bench.online')
-    parser.add_argument('model')
-    parser.add_argument('--seconds', type=float, default=60.0)
-    parser.add_argument('--threads', type=int, default=0)
-    parser.add_argument('--cameras', default='', help='comma list of camera namespaces')
-    parser.add_argument('--stride', type=float, default=0.2)
-    parser.add_argument('--no-retain', action='store_true',
-                        help='leave malloc as it is (the recognizer main retains freed memory)')
-    args = parser.parse_args(argv)
-    if not args.no_retain:
-        from skobj_ros.backends import retain_freed_memory
-        retain_freed_memory()  # as the recognizer's main does
-    figures = run_online(args.model, seconds=args.seconds, num_threads=args.threads,
-                         log=lambda text: print(text, file=sys.stderr, flush=True),
-                         cameras=[c for c in args.cameras.split(',') if c], stride=args.stride)
-    print(json.dumps(figures))
-    return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())

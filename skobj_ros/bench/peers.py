@@ -80,7 +80,8 @@ def _int8(path, model, meta, checkpoint_id, windows, calibration, log):
     """Return ``(int8 path or None, source, figures)`` for a model: shipped, else made here."""
     from skobj_ros.backends.onnx_export import read_metadata, with_metadata
     from skobj_ros.networks.checkfile import write_atomic
-    from skobj_ros.backends.quantize import find_int8, quantize_model
+    from skobj_ros.backends.quantize import find_int8
+    from skobj_ros.training.quantize import quantize_model
     found, _ = find_int8(path, checkpoint_id, 0.0)
     if found is not None:
         props = read_metadata(found)
@@ -102,10 +103,11 @@ def bench_model(name, path, rounds, log=print, calibration_count=32, agreement_c
     runs over ``agreement_count`` windows (at least ``rounds``).
     """
     from skobj_ros.backends import make_backend
-    from skobj_ros.backends.quantize import encode_windows, find_int8, MIN_AGREEMENT
+    from skobj_ros.backends.quantize import find_int8, MIN_AGREEMENT
     from skobj_ros.datasets import synth
     from skobj_ros.errors import one_line
     from skobj_ros.networks.checkpoint import load_checkpoint
+    from skobj_ros.training.quantize import encode_windows
     p = f'peers_{name}'
     model, meta, checkpoint_id = load_checkpoint(path)
     clips = synth.generate_dataset(calibration_count, max(rounds, agreement_count), seed=7)

@@ -177,7 +177,7 @@ def main(argv=None):
             while (args.wait_for_subscribers and not node.matched()
                    and time.monotonic() < deadline and not stop.is_set()):
                 stop.wait(0.02)
-            from skobj_ros.cli import progress
+            from skobj_ros.progress import progress
             # One pass of messages; a loop restarts the bar's count (it shows the pass).
             bar = progress(total=sum(bag.topics[t].count for t in topics), desc='replay',
                            unit='msg', quiet=args.quiet)

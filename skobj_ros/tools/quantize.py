@@ -5,57 +5,19 @@ Calibrates on encoded windows of the data's train split, scores fp32
 against int8 on its held-out split (top-1 agreement, mAcc of both) and
 writes ``<checkpoint>.int8.onnx`` beside the checkpoint with those figures
 and the checkpoint id in its ``metadata_props``, where the node finds it
-(:func:`~skobj_ros.backends.quantize.find_int8`).  The quantization itself
-is the engines' (:mod:`skobj_ros.backends.quantize`); this command reads the
-files.
+(:func:`~skobj_ros.backends.quantize.find_int8`).  The work is
+:func:`skobj_ros.training.quantize.quantize_checkpoint`'s; this is its
+command line.
 """
 
-import json
-from pathlib import Path
 import sys
-from typing import Any, Callable, Dict, Optional, Sequence, Union
+from typing import Optional, Sequence
 
-import numpy as np
-from skobj_ros.backends.onnx_export import with_metadata
-from skobj_ros.backends.quantize import (CALIBRATION_WINDOWS, encode_windows, int8_path,
-                                         MIN_AGREEMENT, quantize_model)
+from skobj_ros.backends.quantize import CALIBRATION_WINDOWS, MIN_AGREEMENT
 from skobj_ros.cli import command_parser
-from skobj_ros.datasets.annotations import DataError, load_annotations, split_clips
-from skobj_ros.networks.checkfile import write_atomic
-from skobj_ros.networks.checkpoint import CheckpointError, load_checkpoint
-from skobj_ros.training.evaluate import file_sha256
-
-
-def quantize_checkpoint(checkpoint: Union[str, Path], data_path: Union[str, Path],
-                        out: Optional[Union[str, Path]] = None, count: int = CALIBRATION_WINDOWS,
-                        calibration_split: str = 'train', held_out_split: str = 'test',
-                        held_out_count: Optional[int] = None, engine: str = 'openvino',
-                        log: Callable[[str], Any] = print) -> Dict[str, Any]:
-    """Run ``quantize`` on a checkpoint file; write the int8 model; return its figures."""
-    model, meta, checkpoint_id = load_checkpoint(checkpoint)
-    data = load_annotations(data_path)
-    rng = np.random.default_rng(0)
-    cal = split_clips(data, calibration_split)
-    cal = [cal[i] for i in sorted(rng.choice(len(cal), min(count, len(cal)), replace=False))]
-    held = split_clips(data, held_out_split)
-    if held_out_count:
-        held = held[:held_out_count]
-    log(f'quantize: encoding {len(cal)} calibration windows ({calibration_split}) and '
-        f'{len(held)} held-out windows ({held_out_split}) ...')
-    blob, figures = quantize_model(model, meta, encode_windows(meta, cal),
-                                   encode_windows(meta, held),
-                                   [int(c['label']) for c in held], engine)
-    figures.update(checkpoint_id=checkpoint_id, engine=engine,
-                   calibration=json.dumps({'data': Path(data_path).name,
-                                           'sha256': file_sha256(data_path),
-                                           'split': calibration_split, 'windows': len(cal)}),
-                   held_out_split=held_out_split)
-    out = Path(out) if out else int8_path(checkpoint)
-    write_atomic(out, with_metadata(blob, {k: v if isinstance(v, str) else json.dumps(v)
-                                           for k, v in figures.items()}))
-    figures['out'] = str(out)
-    figures['bytes'] = out.stat().st_size
-    return figures
+from skobj_ros.datasets.annotations import DataError
+from skobj_ros.networks.checkpoint import CheckpointError
+from skobj_ros.training.quantize import quantize_checkpoint
 
 
 def _pct(value: Optional[float]) -> str:

@@ -185,7 +185,7 @@ def render(bag, out, width=960, params=None, roles=None, recognize=True, progres
     the recognizer runs over the bag first through infer-bag's code path.
     """
     from skobj_ros.bags.infer import (build_recognizer, infer_bag, label_at, resolve_params)
-    from skobj_ros.cli import progress as bar
+    from skobj_ros.progress import progress as bar
     from skobj_ros.messages.clouds import objects_from_cloud, skeletons_from_cloud
     from skobj_ros.messages.errors import CloudError
     params = resolve_params(params or {})

@@ -84,12 +84,11 @@ source.
 Where: :mod:`.common` (constants, the action table), :mod:`.body` (the
 worker), :mod:`.scene` (parts and what they do), :mod:`.detector` (camera
 and detector noise), :mod:`.clips` (trimmed clips, data sets),
-:mod:`.streams` (continuous streams), :mod:`.cli` (the command).
+:mod:`.streams` (continuous streams); the command is :mod:`skobj_ros.tools.synth`.
 """
 
 from skobj_ros.datasets.annotations import load_annotations, save_annotations
 from skobj_ros.datasets.synth.body import make_subject
-from skobj_ros.datasets.synth.cli import main, summarize
 from skobj_ros.datasets.synth.clips import generate_clip, generate_dataset
 from skobj_ros.datasets.synth.common import (ACTIONS, ActionSpec, BOTTOM_PANEL, FLOOR_Z, FPS,
                                              FRONT_PANEL, IMG_SHAPE, LEG, LEG_HALF, LEG_INSET,
@@ -101,7 +100,7 @@ from skobj_ros.datasets.synth.streams import generate_stream
 
 __all__ = ['ACTIONS', 'ActionSpec', 'BOTTOM_PANEL', 'FLOOR_Z', 'FPS', 'FRONT_PANEL',
            'generate_clip', 'generate_dataset', 'generate_stream', 'IMG_SHAPE', 'LEG', 'LEG_HALF',
-           'LEG_INSET', 'load_annotations', 'main', 'make_subject', 'MAX_SECONDS', 'MIN_SECONDS',
+           'LEG_INSET', 'load_annotations', 'make_subject', 'MAX_SECONDS', 'MIN_SECONDS',
            'REAR_PANEL', 'SAME_MOTION_GROUPS', 'SAME_OBJECT_GROUPS', 'SAME_PART_GROUP',
-           'save_annotations', 'SHELF', 'SIDE_PANEL', 'summarize', 'TABLE_TOP', 'TABLE_Z',
+           'save_annotations', 'SHELF', 'SIDE_PANEL', 'TABLE_TOP', 'TABLE_Z',
            'TOP_HALF', 'VERSION', 'VIEWS']

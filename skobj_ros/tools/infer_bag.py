@@ -92,7 +92,7 @@ def main(argv=None):
                 raise ValueError(str(exc)) from None
             out = open(args.out, 'w') if args.out else sys.stdout
             try:
-                from skobj_ros.cli import progress
+                from skobj_ros.progress import progress
                 report = infer_bag(bag, recognizer, roles, lag=lag, wrap=lambda it, n: progress(
                     it, total=n, desc='infer-bag', unit='msg', quiet=args.quiet),
                                    on_result=lambda r: out.write(json.dumps(r) + '\n'),

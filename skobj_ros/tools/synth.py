@@ -53,7 +53,7 @@ def main(argv=None):
     parser.add_argument('--quiet', action='store_true',
                         help='no progress bar (there is none either when stderr is no terminal)')
     args = parser.parse_args(argv)
-    from skobj_ros.cli import progress
+    from skobj_ros.progress import progress
     t0 = time.perf_counter()
     with progress(total=args.train + args.test, desc='synth', unit='clip',
                   quiet=args.quiet) as bar:

@@ -18,7 +18,7 @@ import time
 
 def main(argv=None):
     """Publish the scene; exit 1 if no recognizer subscribes within ``--ready-timeout``."""
-    parser = argparse.ArgumentParser(prog='python -m skobj_ros.bench.publisher')
+    parser = argparse.ArgumentParser(prog='python -m skobj_ros.tools.bench_publisher')
     parser.add_argument('--seconds', type=float, default=60.0)
     parser.add_argument('--rate', type=float, default=30.0)
     parser.add_argument('--persons', type=int, default=2)

@@ -18,7 +18,7 @@ from skobj_ros.errors import one_line
 
 def main(argv=None):
     """Compile fp32 (and bf16 where native) for the model's window; print start-up and speed."""
-    parser = argparse.ArgumentParser(prog='python -m skobj_ros.bench.compile_probe')
+    parser = argparse.ArgumentParser(prog='python -m skobj_ros.tools.bench_compile_probe')
     parser.add_argument('model')
     parser.add_argument('--cache', required=True, help='TORCHINDUCTOR_CACHE_DIR to use')
     parser.add_argument('--threads', type=int, default=0)
