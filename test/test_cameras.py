@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from skobj_ros.backends import make_backend
 from skobj_ros.core.cameras import check_cameras, FUSED_SCHEMA, Fusion, run_batch
-from skobj_ros.core.frames import Objects, Skeletons
 from skobj_ros.core.recognizer import Recognizer, RecognizerConfig
+from skobj_ros.messages.frames import Objects, Skeletons
 from skobj_ros.messages.topics import topic
 from skobj_ros.networks.checkpoint import load_checkpoint
 

@@ -200,7 +200,7 @@ def test_fast_max_pool_equals_aten_on_relu_outputs(dtype, kernel, padding):
     x = x.to(dtype).contiguous(memory_format=torch.channels_last_3d)
     x[0, :, 1, 4, 4] = float('inf')
     pool = {'kernel_size': kernel, 'stride': (1, 1, 1), 'padding': padding}
-    got = onednn._max_pool(x, pool)
+    got = onednn.max_pool(x, pool)
     want = torch.nn.functional.max_pool3d(x, kernel, 1, padding)
     assert got.dtype == dtype and torch.equal(got, want)
 

@@ -75,7 +75,7 @@ def test_windows_are_cut_as_the_node_cuts_them(cell, tmp_path):
     w = by_end[4.0]  # the frame at 4.0 s ends it: labelled by the segment in force there
     assert w['label'] == 1 and w['total_frames'] == 51  # [2.0, 4.0] both ends, as the node
     assert by_end[3.48]['label'] == 0  # the tick at 3.5 s ends on the frame at 3.48 s
-    from skobj_ros.core.frames import Skeletons
+    from skobj_ros.messages.frames import Skeletons
     s = streams['monday']
     frames = [Skeletons(stamp=i / FPS, keypoints=s['keypoint'][:, i],
                         scores=s['keypoint_score'][:, i], persons=np.array([0]))

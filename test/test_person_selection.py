@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 from skobj_ros.backends import make_backend
 from skobj_ros.core.cameras import run_batch
-from skobj_ros.core.frames import Objects, Skeletons
 from skobj_ros.core.params import resolve
 from skobj_ros.core.persons import (active_person, active_rows, link_tracks, resolve_selection,
                                     select_persons, select_worker, SelectPersons, worker_rows)
 from skobj_ros.core.recognizer import Recognizer, RecognizerConfig
 from skobj_ros.core.window import frames_to_clip
 from skobj_ros.datasets.synth import generate_stream
+from skobj_ros.messages.frames import Objects, Skeletons
 from skobj_ros.networks.checkpoint import load_checkpoint, ModelMeta
 from skobj_ros.paths import default_model_path
 

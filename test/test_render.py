@@ -45,7 +45,7 @@ def test_render_writes_one_frame_per_skeleton_message_with_labels(demo_bag, tmp_
 
 
 def test_render_draws_what_a_canvas_draws(tmp_path):
-    from skobj_ros.core.frames import Objects, Skeletons
+    from skobj_ros.messages.frames import Objects, Skeletons
     canvas = render.Canvas((1920, 1080), 960)
     sk = Skeletons(stamp=0.0, keypoints=np.full((1, 17, 2), 800, np.float32),
                    scores=np.ones((1, 17), np.float32), persons=np.zeros(1, np.int64))
@@ -70,7 +70,7 @@ def test_render_rejects_bad_output_and_bags(demo_bag, tmp_path, capsys):
 
 def _skeleton_with_arms_apart():
     """One person, arms held out sideways: the left forearm right of the body, as seen."""
-    from skobj_ros.core.frames import Skeletons
+    from skobj_ros.messages.frames import Skeletons
     kp = np.full((1, 17, 2), 960.0, np.float32)
     kp[0, 5], kp[0, 7], kp[0, 9] = (1100, 400), (1300, 400), (1500, 400)   # left arm
     kp[0, 6], kp[0, 8], kp[0, 10] = (820, 400), (620, 400), (420, 400)     # right arm

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from skobj_ros.core.frames import Objects, Skeletons
 from skobj_ros.core.sync import Synchronizer
+from skobj_ros.messages.frames import Objects, Skeletons
 
 
 def objs(stamp, received=0.0, tag=0):

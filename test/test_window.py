@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from skobj_ros.core.frames import Frame, Objects, Skeletons
 from skobj_ros.core.window import frames_to_clip, SlidingWindow
+from skobj_ros.messages.frames import Frame, Objects, Skeletons
 
 
 def sk(stamp, persons=(), received=0.0, v=17):

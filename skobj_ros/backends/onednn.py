@@ -7,7 +7,7 @@ oneDNN's blocked layout for the window's fixed shape, and every block runs
 as oneDNN convolutions with fused bias + ReLU and the residual add + ReLU
 fused into the branch's last convolution, on channels-last-3d activations;
 the stem's max pool runs as separable integer maxima (see
-:func:`_max_pool`), and the frame-wise front of the network (stem, pool,
+:func:`max_pool`), and the frame-wise front of the network (stem, pool,
 first stage) runs in chunks of frames that fit the L2 caches (see
 :class:`OneDNNBackend`). Equal to eager to ~1e-7 (summation order only).
 """
@@ -33,7 +33,7 @@ Chunks = List[Tuple[int, int]]
 _BITS = {torch.float32: torch.int32, torch.bfloat16: torch.int16}
 
 
-def _max_pool(x: torch.Tensor, pool: Dict[str, Any]) -> torch.Tensor:
+def max_pool(x: torch.Tensor, pool: Dict[str, Any]) -> torch.Tensor:
     """
     Max pool of a ReLU output; separable maxima for PC3D's 1x3x3 / stride 1 pool.
 
@@ -50,7 +50,7 @@ def _max_pool(x: torch.Tensor, pool: Dict[str, Any]) -> torch.Tensor:
             and pool['padding'] == (0, kh // 2, kw // 2)):
         return F.max_pool3d(x, pool['kernel_size'], pool['stride'], pool['padding'])
     if x.dtype in _BITS:
-        return _max_pool(x.view(_BITS[x.dtype]), pool).view(x.dtype)
+        return max_pool(x.view(_BITS[x.dtype]), pool).view(x.dtype)
     for dim, k in ((-1, kw), (-2, kh)):
         x = _max_along(x, dim, k)
     return x
@@ -222,7 +222,7 @@ class OneDNNBackend(Backend):
     def _front(self, x: torch.Tensor, packed: Tuple[Packed, PackedBlocks]) -> torch.Tensor:
         stem, blocks = packed
         x = torch.ops.mkldnn._convolution_pointwise(x, *stem, 'relu', [], '')
-        return self._blocks(_max_pool(x, self.plan['pool']), blocks)
+        return self._blocks(max_pool(x, self.plan['pool']), blocks)
 
     def _front_chunks(self, x: torch.Tensor, chunks: Chunks,
                       fronts: Dict[int, Tuple[Packed, PackedBlocks]]) -> torch.Tensor:

@@ -53,7 +53,7 @@ def profile_window(backend, window, clock=time.perf_counter):
     """
     conv = torch.ops.mkldnn._convolution_pointwise
     conv_add_relu = torch.ops.mkldnn._convolution_pointwise_.binary
-    from skobj_ros.backends.onednn import _max_pool
+    from skobj_ros.backends.onednn import max_pool
     out = {g: [0.0, 0.0] for g in GROUPS}
     x = torch.from_numpy(np.ascontiguousarray(window, dtype=np.float32))[None]
     shape = tuple(x.shape[1:])
@@ -88,7 +88,7 @@ def profile_window(backend, window, clock=time.perf_counter):
                 stem_packed = fronts[frames][0]
             y = timed('stem', lambda: conv(xs, *stem_packed, 'relu', [], ''))
             out['stem'][1] += _conv_flop(stem, y)
-            y = timed('stem_pool', lambda: _max_pool(y, plan['pool']))
+            y = timed('stem_pool', lambda: max_pool(y, plan['pool']))
             front = fronts[frames][1]
         packed = list(front) + list(back)
         for blk, stage, (c1, c2, c3, ds) in zip(plan['blocks'], _stage_of(backend), packed):

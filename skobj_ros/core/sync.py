@@ -13,7 +13,7 @@ import bisect
 
 import numpy as np
 
-from skobj_ros.core.frames import Frame
+from skobj_ros.messages.frames import Frame
 
 #: Float stamps carry rounding from sec + nanosec * 1e-9 (about 0.2 us at
 #: epoch-scale stamps); this much is forgiven at the slop boundary so that a

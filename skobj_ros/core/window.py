@@ -11,8 +11,8 @@ import bisect
 
 import numpy as np
 
-from skobj_ros.core.frames import Frame
 from skobj_ros.core.persons import active_rows, min_area_for, PERSON_SELECTIONS, select_worker
+from skobj_ros.messages.frames import Frame
 
 
 class SlidingWindow:

@@ -132,7 +132,7 @@ def _num_frames(clip):
     return frames
 
 
-def _persons(clip, num_joints=NUM_JOINTS):
+def clip_persons(clip, num_joints=NUM_JOINTS):
     """Return keypoints ``[M, T, V, 2]`` and scores ``[M, T, V]``, empty if absent."""
     if 'keypoint' not in clip:
         frames = int(clip['total_frames'])
@@ -146,7 +146,7 @@ def _persons(clip, num_joints=NUM_JOINTS):
     return kp, score
 
 
-def _objects(clip):
+def clip_objects(clip):
     """Return object centers ``[T, K, 2]``, scores and classes, empty if absent."""
     if 'object_xy' not in clip:
         frames = int(clip['total_frames'])
@@ -156,14 +156,14 @@ def _objects(clip):
             np.asarray(clip['object_class']))
 
 
-def _img_shape(clip):
+def clip_image_shape(clip):
     height, width = (int(v) for v in clip['img_shape'])
     if height <= 0 or width <= 0:
         raise ValueError(f"img_shape must be positive, got {clip['img_shape']!r}")
     return height, width
 
 
-def _map_xy(xy, sx=1.0, sy=1.0, tx=0.0, ty=0.0):
+def map_xy(xy, sx=1.0, sy=1.0, tx=0.0, ty=0.0):
     """Return ``(x * sx + tx, y * sy + ty)`` as a new float32 array."""
     xy = np.asarray(xy)
     out = np.empty(xy.shape, np.float32)
@@ -177,11 +177,11 @@ def _map_points(clip, sx=1.0, sy=1.0, tx=0.0, ty=0.0):
     out = dict(clip)
     for key in ('keypoint', 'object_xy'):
         if key in out:
-            out[key] = _map_xy(out[key], sx, sy, tx, ty)
+            out[key] = map_xy(out[key], sx, sy, tx, ty)
     return out
 
 
-def _as_rng(rng):
+def as_rng(rng):
     # default_rng returns a Generator unchanged and seeds a fresh one from None or an int.
     return np.random.default_rng(rng)
 
@@ -276,7 +276,7 @@ class UniformSampleFrames:
         self.num_clips = int(num_clips)
         self.test_mode = bool(test_mode)
         self.seed = seed
-        self.rng = None if self.test_mode else _as_rng(rng)
+        self.rng = None if self.test_mode else as_rng(rng)
 
     def _one_clip(self, num_frames, index, state):
         clip_len = self.clip_len
@@ -356,7 +356,7 @@ class SelectObjects:
         self.score_threshold = float(score_threshold)
 
     def _nearest_to_hands(self, clip, xy, score, cls, keep):
-        kp, kp_score = _persons(clip)
+        kp, kp_score = clip_persons(clip)
         wrists = kp[:, :, [LEFT_WRIST, RIGHT_WRIST]].astype(np.float64)      # [M, T, 2, 2]
         hands = (kp_score[:, :, LEFT_WRIST] > 0) & (kp_score[:, :, RIGHT_WRIST] > 0)
         diff = xy[None, :, :, None, :].astype(np.float64) - wrists[:, :, None, :, :]
@@ -376,7 +376,7 @@ class SelectObjects:
         out = dict(clip)
         if 'object_score' not in clip:
             return out
-        xy, score, cls = _objects(clip)
+        xy, score, cls = clip_objects(clip)
         keep = (score >= self.score_threshold) & (cls >= 0)
         if self.mode == 'most_relevant' and keep.any():
             keep = self._nearest_to_hands(clip, xy, score, cls, keep)
@@ -425,10 +425,10 @@ class PoseCompact:
 
     def box(self, clip):
         """Return the integer crop ``(x0, y0, x1, y1)``, or None to leave the clip alone."""
-        kp, kp_score = _persons(clip)
+        kp, kp_score = clip_persons(clip)
         points = self._present(kp, kp_score)
         if not len(points):
-            obj_xy, obj_score, obj_cls = _objects(clip)
+            obj_xy, obj_score, obj_cls = clip_objects(clip)
             points = self._present(obj_xy, obj_score, obj_cls >= 0)
         if not len(points):
             return None
@@ -445,7 +445,7 @@ class PoseCompact:
         x0, x1 = cx - half_w, cx + half_w
         y0, y1 = cy - half_h, cy + half_h
         if not self.allow_imgpad:
-            height, width = _img_shape(clip)
+            height, width = clip_image_shape(clip)
             x0, y0, x1, y1 = max(0.0, x0), max(0.0, y0), min(width, x1), min(height, y1)
         x0, y0, x1, y1 = int(x0), int(y0), int(x1), int(y1)
         if x1 <= x0 or y1 <= y0:      # people entirely outside the image (allow_imgpad=False)
@@ -478,7 +478,7 @@ class Resize:
         self.scale = _check_shape(scale)
 
     def __call__(self, clip):
-        height, width = _img_shape(clip)
+        height, width = clip_image_shape(clip)
         new_h, new_w = self.scale
         out = _map_points(clip, sx=new_w / width, sy=new_h / height)
         out['img_shape'] = (new_h, new_w)
@@ -505,7 +505,7 @@ class RandomResizedCrop:
             raise ValueError(f'bad aspect_ratio_range {aspect_ratio_range!r}')
         self.area_range = tuple(float(a) for a in area_range)
         self.aspect_ratio_range = tuple(float(a) for a in aspect_ratio_range)
-        self.rng = _as_rng(rng)
+        self.rng = as_rng(rng)
         self.max_attempts = int(max_attempts)
 
     def crop_box(self, img_shape):
@@ -528,7 +528,7 @@ class RandomResizedCrop:
         return x0, y0, x0 + crop_w, y0 + crop_h
 
     def __call__(self, clip):
-        x0, y0, x1, y1 = self.crop_box(_img_shape(clip))
+        x0, y0, x1, y1 = self.crop_box(clip_image_shape(clip))
         out = _map_points(clip, tx=-x0, ty=-y0)
         out['img_shape'] = (y1 - y0, x1 - x0)
         return out
@@ -551,7 +551,7 @@ class Flip:
         self.flip_ratio = float(flip_ratio)
         self.left = tuple(int(i) for i in left)
         self.right = tuple(int(i) for i in right)
-        self.rng = _as_rng(rng)
+        self.rng = as_rng(rng)
 
     def _order(self, num_joints):
         order = np.arange(num_joints)
@@ -567,7 +567,7 @@ class Flip:
             out = dict(clip)
             out['flip'] = False
             return out
-        _, width = _img_shape(clip)
+        _, width = clip_image_shape(clip)
         out = _map_points(clip, sx=-1.0, tx=float(width))
         for key in _PERSON_KEYS:
             if key in out:
@@ -602,12 +602,12 @@ class GenerateHeatmaps:
         self.modality = modality
 
     def __call__(self, clip):
-        height, width = _img_shape(clip)
+        height, width = clip_image_shape(clip)
         frames = _num_frames(clip)
         planes, xs, ys, values = [], [], [], []
         channels = 0
         if self.modality in ('skeleton', 'both'):
-            kp, score = _persons(clip, self.num_joints)
+            kp, score = clip_persons(clip, self.num_joints)
             if kp.shape[2] != self.num_joints:
                 raise ValueError(f'clip has {kp.shape[2]} joints, expected {self.num_joints}')
             # plane (joint v, frame t) = v * T + t: the [C, T] layout, no transpose needed.
@@ -619,7 +619,7 @@ class GenerateHeatmaps:
             values.append(score.ravel())
             channels += self.num_joints
         if self.modality in ('objects', 'both'):
-            xy, score, cls = _objects(clip)
+            xy, score, cls = clip_objects(clip)
             if cls.size and cls.max() >= self.num_object_classes:
                 raise ValueError(f'object class {int(cls.max())} outside the '
                                  f'{self.num_object_classes} object channels')
@@ -670,7 +670,7 @@ def build_pipeline(clip_len, heatmap_size, modality='both', object_mode='all',
     if not train:
         return Compose([UniformSampleFrames(clip_len, test_mode=True, end_density=end_density),
                         select, PoseCompact(), Resize(size), heatmaps])
-    rng = _as_rng(rng)
+    rng = as_rng(rng)
     upscaled = tuple(int(round(s * _TRAIN_UPSCALE)) for s in size)
     return Compose([UniformSampleFrames(clip_len, test_mode=False, rng=rng,
                                         end_density=end_density), select, PoseCompact(),

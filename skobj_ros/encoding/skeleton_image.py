@@ -36,8 +36,8 @@ left/right joint swap.
 import cv2
 import numpy as np
 
-from skobj_ros.encoding.pipeline import (_as_rng, _img_shape, _map_xy, _objects, _persons,
-                                         Compose, Flip, HEATMAP_EPS, SelectObjects)
+from skobj_ros.encoding.pipeline import (as_rng, clip_image_shape, clip_objects, clip_persons,
+                                         Compose, Flip, HEATMAP_EPS, map_xy, SelectObjects)
 from skobj_ros.layout import IKEA_OBJECT_CLASSES, MODALITIES, NUM_JOINTS
 
 #: VA-CNN's ``center``: subtracted from every channel after resizing.
@@ -108,7 +108,7 @@ def coordinate_range(clips, threshold=HEATMAP_EPS):
     """
     low, high = np.inf, -np.inf
     for clip in clips:
-        kp, score = _persons(clip)
+        kp, score = clip_persons(clip)
         with np.errstate(invalid='ignore'):
             ok = (np.asarray(score) >= threshold) & np.isfinite(kp).all(-1)
         if ok.any():
@@ -129,7 +129,7 @@ class MainPerson:
         out = dict(clip)
         if 'keypoint' not in clip:
             return out
-        kp, score = _persons(clip)
+        kp, score = clip_persons(clip)
         index = main_person(score, self.threshold)
         if index is None:
             return out
@@ -151,17 +151,17 @@ class RandomRotate:
     def __init__(self, max_angle=ROTATION_RAD, threshold=HEATMAP_EPS, rng=None):
         self.max_angle = float(max_angle)
         self.threshold = float(threshold)
-        self.rng = _as_rng(rng)
+        self.rng = as_rng(rng)
 
     def __call__(self, clip):
         angle = float(self.rng.uniform(-self.max_angle, self.max_angle))
-        kp, score = _persons(clip)
+        kp, score = clip_persons(clip)
         with np.errstate(invalid='ignore'):
             ok = (score >= self.threshold) & np.isfinite(kp).all(-1)
         if ok.any():
             cx, cy = np.asarray(kp, np.float64)[ok].mean(axis=0)
         else:
-            height, width = _img_shape(clip)
+            height, width = clip_image_shape(clip)
             cx, cy = width / 2.0, height / 2.0
         cos, sin = np.cos(angle), np.sin(angle)
         out = dict(clip)
@@ -170,7 +170,7 @@ class RandomRotate:
                 xy = np.asarray(out[key], np.float64)
                 dx, dy = xy[..., 0] - cx, xy[..., 1] - cy
                 rotated = np.stack([cx + cos * dx - sin * dy, cy + sin * dx + cos * dy], -1)
-                out[key] = _map_xy(rotated)
+                out[key] = map_xy(rotated)
         out['rotation'] = angle
         return out
 
@@ -209,7 +209,7 @@ class SkeletonImage:
         frames = int(clip['total_frames'])
         points, valid = [], []
         if self.modality in ('skeleton', 'both'):
-            kp, score = _persons(clip, self.num_joints)
+            kp, score = clip_persons(clip, self.num_joints)
             if kp.shape[2] != self.num_joints:
                 raise ValueError(f'clip has {kp.shape[2]} joints, expected {self.num_joints}')
             if kp.shape[1] != frames:
@@ -223,7 +223,7 @@ class SkeletonImage:
                 points.append(np.zeros((frames, self.num_joints, 2)))
                 valid.append(np.zeros((frames, self.num_joints), bool))
         if self.modality in ('objects', 'both'):
-            xy, score, cls = _objects(clip)
+            xy, score, cls = clip_objects(clip)
             if cls.shape[0] != frames:
                 raise ValueError(f"clip['object_class'] has {cls.shape[0]} frames, "
                                  f'total_frames says {frames}')
@@ -272,5 +272,5 @@ def build_skeleton_image_pipeline(c_min, c_max, input_size=DEFAULT_INPUT_SIZE, m
     select = SelectObjects(mode='most_relevant', score_threshold=object_score_threshold)
     if not train:
         return Compose([MainPerson(), select, image])
-    rng = _as_rng(rng)
+    rng = as_rng(rng)
     return Compose([MainPerson(), RandomRotate(rng=rng), Flip(rng=rng), select, image])

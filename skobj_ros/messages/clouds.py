@@ -32,8 +32,8 @@ from typing import Any, Dict, List, Literal, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, DTypeLike
-from skobj_ros.core.frames import Objects, Skeletons
 from skobj_ros.messages.errors import CloudError
+from skobj_ros.messages.frames import Objects, Skeletons
 from skobj_ros.messages.stamps import sec_to_stamp, stamp_to_sec
 
 #: Stable short codes in :attr:`CloudError.reason`, for counting rejections.

@@ -1,42 +1,42 @@
 """Trimmed clips and the train / test data set, in the annotation layout PYSKL reads."""
 
 import numpy as np
-from skobj_ros.datasets.synth.body import (_body_idle, _dominant_hand, _pose, _PROGRAMS,
-                                           make_subject)
-from skobj_ros.datasets.synth.common import (_label_index, _rot_z, _SPECS, _STREAMS, ACTIONS, FPS,
-                                             IMG_SHAPE, randomization, VERSION, VIEWS)
-from skobj_ros.datasets.synth.detector import _detect, _keypoint_noise, _project, _sample_camera
-from skobj_ros.datasets.synth.scene import _SCENES, _SCRIPTS
+from skobj_ros.datasets.synth.body import (body_idle, dominant_hand, make_subject, PROGRAMS,
+                                           solve_pose)
+from skobj_ros.datasets.synth.common import (ACTIONS, FPS, IMG_SHAPE, label_index, randomization,
+                                             rot_z, SPECS, STREAMS, VERSION, VIEWS)
+from skobj_ros.datasets.synth.detector import detect, keypoint_noise, project, sample_camera
+from skobj_ros.datasets.synth.scene import SCENES, SCRIPTS
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
 
 
 # clips
 
-def _streams(rng):
-    seeds = rng.integers(0, 2 ** 63 - 1, size=len(_STREAMS))
-    return {k: np.random.default_rng(int(s)) for k, s in zip(_STREAMS, seeds)}
+def stream_rngs(rng):
+    seeds = rng.integers(0, 2 ** 63 - 1, size=len(STREAMS))
+    return {k: np.random.default_rng(int(s)) for k, s in zip(STREAMS, seeds)}
 
 
 def _bystander(rng, n, fps, side):
     sub = make_subject(rng, 'bystander')
-    body = _body_idle({'n': n, 'root': np.zeros((n, 2)), 'ctx': {}}, None, rng, sub, fps)
-    j = _pose(sub, body['root'], body['w'], body['focus'], body['lean'], fps)
+    body = body_idle({'n': n, 'root': np.zeros((n, 2)), 'ctx': {}}, None, rng, sub, fps)
+    j = solve_pose(sub, body['root'], body['w'], body['focus'], body['lean'], fps)
     off = np.array([-side * rng.uniform(1.2, 2.2), rng.uniform(0.6, 2.0), 0.0])
-    return j @ _rot_z(rng.uniform(-np.pi, np.pi)).T + off
+    return j @ rot_z(rng.uniform(-np.pi, np.pi)).T + off
 
 
 def _walker(rng, n, fps, randomize):
     """Return the joints of a person walking through the scene at 1.1-1.6 m/s, passing mid-clip."""
-    from skobj_ros.datasets.synth.body import _rest
+    from skobj_ros.datasets.synth.body import rest_hands
     sub = make_subject(rng, 'walker', randomize)
     t = (np.arange(n) - n / 2) / fps
     speed = rng.uniform(1.1, 1.6) * (1.0 if rng.random() < 0.5 else -1.0)
     depth = rng.uniform(0.9, 2.2)
     root = np.stack([speed * t + rng.uniform(-0.5, 0.5), np.full(n, depth)], -1)
-    w = _rest(sub, root, rng, fps)
+    w = rest_hands(sub, root, rng, fps)
     focus = np.concatenate([root + [np.sign(speed) * 2.0, 0.0],
                             np.full((n, 1), 0.85 * sub['height'])], 1)
-    return _pose(sub, root, w, focus, np.zeros(n), fps)
+    return solve_pose(sub, root, w, focus, np.zeros(n), fps)
 
 
 def _coworker(rng, n, fps, img_shape, randomize, label):
@@ -48,17 +48,17 @@ def _coworker(rng, n, fps, img_shape, randomize, label):
     """
     other = int(rng.integers(len(ACTIONS) - 1))
     other += other >= label
-    _, scene_kind, script, program, cls = _SPECS[other]
+    _, scene_kind, script, program, cls = SPECS[other]
     sub = make_subject(rng, 'coworker', randomize)
-    st = _streams(rng)
+    st = stream_rngs(rng)
     side = 1.0 if rng.random() < 0.5 else -1.0
-    scene = _SCENES[scene_kind](cls, st['scene'], st['background'], sub, side)
-    out = _SCRIPTS[script](scene, st['scene'], sub, fps)
-    body = _PROGRAMS[program](out, scene, st['body'], sub, fps)
-    j = _pose(sub, body['root'], body['w'], body['focus'], body['lean'], fps)
+    scene = SCENES[scene_kind](cls, st['scene'], st['background'], sub, side)
+    out = SCRIPTS[script](scene, st['scene'], sub, fps)
+    body = PROGRAMS[program](out, scene, st['body'], sub, fps)
+    j = solve_pose(sub, body['root'], body['w'], body['focus'], body['lean'], fps)
     tracks, held = _tracks(scene['objects'], out['moved'], out['n'])
     keep = np.minimum(np.arange(n), out['n'] - 1)
-    turn = _rot_z(rng.uniform(-0.6, 0.6))
+    turn = rot_z(rng.uniform(-0.6, 0.6))
     offset = np.array([side * rng.uniform(1.5, 2.4), rng.uniform(-0.3, 0.6), 0.0])
     j = j[keep] @ turn.T + offset
     tracks = tracks[:, keep] @ turn.T + offset
@@ -73,10 +73,10 @@ def _tracks(objects, moved, n):
     return tracks, held
 
 
-def _render(persons, tracks, classes, held, cam, st, img_shape, fps, randomize=None):
-    clean = _project(np.stack(persons), cam)
-    kp, ks = _keypoint_noise(clean, st['keypoint'], img_shape, randomize)
-    det = _detect(_project(tracks, cam), classes, held, st['object'], img_shape, fps)
+def render(persons, tracks, classes, held, cam, st, img_shape, fps, randomize=None):
+    clean = project(np.stack(persons), cam)
+    kp, ks = keypoint_noise(clean, st['keypoint'], img_shape, randomize)
+    det = detect(project(tracks, cam), classes, held, st['object'], img_shape, fps)
     clip = {
         'keypoint': kp, 'keypoint_score': ks,
         'object_xy': det['object_xy'], 'object_score': det['object_score'],
@@ -103,7 +103,7 @@ def generate_clip(label, rng, subject=None, view=None, fps=FPS, img_shape=IMG_SH
     not for training.
     """
     r = randomization(randomize)
-    label = _label_index(label)
+    label = label_index(label)
     if bystander_prob is None:
         bystander_prob = r.bystander
     if subject is None:
@@ -112,16 +112,16 @@ def generate_clip(label, rng, subject=None, view=None, fps=FPS, img_shape=IMG_SH
         view = VIEWS[int(rng.integers(len(VIEWS)))]
         if r.around and rng.random() < r.around:
             view = 'around'
-    st = _streams(rng)
-    _, scene_kind, script, program, cls = _SPECS[label]
+    st = stream_rngs(rng)
+    _, scene_kind, script, program, cls = SPECS[label]
     sc = st['scene']
-    cam = _sample_camera(sc, view, img_shape, r)
-    sgn = _dominant_hand(subject)[1]
+    cam = sample_camera(sc, view, img_shape, r)
+    sgn = dominant_hand(subject)[1]
     side = sgn if sc.random() < 0.75 else -sgn
-    scene = _SCENES[scene_kind](cls, sc, st['background'], subject, side)
-    out = _SCRIPTS[script](scene, sc, subject, fps)
-    body = _PROGRAMS[program](out, scene, st['body'], subject, fps)
-    persons = [_pose(subject, body['root'], body['w'], body['focus'], body['lean'], fps)]
+    scene = SCENES[scene_kind](cls, sc, st['background'], subject, side)
+    out = SCRIPTS[script](scene, sc, subject, fps)
+    body = PROGRAMS[program](out, scene, st['body'], subject, fps)
+    persons = [solve_pose(subject, body['root'], body['w'], body['focus'], body['lean'], fps)]
     if st['extra'].random() < bystander_prob:
         persons.append(_bystander(st['extra'], out['n'], fps, side))
     tracks, held = _tracks(scene['objects'], out['moved'], out['n'])
@@ -134,12 +134,12 @@ def generate_clip(label, rng, subject=None, view=None, fps=FPS, img_shape=IMG_SH
         tracks = np.concatenate([tracks, more])
         held = np.concatenate([held, more_held])
         classes = classes + more_cls
-    clip, clean, det = _render(persons, tracks, classes, held, cam, st, img_shape, fps, r)
+    clip, clean, det = render(persons, tracks, classes, held, cam, st, img_shape, fps, r)
     clip['label'] = label
     if truth:
         clip['truth'] = {
             'joints3d': np.stack(persons), 'keypoint': clean.astype(np.float32),
-            'object_track': _project(tracks, cam).astype(np.float32), 'object_track3d': tracks,
+            'object_track': project(tracks, cam).astype(np.float32), 'object_track3d': tracks,
             'object_track_class': np.asarray(classes, dtype=np.int64), 'held': held,
             'moved': scene['target'], 'is_fp': det['is_fp'], 'instance': det['instance'],
             'camera': cam, 'subject': subject, 'view': view,
@@ -165,7 +165,7 @@ def generate_dataset(n_train, n_test, seed=0, n_subjects=(10, 5), fps=FPS, img_s
     if bystander_prob is None:
         bystander_prob = r.bystander
     labels = (tuple(range(len(ACTIONS))) if labels is None
-              else tuple(_label_index(x) for x in labels))
+              else tuple(label_index(x) for x in labels))
     annotations, split, subjects_out = [], {}, {}
     splits = (('train', n_train, n_subjects[0]), ('test', n_test, n_subjects[1]))
     for si, (name, count, n_sub) in enumerate(splits):

@@ -25,7 +25,7 @@ REAR_PANEL = IKEA_OBJECT_CLASSES.index('rear_panel')
 #: script (``_SCRIPTS``), the body program (``_PROGRAMS``) and the class of the part it moves.
 ActionSpec = namedtuple('ActionSpec', 'label scene script program part')
 
-_SPECS = tuple(ActionSpec(*spec) for spec in (
+SPECS = tuple(ActionSpec(*spec) for spec in (
     ('NA', 'corner', 'corner', 'idle', LEG),
     ('align leg screw with table thread', 'corner', 'corner', 'align', LEG),
     ('spin leg', 'corner', 'corner', 'spin', LEG),
@@ -44,7 +44,7 @@ _SPECS = tuple(ActionSpec(*spec) for spec in (
 ))
 
 #: Label names, index = label.
-ACTIONS = tuple(spec.label for spec in _SPECS)
+ACTIONS = tuple(spec.label for spec in SPECS)
 
 
 def _ids(*names):
@@ -75,10 +75,10 @@ TOP_HALF = 0.275
 FLOOR_Z = 0.03
 TABLE_Z = 0.45
 
-_STREAMS = ('scene', 'background', 'body', 'keypoint', 'object', 'extra')
+STREAMS = ('scene', 'background', 'body', 'keypoint', 'object', 'extra')
 
 # Which boards a segmenter mixes up.
-_CONFUSABLE = {
+CONFUSABLE = {
     TABLE_TOP: (SHELF,), LEG: (LEG,), SHELF: (TABLE_TOP, BOTTOM_PANEL),
     SIDE_PANEL: (FRONT_PANEL, REAR_PANEL), FRONT_PANEL: (SIDE_PANEL, REAR_PANEL),
     BOTTOM_PANEL: (SHELF, REAR_PANEL), REAR_PANEL: (SIDE_PANEL, BOTTOM_PANEL),
@@ -86,10 +86,10 @@ _CONFUSABLE = {
 
 # Per-joint keypoint score level and missing rate (face, shoulders, elbows,
 # wrists, hips, knees, ankles), roughly as Keypoint R-CNN behaves.
-_JOINT_SCORE = np.array([0.9, 0.88, 0.88, 0.8, 0.8, 0.85, 0.85, 0.75, 0.75, 0.68, 0.68,
-                         0.72, 0.72, 0.62, 0.62, 0.52, 0.52])
-_JOINT_MISS = np.array([0.01, 0.012, 0.012, 0.03, 0.03, 0.01, 0.01, 0.02, 0.02, 0.045,
-                        0.045, 0.02, 0.02, 0.035, 0.035, 0.06, 0.06])
+JOINT_SCORE = np.array([0.9, 0.88, 0.88, 0.8, 0.8, 0.85, 0.85, 0.75, 0.75, 0.68, 0.68,
+                        0.72, 0.72, 0.62, 0.62, 0.52, 0.52])
+JOINT_MISS = np.array([0.01, 0.012, 0.012, 0.03, 0.03, 0.01, 0.01, 0.02, 0.02, 0.045,
+                       0.045, 0.02, 0.02, 0.035, 0.035, 0.06, 0.06])
 
 
 @dataclass(frozen=True)
@@ -146,13 +146,13 @@ def randomization(value=None):
 
 # small helpers
 
-def _smoothstep(x, a, b):
+def smoothstep(x, a, b):
     """Smoothstep from 0 at ``a`` to 1 at ``b`` (clipped outside)."""
     u = np.clip((np.asarray(x, dtype=float) - a) / max(b - a, 1e-6), 0.0, 1.0)
     return u * u * (3.0 - 2.0 * u)
 
 
-def _noise(rng, n, dims, fps, fmax, amp):
+def smooth_noise(rng, n, dims, fps, fmax, amp):
     """Smooth band-limited noise ``[n, dims]`` with RMS about ``amp``."""
     k = 4
     f = rng.uniform(0.05, fmax, size=(k, dims))
@@ -163,26 +163,26 @@ def _noise(rng, n, dims, fps, fmax, amp):
     return s * (amp / np.sqrt(0.5 * (a ** 2).sum(0)))
 
 
-def _rot_z(a):
+def rot_z(a):
     a = np.asarray(a, dtype=float)
     c, s, z, o = np.cos(a), np.sin(a), np.zeros_like(a), np.ones_like(a)
     return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1),
                      np.stack([z, z, o], -1)], -2)
 
 
-def _rot_x(a):
+def rot_x(a):
     a = np.asarray(a, dtype=float)
     c, s, z, o = np.cos(a), np.sin(a), np.zeros_like(a), np.ones_like(a)
     return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1),
                      np.stack([z, s, c], -1)], -2)
 
 
-def _unit(v, fallback=(0.0, 0.0, 1.0)):
+def unit(v, fallback=(0.0, 0.0, 1.0)):
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return np.where(n > 1e-9, v / np.maximum(n, 1e-9), np.asarray(fallback, dtype=float))
 
 
-def _smooth(x, k):
+def smooth(x, k):
     """Average over a window of ``k`` (odd) along axis 0, edges padded."""
     if k <= 1 or x.shape[0] < 2:
         return x
@@ -192,7 +192,7 @@ def _smooth(x, k):
     return (c[k:] - c[:-k]) / k
 
 
-def _runs(start, length):
+def runs(start, length):
     """Extend every True of ``start`` (time on the last axis) into a run of ``length``."""
     out = start.copy()
     for k in range(1, int(length)):
@@ -200,16 +200,16 @@ def _runs(start, length):
     return out
 
 
-def _frames(rng, lo, hi, subject, fps):
+def frames(rng, lo, hi, subject, fps):
     dur = rng.uniform(lo, hi) / subject['speed']
     return int(np.clip(round(dur * fps), MIN_SECONDS * fps, MAX_SECONDS * fps))
 
 
-def _tau(n):
+def phase_ramp(n):
     return np.linspace(0.0, 1.0, n)
 
 
-def _label_index(label):
+def label_index(label):
     if isinstance(label, str):
         return ACTIONS.index(label)
     label = int(label)

@@ -1,14 +1,14 @@
 """Cameras and the detector model: projection, keypoint noise, object detections."""
 
 import numpy as np
-from skobj_ros.datasets.synth.common import (_CONFUSABLE, _JOINT_MISS, _JOINT_SCORE, _noise, _runs,
-                                             randomization, VIEWS)
+from skobj_ros.datasets.synth.common import (CONFUSABLE, JOINT_MISS, JOINT_SCORE, randomization,
+                                             runs, smooth_noise, VIEWS)
 from skobj_ros.layout import IKEA_OBJECT_CLASSES
 
 
 # cameras
 
-def _sample_camera(rng, view, img_shape, randomize=None):
+def sample_camera(rng, view, img_shape, randomize=None):
     h, w = img_shape
     r = randomization(randomize)
     if view == 'around':  # anywhere around the bench, from near the floor to nearly overhead
@@ -31,7 +31,7 @@ def _sample_camera(rng, view, img_shape, randomize=None):
     }
 
 
-def _project(p, cam):
+def project(p, cam):
     """Project local 3D points ``[..., 3]`` (meters) to pixels ``[..., 2]``."""
     q = p - cam['ref']
     cb, sb = np.cos(cam['beta']), np.sin(cam['beta'])
@@ -46,7 +46,7 @@ def _project(p, cam):
 
 # detector noise
 
-def _keypoint_noise(kp, rng, img_shape, randomize=None):
+def keypoint_noise(kp, rng, img_shape, randomize=None):
     """
     Turn clean projected joints ``[M, T, V, 2]`` into pose-estimator output.
 
@@ -61,13 +61,13 @@ def _keypoint_noise(kp, rng, img_shape, randomize=None):
     xy = kp + rng.normal(size=kp.shape) * sigma
     outlier = rng.random((m, n, v)) < 0.004
     xy += outlier[..., None] * rng.normal(size=kp.shape) * 8.0 * sigma
-    score = (_JOINT_SCORE + rng.uniform(-0.12, 0.05, size=(m, 1, 1))
+    score = (JOINT_SCORE + rng.uniform(-0.12, 0.05, size=(m, 1, 1))
              + rng.normal(0.0, 0.08, size=(m, n, v)))
     score = np.clip(score, 0.05, 0.99)
     run = int(rng.integers(1, 5))
-    rate = np.minimum(_JOINT_MISS * rng.uniform(*r.joint_miss, size=(m, 1, 1)), 0.5)
+    rate = np.minimum(JOINT_MISS * rng.uniform(*r.joint_miss, size=(m, 1, 1)), 0.5)
     start = rng.random((m, v, n)) < rate.transpose(0, 2, 1) / run
-    miss = _runs(start, run).transpose(0, 2, 1)
+    miss = runs(start, run).transpose(0, 2, 1)
     miss |= (rng.random((m, n)) < 0.01)[..., None]
     inside = (xy[..., 0] >= 0) & (xy[..., 0] < w) & (xy[..., 1] >= 0) & (xy[..., 1] < h)
     score = np.where(inside, score, 0.3 * score)
@@ -85,7 +85,7 @@ def _keypoint_noise(kp, rng, img_shape, randomize=None):
     return xy.astype(np.float32), score.astype(np.float32)
 
 
-def _detect(xy, cls, held, rng, img_shape, fps):
+def detect(xy, cls, held, rng, img_shape, fps):
     """
     Turn clean part centers ``[N, T, 2]`` into instance-segmenter output.
 
@@ -99,18 +99,19 @@ def _detect(xy, cls, held, rng, img_shape, fps):
     # true positives: missed often while held, centers shifted by the occluding hand
     p_static, p_held = rng.uniform(0.02, 0.08), rng.uniform(0.25, 0.55)
     run_h = int(rng.integers(3, 9))
-    miss_s = _runs(rng.random((n_inst, n)) < p_static / 2, 2)
-    miss_h = _runs(rng.random((n_inst, n)) < p_held / run_h, run_h)
+    miss_s = runs(rng.random((n_inst, n)) < p_static / 2, 2)
+    miss_h = runs(rng.random((n_inst, n)) < p_held / run_h, run_h)
     det = inside & ~np.where(held, miss_h, miss_s)
     sigma = rng.uniform(1.5, 5.0) * np.where(held, 3.0, 1.0)[..., None]
-    shift = _noise(rng, n, 2 * n_inst, fps, 0.5, 12.0).reshape(n, n_inst, 2).transpose(1, 0, 2)
+    shift = smooth_noise(rng, n, 2 * n_inst, fps, 0.5, 12.0)
+    shift = shift.reshape(n, n_inst, 2).transpose(1, 0, 2)
     txy = xy + rng.normal(size=xy.shape) * sigma + shift * held[..., None]
     ts = 1.0 - rng.beta(1.3, 9.0, size=(n_inst, 1)) + rng.normal(0.0, 0.03, size=(n_inst, n))
     ts = np.where(held, ts * rng.uniform(0.45, 0.9, size=(n_inst, n)), ts)
     ts = np.clip(ts, 0.12, 0.995)
     # class confusions: a second, weak mask of a similar board on the same part
     confused = rng.random(n_inst) < 0.12
-    alt = np.array([rng.choice(_CONFUSABLE[c]) for c in cls], dtype=np.int64)
+    alt = np.array([rng.choice(CONFUSABLE[c]) for c in cls], dtype=np.int64)
     rate = rng.uniform(0.2, 0.6, (n_inst, 1))
     c_on = det & confused[:, None] & (rng.random((n_inst, n)) < rate)
     cxy = txy + rng.normal(size=xy.shape) * 6.0

@@ -1,13 +1,13 @@
 """Continuous streams of back-to-back actions (the demo source, the demo bag)."""
 
 import numpy as np
-from skobj_ros.datasets.synth.body import _dominant_hand, _pose, _PROGRAMS, make_subject
-from skobj_ros.datasets.synth.clips import _render, _streams
-from skobj_ros.datasets.synth.common import (_label_index, _smoothstep, _SPECS, ACTIONS, FLOOR_Z,
-                                             FPS, IMG_SHAPE, LEG, randomization, SHELF, TABLE_TOP,
+from skobj_ros.datasets.synth.body import dominant_hand, make_subject, PROGRAMS, solve_pose
+from skobj_ros.datasets.synth.clips import render, stream_rngs
+from skobj_ros.datasets.synth.common import (ACTIONS, FLOOR_Z, FPS, IMG_SHAPE, label_index, LEG,
+                                             randomization, SHELF, smoothstep, SPECS, TABLE_TOP,
                                              TABLE_Z, VIEWS)
-from skobj_ros.datasets.synth.detector import _project, _sample_camera
-from skobj_ros.datasets.synth.scene import _leg_slots, _obj, _SCRIPTS
+from skobj_ros.datasets.synth.detector import project, sample_camera
+from skobj_ros.datasets.synth.scene import leg_slots, obj, SCRIPTS
 
 
 # continuous streams of back-to-back actions
@@ -36,13 +36,13 @@ def _assembly_program(rng, n_segments=None):
 
 
 def _initial_world(rng, subject):
-    top = _obj(TABLE_TOP, [rng.uniform(-0.1, 0.1), rng.uniform(0.6, 0.75), FLOOR_Z],
-               yaw=rng.uniform(-0.2, 0.2), upside_down=False)
+    top = obj(TABLE_TOP, [rng.uniform(-0.1, 0.1), rng.uniform(0.6, 0.75), FLOOR_Z],
+              yaw=rng.uniform(-0.2, 0.2), upside_down=False)
     world = [top]
-    side = _dominant_hand(subject)[1]
+    side = dominant_hand(subject)[1]
     for k in range(4):
-        world.append(_obj(LEG, [-side * (0.55 + 0.09 * k), rng.uniform(0.3, 0.45), FLOOR_Z]))
-    world.append(_obj(SHELF, [side * rng.uniform(0.6, 0.8), rng.uniform(0.5, 0.8), FLOOR_Z]))
+        world.append(obj(LEG, [-side * (0.55 + 0.09 * k), rng.uniform(0.3, 0.45), FLOOR_Z]))
+    world.append(obj(SHELF, [side * rng.uniform(0.6, 0.8), rng.uniform(0.5, 0.8), FLOOR_Z]))
     return world
 
 
@@ -62,7 +62,7 @@ def _scene_from_world(world, spec, origin, sc, subject, side, held_idx):
     of_cls = [i for i, o in enumerate(objs) if o['cls'] == cls]
 
     def new(pos):
-        world.append(_obj(cls, np.asarray(pos) + origin))
+        world.append(obj(cls, np.asarray(pos) + origin))
         objs.append(dict(world[-1], pos=np.asarray(pos, dtype=float)))
         return len(objs) - 1
 
@@ -94,7 +94,7 @@ def _scene_from_world(world, spec, origin, sc, subject, side, held_idx):
         if target is None:
             target = new([side * 0.3, 0.5, FLOOR_Z])
         if table is not None and not objs[target]['attached'] and program != 'idle':
-            slots = _leg_slots(objs[table])
+            slots = leg_slots(objs[table])
             taken = [np.linalg.norm(slots - objs[i]['pos'], axis=1) < 0.05
                      for i in of_cls if objs[i]['attached']]
             free = ~np.any(taken, 0) if taken else np.ones(4, bool)
@@ -159,19 +159,19 @@ def generate_stream(labels=None, n_segments=None, seed=0, fps=FPS, subject=None,
             view = 'around'
     if labels is None:
         labels = _assembly_program(rng, n_segments)
-    labels = [_label_index(x) for x in labels]
+    labels = [label_index(x) for x in labels]
     if not labels:
         raise ValueError('a stream needs at least one segment')
-    cam = _sample_camera(rng, view, img_shape, r)
+    cam = sample_camera(rng, view, img_shape, r)
     world = _initial_world(rng, subject)
     origin = np.zeros(3)
     held_idx, last = None, None
     joints, tracks, helds, frame_labels, segments = [], [], [], [], []
     start = 0
     for lab in labels:
-        spec = _SPECS[lab]
-        st = _streams(rng)
-        sgn = _dominant_hand(subject)[1]
+        spec = SPECS[lab]
+        st = stream_rngs(rng)
+        sgn = dominant_hand(subject)[1]
         side = sgn if st['scene'].random() < 0.75 else -sgn
         scene = _scene_from_world(world, spec, origin, st['scene'], subject, side, held_idx)
         scene['stream'] = True
@@ -179,14 +179,14 @@ def generate_stream(labels=None, n_segments=None, seed=0, fps=FPS, subject=None,
             # a table with legs lands on its legs (or its top): keep it above the floor
             top = scene['objects'][scene['target']]
             scene['rise'] = (TABLE_Z if top['upside_down'] else FLOOR_Z) - top['pos'][2]
-        out = _SCRIPTS[spec.script](scene, st['scene'], subject, fps)
+        out = SCRIPTS[spec.script](scene, st['scene'], subject, fps)
         if spec.program == 'idle':
             out['moved'] = {}  # standing by leaves every part exactly where it is
-        body = _PROGRAMS[spec.program](out, scene, st['body'], subject, fps)
+        body = PROGRAMS[spec.program](out, scene, st['body'], subject, fps)
         n = out['n']
-        j = _pose(subject, body['root'], body['w'], body['focus'], body['lean'], fps) + origin
+        j = solve_pose(subject, body['root'], body['w'], body['focus'], body['lean'], fps) + origin
         nb = max(1, min(int(round(blend_s * fps)), n))
-        fade = (1.0 - _smoothstep(np.arange(nb) / nb, 0.0, 1.0))[:, None]
+        fade = (1.0 - smoothstep(np.arange(nb) / nb, 0.0, 1.0))[:, None]
         if last is not None:
             j[:nb] += (last - j[0]) * fade[..., None]
         tr = np.repeat(np.array([o['pos'] for o in world])[:, None], n, 1)
@@ -227,21 +227,21 @@ def generate_stream(labels=None, n_segments=None, seed=0, fps=FPS, subject=None,
         full[:len(tr), a:b], held[:len(hd), a:b] = tr, hd
         for i in range(len(tr), n_obj):
             full[i, a:b] = next(t[i, 0] for t in tracks if len(t) > i)
-    st = _streams(rng)
+    st = stream_rngs(rng)
     persons = [np.concatenate(joints, 0)]
     classes = [o['cls'] for o in world]
-    clip, clean, det = _render(persons, full, classes, held, cam, st, img_shape, fps, r)
+    clip, clean, det = render(persons, full, classes, held, cam, st, img_shape, fps, r)
     if views is not None:
         clip['views'] = {}
         for i, name in enumerate(views):
             vrng = np.random.default_rng([int(seed), 1 + i])
-            vcam = _sample_camera(vrng, name, img_shape, r)
-            clip['views'][name] = _render(persons, full, classes, held, vcam, _streams(vrng),
-                                          img_shape, fps, r)[0]
+            vcam = sample_camera(vrng, name, img_shape, r)
+            clip['views'][name] = render(persons, full, classes, held, vcam, stream_rngs(vrng),
+                                         img_shape, fps, r)[0]
     if truth:
         clip['truth'] = {
             'joints3d': np.stack(persons), 'keypoint': clean.astype(np.float32),
-            'object_track': _project(full, cam).astype(np.float32), 'object_track3d': full,
+            'object_track': project(full, cam).astype(np.float32), 'object_track3d': full,
             'object_track_class': np.asarray(classes, dtype=np.int64), 'held': held,
             'is_fp': det['is_fp'], 'instance': det['instance'], 'camera': cam,
             'subject': subject,
