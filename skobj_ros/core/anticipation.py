@@ -34,7 +34,7 @@ The choices between the variants were measured on the validation scenes
 """
 
 from dataclasses import dataclass
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 from skobj_ros.core.task_model import TaskModel
@@ -67,7 +67,7 @@ class Anticipation:
 NONE = Anticipation(next_actions=(), next_in_s=None, source='none')
 
 
-def _share(dist, current):
+def _share(dist: Any, current: Any) -> Any:
     """Return ``dist`` with ``current`` set to 0, renormalized (all zeros stay zeros)."""
     dist = np.array(dist, np.float64)
     dist[current] = 0.0

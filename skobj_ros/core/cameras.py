@@ -16,6 +16,7 @@ the tests and the bench share it.
 
 import re
 import time
+from typing import Any, Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -25,7 +26,7 @@ FUSED_SCHEMA = 'skobj_ros/action_result_fused/1'
 _NAMESPACE = re.compile(r'^/?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$')
 
 
-def check_cameras(cameras):
+def check_cameras(cameras: Sequence[str]) -> Any:
     """
     Return the camera namespaces as a tuple; raise ValueError naming a bad one.
 
@@ -46,7 +47,7 @@ def check_cameras(cameras):
     return cameras
 
 
-def run_batch(items, backend, keep_input=False):
+def run_batch(items: Any, backend: Any, keep_input: bool = False) -> Any:
     """
     Encode and classify the windows ``items`` [(recognizer, snapshot)] in one forward pass.
 
@@ -85,16 +86,16 @@ class Fusion:
     sending drops out by itself), and says which cameras took part.
     """
 
-    def __init__(self, class_names, stride_sec):
+    def __init__(self, class_names: Sequence[str], stride_sec: float) -> None:
         self.class_names = list(class_names)
         self.stride_sec = float(stride_sec)
-        self._latest = {}
+        self._latest: Dict[str, Any] = {}
 
-    def add(self, camera, result):
+    def add(self, camera: str, result: Any) -> None:
         """Remember ``camera``'s newest result (an ``action_result`` dict)."""
         self._latest[camera] = result
 
-    def fuse(self):
+    def fuse(self) -> Optional[Dict[str, Any]]:
         """Return the fused result dict (schema FUSED_SCHEMA), or None before any result."""
         if not self._latest:
             return None
@@ -133,7 +134,7 @@ class CameraSet:
     a camera's results are what a single-camera node would publish for it.
     """
 
-    def __init__(self, first, cameras=()):
+    def __init__(self, first: Any, cameras: Sequence[str] = ()) -> None:
         from skobj_ros.core.recognizer import Recognizer, RecognizerConfig
         self.names = check_cameras(cameras) or ('',)
         self.cores = {self.names[0]: first}
@@ -143,14 +144,14 @@ class CameraSet:
                                           task=first.smoother.task)
         self.fusion = Fusion(first.meta.class_names, first.config.stride_sec)
         #: {camera: reason} of the cameras the last :meth:`snapshot` found no window for.
-        self.last_skipped = {}
+        self.last_skipped: Dict[str, int] = {}
 
     @property
-    def config(self):
+    def config(self) -> Any:
         """Return the settings every camera shares (the first camera's)."""
         return self.first.config
 
-    def snapshot(self, now=None):
+    def snapshot(self, now: Optional[float] = None) -> Tuple[Any, Any]:
         """
         Return ``(ready, None)``, or ``(None, reason)`` when no camera has a window.
 
@@ -165,16 +166,16 @@ class CameraSet:
         return None, self.last_skipped[self.names[0]]
 
     @property
-    def multi(self):
+    def multi(self) -> bool:
         """Return whether there are named cameras (fused outputs, per-camera topics)."""
         return self.names != ('',)
 
     @property
-    def first(self):
+    def first(self) -> Any:
         """Return the first camera's recognizer (settings, meta and backend of all)."""
         return self.cores[self.names[0]]
 
-    def reconfigure(self, **changes):
+    def reconfigure(self, **changes: Any) -> None:
         """Apply runtime setting changes to every camera; raise ValueError and keep the old."""
         self.first.reconfigure(**changes)  # raises (keeping the old settings) if bad
         for core in self.cores.values():
@@ -182,7 +183,7 @@ class CameraSet:
                 core.reconfigure(**changes)
         self.fusion.stride_sec = self.first.config.stride_sec
 
-    def snapshots(self, now=None):
+    def snapshots(self, now: Optional[float] = None) -> Tuple[Any, Any]:
         """Return ``([(camera, snapshot)], {camera: skip reason})`` for one tick."""
         ready, skipped = [], {}
         for name, core in self.cores.items():
@@ -193,7 +194,8 @@ class CameraSet:
                 ready.append((name, snap))
         return ready, skipped
 
-    def run_tick(self, snap, keep_input=False, clock=time.monotonic):
+    def run_tick(self, snap: Any, keep_input: bool = False,
+                 clock: Any = time.monotonic) -> Tuple[Any, ...]:
         """
         Classify one tick's windows; return ``(out, fused, imgs, run_ms, latency_ms)``.
 
@@ -215,7 +217,7 @@ class CameraSet:
             fused['latency_ms'] = latency
         return out, fused, imgs, run_ms, latency
 
-    def describe(self):
+    def describe(self) -> Any:
         """Return the one start-up line: model, backend, window, cameras, classes, training."""
         from skobj_ros.networks.provenance import training_summary
         core = self.first
@@ -229,7 +231,7 @@ class CameraSet:
                    if self.multi else '')
                 + f'; classes {list(meta.class_names)}; {training_summary(meta)}')
 
-    def run(self, ready, keep_input=False):
+    def run(self, ready: Any, keep_input: bool = False) -> Tuple[Any, Any, Any]:
         """
         Classify the windows ``ready`` [(camera, snapshot)] in one batch.
 
@@ -253,7 +255,7 @@ class CameraSet:
         return out, self.fusion.fuse(), first
 
 
-def build_cameras(params, no_model, call=None):
+def build_cameras(params: Any, no_model: Any, call: Any = None) -> Tuple[Any, Any]:
     """
     Return ``(cameras, warmup_ms)``: the :class:`CameraSet` the node's parameters describe.
 

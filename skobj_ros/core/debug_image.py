@@ -11,6 +11,8 @@ recognizer publishes it as ``debug_image`` (``bgr8``) when asked to; RViz and
 Foxglove show it as any camera image.
 """
 
+from typing import Any, Dict, List, Tuple
+
 import cv2
 import numpy as np
 
@@ -22,7 +24,7 @@ PANEL_WIDTH = 256
 TEXT_HEIGHT = 84
 
 
-def _panel(heat, width, colormap, title):
+def _panel(heat: Any, width: int, colormap: Any, title: Any) -> Any:
     """Return one colour-mapped panel of a [H, W] map in [0, 1], ``width`` pixels wide."""
     h, w = heat.shape
     height = max(1, int(round(width * h / max(w, 1))))
@@ -34,8 +36,8 @@ def _panel(heat, width, colormap, title):
     return img
 
 
-def split_channels(channels, modality, num_joints=NUM_JOINTS,
-                   num_object_classes=len(IKEA_OBJECT_CLASSES)):
+def split_channels(channels: Any, modality: str, num_joints: int = NUM_JOINTS,
+                   num_object_classes: int = len(IKEA_OBJECT_CLASSES)) -> Tuple[Any, Any]:
     """Return the (joint, object) channel slices of an input with ``channels`` channels."""
     if modality not in MODALITIES:
         raise ValueError(f'modality must be one of {MODALITIES}, got {modality!r}')
@@ -47,8 +49,9 @@ def split_channels(channels, modality, num_joints=NUM_JOINTS,
     return slice(0, joints), slice(joints, joints + objects)
 
 
-def window_image(imgs, modality='both', top=(), frames=None, num_joints=NUM_JOINTS,
-                 num_object_classes=len(IKEA_OBJECT_CLASSES), panel_width=PANEL_WIDTH):
+def window_image(imgs: np.ndarray, modality: str = 'both', top: Any = (), frames: Any = None,
+                 num_joints: int = NUM_JOINTS, num_object_classes: int = len(IKEA_OBJECT_CLASSES),
+                 panel_width: Any = PANEL_WIDTH) -> Any:
     """
     Return the debug picture (uint8 BGR ``[h, w, 3]``) of one window's network input.
 
@@ -83,13 +86,13 @@ def window_image(imgs, modality='both', top=(), frames=None, num_joints=NUM_JOIN
     return image
 
 
-def result_image(imgs, meta, result):
+def result_image(imgs: np.ndarray, meta: Any, result: Any) -> Any:
     """Return the debug picture of a window's network input ``imgs`` and its ``result``."""
     return window_image(imgs, meta.modality, top_k(result['scores']), frames=result['frames'],
                         num_joints=len(meta.joint_names),
                         num_object_classes=len(meta.object_classes))
 
 
-def top_k(scores, k=3):
+def top_k(scores: Dict[str, float], k: int = 3) -> List[Tuple[str, float]]:
     """Return the ``k`` best ``(label, score)`` pairs of an action_result ``scores`` dict."""
     return sorted(scores.items(), key=lambda item: -item[1])[:k]

@@ -35,6 +35,7 @@ totals since start are reported alongside.  Levels (see :class:`Thresholds`):
 from dataclasses import dataclass, field
 import math
 import threading
+from typing import Any, List, Optional, Sequence, Tuple
 
 import numpy as np
 from skobj_ros.core.inputs import NodeState, stream_silent
@@ -62,13 +63,14 @@ class Thresholds:
 KEEP_UP_MIN_SAMPLES = 5
 
 
-def cannot_keep_up(window_ms_p50, stride_sec, samples):
+def cannot_keep_up(window_ms_p50: Optional[float], stride_sec: float, samples: Any) -> bool:
     """Return whether a median window time of ``window_ms_p50`` misses the stride."""
     return (window_ms_p50 is not None and samples >= KEEP_UP_MIN_SAMPLES
             and window_ms_p50 > 1e3 * stride_sec)
 
 
-def keep_up_advice(window_ms_p50, stride_sec, num_threads=0, cameras=1):
+def keep_up_advice(window_ms_p50: float, stride_sec: float, num_threads: int = 0,
+                   cameras: int = 1) -> str:
     """
     Return the one line that says the CPU cannot keep up, with the numbers and what to change.
 
@@ -95,12 +97,13 @@ class KeepUpCheck:
     (:func:`keep_up_advice`), afterwards None, until ``stride_sec`` changes.
     """
 
-    def __init__(self):
-        self._said_for = None
+    def __init__(self) -> None:
+        self._said_for: Optional[float] = None
 
-    def check(self, window_ms_p50, stride_sec, samples, num_threads=0, cameras=1):
+    def check(self, window_ms_p50: Optional[float], stride_sec: float, samples: Any,
+              num_threads: int = 0, cameras: int = 1) -> Optional[str]:
         """Return the log line the first time the CPU falls behind this stride, else None."""
-        if not cannot_keep_up(window_ms_p50, stride_sec, samples):
+        if window_ms_p50 is None or not cannot_keep_up(window_ms_p50, stride_sec, samples):
             return None
         if self._said_for == stride_sec:
             return None
@@ -116,7 +119,7 @@ class RingBuffer:
     the lock; both sides hold it for microseconds.
     """
 
-    def __init__(self, size=200):
+    def __init__(self, size: Any = 200) -> None:
         if size < 1:
             raise ValueError(f'size must be >= 1, got {size!r}')
         self._values = np.zeros(int(size), np.float64)
@@ -124,20 +127,20 @@ class RingBuffer:
         self._lock = threading.Lock()
 
     @property
-    def size(self):
+    def size(self) -> Any:
         """Return the capacity (samples kept)."""
         return self._values.size
 
-    def __len__(self):
+    def __len__(self) -> Any:
         return min(self._count, self._values.size)
 
-    def add(self, value):
+    def add(self, value: Any) -> None:
         """Record one sample, overwriting the oldest once full."""
         with self._lock:
             self._values[self._count % self._values.size] = value
             self._count += 1
 
-    def percentiles(self, qs=(50.0, 95.0)):
+    def percentiles(self, qs: Any = (50.0, 95.0)) -> Optional[List[Any]]:
         """Return the ``qs`` percentiles of the samples held, or None when there are none."""
         with self._lock:
             n = min(self._count, self._values.size)
@@ -157,7 +160,7 @@ class Status:
     values: list  # [(key, value str)]
 
 
-def _fmt(value):
+def _fmt(value: Any) -> Any:
     if value is None:
         return 'never'
     if isinstance(value, float):
@@ -165,11 +168,12 @@ def _fmt(value):
     return str(value)
 
 
-def _delta(now, before, key):
+def _delta(now: Any, before: Any, key: str) -> Any:
     return now.get(key, 0) - before.get(key, 0)
 
 
-def topic_inputs(topics, state, before, dt, thresholds):
+def topic_inputs(topics: Sequence[str], state: Any, before: Any, dt: float,
+                 thresholds: Any) -> Tuple[Any, Any, Any]:
     """
     Return ``(level, problems, values)`` for the input topics of any node.
 
@@ -207,7 +211,8 @@ class Diagnostics:
     (milliseconds: encode + classify, and newest frame arrival to publish).
     """
 
-    def __init__(self, prefix, now, thresholds=None, samples=200):
+    def __init__(self, prefix: str, now: float, thresholds: Any = None,
+                 samples: int = 200) -> None:
         self.prefix = prefix
         self.thresholds = thresholds or Thresholds()
         self.inference = RingBuffer(samples)
@@ -216,18 +221,19 @@ class Diagnostics:
         self._before = None
         self._before_time = float(now)
 
-    def record_window(self, inference_ms, latency_ms):
+    def record_window(self, inference_ms: float, latency_ms: float) -> None:
         """Record the timings of one classified window (any thread)."""
         self.inference.add(inference_ms)
         self.latency.add(latency_ms)
 
-    def keep_up_line(self, stride_sec, num_threads=0, cameras=1):
+    def keep_up_line(self, stride_sec: float, num_threads: int = 0,
+                     cameras: int = 1) -> Any:
         """Return the log line the first time the median window misses the stride, else None."""
         p50 = self.inference.percentiles((50.0,))
-        return self._keep_up.check(p50 and p50[0], stride_sec, len(self.inference), num_threads,
-                                   cameras)
+        return self._keep_up.check(p50[0] if p50 else None, stride_sec, len(self.inference),
+                                   num_threads, cameras)
 
-    def report(self, now, state):
+    def report(self, now: float, state: Any) -> Any:
         """Return the four statuses for the period since the previous report."""
         before = self._before or NodeState(received={}, rejected={}, skipped={}, windows=0)
         dt = max(float(now) - self._before_time, 1e-9)
@@ -236,11 +242,11 @@ class Diagnostics:
         self._before, self._before_time = state, float(now)
         return statuses
 
-    def _name(self, component):
+    def _name(self, component: Any) -> str:
         return f'{self.prefix}: {component}'
 
     # -- components ------------------------------------------------------------------------------
-    def _inputs(self, state, before, dt):
+    def _inputs(self, state: Any, before: Any, dt: float) -> Any:
         t = self.thresholds
         level, problems, values = topic_inputs(('skeletons', 'objects'), state, before, dt, t)
         values.append(('skeleton_age_s', _fmt(state.skeleton_age)))
@@ -253,14 +259,14 @@ class Diagnostics:
         message = '; '.join(problems) if problems else 'receiving'
         return Status(level, self._name('inputs'), message, values)
 
-    def _windows(self, state, before, dt):
+    def _windows(self, state: Any, before: Any, dt: float) -> Any:
         t = self.thresholds
         ran = state.windows - before.windows
         skipped = {reason: _delta(state.skipped, before.skipped, reason)
                    for reason in state.skipped}
         ticks = ran + sum(skipped.values())
         times = self.inference.percentiles((50.0,))
-        p50 = times and times[0]
+        p50 = times[0] if times else None
         values = [('windows_run', _fmt(state.windows)), ('windows_hz', _fmt(ran / dt)),
                   ('stride_sec', _fmt(state.stride_sec)), ('window_sec', _fmt(state.window_sec)),
                   ('window_ms_p50', _fmt(p50)), ('min_frames', _fmt(state.min_frames))]
@@ -291,7 +297,7 @@ class Diagnostics:
             message = 'idle (no fresh skeletons)'
         return Status(level, self._name('windows'), message, values)
 
-    def _inference(self, state):
+    def _inference(self, state: Any) -> Any:
         times = self.inference.percentiles()
         lat = self.latency.percentiles()
         values = [('samples', _fmt(len(self.inference))),
@@ -309,7 +315,7 @@ class Diagnostics:
         return Status(OK, self._name('inference'),
                       f'p50 {times[0]:.0f} ms, p95 {times[1]:.0f} ms per window', values)
 
-    def _objects(self, state, before, dt):
+    def _objects(self, state: Any, before: Any, dt: float) -> Any:
         got = _delta(state.received, before.received, 'objects')
         values = [('objects_hz', _fmt(got / dt)), ('object_age_s', _fmt(state.object_age)),
                   ('silent_episodes', _fmt(state.silent_episodes)),
@@ -339,8 +345,8 @@ class CentersState:
     instances: int = 0  # instances published in total
     dropped: dict = field(default_factory=dict)  # reason -> instances / pixels not published
     unpaired: dict = field(default_factory=dict)  # 'no_scores' / 'no_mask' -> count
-    mask_age: float = None  # seconds since the last accepted mask
-    budget_ms: float = None  # time per mask that keeps up with the input rate
+    mask_age: Optional[float] = None  # seconds since the last accepted mask
+    budget_ms: Optional[float] = None  # time per mask that keeps up with the input rate
 
 
 class CentersDiagnostics:
@@ -354,14 +360,15 @@ class CentersDiagnostics:
     when its p95 exceeds the period masks arrive at (the node would queue).
     """
 
-    def __init__(self, prefix, now, thresholds=None, samples=200):
+    def __init__(self, prefix: str, now: float, thresholds: Any = None,
+                 samples: int = 200) -> None:
         self.prefix = prefix
         self.thresholds = thresholds or Thresholds()
         self.processing = RingBuffer(samples)
         self._before = None
         self._before_time = float(now)
 
-    def report(self, now, state):
+    def report(self, now: float, state: Any) -> List[Any]:
         """Return the two statuses for the period since the previous report."""
         before = self._before or CentersState(received={}, rejected={})
         dt = max(float(now) - self._before_time, 1e-9)
@@ -396,7 +403,7 @@ class CentersDiagnostics:
         return [inputs, Status(level, f'{self.prefix}: objects', message, values)]
 
 
-def parameters_status(prefix, unknown):
+def parameters_status(prefix: str, unknown: Any) -> Any:
     """
     Return the ``<node>: parameters`` status: WARN while start-up overrides named no parameter.
 

@@ -23,6 +23,7 @@ starts an episode, once, ended by its next message.
 from collections import Counter
 from dataclasses import dataclass, field
 import threading
+from typing import Any, Dict, Optional, Set, Tuple
 
 from skobj_ros.messages.clouds import objects_from_cloud, skeletons_from_cloud
 from skobj_ros.messages.errors import CloudError
@@ -31,12 +32,12 @@ from skobj_ros.messages.errors import CloudError
 KINDS = ('skeletons', 'objects')
 
 
-def stream_silent(age, timeout):
+def stream_silent(age: Any, timeout: float) -> bool:
     """Return whether a stream last heard ``age`` seconds ago (None: never) is silent."""
     return age is None or age > timeout
 
 
-def check_stamp_ahead(kind, stamp, now, max_ahead):
+def check_stamp_ahead(kind: str, stamp: float, now: float, max_ahead: float) -> None:
     """
     Reject a stamp more than ``max_ahead`` seconds ahead of the clock ``now`` (a broken clock).
 
@@ -60,8 +61,8 @@ class NodeState:
     skipped: dict  # reason -> stride ticks without a window
     windows: int  # windows classified and published
     resets: dict = field(default_factory=dict)  # 'topic/reason' -> buffer resets
-    skeleton_age: float = None  # seconds since the last accepted skeleton message
-    object_age: float = None  # seconds since the last accepted object message
+    skeleton_age: Optional[float] = None  # seconds since the last accepted skeleton message
+    object_age: Optional[float] = None  # seconds since the last accepted object message
     objects_used: bool = True  # the model has object channels
     objects_silent: bool = False  # the node is in a silent-object episode
     silent_episodes: int = 0
@@ -78,14 +79,15 @@ class Arrival:
 
     kind: str
     frame: object = None  # the accepted Skeletons / Objects
-    error: Exception = None  # why it was dropped (None: accepted)
-    reason: str = None  # the rejection's reason code ('internal': a bug met the message)
-    reset: str = None  # the window / object buffer was reset: why ('backwards', 'gap', ...)
+    error: Optional[Exception] = None  # why it was dropped (None: accepted)
+    reason: Optional[str] = None  # the rejection's reason code ('internal': a bug met the message)
+    # the window / object buffer was reset: why ('backwards', 'gap', ...)
+    reset: Optional[str] = None
     resets: int = 0  # resets of this kind and reason so far
     objects_back: bool = False  # an object message that ended a silent-object episode
 
     @property
-    def accepted(self):
+    def accepted(self) -> bool:
         """Return whether the message was used."""
         return self.error is None
 
@@ -105,29 +107,33 @@ class InputMonitor:
     consistently.
     """
 
-    def __init__(self, cores, lock=None):
+    def __init__(self, cores: Any, lock: Any = None) -> None:
         self.cores = dict(cores)
         self.first = next(iter(self.cores.values()))
         self.lock = lock or threading.Lock()
-        self.received, self.rejected, self.skipped = Counter(), Counter(), Counter()
-        self.resets = Counter()
+        self.received: Counter[str] = Counter()
+        self.rejected: Counter[Tuple[str, str]] = Counter()
+        self.skipped: Counter[str] = Counter()
+        self.resets: Counter[str] = Counter()
         self.windows = self.debug_images = self.silent_episodes = 0
         self.objects_silent = False
         self.last_received = dict.fromkeys(KINDS)  # kind -> steady time of the last accepted
-        self.last_arrival = {}  # camera -> steady time of its last message, accepted or not
-        self.deaf = set()  # cameras in a no-input episode (warned about once)
+        # camera -> steady time of its last message, accepted or not
+        self.last_arrival: Dict[str, float] = {}
+        self.deaf: Set[str] = set()  # cameras in a no-input episode (warned about once)
 
     @property
-    def objects_used(self):
+    def objects_used(self) -> bool:
         """Return whether the model has object channels (else objects are never silent)."""
         return self.first.meta.modality != 'skeleton'
 
     @property
-    def objects_expected(self):
+    def objects_expected(self) -> bool:
         """Return whether a window should wait for its objects (used, and not silent now)."""
         return self.objects_used and not self.objects_silent
 
-    def receive(self, kind, msg, camera='', received=0.0, now=0.0, max_ahead=0.0):
+    def receive(self, kind: str, msg: Any, camera: str = '', received: float = 0.0,
+                now: float = 0.0, max_ahead: float = 0.0) -> Any:
         """
         Parse one ``kind`` cloud of ``camera`` and add it to that camera's recognizer.
 
@@ -141,6 +147,7 @@ class InputMonitor:
             core = self.cores[camera]
             cfg, meta = self.first.config, self.first.meta
             size = (cfg.image_width, cfg.image_height)
+            frame: Any
             if kind == 'skeletons':
                 frame = skeletons_from_cloud(msg, num_joints=len(meta.joint_names),
                                              image_size=size, received=received)
@@ -168,17 +175,17 @@ class InputMonitor:
             arrival.objects_back = True
         return arrival
 
-    def _reject(self, kind, exc, reason):
+    def _reject(self, kind: str, exc: Any, reason: str) -> Any:
         with self.lock:
             self.rejected[(kind, reason)] += 1
         return Arrival(kind, error=exc, reason=reason)
 
-    def skip(self, reason):
+    def skip(self, reason: str) -> None:
         """Count one stride tick without a window, by reason."""
         with self.lock:
             self.skipped[reason] += 1
 
-    def count_tick(self, snap, why, cameras_skipped=None):
+    def count_tick(self, snap: Any, why: Any, cameras_skipped: Any = None) -> None:
         """
         Count one stride tick's outcome: no window (``why``), or each camera left out of it.
 
@@ -192,17 +199,17 @@ class InputMonitor:
         elif why is not None:
             self.skip(why)
 
-    def count_windows(self, n=1):
+    def count_windows(self, n: int = 1) -> None:
         """Count ``n`` windows classified and published."""
         with self.lock:
             self.windows += n
 
-    def count_debug_image(self):
+    def count_debug_image(self) -> None:
         """Count one debug picture published."""
         with self.lock:
             self.debug_images += 1
 
-    def check_objects(self, now, timeout):
+    def check_objects(self, now: float, timeout: float) -> bool:
         """
         Return True when a silent-object episode starts now (the caller warns, once).
 
@@ -219,7 +226,7 @@ class InputMonitor:
         self.silent_episodes += 1
         return True
 
-    def check_inputs(self, now, warn_sec, since):
+    def check_inputs(self, now: float, warn_sec: float, since: Any) -> Any:
         """
         Return the cameras whose no-input episode starts now (the caller warns, once each).
 
@@ -237,11 +244,11 @@ class InputMonitor:
                 out.append(camera)
         return out
 
-    def state(self, now, object_timeout_sec):
+    def state(self, now: float, object_timeout_sec: float) -> Any:
         """Return a consistent :class:`NodeState` copy at steady time ``now``."""
         cfg = self.first.config
 
-        def age(kind):
+        def age(kind: str) -> Any:
             last = self.last_received[kind]
             return None if last is None else now - last
         with self.lock:
@@ -255,7 +262,7 @@ class InputMonitor:
                 stride_sec=cfg.stride_sec, window_sec=cfg.window_sec,
                 min_frames=cfg.min_frames)
 
-    def messages(self):
+    def messages(self) -> Any:
         """Return every message seen per kind, accepted or not."""
         seen = Counter(self.received)
         for (kind, _), n in self.rejected.items():

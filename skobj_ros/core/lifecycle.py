@@ -12,11 +12,14 @@ the process (ros2/rclpy#1209, fixed upstream after the Jazzy wheels):
 :class:`skobj_ros.nodes.lifecycle.GuardedLifecycleNode` checks here first.
 """
 
+from typing import Any, Tuple
+
 #: The states a node rests in; in any other (configuring, ...) a transition is running.
 PRIMARY_STATES = ('unconfigured', 'inactive', 'active', 'finalized')
 
 
-def resolve_request(state, available, transition_id=0, label='', busy=False):
+def resolve_request(state: Any, available: Any, transition_id: int = 0, label: str = '',
+                    busy: bool = False) -> Tuple[Any, Any]:
     """
     Return ``(transition id, None)`` if the request is valid in ``state``, else ``(None, why)``.
 

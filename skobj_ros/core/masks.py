@@ -37,6 +37,7 @@ rejected whole with its :class:`~skobj_ros.messages.errors.ImageError`.
 """
 
 from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Tuple
 
 import cv2
 import numpy as np
@@ -50,7 +51,8 @@ _MAX_GROUPED = 64
 
 
 # -- centers of mass ------------------------------------------------------------------------------
-def center_of_mass(mask, origin=(0, 0)):
+def center_of_mass(mask: np.ndarray, origin: Tuple[float, float] = (0, 0)
+                   ) -> Optional[Tuple[float, float, float]]:
     """
     Return ``(x, y, area)`` of a binary mask's pixels (``cv2.moments``), or None if empty.
 
@@ -63,7 +65,7 @@ def center_of_mass(mask, origin=(0, 0)):
     return (m['m10'] / m['m00'] + origin[0], m['m01'] / m['m00'] + origin[1], m['m00'])
 
 
-def _binary(mask):
+def _binary(mask: np.ndarray) -> Any:
     mask = np.asarray(mask)
     if mask.dtype != np.uint8:
         mask = (mask != 0).view(np.uint8)
@@ -81,7 +83,7 @@ class Instances:
     areas: np.ndarray  # [N] int64 mask pixels
     dropped: dict = field(default_factory=dict)  # reason -> instances dropped ('small', ...)
 
-    def __len__(self):
+    def __len__(self) -> Any:
         return len(self.class_ids)
 
 
@@ -97,7 +99,7 @@ class MaskSettings:
     max_objects: int = 256
 
 
-def _boxes_overlap(boxes):
+def _boxes_overlap(boxes: np.ndarray) -> List[Any]:
     """Return the groups (index arrays) of boxes ``[N, 4]`` (x, y, w, h) connected by overlap."""
     n = len(boxes)
     x0, y0 = boxes[:, 0], boxes[:, 1]
@@ -113,13 +115,13 @@ def _boxes_overlap(boxes):
     return [np.flatnonzero(group == g) for g in np.unique(group)]
 
 
-def _union(boxes):
+def _union(boxes: np.ndarray) -> Tuple[Any, Any, Any, Any]:
     x0, y0 = boxes[:, 0].min(), boxes[:, 1].min()
     x1, y1 = (boxes[:, 0] + boxes[:, 2]).max(), (boxes[:, 1] + boxes[:, 3]).max()
     return int(x0), int(y0), int(x1 - x0), int(y1 - y0)
 
 
-def _outer_boxes(binary, mode=cv2.RETR_EXTERNAL):
+def _outer_boxes(binary: np.ndarray, mode: int = cv2.RETR_EXTERNAL) -> Any:
     """Return the bounding boxes ``[N, 4]`` of the 8-connected components' outer borders."""
     contours, hierarchy = cv2.findContours(binary, mode, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
@@ -129,7 +131,7 @@ def _outer_boxes(binary, mode=cv2.RETR_EXTERNAL):
     return np.array([cv2.boundingRect(c) for c in contours], np.int64).reshape(-1, 4)
 
 
-def _regions(foreground):
+def _regions(foreground: Any) -> List[Any]:
     """
     Return disjoint boxes that together hold every foreground pixel, each whole blobs.
 
@@ -146,7 +148,7 @@ def _regions(foreground):
         boxes = np.array([_union(boxes[g]) for g in groups], np.int64)
 
 
-def _moments(binary, scores):
+def _moments(binary: np.ndarray, scores: Optional[np.ndarray]) -> Tuple[Any, Any, Any, Any]:
     """Return (m00, m10, m01, score sum) of the nonzero pixels of ``binary``."""
     m = cv2.moments(binary, binaryImage=True)
     total = None
@@ -155,7 +157,7 @@ def _moments(binary, scores):
     return m['m00'], m['m10'], m['m01'], total
 
 
-def _class_components(binary, scores, out):
+def _class_components(binary: np.ndarray, scores: Optional[np.ndarray], out: Any) -> None:
     """Append (m00, m10, m01, score sum) of each 8-connected component of ``binary``."""
     boxes = _outer_boxes(binary, cv2.RETR_CCOMP)
     groups = ([np.arange(len(boxes))] if len(boxes) > _MAX_GROUPED
@@ -184,7 +186,7 @@ def _class_components(binary, scores, out):
             out.append((m00, (centroids[k, 0] + x) * m00, (centroids[k, 1] + y) * m00, total))
 
 
-def _foreground(pixels):
+def _foreground(pixels: np.ndarray) -> Any:
     """
     Return the nonzero pixels of a class or class + instance map as an 8-bit mask.
 
@@ -199,9 +201,10 @@ def _foreground(pixels):
     return cv2.compare(wide, 0, cv2.CMP_NE)
 
 
-def _find(pixels, scores, class_ids, num_classes, dropped):
+def _find(pixels: np.ndarray, scores: Optional[np.ndarray], class_ids: Any, num_classes: int,
+          dropped: Any) -> Any:
     """Return ``{key: [m00, m10, m01, score sum, class_id]}`` over every region of the mask."""
-    found = {}
+    found: Dict[Tuple[int, ...], List[Any]] = {}
     wanted = np.zeros(num_classes + 1, bool)
     wanted[np.asarray(class_ids, np.int64) + 1] = True
     for x, y, w, h in _regions(_foreground(pixels)):
@@ -221,7 +224,7 @@ def _find(pixels, scores, class_ids, num_classes, dropped):
         for value in np.flatnonzero(counts[:num_classes + 1] * wanted):
             binary = cv2.compare(cls, int(value), cv2.CMP_EQ)
             if instances is None:
-                local = []
+                local: List[Any] = []
                 _class_components(binary, sc, local)
                 for i, (m00, m10, m01, total) in enumerate(local):
                     found[(x, y, int(value), i)] = [m00, m10 + x * m00, m01 + y * m00, total,
@@ -244,7 +247,7 @@ def _find(pixels, scores, class_ids, num_classes, dropped):
     return found
 
 
-def find_instances(pixels, settings, scores=None):
+def find_instances(pixels: np.ndarray, settings: Any, scores: Optional[np.ndarray] = None) -> Any:
     """
     Return the :class:`Instances` of a decoded mask (see ``messages.images.decode_image``).
 
@@ -263,7 +266,7 @@ def find_instances(pixels, settings, scores=None):
                          'size', f'must match the mask ({w}x{h})')
     keep = set(settings.keep_classes) if settings.keep_classes else None
     class_ids = [c for c in range(settings.num_classes) if keep is None or c in keep]
-    dropped = {}
+    dropped: Dict[str, int] = {}
     found = _find(pixels, scores, class_ids, settings.num_classes, dropped)
     arr = np.array([v[:3] + [v[4]] for v in found.values()], np.float64).reshape(-1, 4)
     score = np.array([settings.default_score if v[3] is None else v[3] / v[0]
@@ -286,7 +289,7 @@ def find_instances(pixels, settings, scores=None):
                      dropped=dropped)
 
 
-def mask_to_instances(msg, settings, score_msg=None):
+def mask_to_instances(msg: Any, settings: Any, score_msg: Any = None) -> Any:
     """Decode a mask message (and its score image) and return its :class:`Instances`."""
     pixels = decode_image(msg)
     scores = None if score_msg is None else decode_scores(score_msg)
@@ -304,14 +307,14 @@ class ScorePairer:
     ``size`` of each are held, so a stream of one kind alone cannot grow it.
     """
 
-    def __init__(self, timeout_sec=0.2, size=8):
+    def __init__(self, timeout_sec: float = 0.2, size: Any = 8) -> None:
         self.timeout_sec = float(timeout_sec)
         self.size = int(size)
-        self._masks = {}  # stamp key -> (item, arrival)
-        self._scores = {}
+        self._masks: Dict[Any, Any] = {}  # stamp key -> (item, arrival)
+        self._scores: Dict[Any, Any] = {}
         self.unpaired = {'no_scores': 0, 'no_mask': 0}
 
-    def _hold(self, table, key, item, now, reason):
+    def _hold(self, table: Any, key: str, item: Any, now: float, reason: str) -> List[Any]:
         table[key] = (item, now)
         while len(table) > self.size:
             oldest = min(table, key=lambda k: table[k][1])
@@ -321,7 +324,7 @@ class ScorePairer:
             self.unpaired[reason] += 1
         return []
 
-    def add_mask(self, key, item, now, wait=True):
+    def add_mask(self, key: str, item: Any, now: float, wait: float = True) -> Any:
         """Return the (mask, scores or None) pairs ready now; ``wait``: a score stream exists."""
         if key in self._scores:
             return [(item, self._scores.pop(key)[0])]
@@ -331,14 +334,14 @@ class ScorePairer:
         self.unpaired['no_scores'] += len(ready)
         return ready
 
-    def add_scores(self, key, item, now):
+    def add_scores(self, key: str, item: Any, now: float) -> List[Any]:
         """Return the (mask, scores) pair this score image completes, if its mask is waiting."""
         if key in self._masks:
             return [(self._masks.pop(key)[0], item)]
         self._hold(self._scores, key, item, now, 'no_mask')
         return []
 
-    def expire(self, now):
+    def expire(self, now: float) -> Any:
         """Return the masks that waited too long, with None scores; drop stale score images."""
         ready = []
         for table, reason in ((self._masks, 'no_scores'), (self._scores, 'no_mask')):
@@ -349,12 +352,12 @@ class ScorePairer:
                     ready.append((item, None))
         return ready
 
-    def waiting(self):
+    def waiting(self) -> Any:
         """Return how many masks wait for their score image."""
         return len(self._masks)
 
 
-def pair_key(msg):
+def pair_key(msg: Any) -> Tuple[Any, Any]:
     """Return the exact stamp a mask and its score image share (the pairing key)."""
     return int(msg.header.stamp.sec), int(msg.header.stamp.nanosec)
 
@@ -368,21 +371,21 @@ class MaskPeriod:
     segmenter paused) or none at all does not enter the average.
     """
 
-    def __init__(self):
-        self.last = None  # steady time of the last mask
-        self.period = None  # smoothed seconds between masks
+    def __init__(self) -> None:
+        self.last: Optional[float] = None  # steady time of the last mask
+        self.period: Optional[float] = None  # smoothed seconds between masks
 
-    def add(self, now):
+    def add(self, now: float) -> None:
         """Record a mask arriving at steady time ``now``."""
         if self.last is not None and 0.0 < now - self.last < 5.0:
             gap = now - self.last
             self.period = gap if self.period is None else 0.9 * self.period + 0.1 * gap
         self.last = now
 
-    def age(self, now):
+    def age(self, now: float) -> Any:
         """Return seconds since the last mask, or None before the first."""
         return None if self.last is None else now - self.last
 
-    def budget_ms(self):
+    def budget_ms(self) -> Any:
         """Return the smoothed period in milliseconds, or None before two masks."""
         return None if self.period is None else 1e3 * self.period

@@ -5,8 +5,10 @@ Kept apart from the backends (``skobj_ros.backends.cpu`` re-exports it) so
 light nodes (``mask_centers``) can use them without importing torch.
 """
 
+from typing import Any
 
-def retain_freed_memory(mmap_threshold=32 << 20, trim_threshold=128 << 20):
+
+def retain_freed_memory(mmap_threshold: Any = 32 << 20, trim_threshold: Any = 128 << 20) -> bool:
     """
     Make glibc's malloc keep freed blocks for reuse (this process); return whether it applied.
 

@@ -21,6 +21,7 @@ unconfigured; the others may change at any time.
 from dataclasses import dataclass
 import difflib
 from pathlib import Path
+from typing import Any, Dict, Optional
 
 from skobj_ros.core.persons import PERSON_SELECTION_CHOICES
 from skobj_ros.layout import OBJECT_MODES
@@ -41,12 +42,13 @@ class Param:
     default: object
     description: str
     read_only: bool = False
-    bounds: tuple = None  # (min, max) for numbers, both inclusive
-    choices: tuple = None  # allowed strings
-    file: str = None  # a path to a file of this kind (FILE_CHECKS), checked before torch loads
+    bounds: Optional[tuple] = None  # (min, max) for numbers, both inclusive
+    choices: Optional[tuple] = None  # allowed strings
+    # a path to a file of this kind (FILE_CHECKS), checked before torch loads
+    file: Optional[str] = None
 
     @property
-    def kind(self):
+    def kind(self) -> Any:
         """Return the Python type of the value (list = array of strings)."""
         return type(self.default)
 
@@ -201,7 +203,7 @@ MASK_CENTERS_PARAMS_BY_NAME = {p.name: p for p in MASK_CENTERS_PARAMS}
 TABLES = {'recognizer': PARAMS, 'mask_centers': MASK_CENTERS_PARAMS}
 
 
-def unknown_parameter(name, known):
+def unknown_parameter(name: str, known: Any) -> str:
     """
     Return the one line that names an undeclared parameter and the nearest declared one.
 
@@ -213,18 +215,18 @@ def unknown_parameter(name, known):
     return f"unknown parameter '{name}' ({hint})"
 
 
-def default(name):
+def default(name: str) -> Any:
     """Return the default of parameter ``name`` (a fresh list for string arrays)."""
     value = PARAMS_BY_NAME[name].default
     return list(value) if isinstance(value, list) else value
 
 
-def defaults():
+def defaults() -> Dict[str, Any]:
     """Return ``{name: default}`` for every parameter."""
     return {p.name: default(p.name) for p in PARAMS}
 
 
-def coerce(name, value):
+def coerce(name: str, value: Any) -> Any:
     """Return ``value`` as its parameter stores it: an int literal is a fine float."""
     param = PARAMS_BY_NAME.get(name)
     if (param is not None and param.kind is float and isinstance(value, int)
@@ -233,7 +235,7 @@ def coerce(name, value):
     return value
 
 
-def check_value(name, value, table=None):
+def check_value(name: str, value: Any, table: Any = None) -> Optional[str]:
     """
     Return None if ``value`` is acceptable for ``name``, else the reason it is not.
 
@@ -258,7 +260,7 @@ def check_value(name, value, table=None):
     return None
 
 
-def validate(values):
+def validate(values: Any) -> None:
     """Raise ValueError naming the first of ``values`` (name -> value) that is not acceptable."""
     for name, value in values.items():
         reason = check_value(name, value)
@@ -266,7 +268,7 @@ def validate(values):
             raise ValueError(reason)
 
 
-def resolve(overrides=None, ignore=('use_sim_time',)):
+def resolve(overrides: Any = None, ignore: Any = ('use_sim_time',)) -> Any:
     """
     Return every parameter: the defaults updated by ``overrides``, checked.
 
@@ -292,13 +294,13 @@ def resolve(overrides=None, ignore=('use_sim_time',)):
     return values
 
 
-def _check_checkpoint(path):
+def _check_checkpoint(path: Any) -> None:
     from skobj_ros.networks.checkfile import check_file  # stdlib only: no torch
     check_file(path)
 
 
 #: Param.file -> a function raising ValueError (one line) when the path is no such file.
-def _check_task_model(path):
+def _check_task_model(path: Any) -> None:
     from skobj_ros.core.task_model import load
     load(path)
 
@@ -306,7 +308,7 @@ def _check_task_model(path):
 FILE_CHECKS = {'checkpoint': _check_checkpoint, 'task_model': _check_task_model}
 
 
-def check_overrides(overrides, table=PARAMS, files=True):
+def check_overrides(overrides: Any, table: Any = PARAMS, files: bool = True) -> Optional[str]:
     """
     Return the first reason ``overrides`` (name -> value) cannot start a ``table`` node, or None.
 
@@ -333,10 +335,10 @@ def check_overrides(overrides, table=PARAMS, files=True):
     return None
 
 
-def parse_assignments(pairs):
+def parse_assignments(pairs: Any) -> Any:
     """Return ``{name: value}`` from ``name:=value`` strings, values read as YAML scalars."""
     import yaml
-    out = {}
+    out: Dict[str, Any] = {}
     for pair in pairs or ():
         name, sep, text = pair.partition(':=')
         if not sep or not name:
@@ -345,7 +347,7 @@ def parse_assignments(pairs):
     return out
 
 
-def command_overrides(params_file=None, assignments=(), **named):
+def command_overrides(params_file: Any = None, assignments: Any = (), **named: Any) -> Any:
     """
     Return the parameter overrides of a command line: params file, then ``-p``, then named flags.
 
@@ -358,7 +360,7 @@ def command_overrides(params_file=None, assignments=(), **named):
     return out
 
 
-def read_params_file(path):
+def read_params_file(path: Any) -> Any:
     """
     Return the recognizer parameters of a ROS 2 params file (``/**`` or ``recognizer`` entries).
 
@@ -369,7 +371,7 @@ def read_params_file(path):
         data = yaml.safe_load(Path(path).read_text()) or {}
     except (OSError, yaml.YAMLError) as exc:
         raise ValueError(f'params file {path}: {exc}') from None
-    out = {}
+    out: Dict[str, Any] = {}
     for key in ('/**', 'recognizer', '/recognizer'):
         entry = data.get(key) if isinstance(data, dict) else None
         if isinstance(entry, dict):

@@ -22,6 +22,7 @@ of a 1920x1080 image and scales with the image area.
 """
 
 import math
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -57,7 +58,7 @@ MIN_BOX_AREA = 20000.0
 _REFERENCE_AREA = 1920.0 * 1080.0
 
 
-def person_boxes(keypoints, boxes=None):
+def person_boxes(keypoints: np.ndarray, boxes: Optional[np.ndarray] = None) -> Any:
     """
     Return boxes ``[..., 4]`` (x0, y0, x1, y1): ``boxes`` where given, else the joints' extent.
 
@@ -67,7 +68,7 @@ def person_boxes(keypoints, boxes=None):
     an all-zero box.
     """
     kp = np.asarray(keypoints, np.float64)
-    present = kp.any(axis=-1)
+    present = np.asarray(kp.any(axis=-1))
     big = np.where(present[..., None], kp, np.inf)
     small = np.where(present[..., None], kp, -np.inf)
     extent = np.concatenate([big.min(axis=-2), small.max(axis=-2)], axis=-1)
@@ -80,7 +81,8 @@ def person_boxes(keypoints, boxes=None):
     return out
 
 
-def active_rows(keypoints, valid, center, boxes=None, min_area=MIN_BOX_AREA):
+def active_rows(keypoints: np.ndarray, valid: Any, center: Any, boxes: Optional[np.ndarray] = None,
+                min_area: float = MIN_BOX_AREA) -> Any:
     """
     Return the row of the active person of each frame, ``int64 [T]`` (-1: nobody).
 
@@ -117,7 +119,8 @@ def active_rows(keypoints, valid, center, boxes=None, min_area=MIN_BOX_AREA):
     return out
 
 
-def active_person(keypoints, boxes, center, min_area=MIN_BOX_AREA):
+def active_person(keypoints: np.ndarray, boxes: np.ndarray, center: Any,
+                  min_area: float = MIN_BOX_AREA) -> Any:
     """Return the active person's index among one frame's ``keypoints [M, V, 2]``, or None."""
     kp = np.asarray(keypoints)
     if len(kp) == 0:
@@ -127,12 +130,12 @@ def active_person(keypoints, boxes, center, min_area=MIN_BOX_AREA):
     return row
 
 
-def min_area_for(img_shape):
+def min_area_for(img_shape: Any) -> Any:
     """Return the area threshold for an image ``(height, width)`` (the rule's, scaled)."""
     return MIN_BOX_AREA * float(img_shape[0]) * float(img_shape[1]) / _REFERENCE_AREA
 
 
-def trained_selection(meta):
+def trained_selection(meta: Any) -> Any:
     """
     Return the person selection a checkpoint was trained with (the default when it does not say).
 
@@ -146,7 +149,7 @@ def trained_selection(meta):
     return value if value in PERSON_SELECTIONS else DEFAULT_SELECTION
 
 
-def resolve_selection(setting, meta):
+def resolve_selection(setting: Any, meta: Any) -> Any:
     """Return ``setting`` with ``auto`` replaced by the checkpoint's own selection."""
     if setting == 'auto':
         return trained_selection(meta)
@@ -158,7 +161,7 @@ def resolve_selection(setting, meta):
 
 # --------------------------------------------------------------------------- the worker rule
 
-def _boxes(kp, ok):
+def _boxes(kp: np.ndarray, ok: Any) -> Any:
     """Return per person and frame the joints' box ``[M, T, 4]`` (NaN where none is seen)."""
     low = np.where(ok[..., None], kp, np.inf).min(axis=2)
     high = np.where(ok[..., None], kp, -np.inf).max(axis=2)
@@ -167,8 +170,10 @@ def _boxes(kp, ok):
     return box
 
 
-def work_scores(keypoint, keypoint_score, object_xy=None, object_score=None, img_shape=None,
-                score_floor=0.0, object_threshold=0.1):
+def work_scores(keypoint: np.ndarray, keypoint_score: np.ndarray,
+                object_xy: Optional[np.ndarray] = None, object_score: Optional[np.ndarray] = None,
+                img_shape: Any = None, score_floor: float = 0.0,
+                object_threshold: float = 0.1) -> Tuple[Any, Any]:
     """
     Return each track's worker score over a window, ``float64 [M]``, and what it is made of.
 
@@ -205,7 +210,7 @@ def work_scores(keypoint, keypoint_score, object_xy=None, object_score=None, img
     wrists = kp[:, :, [LEFT_WRIST, RIGHT_WRIST]]                               # [M, T, 2, 2]
     wrist_ok = ok[:, :, [LEFT_WRIST, RIGHT_WRIST]] & seen[..., None]
     engagement = np.zeros(m)
-    if object_xy is not None and np.size(object_score):
+    if object_xy is not None and object_score is not None and np.size(object_score):
         obj = np.asarray(object_xy, np.float64)
         valid = np.asarray(object_score) >= max(object_threshold, 1e-9)          # [T, K]
         dist = np.linalg.norm(wrists[:, :, :, None] - obj[None, :, None], axis=-1)  # [M,T,2,K]
@@ -232,14 +237,16 @@ def work_scores(keypoint, keypoint_score, object_xy=None, object_score=None, img
                    'centrality': centrality, 'size': size, 'seen': seen, 'box': box}
 
 
-def stickiness(held_sec):
+def stickiness(held_sec: float) -> Any:
     """Return the factor the worker's score gets after holding the role ``held_sec`` seconds."""
     low, high = STICKINESS
     return low + (high - low) * min(max(float(held_sec), 0.0) / STICKINESS_SEC, 1.0)
 
 
-def worker_rows(keypoint, keypoint_score, object_xy=None, object_score=None, img_shape=None,
-                score_floor=0.0, object_threshold=0.1, prefer=None, held_sec=0.0):
+def worker_rows(keypoint: np.ndarray, keypoint_score: np.ndarray,
+                object_xy: Optional[np.ndarray] = None, object_score: Optional[np.ndarray] = None,
+                img_shape: Any = None, score_floor: float = 0.0, object_threshold: float = 0.1,
+                prefer: Any = None, held_sec: float = 0.0) -> Tuple[Any, Any]:
     """
     Return ``(anchor, rows)``: the worker's track and, per frame, the row the worker is in.
 
@@ -268,7 +275,7 @@ def worker_rows(keypoint, keypoint_score, object_xy=None, object_score=None, img
     anchor = int(np.argmax(score))
     seen, box, size = parts['seen'], parts['box'], parts['size']
     # the anchor's every frame with a joint goes in (seen or not: its few joints are still its)
-    rows[(np.asarray(keypoint_score) > 0).any(axis=-1)[anchor]] = anchor
+    rows[np.asarray((np.asarray(keypoint_score) > 0).any(axis=-1))[anchor]] = anchor
     mid = np.stack([(box[..., 0] + box[..., 2]) / 2, (box[..., 1] + box[..., 3]) / 2], -1)
     frames = np.flatnonzero(seen[anchor])
     if not len(frames):
@@ -289,7 +296,8 @@ def worker_rows(keypoint, keypoint_score, object_xy=None, object_score=None, img
     return anchor, rows
 
 
-def select_worker(clip, score_floor=0.0, object_threshold=0.1, prefer=None, held_sec=0.0):
+def select_worker(clip: Dict[str, Any], score_floor: float = 0.0, object_threshold: float = 0.1,
+                  prefer: Any = None, held_sec: float = 0.0) -> Any:
     """
     Return ``clip`` with one person row, the worker's (:func:`worker_rows`), and which tracks.
 
@@ -329,7 +337,8 @@ def select_worker(clip, score_floor=0.0, object_threshold=0.1, prefer=None, held
     return out
 
 
-def link_tracks(keypoint, keypoint_score, score_floor=0.0, max_gap=10):
+def link_tracks(keypoint: np.ndarray, keypoint_score: np.ndarray, score_floor: float = 0.0,
+                max_gap: int = 10) -> Tuple[Any, Any]:
     """
     Return ``(keypoint, keypoint_score)`` re-rowed into tracks, for detections without ids.
 
@@ -348,7 +357,7 @@ def link_tracks(keypoint, keypoint_score, score_floor=0.0, max_gap=10):
     box = _boxes(kp, ok & seen[..., None])
     mid = np.stack([(box[..., 0] + box[..., 2]) / 2, (box[..., 1] + box[..., 3]) / 2], -1)
     side = np.fmax(box[..., 2] - box[..., 0], box[..., 3] - box[..., 1])
-    tracks = []  # [last frame, last mid, size, {frame: detection row}]
+    tracks: List[Any] = []  # [last frame, last mid, size, {frame: detection row}]
     for f in range(t):
         free = list(range(len(tracks)))
         for d in np.flatnonzero(seen[:, f]).tolist():
@@ -375,7 +384,8 @@ def link_tracks(keypoint, keypoint_score, score_floor=0.0, max_gap=10):
     return out_kp, out_sc
 
 
-def select_persons(clip, selection, score_floor=0.0, object_threshold=0.1, prefer=None):
+def select_persons(clip: Dict[str, Any], selection: str, score_floor: float = 0.0,
+                   object_threshold: float = 0.1, prefer: Any = None) -> Any:
     """
     Return ``clip`` with the persons ``selection`` keeps (the one rule for every caller).
 
@@ -424,7 +434,8 @@ class SelectPersons:
     threshold the node uses.
     """
 
-    def __init__(self, selection=DEFAULT_SELECTION, score_floor=0.0, object_threshold=0.1):
+    def __init__(self, selection: str = DEFAULT_SELECTION, score_floor: float = 0.0,
+                 object_threshold: float = 0.1) -> None:
         if selection not in PERSON_SELECTIONS:
             raise ValueError(f'person_selection={selection!r}: must be one of '
                              f'{PERSON_SELECTIONS}')
@@ -432,7 +443,7 @@ class SelectPersons:
         self.score_floor = float(score_floor)
         self.object_threshold = float(object_threshold)
 
-    def __call__(self, clip):
+    def __call__(self, clip: Dict[str, Any]) -> Any:
         if 'keypoint' not in clip:
             return dict(clip)
         return select_persons(clip, self.selection, self.score_floor, self.object_threshold)

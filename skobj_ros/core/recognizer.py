@@ -11,6 +11,7 @@ expensive part, safe to run while new messages keep arriving).
 
 from dataclasses import dataclass
 import time
+from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
@@ -60,7 +61,7 @@ class RecognizerConfig:
     min_score: float = default('min_score')  # 0 = no threshold
     unknown_label: str = default('unknown_label')
 
-    def validate(self):
+    def validate(self) -> None:
         """Raise ValueError naming the first setting out of range (the table's ranges)."""
         validate(vars(self))
         why = check_settings(**settings_of(self))
@@ -79,14 +80,15 @@ class Snapshot:
     persons: int
     object_frames: int
     newest_received: float
-    person_track: int = None     # the worker's track id (person_selection worker)
+    person_track: Optional[int] = None     # the worker's track id (person_selection worker)
     person_tracks: tuple = ()    # every track id encoded
 
 
 class Recognizer:
     """Synchronizer + sliding window + encoder + model for one camera stream."""
 
-    def __init__(self, backend, meta, checkpoint_id, config=None, task=None):
+    def __init__(self, backend: Any, meta: Any, checkpoint_id: str, config: Any = None,
+                 task: Any = None) -> None:
         self.config = config or RecognizerConfig()
         self.config.validate()
         self.backend = backend
@@ -103,25 +105,25 @@ class Recognizer:
 
     # -- configuration -------------------------------------------------------------------------
     @property
-    def object_mode(self):
+    def object_mode(self) -> Optional[str]:
         """Return the object mode in force: the override, else the checkpoint's."""
         return self.config.object_mode or self.meta.object_mode
 
     @property
-    def person_selection(self):
+    def person_selection(self) -> Any:
         """Return the person selection in force: the setting, ``auto`` = the checkpoint's."""
         return resolve_selection(self.config.person_selection, self.meta)
 
-    def _build_pipeline(self):
+    def _build_pipeline(self) -> None:
         self.pipeline = self._pipeline_for(self.config)
 
-    def _pipeline_for(self, config):
+    def _pipeline_for(self, config: Any) -> Any:
         """Return the checkpoint's encoder under ``config``; ValueError if it cannot be built."""
         return pipeline_for(self.meta, object_mode=config.object_mode or self.meta.object_mode,
                             object_score_threshold=config.object_score_threshold,
                             keypoint_score_threshold=config.keypoint_score_threshold)
 
-    def reconfigure(self, **changes):
+    def reconfigure(self, **changes: Any) -> None:
         """Apply runtime changes atomically; raise ValueError and keep the old ones if bad."""
         fields = dict(vars(self.config))
         unknown = set(changes) - set(fields)
@@ -138,7 +140,7 @@ class Recognizer:
         self.pipeline = pipeline
 
     # -- input -----------------------------------------------------------------------------------
-    def add_skeletons(self, skeletons):
+    def add_skeletons(self, skeletons: Any) -> Any:
         """Push one parsed skeleton frame; return a reset reason string or None."""
         reason = self.window.push(skeletons)
         if reason:
@@ -153,12 +155,12 @@ class Recognizer:
                 self.sync.clear()
         return reason
 
-    def add_objects(self, objects):
+    def add_objects(self, objects: Any) -> Any:
         """Buffer one parsed object message; return True if it reset the buffer."""
         return self.sync.add_objects(objects)
 
     # -- inference -------------------------------------------------------------------------------
-    def warmup(self):
+    def warmup(self) -> Any:
         """Run one window of a still person through the pipeline so the first real one is fast."""
         # PC3D samples clip_len frames; the 2D-CNN takes the window's frames (at 25 fps).
         t = self.meta.clip_len or max(self.config.min_frames, int(round(self.config.window_sec
@@ -174,7 +176,7 @@ class Recognizer:
                 'total_frames': t}
         return self.backend(self.pipeline(clip)['imgs'])
 
-    def snapshot(self, now=None):
+    def snapshot(self, now: Optional[float] = None) -> Tuple[Any, Any]:
         """
         Copy the current window out, or return (None, reason) when it must be skipped.
 
@@ -222,7 +224,7 @@ class Recognizer:
         )
         return snap, None
 
-    def run(self, snap, keep_input=False):
+    def run(self, snap: Any, keep_input: bool = False) -> Any:
         """
         Encode and classify a snapshot; return the result dict (latency filled by caller).
 
@@ -238,7 +240,8 @@ class Recognizer:
                                   inference_ms=(t2 - t1) * 1e3)
         return (result, imgs) if keep_input else result
 
-    def make_result(self, snap, probs, encode_ms=0.0, inference_ms=0.0):
+    def make_result(self, snap: Any, probs: np.ndarray, encode_ms: float = 0.0,
+                    inference_ms: float = 0.0) -> Dict[str, Any]:
         """
         Build the ``action_result`` dict (schema RESULT_SCHEMA) from class probabilities.
 
@@ -298,7 +301,7 @@ NO_MODEL_HELP = (
 EXPECT_PARAMS = {'class_names': 'expected_classes', 'object_classes': 'expected_object_classes'}
 
 
-def build_recognizer(params, no_model=NO_MODEL):
+def build_recognizer(params: Any, no_model: Any = NO_MODEL) -> Any:
     """
     Return the Recognizer described by the node's parameter values ``params``.
 
@@ -324,7 +327,7 @@ def build_recognizer(params, no_model=NO_MODEL):
                       checkpoint_id, config, task=task)
 
 
-def _backend(params, model, meta, model_path, checkpoint_id):
+def _backend(params: Any, model: Any, meta: Any, model_path: Any, checkpoint_id: str) -> Any:
     """
     Build the backend the parameters ask for.
 
@@ -349,5 +352,5 @@ def _backend(params, model, meta, model_path, checkpoint_id):
     backend = make_backend(kind, model, window=window, int8_model=int8,
                            cadence_s=float(params['stride_sec']))
     if why and kind == 'auto' and window is not None:
-        backend.notes.append(f'int8: {why}')
+        backend.notes.append(f'int8: {why}')  # type: ignore[union-attr]  # auto's notes
     return backend

@@ -12,15 +12,16 @@ early only when every value given for it is bad, whatever rcl's precedence.
 """
 
 import re
+from typing import Any, Dict, Iterator, Optional, Sequence
 
 #: --ros-args options that take one argument this reader skips.
 _SKIP_ONE = ('-e', '--enclave', '--log-level', '--log-file-name', '--log-config-file')
 
 
-def _ros_sections(argv):
+def _ros_sections(argv: Optional[Sequence[str]]) -> Iterator[Any]:
     """Yield the tokens inside ``--ros-args ... [--]`` sections of ``argv``."""
     inside = False
-    for token in argv:
+    for token in argv or ():
         if token == '--ros-args':
             inside = True
         elif token == '--':
@@ -29,7 +30,7 @@ def _ros_sections(argv):
             yield token
 
 
-def _key_pattern(key):
+def _key_pattern(key: str) -> Any:
     """Return the regex of a params-file node key (``/**``, ``/*/cam``, ``recognizer``)."""
     parts = [p for p in key.strip('/').split('/') if p]
     out = ''.join('(/[^/]+)*' if p == '**' else '/[^/]+' if p == '*' else '/' + re.escape(p)
@@ -37,7 +38,7 @@ def _key_pattern(key):
     return re.compile(f'^{out}$')
 
 
-def _flatten(entry, prefix=''):
+def _flatten(entry: Any, prefix: str = '') -> Iterator[Any]:
     for name, value in (entry or {}).items():
         if isinstance(value, dict):
             yield from _flatten(value, f'{prefix}{name}.')
@@ -45,7 +46,7 @@ def _flatten(entry, prefix=''):
             yield f'{prefix}{name}', value
 
 
-def overrides_for(argv, node_name, namespace='/'):
+def overrides_for(argv: Optional[Sequence[str]], node_name: str, namespace: str = '/') -> Any:
     """
     Return ``{name: [values]}``: every value ``argv``'s ``--ros-args`` give node ``node_name``.
 
@@ -77,7 +78,7 @@ def overrides_for(argv, node_name, namespace='/'):
             elif src == '__ns':
                 namespace = dst
     fqn = '/' + '/'.join(p for p in (namespace.strip('/'), node_name) if p)
-    found = {}
+    found: Dict[str, Any] = {}
     for path in files:
         try:
             with open(path) as f:
@@ -93,7 +94,7 @@ def overrides_for(argv, node_name, namespace='/'):
     return found
 
 
-def preflight(argv, node_name, table):
+def preflight(argv: Optional[Sequence[str]], node_name: str, table: Any) -> Any:
     """
     Return why the command line ``argv`` cannot start node ``node_name`` of ``table``, or None.
 

@@ -11,6 +11,7 @@ keeps the topics, timers, services and publishing.
 
 from dataclasses import fields
 import threading
+from typing import Any, Dict, Optional
 
 from skobj_ros.core.cameras import build_cameras
 from skobj_ros.core.diagnostics import Diagnostics, parameters_status
@@ -23,12 +24,12 @@ from skobj_ros.core.scheduler import Scheduler
 CORE_PARAMS = tuple(f.name for f in fields(RecognizerConfig))
 
 
-def core_changes(values):
+def core_changes(values: Any) -> Dict[str, Any]:
     """Return those of ``values`` (name -> value) that are RecognizerConfig fields, coerced."""
     return {name: coerce(name, value) for name, value in values.items() if name in CORE_PARAMS}
 
 
-def check_core_changes(current, values):
+def check_core_changes(current: Any, values: Any) -> None:
     """Raise ValueError when ``values`` (name -> value) with ``current`` make no valid config."""
     changes = core_changes(values)
     if changes:
@@ -46,7 +47,8 @@ class Runtime:
     (:func:`~skobj_ros.core.cameras.build_cameras`).
     """
 
-    def __init__(self, params, worker, sim_time, name, clock, no_model=NO_MODEL_HELP):
+    def __init__(self, params: Any, worker: Any, sim_time: Any, name: str, clock: Any,
+                 no_model: Any = NO_MODEL_HELP) -> None:
         #: Every camera's recognizer (one, unnamed, without ``cameras``); ``core`` is the
         #: first camera's, whose settings, model and backend they all share.
         self.cams, self.warmup_ms = build_cameras(params, no_model, worker.call)
@@ -62,7 +64,8 @@ class Runtime:
         self.started = clock()
         self.diagnostics = Diagnostics(name, now=self.started)
 
-    def receive(self, kind, msg, camera, received, now=0.0, max_ahead=0.0):
+    def receive(self, kind: str, msg: Any, camera: str, received: Any, now: float = 0.0,
+                max_ahead: float = 0.0) -> Any:
         """Hand one cloud to :meth:`InputMonitor.receive`; return its Arrival."""
         got = self.inputs.receive(kind, msg, camera, received=received, max_ahead=max_ahead,
                                   now=now)
@@ -70,7 +73,7 @@ class Runtime:
             self.scheduler.frame_arrived(got.frame.received)
         return got
 
-    def tick(self, clock):
+    def tick(self, clock: Any) -> None:
         """Cut the tick's window and hand it to the worker if the scheduler says so; count it."""
         snap, why = self.scheduler.tick(clock, self.worker.idle(), self.inputs.objects_expected)
         if snap is not None:
@@ -78,13 +81,13 @@ class Runtime:
         # Several cameras: those without a window this tick count too.
         self.inputs.count_tick(snap, why, self.cams.last_skipped)
 
-    def cut_early(self, wait):
+    def cut_early(self, wait: float) -> None:
         """Hand the next tick's window to the worker now if its frames are all in."""
         snap = self.scheduler.cut_early(wait, self.worker.idle(), self.inputs.objects_expected)
         if snap is not None:
             self.worker.submit(snap)
 
-    def apply(self, values, early_cut, sim_time):
+    def apply(self, values: Any, early_cut: Any, sim_time: Any) -> Any:
         """Apply accepted parameter changes; return those that changed the cores' fields."""
         self.scheduler.early_cut = early_cut
         self.scheduler.sim_time = sim_time
@@ -94,28 +97,28 @@ class Runtime:
                 self.cams.reconfigure(**changes)
         return changes
 
-    def record_windows(self, count, run_ms, latency_ms):
+    def record_windows(self, count: int, run_ms: Any, latency_ms: float) -> None:
         """Count ``count`` published windows and their times for the health report."""
         self.inputs.count_windows(count)
         self.diagnostics.record_window(run_ms, latency_ms)
 
-    def keep_up_line(self, num_threads):
+    def keep_up_line(self, num_threads: int) -> Any:
         """Return the line the first time the median window misses the stride, else None."""
         return self.diagnostics.keep_up_line(self.core.config.stride_sec, num_threads,
                                              len(self.cams.names))
 
-    def object_silence_line(self, now, timeout):
+    def object_silence_line(self, now: float, timeout: float) -> Optional[str]:
         """Return the warning when a silent-object episode starts now, else None."""
         if self.inputs.check_objects(now, timeout):
             return (f'object stream silent for more than {timeout} s: '
                     'recognizing from skeletons only until objects come back')
         return None
 
-    def silent_inputs(self, now, warn_sec):
+    def silent_inputs(self, now: float, warn_sec: float) -> Any:
         """Return the cameras whose inputs went silent for ``warn_sec`` just now (warn once)."""
         return self.inputs.check_inputs(now, warn_sec, self.started)
 
-    def health(self, now, object_timeout_sec, unknown_parameters=()):
+    def health(self, now: float, object_timeout_sec: float, unknown_parameters: Any = ()) -> Any:
         """Return the /diagnostics statuses for the period since the previous report."""
         statuses = self.diagnostics.report(now, self.inputs.state(now, object_timeout_sec))
         statuses.append(parameters_status(self.diagnostics.prefix, unknown_parameters))

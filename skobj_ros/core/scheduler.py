@@ -30,6 +30,7 @@ below is unit-tested without rclpy (``test/test_scheduler.py``).
 
 import math
 import threading
+from typing import Any, List, Optional
 
 #: [bags] Timer callbacks per stride under sim time (each grid point is still cut once).
 SIM_SUBTICKS = 10
@@ -50,7 +51,8 @@ class Scheduler:
     ``early_cut`` may be changed at any time (runtime parameters).
     """
 
-    def __init__(self, recognizer, lock=None, sim_time=False, early_cut=True):
+    def __init__(self, recognizer: Any, lock: Any = None, sim_time: bool = False,
+                 early_cut: bool = True) -> None:
         self.recognizer = recognizer
         self.lock = lock or threading.Lock()
         self.sim_time = sim_time
@@ -65,24 +67,24 @@ class Scheduler:
         self._stale = None  # the newest input stamps when the clock last jumped back
         self._last_arrival = None
 
-    def tick_period(self, stride_sec=None):
+    def tick_period(self, stride_sec: Optional[float] = None) -> Any:
         """[bags] Return the stride timer's period: finer under sim time (see module doc)."""
         stride = self.recognizer.config.stride_sec if stride_sec is None else stride_sec
         return stride / SIM_SUBTICKS if self.sim_time else stride
 
-    def restart(self):
+    def restart(self) -> None:
         """Forget the tick state (when the timer starts again after being stopped)."""
         self.early_pending = False
         self._sim_tick = self._sim_pending = self._clock = self._stale = None
 
-    def frame_arrived(self, received):
+    def frame_arrived(self, received: Any) -> None:
         """Update the frame period estimate with one skeleton arrival (steady seconds)."""
         last, self._last_arrival = self._last_arrival, received
         if last is not None and 0.0 < received - last < 1.0:
             period = self.frame_period or received - last
             self.frame_period = 0.9 * period + 0.1 * (received - last)
 
-    def tick(self, clock_sec, idle, objects_expected=True):
+    def tick(self, clock_sec: Any, idle: Any, objects_expected: bool = True) -> Any:
         """
         Handle one stride timer callback at ROS-clock time ``clock_sec``.
 
@@ -120,13 +122,13 @@ class Scheduler:
         with self.lock:
             return self.recognizer.snapshot(now)
 
-    def _newest_stamps(self):
+    def _newest_stamps(self) -> List[Any]:
         """[bags] Return the newest skeleton and object stamp of every camera, in one order."""
         cores = getattr(self.recognizer, 'cores', None)
         return [(core.window.newest_stamp, core.sync.newest_stamp)
                 for core in (cores.values() if cores else [self.recognizer])]
 
-    def _inputs_past(self, grid, newest, objects_expected):
+    def _inputs_past(self, grid: Any, newest: Any, objects_expected: Any) -> bool:
         """[bags] Return whether no flowing stream (``newest`` stamps) can bring one <= grid."""
         stride = self.recognizer.config.stride_sec
         stale = self._stale or [(None, None)] * len(newest)
@@ -139,7 +141,7 @@ class Scheduler:
                     return False
         return True
 
-    def cut_early(self, until_tick_sec, idle, objects_expected=True):
+    def cut_early(self, until_tick_sec: Any, idle: Any, objects_expected: bool = True) -> Any:
         """
         Return the next tick's window if it can go out now (live only), else None.
 

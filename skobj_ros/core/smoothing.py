@@ -55,6 +55,7 @@ node and ``infer-bag`` apply it identically (online and offline agree).
 from collections import deque
 from dataclasses import dataclass
 import threading
+from typing import Any, Deque, Dict, Optional, Sequence, Tuple
 
 import numpy as np
 from skobj_ros.core.task_model import uniform
@@ -68,8 +69,9 @@ class SmoothedDecision:
     label_index: int      # argmax of the mean probabilities (also when ``label`` is unknown)
     score: float          # the mean probability of that class
     windows: int          # windows used: the last k (fewer after a reset); task: since the reset
-    started: float = None  # estimated stamp at which the decided action began
-    belief: np.ndarray = None  # the distribution decided on: task: the belief, else the mean
+    started: Optional[float] = None  # estimated stamp at which the decided action began
+    # the distribution decided on: task: the belief, else the mean
+    belief: Optional[np.ndarray] = None
 
 
 #: Decision rules over the last k windows (see the module docstring).
@@ -88,18 +90,19 @@ SETTING_NAMES = {'smoothing_windows': 'windows', 'min_score': 'min_score',
                  'switch_ratio': 'switch_ratio', 'switch_margin': 'switch_margin'}
 
 
-def keywords(values):
+def keywords(values: Any) -> Dict[str, Any]:
     """Return LabelSmoother / check_settings keywords for parameter-named ``values``."""
     return {SETTING_NAMES[name]: value for name, value in values.items()}
 
 
-def settings_of(config):
+def settings_of(config: Any) -> Any:
     """Return the smoother keywords of a config object (RecognizerConfig)."""
     return keywords({name: getattr(config, name) for name in SETTING_NAMES})
 
 
-def check_settings(windows, min_score, unknown_label, mode='mean', switch_score=1.0,
-                   evidence_weight=1.0, switch_ratio=1.0, switch_margin=1.0):
+def check_settings(windows: Any, min_score: float, unknown_label: str, mode: str = 'mean',
+                   switch_score: float = 1.0, evidence_weight: float = 1.0,
+                   switch_ratio: float = 1.0, switch_margin: float = 1.0) -> Optional[str]:
     """Return None if the settings are usable, else a one-line reason naming the field."""
     if isinstance(windows, bool) or not isinstance(windows, (int, np.integer)) or windows < 1:
         return f'smoothing_windows={windows!r}: must be an integer >= 1 (1 = no smoothing)'
@@ -129,23 +132,28 @@ class LabelSmoother:
     each holds the lock for a few microseconds.
     """
 
-    def __init__(self, class_names, windows=1, min_score=0.0, unknown_label='unknown',
-                 max_gap_sec=None, mode='mean', switch_score=1.0, evidence_weight=1.0,
-                 task=None, switch_ratio=1.0, switch_margin=1.0):
+    def __init__(self, class_names: Sequence[str], windows: int = 1, min_score: float = 0.0,
+                 unknown_label: str = 'unknown', max_gap_sec: Optional[float] = None,
+                 mode: str = 'mean', switch_score: float = 1.0, evidence_weight: float = 1.0,
+                 task: Any = None, switch_ratio: float = 1.0, switch_margin: float = 1.0) -> None:
         self.class_names = tuple(class_names)
         if task is not None:
             task.check_classes(self.class_names)
         self.task = task or uniform(self.class_names)  # the task mode's TaskModel
         self._lock = threading.Lock()
-        self._history = deque()
-        self._raw = deque(maxlen=_RUN_HISTORY)  # (stamp, own argmax) of recent windows
-        self._held = None  # the decided class index
-        self._label = None  # the decided label (a class name or the unknown label)
-        self._started = None
-        self._last_stamp = None
-        self._belief = None  # task mode: the filtered class probabilities
+        self._history: Deque[Any] = deque()
+        # (stamp, own argmax) of recent windows
+        self._raw: Deque[Tuple[float, int]] = deque(maxlen=_RUN_HISTORY)
+        self._held: Optional[int] = None  # the decided class index
+        self._label: Optional[str] = None  # the decided label (a class name or the unknown label)
+        self._started: Optional[float] = None
+        self._last_stamp: Optional[float] = None
+        self._belief: Optional[np.ndarray] = None  # task mode: the filtered class probabilities
         self._count = 0  # windows since the last restart
-        self.max_gap_sec = None
+        self.windows = 1
+        self.min_score = 0.0
+        self.unknown_label = 'unknown'
+        self.max_gap_sec: Optional[float] = None
         self.mode = 'mean'
         self.switch_score = 1.0
         self.evidence_weight = 1.0
@@ -155,9 +163,11 @@ class LabelSmoother:
                        evidence_weight=evidence_weight, switch_ratio=switch_ratio,
                        switch_margin=switch_margin)
 
-    def configure(self, windows=None, min_score=None, unknown_label=None, max_gap_sec=None,
-                  mode=None, switch_score=None, evidence_weight=None, switch_ratio=None,
-                  switch_margin=None):
+    def configure(self, windows: Any = None, min_score: Optional[float] = None,
+                  unknown_label: Optional[str] = None, max_gap_sec: Optional[float] = None,
+                  mode: Optional[str] = None, switch_score: Optional[float] = None,
+                  evidence_weight: Optional[float] = None, switch_ratio: Optional[float] = None,
+                  switch_margin: Optional[float] = None) -> None:
         """
         Change settings (None = keep); raise ValueError and keep the old ones if bad.
 
@@ -188,19 +198,19 @@ class LabelSmoother:
             while len(self._history) > self.windows:  # a smaller k applies at once
                 self._history.popleft()
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget the history: the next window starts a new stream."""
         with self._lock:
             self._forget()
 
-    def _forget(self):
+    def _forget(self) -> None:
         self._history.clear()
         self._raw.clear()
         self._held = self._label = self._started = None
         self._last_stamp = self._belief = None
         self._count = 0
 
-    def update(self, probs, stamp):
+    def update(self, probs: np.ndarray, stamp: float) -> Any:
         """
         Add one window's probabilities (ending at ``stamp``, s); return its SmoothedDecision.
 
@@ -253,7 +263,7 @@ class LabelSmoother:
         return SmoothedDecision(label=label, label_index=best, score=score, windows=count,
                                 started=started, belief=np.array(mean))
 
-    def _task_decision(self, belief):
+    def _task_decision(self, belief: np.ndarray) -> Any:
         """Return the class the task decision holds: the argmax once it clears both ratios."""
         top, held = int(np.argmax(belief)), self._held
         if held is None:
@@ -264,7 +274,7 @@ class LabelSmoother:
         clear = others.size == 0 or belief[top] >= self.switch_margin * others.max()
         return top if clear else held
 
-    def _run_start(self, index, stamp):
+    def _run_start(self, index: int, stamp: float) -> Any:
         """Return the end stamp of the earliest window of the run naming ``index`` up to now."""
         start = stamp
         for s, c in reversed(self._raw):

@@ -10,6 +10,7 @@ per inference over the whole window, vectorized, rather than per message.
 """
 
 import bisect
+from typing import Any, List, Optional
 
 import numpy as np
 
@@ -31,8 +32,8 @@ class Synchronizer:
     buffered one replaces it (a re-publication carries the newer data).
     """
 
-    def __init__(self, slop=0.05, buffer_sec=10.0, max_messages=2048,
-                 reset_backwards_sec=1.0):
+    def __init__(self, slop: float = 0.05, buffer_sec: float = 10.0, max_messages: int = 2048,
+                 reset_backwards_sec: float = 1.0) -> None:
         if slop < 0 or buffer_sec <= 0 or max_messages < 1 or reset_backwards_sec < 0:
             raise ValueError('need slop >= 0, buffer_sec > 0, max_messages >= 1, '
                              'reset_backwards_sec >= 0')
@@ -42,24 +43,24 @@ class Synchronizer:
         self.reset_backwards_sec = float(reset_backwards_sec)
         self.clear()
 
-    def clear(self):
+    def clear(self) -> None:
         """Forget every buffered message and the arrival bookkeeping."""
-        self._stamps = []
-        self._objects = []
-        self._array = None
+        self._stamps: List[float] = []
+        self._objects: List[Any] = []
+        self._array: Optional[np.ndarray] = None
         #: Stamp and arrival time of the most recently added message (None before any).
-        self.last_stamp = None
+        self.last_stamp: Optional[float] = None
         self.last_received = None
 
-    def __len__(self):
+    def __len__(self) -> Any:
         return len(self._stamps)
 
     @property
-    def newest_stamp(self):
+    def newest_stamp(self) -> Any:
         """Largest buffered stamp, or None when the buffer is empty."""
         return self._stamps[-1] if self._stamps else None
 
-    def add_objects(self, objects):
+    def add_objects(self, objects: Any) -> Any:
         """
         Buffer one object message; return True when it reset the buffer.
 
@@ -89,7 +90,7 @@ class Synchronizer:
         self._array = None
         return reset
 
-    def pair(self, skeletons_list, until=None):
+    def pair(self, skeletons_list: Any, until: Optional[float] = None) -> List[Any]:
         """
         Return one Frame per skeleton frame, with the nearest objects within slop or None.
 

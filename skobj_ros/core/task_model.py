@@ -39,6 +39,7 @@ next. No ROS, no torch.
 from dataclasses import dataclass
 import json
 from pathlib import Path
+from typing import Any, ClassVar, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from skobj_ros.networks.checkfile import beside  # stdlib only: no torch
@@ -68,9 +69,12 @@ class TaskModel:
     transitions: tuple  # rows of next-action probabilities, zero diagonal, each summing to 1
     deviation: float = DEFAULT_DEVIATION
     source: str = ''
-    duration_quantiles_s: tuple = None  # per class, the lengths at QUANTILE_LEVELS
+    duration_quantiles_s: Optional[tuple] = None  # per class, the lengths at QUANTILE_LEVELS
+    # Caches __post_init__ sets (not fields: no part of equality, repr or the file).
+    _cache: ClassVar[Dict[Any, Any]]
+    _remaining: ClassVar[Dict[int, Any]]
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         n = len(self.class_names)
         if n < 2:
             raise TaskModelError(f'class_names: a task model needs at least 2 classes, got {n}')
@@ -153,7 +157,8 @@ class TaskModel:
         grid, left = self._remaining.get(index) or self._remaining_table(index)
         return float(np.interp(elapsed, grid, left, right=0.0))
 
-    def _remaining_table(self, index):
+    def _remaining_table(self, index: int) -> Tuple[Any, Any]:
+        assert self.duration_quantiles_s is not None  # the caller checked
         q = np.asarray(self.duration_quantiles_s[index], np.float64)
         levels = np.asarray(QUANTILE_LEVELS, np.float64)
         grid = np.arange(0.0, q[-1] + _REMAINING_STEP_S, _REMAINING_STEP_S)
@@ -167,14 +172,14 @@ class TaskModel:
         self._remaining[index] = (grid, left)
         return grid, left
 
-    def next_action(self):
+    def next_action(self) -> Any:
         """Return the next-action matrix with ``deviation`` spread over the other classes."""
         n = len(self.class_names)
         even = (1.0 - np.eye(n)) / (n - 1)
         d = float(self.deviation)
         return (1.0 - d) * np.asarray(self.transitions, np.float64) + d * even
 
-    def step(self, dt):
+    def step(self, dt: float) -> Any:
         """
         Return the class-to-class transition matrix over ``dt`` seconds (rows sum to 1).
 
@@ -193,7 +198,7 @@ class TaskModel:
             self._cache[key] = matrix
         return matrix
 
-    def check_classes(self, class_names, where='task model'):
+    def check_classes(self, class_names: Sequence[str], where: str = 'task model') -> None:
         """Raise TaskModelError unless this model is for exactly ``class_names``, in order."""
         ours, theirs = tuple(self.class_names), tuple(class_names)
         if ours == theirs:
@@ -206,7 +211,7 @@ class TaskModel:
                              f'{len(theirs)}; class {diff} is {mine!r}, the checkpoint has '
                              f'{other!r}); fit one for this model with fit-task-model')
 
-    def to_json(self):
+    def to_json(self) -> Any:
         """Return the file's dict (see the module docstring)."""
         out = {'schema': SCHEMA, 'class_names': list(self.class_names),
                'mean_duration_s': [round(float(d), 4) for d in self.mean_duration_s],
@@ -218,7 +223,7 @@ class TaskModel:
         return out
 
 
-def uniform(class_names, duration_s=DEFAULT_DURATION_S):
+def uniform(class_names: Sequence[str], duration_s: Any = DEFAULT_DURATION_S) -> Any:
     """Return the script-free model: any action may follow any, each ``duration_s`` long."""
     n = len(class_names)
     rows = (1.0 - np.eye(n)) / max(n - 1, 1)
@@ -226,7 +231,8 @@ def uniform(class_names, duration_s=DEFAULT_DURATION_S):
                      deviation=1.0, source='uniform (no task model file)')
 
 
-def fit(recordings, class_names, deviation=DEFAULT_DEVIATION, source=''):
+def fit(recordings: Any, class_names: Sequence[str], deviation: Any = DEFAULT_DEVIATION,
+        source: str = '') -> Any:
     """
     Return the TaskModel of labelled recordings.
 
@@ -243,9 +249,10 @@ def fit(recordings, class_names, deviation=DEFAULT_DEVIATION, source=''):
     index = {name: i for i, name in enumerate(names)}
     n = len(names)
     counts = np.zeros((n, n))
-    inner, edge = [[] for _ in names], [[] for _ in names]
+    inner: List[List[Any]] = [[] for _ in names]
+    edge: List[List[Any]] = [[] for _ in names]
     for segments in recordings:
-        merged = []
+        merged: List[Any] = []
         for start, end, label in sorted(segments, key=lambda s: s[0]):
             if label not in index:
                 raise TaskModelError(f'label {label!r} at {start:.2f}-{end:.2f} s is not a class '
@@ -276,12 +283,12 @@ def fit(recordings, class_names, deviation=DEFAULT_DEVIATION, source=''):
                      source=source, duration_quantiles_s=quantiles)
 
 
-def sidecar_path(checkpoint_path):
+def sidecar_path(checkpoint_path: Any) -> Any:
     """Return where a checkpoint's task model lives: ``<stem>.task.json`` beside it."""
     return beside(checkpoint_path, SUFFIX)
 
 
-def load(path):
+def load(path: Any) -> Any:
     """Return the TaskModel in a JSON file; TaskModelError naming the file and field."""
     path = Path(path)
     try:
@@ -307,12 +314,13 @@ def load(path):
         raise TaskModelError(f'{path}: {exc}') from None
 
 
-def save(path, model):
+def save(path: Any, model: Any) -> None:
     """Write ``model`` as JSON to ``path``."""
     Path(path).write_text(json.dumps(model.to_json(), indent=1) + '\n', encoding='utf-8')
 
 
-def for_checkpoint(setting, checkpoint_path, class_names):
+def for_checkpoint(setting: Any, checkpoint_path: Any,
+                   class_names: Sequence[str]) -> Tuple[Any, Any]:
     """
     Return ``(TaskModel, where)`` for the ``task_model_path`` parameter's value.
 

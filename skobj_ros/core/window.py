@@ -8,6 +8,7 @@ synchronization with objects) into the clip dict the encoder consumes.
 """
 
 import bisect
+from typing import Any, List, Tuple
 
 import numpy as np
 
@@ -25,7 +26,8 @@ class SlidingWindow:
     the older frame.  ``max_frames`` bounds memory should stamps be dense.
     """
 
-    def __init__(self, window_sec=2.0, max_frames=512, reset_backwards_sec=1.0):
+    def __init__(self, window_sec: float = 2.0, max_frames: int = 512,
+                 reset_backwards_sec: float = 1.0) -> None:
         if window_sec <= 0 or max_frames < 1 or reset_backwards_sec < 0:
             raise ValueError('need window_sec > 0, max_frames >= 1, reset_backwards_sec >= 0')
         self._window_sec = float(window_sec)
@@ -33,29 +35,29 @@ class SlidingWindow:
         self.reset_backwards_sec = float(reset_backwards_sec)
         self.clear()
 
-    def clear(self):
+    def clear(self) -> None:
         """Drop every frame and the arrival bookkeeping."""
-        self._stamps = []
-        self._frames = []
+        self._stamps: List[float] = []
+        self._frames: List[Any] = []
         #: Arrival time (``received``) of the most recent push, None before any.
         self.newest_received = None
 
-    def __len__(self):
+    def __len__(self) -> Any:
         return len(self._stamps)
 
     @property
-    def window_sec(self):
+    def window_sec(self) -> Any:
         """Seconds of history kept; shortening it at runtime trims at once."""
         return self._window_sec
 
     @window_sec.setter
-    def window_sec(self, value):
+    def window_sec(self, value: Any) -> None:
         if value <= 0:
             raise ValueError(f'window_sec must be > 0, got {value!r}')
         self._window_sec = float(value)
         self._trim()
 
-    def _trim(self):
+    def _trim(self) -> None:
         if not self._stamps:
             return
         cut = bisect.bisect_left(self._stamps, self._stamps[-1] - self._window_sec)
@@ -65,19 +67,19 @@ class SlidingWindow:
             del self._frames[:cut]
 
     @property
-    def newest_stamp(self):
+    def newest_stamp(self) -> Any:
         """Largest stamp in the window, or None when it is empty."""
         return self._stamps[-1] if self._stamps else None
 
-    def span(self):
+    def span(self) -> Any:
         """Return the seconds between the oldest and the newest frame (0 when < 2 frames)."""
         return self._stamps[-1] - self._stamps[0] if self._stamps else 0.0
 
-    def frames(self):
+    def frames(self) -> Any:
         """Return the frames in stamp order (a new list)."""
         return list(self._frames)
 
-    def push(self, skeletons):
+    def push(self, skeletons: Any) -> Any:
         """
         Add one skeleton frame; return why the window was emptied, or None.
 
@@ -105,7 +107,7 @@ class SlidingWindow:
         return reason
 
 
-def window_start(stamps, end, window_sec):
+def window_start(stamps: Any, end: Any, window_sec: float) -> Any:
     """
     Return the index of the first of stamp-sorted ``stamps`` inside the window ending at ``end``.
 
@@ -116,13 +118,14 @@ def window_start(stamps, end, window_sec):
     return bisect.bisect_left(stamps, end - window_sec - 1e-9)
 
 
-def _skeletons_of(frame):
+def _skeletons_of(frame: Any) -> Any:
     return frame.skeletons if isinstance(frame, Frame) else frame
 
 
-def frames_to_clip(frames, num_joints=17, img_shape=(1080, 1920), max_persons=8,
-                   person_selection='all', score_floor=0.0, object_threshold=0.1, prefer=None,
-                   held_sec=0.0):
+def frames_to_clip(frames: Any, num_joints: int = 17, img_shape: Any = (1080, 1920),
+                   max_persons: int = 8, person_selection: str = 'all', score_floor: float = 0.0,
+                   object_threshold: float = 0.1, prefer: Any = None,
+                   held_sec: float = 0.0) -> Any:
     """
     Return the clip dict of a window of frames (Frame, or Skeletons for no objects).
 
@@ -190,7 +193,8 @@ def frames_to_clip(frames, num_joints=17, img_shape=(1080, 1920), max_persons=8,
     return clip
 
 
-def _tracked_persons(skeletons, counts, num_joints, max_persons):
+def _tracked_persons(skeletons: Any, counts: Any, num_joints: int,
+                     max_persons: int) -> Tuple[Any, Any, Any]:
     """Return ``keypoint [M, T, V, 2]``, ``keypoint_score [M, T, V]``, ids ``[M]``: row = track."""
     t = len(skeletons)
     total = int(counts.sum())
@@ -214,7 +218,8 @@ def _tracked_persons(skeletons, counts, num_joints, max_persons):
     return keypoint, keypoint_score, unique
 
 
-def _active_person(skeletons, counts, num_joints, img_shape):
+def _active_person(skeletons: Any, counts: Any, num_joints: int,
+                   img_shape: Any) -> Tuple[Any, Any, Any]:
     """
     Return ``keypoint [1, T, V, 2]``, ``keypoint_score [1, T, V]``: each frame's active one.
 

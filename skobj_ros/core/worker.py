@@ -9,6 +9,7 @@ order. Every torch op of the process runs on this thread (see
 import atexit
 import queue
 import threading
+from typing import Any, Optional
 import weakref
 
 #: Seconds the inference thread may take to finish its window at shutdown (SIGINT/SIGTERM must
@@ -20,11 +21,11 @@ STOP_TIMEOUT_SEC = 1.0
 EXIT_TIMEOUT_SEC = 5.0
 
 #: Workers whose thread may still run (weak: a stopped, dropped worker is gone).
-_LIVE = weakref.WeakSet()
+_LIVE: 'weakref.WeakSet[Any]' = weakref.WeakSet()
 
 
 @atexit.register
-def _stop_live_workers():
+def _stop_live_workers() -> None:
     """Stop every worker still running and wait for its window before the interpreter exits."""
     for worker in list(_LIVE):
         worker.stop(EXIT_TIMEOUT_SEC)
@@ -33,12 +34,13 @@ def _stop_live_workers():
 class _Call:
     """A function for the inference thread to run, and what came of it."""
 
-    def __init__(self, fn):
+    def __init__(self, fn: Any) -> None:
         self.fn = fn
         self.done = threading.Event()
-        self.value = self.error = None
+        self.value: Any = None
+        self.error: Optional[BaseException] = None
 
-    def __call__(self):
+    def __call__(self) -> None:
         try:
             self.value = self.fn()
         except BaseException as exc:  # noqa: B036 - handed back to the caller, who re-raises
@@ -67,34 +69,34 @@ class InferenceWorker:
     #: Snapshots waiting at most (a newer window is never queued behind an older one).
     capacity = 1
 
-    def __init__(self, run):
+    def __init__(self, run: Any) -> None:
         self._run = run
-        self._queue = queue.Queue(maxsize=self.capacity)
+        self._queue: 'queue.Queue[Any]' = queue.Queue(maxsize=self.capacity)
         self._pending = 0  # submitted and not finished (queued or running)
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._loop, name='skobj_inference', daemon=True)
         self._thread.start()
         _LIVE.add(self)
 
-    def idle(self):
+    def idle(self) -> bool:
         """Return whether nothing is running or queued."""
         with self._lock:
             return self._pending == 0
 
-    def queued(self):
+    def queued(self) -> Any:
         """Return how many items wait (not counting the one running)."""
         return self._queue.qsize()
 
-    def submit(self, snap):
+    def submit(self, snap: Any) -> None:
         """Queue one snapshot for inference."""
         self._put(snap)
 
-    def _put(self, item):
+    def _put(self, item: Any) -> None:
         with self._lock:
             self._pending += 1
         self._queue.put(item)
 
-    def call(self, fn):
+    def call(self, fn: Any) -> Any:
         """Run ``fn()`` on the inference thread; return its value or raise its exception."""
         job = _Call(fn)
         self._put(job)
@@ -103,7 +105,7 @@ class InferenceWorker:
             raise job.error
         return job.value
 
-    def _loop(self):
+    def _loop(self) -> None:
         while True:
             item = self._queue.get()
             if item is None:
@@ -114,7 +116,7 @@ class InferenceWorker:
                 with self._lock:
                     self._pending -= 1
 
-    def stop(self, timeout=STOP_TIMEOUT_SEC):
+    def stop(self, timeout: float = STOP_TIMEOUT_SEC) -> bool:
         """
         Drop a queued window, let the one in progress finish (``timeout`` s), end the thread.
 

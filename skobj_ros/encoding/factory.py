@@ -15,11 +15,15 @@ draws the camera-pipeline shifts first
 (:class:`~skobj_ros.encoding.shifts.RandomShifts`).
 """
 
+from typing import Any, List, Optional
+
 from skobj_ros.encoding.pipeline import Compose, DropWeakJoints
 
 
-def pipeline_for(meta, object_mode=None, object_score_threshold=None, train=False, rng=None,
-                 keypoint_score_threshold=None, person_selection=None, augment=0.0):
+def pipeline_for(meta: Any, object_mode: Optional[str] = None,
+                 object_score_threshold: Optional[float] = None, train: bool = False,
+                 rng: Any = None, keypoint_score_threshold: Optional[float] = None,
+                 person_selection: Optional[str] = None, augment: float = 0.0) -> Any:
     """
     Return the encoder (a callable over clip dicts) for a checkpoint's ``meta``.
 
@@ -41,7 +45,7 @@ def pipeline_for(meta, object_mode=None, object_score_threshold=None, train=Fals
                  else object_score_threshold)
     floor = (getattr(meta, 'keypoint_score_threshold', 0.0) or 0.0
              if keypoint_score_threshold is None else keypoint_score_threshold)
-    steps = []
+    steps: List[Any] = []
     if augment:
         if not train:
             raise ValueError('augment is a training transform (train=True)')

@@ -20,6 +20,8 @@ transforms (never numpy's global RNG), so test mode is deterministic and
 training can be seeded.
 """
 
+from typing import Any, Dict, Optional, Tuple
+
 import numpy as np
 
 # The floor's range and default live in the parameter table (written once there).
@@ -39,7 +41,8 @@ _OBJECT_KEYS = ('object_xy', 'object_score', 'object_class')
 
 # --------------------------------------------------------------------------- heatmaps
 
-def _splat(buf, plane, x, y, value, height, width, sigma, eps):
+def _splat(buf: Any, plane: Any, x: Any, y: Any, value: Any, height: int, width: int, sigma: float,
+           eps: float) -> None:
     """
     Max-merge one truncated Gaussian per point into the flat ``[P*H*W]`` buffer.
 
@@ -82,19 +85,20 @@ def _splat(buf, plane, x, y, value, height, width, sigma, eps):
     np.maximum.at(buf, flat[inside], patch[inside])
 
 
-def _check_sigma(sigma):
+def _check_sigma(sigma: float) -> None:
     if not sigma > 0:
         raise ValueError(f'sigma must be positive, got {sigma!r}')
 
 
-def _check_shape(shape):
+def _check_shape(shape: Any) -> Tuple[Any, Any]:
     height, width = (int(v) for v in shape)
     if height <= 0 or width <= 0:
         raise ValueError(f'heatmap shape must be positive, got {tuple(shape)!r}')
     return height, width
 
 
-def gaussian_heatmaps(kp, score, shape, sigma=0.6, eps=HEATMAP_EPS):
+def gaussian_heatmaps(kp: np.ndarray, score: Any, shape: Any, sigma: float = 0.6,
+                      eps: float = HEATMAP_EPS) -> Any:
     """
     Draw PoseConv3D joint heatmaps, ``[T, V, H, W]`` float32.
 
@@ -122,7 +126,7 @@ def gaussian_heatmaps(kp, score, shape, sigma=0.6, eps=HEATMAP_EPS):
 
 # --------------------------------------------------------------------------- clip helpers
 
-def _num_frames(clip):
+def _num_frames(clip: Dict[str, Any]) -> Any:
     frames = int(clip['total_frames'])
     for key, axis in (('keypoint', 1), ('keypoint_score', 1), ('object_xy', 0),
                       ('object_score', 0), ('object_class', 0)):
@@ -132,7 +136,7 @@ def _num_frames(clip):
     return frames
 
 
-def clip_persons(clip, num_joints=NUM_JOINTS):
+def clip_persons(clip: Dict[str, Any], num_joints: int = NUM_JOINTS) -> Tuple[Any, Any]:
     """Return keypoints ``[M, T, V, 2]`` and scores ``[M, T, V]``, empty if absent."""
     if 'keypoint' not in clip:
         frames = int(clip['total_frames'])
@@ -146,7 +150,7 @@ def clip_persons(clip, num_joints=NUM_JOINTS):
     return kp, score
 
 
-def clip_objects(clip):
+def clip_objects(clip: Dict[str, Any]) -> Tuple[Any, Any, Any]:
     """Return object centers ``[T, K, 2]``, scores and classes, empty if absent."""
     if 'object_xy' not in clip:
         frames = int(clip['total_frames'])
@@ -156,14 +160,15 @@ def clip_objects(clip):
             np.asarray(clip['object_class']))
 
 
-def clip_image_shape(clip):
+def clip_image_shape(clip: Dict[str, Any]) -> Tuple[Any, Any]:
     height, width = (int(v) for v in clip['img_shape'])
     if height <= 0 or width <= 0:
         raise ValueError(f"img_shape must be positive, got {clip['img_shape']!r}")
     return height, width
 
 
-def map_xy(xy, sx=1.0, sy=1.0, tx=0.0, ty=0.0):
+def map_xy(xy: np.ndarray, sx: float = 1.0, sy: float = 1.0, tx: float = 0.0,
+           ty: float = 0.0) -> Any:
     """Return ``(x * sx + tx, y * sy + ty)`` as a new float32 array."""
     xy = np.asarray(xy)
     out = np.empty(xy.shape, np.float32)
@@ -172,7 +177,8 @@ def map_xy(xy, sx=1.0, sy=1.0, tx=0.0, ty=0.0):
     return out
 
 
-def _map_points(clip, sx=1.0, sy=1.0, tx=0.0, ty=0.0):
+def _map_points(clip: Dict[str, Any], sx: float = 1.0, sy: float = 1.0, tx: float = 0.0,
+                ty: float = 0.0) -> Any:
     """Apply one axis-aligned affine map to skeletons and object centers alike."""
     out = dict(clip)
     for key in ('keypoint', 'object_xy'):
@@ -181,7 +187,7 @@ def _map_points(clip, sx=1.0, sy=1.0, tx=0.0, ty=0.0):
     return out
 
 
-def as_rng(rng):
+def as_rng(rng: Any) -> Any:
     # default_rng returns a Generator unchanged and seeds a fresh one from None or an int.
     return np.random.default_rng(rng)
 
@@ -191,15 +197,15 @@ def as_rng(rng):
 class Compose:
     """Apply transforms in order; the pipeline object the callers hold."""
 
-    def __init__(self, transforms):
+    def __init__(self, transforms: Any) -> None:
         self.transforms = list(transforms)
 
-    def __call__(self, clip):
+    def __call__(self, clip: Dict[str, Any]) -> Any:
         for transform in self.transforms:
             clip = transform(clip)
         return clip
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         inner = ', '.join(type(t).__name__ for t in self.transforms)
         return f'Compose([{inner}])'
 
@@ -219,14 +225,14 @@ class DropWeakJoints:
     wrists. 0 keeps every joint (only score 0 is missing).
     """
 
-    def __init__(self, threshold=KEYPOINT_SCORE_THRESHOLD):
+    def __init__(self, threshold: float = KEYPOINT_SCORE_THRESHOLD) -> None:
         low, high = KEYPOINT_SCORE_RANGE
         if not low <= float(threshold) <= high:
             raise ValueError(f'keypoint_score_threshold must be in [{low:g}, {high:g}], got '
                              f'{threshold!r}')
         self.threshold = float(threshold)
 
-    def __call__(self, clip):
+    def __call__(self, clip: Dict[str, Any]) -> Any:
         out = dict(clip)
         if not self.threshold or 'keypoint_score' not in clip:
             return out
@@ -264,8 +270,8 @@ class UniformSampleFrames:
     clip_len``, the new length of those arrays.
     """
 
-    def __init__(self, clip_len, num_clips=1, test_mode=True, seed=255, rng=None,
-                 end_density=1.0):
+    def __init__(self, clip_len: int, num_clips: int = 1, test_mode: bool = True, seed: int = 255,
+                 rng: Any = None, end_density: float = 1.0) -> None:
         if int(clip_len) < 1 or int(num_clips) < 1:
             raise ValueError('clip_len and num_clips must be positive')
         low, high = END_DENSITY_RANGE
@@ -276,14 +282,14 @@ class UniformSampleFrames:
         self.num_clips = int(num_clips)
         self.test_mode = bool(test_mode)
         self.seed = seed
-        self.rng = None if self.test_mode else as_rng(rng)
+        self.rng: Any = None if self.test_mode else as_rng(rng)
 
-    def _one_clip(self, num_frames, index, state):
+    def _one_clip(self, num_frames: int, index: int, state: Any) -> Any:
         clip_len = self.clip_len
         if self.test_mode:
             rand_int = state.randint
         else:
-            def rand_int(high):
+            def rand_int(high: Any) -> Any:
                 return state.integers(0, high)
         if num_frames < clip_len:
             if self.test_mode:
@@ -299,7 +305,7 @@ class UniformSampleFrames:
         bounds = np.arange(clip_len + 1) * num_frames // clip_len
         return bounds[:-1] + rand_int(np.diff(bounds))
 
-    def frame_indices(self, num_frames):
+    def frame_indices(self, num_frames: int) -> Any:
         """Return the sampled source frame indices for a clip of ``num_frames``."""
         num_frames = int(num_frames)
         if num_frames < 1:
@@ -319,7 +325,7 @@ class UniformSampleFrames:
             inds = np.clip(inds, 0, num_frames - 1).astype(np.int64)
         return inds
 
-    def __call__(self, clip):
+    def __call__(self, clip: Dict[str, Any]) -> Any:
         inds = self.frame_indices(_num_frames(clip))
         out = dict(clip)
         for key in _PERSON_KEYS:
@@ -349,13 +355,14 @@ class SelectObjects:
     centers are left as they are).
     """
 
-    def __init__(self, mode='all', score_threshold=0.1):
+    def __init__(self, mode: str = 'all', score_threshold: float = 0.1) -> None:
         if mode not in OBJECT_MODES:
             raise ValueError(f'mode must be one of {OBJECT_MODES}, got {mode!r}')
         self.mode = mode
         self.score_threshold = float(score_threshold)
 
-    def _nearest_to_hands(self, clip, xy, score, cls, keep):
+    def _nearest_to_hands(self, clip: Dict[str, Any], xy: np.ndarray, score: Any, cls: Any,
+                          keep: Any) -> Any:
         kp, kp_score = clip_persons(clip)
         wrists = kp[:, :, [LEFT_WRIST, RIGHT_WRIST]].astype(np.float64)      # [M, T, 2, 2]
         hands = (kp_score[:, :, LEFT_WRIST] > 0) & (kp_score[:, :, RIGHT_WRIST] > 0)
@@ -372,7 +379,7 @@ class SelectObjects:
         chosen[frame, best[frame, klass]] = True
         return chosen
 
-    def __call__(self, clip):
+    def __call__(self, clip: Dict[str, Any]) -> Any:
         out = dict(clip)
         if 'object_score' not in clip:
             return out
@@ -405,7 +412,8 @@ class PoseCompact:
     missing ones included: their score, not their position, marks them.
     """
 
-    def __init__(self, padding=0.25, threshold=10, hw_ratio=1.0, allow_imgpad=True):
+    def __init__(self, padding: float = 0.25, threshold: float = 10, hw_ratio: Any = 1.0,
+                 allow_imgpad: bool = True) -> None:
         if padding < 0:
             raise ValueError('padding must be non-negative')
         self.padding = float(padding)
@@ -416,14 +424,14 @@ class PoseCompact:
         self.allow_imgpad = allow_imgpad
 
     @staticmethod
-    def _present(xy, score, extra=True):
+    def _present(xy: np.ndarray, score: Any, extra: bool = True) -> Any:
         xy = np.asarray(xy, np.float64)
         with np.errstate(invalid='ignore'):
             mask = (np.asarray(score) > 0) & extra & np.isfinite(xy).all(-1)
         mask &= ~((xy[..., 0] == 0) & (xy[..., 1] == 0))
         return xy[mask]
 
-    def box(self, clip):
+    def box(self, clip: Dict[str, Any]) -> Optional[Tuple[Any, Any, Any, Any]]:
         """Return the integer crop ``(x0, y0, x1, y1)``, or None to leave the clip alone."""
         kp, kp_score = clip_persons(clip)
         points = self._present(kp, kp_score)
@@ -452,7 +460,7 @@ class PoseCompact:
             return None
         return x0, y0, x1, y1
 
-    def __call__(self, clip):
+    def __call__(self, clip: Dict[str, Any]) -> Any:
         box = self.box(clip)
         if box is None:
             return dict(clip)
@@ -472,12 +480,12 @@ class Resize:
     scaled by ``W / w`` and ``H / h``.
     """
 
-    def __init__(self, scale):
+    def __init__(self, scale: Any) -> None:
         if np.ndim(scale) == 0:
             scale = (scale, scale)
         self.scale = _check_shape(scale)
 
-    def __call__(self, clip):
+    def __call__(self, clip: Dict[str, Any]) -> Any:
         height, width = clip_image_shape(clip)
         new_h, new_w = self.scale
         out = _map_points(clip, sx=new_w / width, sy=new_h / height)
@@ -497,8 +505,8 @@ class RandomResizedCrop:
     a later Resize brings it back to the network's input size.
     """
 
-    def __init__(self, area_range=(0.56, 1.0), aspect_ratio_range=(3 / 4, 4 / 3), rng=None,
-                 max_attempts=10):
+    def __init__(self, area_range: Any = (0.56, 1.0), aspect_ratio_range: Any = (3 / 4, 4 / 3),
+                 rng: Any = None, max_attempts: int = 10) -> None:
         if not 0 < area_range[0] <= area_range[1] <= 1:
             raise ValueError(f'bad area_range {area_range!r}')
         if not 0 < aspect_ratio_range[0] <= aspect_ratio_range[1]:
@@ -508,7 +516,7 @@ class RandomResizedCrop:
         self.rng = as_rng(rng)
         self.max_attempts = int(max_attempts)
 
-    def crop_box(self, img_shape):
+    def crop_box(self, img_shape: Any) -> Tuple[Any, Any, Any, Any]:
         """Return a random ``(x0, y0, x1, y1)`` inside an ``(h, w)`` canvas."""
         height, width = (int(v) for v in img_shape)
         log_ratio = np.log(self.aspect_ratio_range)
@@ -527,7 +535,7 @@ class RandomResizedCrop:
             x0, y0 = (width - crop_w) // 2, (height - crop_h) // 2
         return x0, y0, x0 + crop_w, y0 + crop_h
 
-    def __call__(self, clip):
+    def __call__(self, clip: Dict[str, Any]) -> Any:
         x0, y0, x1, y1 = self.crop_box(clip_image_shape(clip))
         out = _map_points(clip, tx=-x0, ty=-y0)
         out['img_shape'] = (y1 - y0, x1 - x0)
@@ -545,7 +553,8 @@ class Flip:
     ``clip['flip']`` records the draw.
     """
 
-    def __init__(self, flip_ratio=0.5, left=COCO17_LEFT, right=COCO17_RIGHT, rng=None):
+    def __init__(self, flip_ratio: float = 0.5, left: Any = COCO17_LEFT, right: Any = COCO17_RIGHT,
+                 rng: Any = None) -> None:
         if len(left) != len(right):
             raise ValueError('left and right joint lists differ in length')
         self.flip_ratio = float(flip_ratio)
@@ -553,7 +562,7 @@ class Flip:
         self.right = tuple(int(i) for i in right)
         self.rng = as_rng(rng)
 
-    def _order(self, num_joints):
+    def _order(self, num_joints: int) -> Any:
         order = np.arange(num_joints)
         if self.left and max(self.left + self.right) >= num_joints:
             raise ValueError(f'left/right joints exceed the {num_joints} joints of the clip')
@@ -561,7 +570,7 @@ class Flip:
         order[list(self.right)] = self.left
         return order
 
-    def __call__(self, clip):
+    def __call__(self, clip: Dict[str, Any]) -> Any:
         flip = bool(self.rng.random() < self.flip_ratio)
         if not flip:
             out = dict(clip)
@@ -591,8 +600,9 @@ class GenerateHeatmaps:
     all-zero object channels.
     """
 
-    def __init__(self, sigma=0.6, num_joints=NUM_JOINTS,
-                 num_object_classes=len(IKEA_OBJECT_CLASSES), modality='both'):
+    def __init__(self, sigma: float = 0.6, num_joints: int = NUM_JOINTS,
+                 num_object_classes: int = len(IKEA_OBJECT_CLASSES),
+                 modality: str = 'both') -> None:
         if modality not in MODALITIES:
             raise ValueError(f'modality must be one of {MODALITIES}, got {modality!r}')
         _check_sigma(sigma)
@@ -601,7 +611,7 @@ class GenerateHeatmaps:
         self.num_object_classes = int(num_object_classes)
         self.modality = modality
 
-    def __call__(self, clip):
+    def __call__(self, clip: Dict[str, Any]) -> Any:
         height, width = clip_image_shape(clip)
         frames = _num_frames(clip)
         planes, xs, ys, values = [], [], [], []
@@ -641,10 +651,12 @@ class GenerateHeatmaps:
 
 # --------------------------------------------------------------------------- pipelines
 
-def build_pipeline(clip_len, heatmap_size, modality='both', object_mode='all',
-                   object_score_threshold=0.1, sigma=0.6, train=False, rng=None,
-                   num_joints=NUM_JOINTS, num_object_classes=len(IKEA_OBJECT_CLASSES),
-                   end_density=1.0):
+def build_pipeline(clip_len: int, heatmap_size: Any, modality: str = 'both',
+                   object_mode: str = 'all', object_score_threshold: float = 0.1,
+                   sigma: float = 0.6, train: bool = False, rng: Any = None,
+                   num_joints: int = NUM_JOINTS,
+                   num_object_classes: int = len(IKEA_OBJECT_CLASSES),
+                   end_density: float = 1.0) -> Any:
     """
     Build the encoder used everywhere, as a :class:`Compose`.
 
@@ -678,7 +690,7 @@ def build_pipeline(clip_len, heatmap_size, modality='both', object_mode='all',
                     Flip(rng=rng), heatmaps])
 
 
-def encode_clip(clip, **kwargs):
+def encode_clip(clip: Dict[str, Any], **kwargs: Any) -> Any:
     """
     Encode one clip dict to ``[C, T, H, W]`` float32 with :func:`build_pipeline`.
 

@@ -7,12 +7,15 @@ its time.  The tests check the vectorized encoder against it (to 1e-6)
 and the bench times the encoder against it; it is never on a live path.
 """
 
+from typing import Any, Dict
+
 import numpy as np
 
 from skobj_ros.encoding.pipeline import HEATMAP_EPS
 
 
-def draw_gaussian(out, mu_x, mu_y, value, sigma, eps=HEATMAP_EPS):
+def draw_gaussian(out: Any, mu_x: Any, mu_y: Any, value: Any, sigma: float,
+                  eps: float = HEATMAP_EPS) -> None:
     """Merge one Gaussian of peak ``value`` at ``(mu_x, mu_y)`` into ``out [H, W]`` by maximum."""
     if not value >= eps:
         return
@@ -27,7 +30,8 @@ def draw_gaussian(out, mu_x, mu_y, value, sigma, eps=HEATMAP_EPS):
     out[st_y:ed_y, st_x:ed_x] = np.maximum(out[st_y:ed_y, st_x:ed_x], patch)
 
 
-def reference_joint_heatmaps(kp, score, shape, sigma=0.6, eps=HEATMAP_EPS):
+def reference_joint_heatmaps(kp: np.ndarray, score: Any, shape: Any, sigma: float = 0.6,
+                             eps: float = HEATMAP_EPS) -> Any:
     """Return ``[T, V, H, W]`` for ``kp [M, T, V, 2]``, as :func:`gaussian_heatmaps` does."""
     num_persons, frames, joints, _ = kp.shape
     out = np.zeros((frames, joints) + tuple(shape), np.float32)
@@ -39,7 +43,8 @@ def reference_joint_heatmaps(kp, score, shape, sigma=0.6, eps=HEATMAP_EPS):
     return out
 
 
-def reference_heatmaps(clip, shape, num_joints, num_classes, sigma=0.6, eps=HEATMAP_EPS):
+def reference_heatmaps(clip: Dict[str, Any], shape: Any, num_joints: int, num_classes: int,
+                       sigma: float = 0.6, eps: float = HEATMAP_EPS) -> Any:
     """Return ``[C, T, H, W]`` of a clip (joints, then one channel per object class)."""
     kp, score = clip['keypoint'], clip['keypoint_score']
     xy, obj_score, obj_class = clip['object_xy'], clip['object_score'], clip['object_class']

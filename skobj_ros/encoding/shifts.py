@@ -31,6 +31,8 @@ person's median (over the frames it is seen) of the larger side of its
 joints' box.
 """
 
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
 import numpy as np
 
 from skobj_ros.layout import IKEA_OBJECT_CLASSES, LEFT_WRIST, RIGHT_WRIST
@@ -52,31 +54,31 @@ _MIN_SIZE = 20.0
 
 # --------------------------------------------------------------------------- clip helpers
 
-def _persons(clip):
+def _persons(clip: Dict[str, Any]) -> Tuple[Any, Any]:
     kp = np.asarray(clip['keypoint'], np.float32)
     score = np.asarray(clip['keypoint_score'], np.float32)
     return kp, score
 
 
-def _shape(clip):
+def _shape(clip: Dict[str, Any]) -> Tuple[Any, Any]:
     height, width = (int(v) for v in clip['img_shape'])
     return height, width
 
 
-def frame_times(clip):
+def frame_times(clip: Dict[str, Any]) -> Any:
     """Return the seconds of each skeleton frame: ``stamp``, else frame index / :data:`FPS`."""
     if 'stamp' in clip:
         return np.asarray(clip['stamp'], np.float64)
     return np.arange(int(clip['total_frames'])) / FPS
 
 
-def _object_times(clip):
+def _object_times(clip: Dict[str, Any]) -> Any:
     if 'object_stamp' in clip:
         return np.asarray(clip['object_stamp'], np.float64)
     return frame_times(clip)
 
 
-def object_frame_of(clip):
+def object_frame_of(clip: Dict[str, Any]) -> Any:
     """Return, per skeleton frame, the index of the object frame nearest in time."""
     times, obj = frame_times(clip), _object_times(clip)
     if 'object_stamp' not in clip:
@@ -88,19 +90,19 @@ def object_frame_of(clip):
     return np.where(np.abs(obj[left] - times) <= np.abs(obj[right] - times), left, right)
 
 
-def person_ids(clip):
+def person_ids(clip: Dict[str, Any]) -> Any:
     """Return the track id of each person row (``person_id``, else the row index)."""
     if 'person_id' in clip:
         return np.asarray(clip['person_id'], np.int64)
     return np.arange(np.shape(clip['keypoint'])[0], dtype=np.int64)
 
 
-def seen(score):
+def seen(score: Any) -> Any:
     """Return ``[M, T]``: whether each person has any joint with a score above 0 in each frame."""
     return (np.asarray(score) > 0).any(axis=-1)
 
 
-def body_sizes(kp, score):
+def body_sizes(kp: np.ndarray, score: Any) -> Any:
     """Return each person's body size ``[M]``: the median larger side of its joints' box."""
     kp, score = np.asarray(kp, np.float64), np.asarray(score)
     ok = (score > 0)[..., None]
@@ -115,7 +117,7 @@ def body_sizes(kp, score):
     return out
 
 
-def _with_rows(clip, kp, score, ids):
+def _with_rows(clip: Dict[str, Any], kp: Any, score: Any, ids: Any) -> Any:
     """Return ``clip`` with person rows ``kp [N, T, V, 2]`` / ``score`` / ``ids`` appended."""
     out = dict(clip)
     if not len(kp):
@@ -127,13 +129,13 @@ def _with_rows(clip, kp, score, ids):
     return out
 
 
-def _new_ids(clip, count):
+def _new_ids(clip: Dict[str, Any], count: int) -> Any:
     ids = person_ids(clip)
     first = int(ids.max()) + 1 if ids.size else 0
     return np.arange(first, first + count, dtype=np.int64)
 
 
-def _with_objects(clip, xy, score, cls):
+def _with_objects(clip: Dict[str, Any], xy: np.ndarray, score: Any, cls: Any) -> Any:
     """Return ``clip`` with detections ``[U, E]`` added to each object frame (score 0 = none)."""
     out = dict(clip)
     xy, score, cls = (np.asarray(xy, np.float32), np.asarray(score, np.float32),
@@ -150,12 +152,12 @@ def _with_objects(clip, xy, score, cls):
     return out
 
 
-def _inside(xy, shape):
+def _inside(xy: np.ndarray, shape: Any) -> Any:
     height, width = shape
     return np.clip(xy, 0.0, [width - 1.0, height - 1.0])
 
 
-def _slow_noise(rng, times, shape, rms, fmax=0.5):
+def _slow_noise(rng: Any, times: Any, shape: Any, rms: Any, fmax: float = 0.5) -> Any:
     """Band-limited noise ``[*shape, T]`` below ``fmax`` Hz with RMS about ``rms``."""
     k = 3
     f = rng.uniform(0.05, fmax, size=shape + (k,))
@@ -164,12 +166,12 @@ def _slow_noise(rng, times, shape, rms, fmax=0.5):
     return wave * (rms / np.sqrt(k / 2.0))
 
 
-def _main_row(score):
+def _main_row(score: Any) -> Any:
     present = seen(score)
     return int(np.argmax(present.sum(axis=1))) if present.size else None
 
 
-def _posture(kp, score, row):
+def _posture(kp: np.ndarray, score: Any, row: Any) -> Tuple[Any, Any, Any]:
     """
     Return ``(joints [V, 2] about the box's bottom centre, scores [V], size)`` of a standing pose.
 
@@ -191,7 +193,7 @@ def _posture(kp, score, row):
     return joints, np.where(ok, score[row, t], 0.0), float(max(box_high - box_low))
 
 
-def _worker_place(kp, score, row):
+def _worker_place(kp: np.ndarray, score: Any, row: Any) -> Tuple[Any, Any]:
     """Return the median ``(centre x, bottom y)`` of person ``row``'s box over its frames."""
     ok = score[row] > 0
     present = ok.any(axis=-1)
@@ -201,7 +203,7 @@ def _worker_place(kp, score, row):
     return float(np.median(cx)), float(np.median(np.nanmax(ys, axis=1)))
 
 
-def _side_inside(x, offset, width, prefer):
+def _side_inside(x: Any, offset: Any, width: int, prefer: Any) -> Any:
     """Return +1 or -1: the side of ``x`` whose ``offset`` stays in the image, ``prefer`` first."""
     for side in (prefer, -prefer):
         if 0 <= x + side * offset <= width:
@@ -209,7 +211,7 @@ def _side_inside(x, offset, width, prefer):
     return prefer
 
 
-def _score_jitter(rng, scores, shape):
+def _score_jitter(rng: Any, scores: np.ndarray, shape: Any) -> Any:
     out = scores * rng.uniform(0.9, 1.05) + rng.normal(0.0, 0.04, size=shape)
     return np.where(scores > 0, np.clip(out, 0.05, 0.99), 0.0)
 
@@ -234,11 +236,11 @@ class Shift:
     train_range = (0.0, 1.0)
     integer = False
 
-    def __init__(self, value=None):
+    def __init__(self, value: Any = None) -> None:
         self.value = self.check(self.default if value is None else value)
 
     @classmethod
-    def parse(cls, text):
+    def parse(cls, text: str) -> Any:
         """Return the shift of ``VALUE`` text (ValueError naming the shift on a bad one)."""
         try:
             value = float(text)
@@ -247,7 +249,7 @@ class Shift:
         return cls(value)
 
     @classmethod
-    def check(cls, value):
+    def check(cls, value: Any) -> Any:
         """Return ``value`` if it is in range, else raise ValueError naming the shift."""
         low, high = cls.bounds
         ok = np.isfinite(value) and (low < value if cls.low_open else low <= value) \
@@ -261,37 +263,37 @@ class Shift:
         return int(value) if cls.integer else float(value)
 
     @classmethod
-    def describe(cls):
+    def describe(cls) -> Any:
         """Return the help line: ``name[:VALUE]  what it does (default ...)``."""
         return cls.text.format(default=cls.default)
 
     @classmethod
-    def draw(cls, rng):
+    def draw(cls, rng: Any) -> Any:
         """Return a strength for training, from ``train_range``."""
         low, high = cls.train_range
         value = rng.uniform(low, high)
         return int(round(value)) if cls.integer else float(value)
 
     @property
-    def spec(self):
+    def spec(self) -> str:
         """Return ``name:value``, the text that makes this shift again."""
         return f'{self.name}:{self.value:g}'
 
-    def params(self):
+    def params(self) -> Dict[str, Any]:
         """Return recognizer parameters a bag with this shift needs (the camera's size)."""
         return {}
 
-    def __call__(self, clip, rng):
+    def __call__(self, clip: Dict[str, Any], rng: Any) -> Any:
         """Return the shifted clip (a new dict; the given arrays are not written)."""
         if np.shape(clip['keypoint'])[1] == 0:
             return dict(clip)
         return self.apply(dict(clip), np.random.default_rng(rng))
 
-    def apply(self, clip, rng):
+    def apply(self, clip: Dict[str, Any], rng: Any) -> None:
         """Shift ``clip`` (a fresh dict whose arrays must still not be written)."""
         raise NotImplementedError
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f'{type(self).__name__}({self.value!r})'
 
 
@@ -303,7 +305,7 @@ class Bystander(Shift):
             'image centre (default {default})')
     train_range = (1, 2)
 
-    def apply(self, clip, rng):
+    def apply(self, clip: Dict[str, Any], rng: Any) -> Any:
         kp, score = _persons(clip)
         row = _main_row(score)
         if row is None:
@@ -334,7 +336,7 @@ class PasserBy(Shift):
     text = 'passer-by[:S]  a person walks across the image every S seconds (default {default})'
     train_range = (2.0, 8.0)
 
-    def apply(self, clip, rng):
+    def apply(self, clip: Dict[str, Any], rng: Any) -> Any:
         kp, score = _persons(clip)
         row = _main_row(score)
         if row is None:
@@ -382,7 +384,7 @@ class CoWorker(Shift):
             '(default {default})')
     train_range = (1.0, 1.0)
 
-    def _visits(self, times, rng):
+    def _visits(self, times: Any, rng: Any) -> Any:
         """Return ``[(start, end)]`` seconds: visits of 8-16 s covering about ``value``."""
         duration = times[-1] - times[0]
         if duration < 8.0 or self.value >= 1.0:
@@ -394,7 +396,7 @@ class CoWorker(Shift):
             t += length + rng.exponential(12.0 * (1.0 - self.value) / self.value)
         return out
 
-    def apply(self, clip, rng):
+    def apply(self, clip: Dict[str, Any], rng: Any) -> Any:
         kp, score = _persons(clip)
         row = _main_row(score)
         if row is None:
@@ -455,7 +457,7 @@ class IdSwitch(Shift):
             '(default {default})')
     train_range = (20.0, 120.0)
 
-    def apply(self, clip, rng):
+    def apply(self, clip: Dict[str, Any], rng: Any) -> Any:
         kp, score = _persons(clip)
         times = frame_times(clip)
         rate = self.value / 60.0
@@ -492,13 +494,13 @@ class FrameRate(Shift):
     train_range = (8.0, 20.0)
 
     @staticmethod
-    def _keep(times, fps):
+    def _keep(times: Any, fps: float) -> Any:
         if not len(times):
             return np.zeros(0, bool)
         slot = np.floor((times - times[0]) * fps + 1e-6)
         return np.concatenate([[True], slot[1:] != slot[:-1]])
 
-    def apply(self, clip, rng):
+    def apply(self, clip: Dict[str, Any], rng: Any) -> Any:
         keep = self._keep(frame_times(clip), self.value)
         out = dict(clip)
         for key in ('keypoint', 'keypoint_score'):
@@ -518,14 +520,15 @@ class FrameRate(Shift):
 class Resolution(Shift):
     """The camera's image is ``W x H`` pixels (everything scaled to fit, centred)."""
 
-    name, default = 'resolution', (1280, 720)
+    name = 'resolution'
+    default = (1280, 720)  # type: ignore[assignment]  # a size, where other shifts have a number
     text = ('resolution[:WxH]  the camera image is W x H pixels: every point scaled to fit, '
             'centred (run the recognizer with image_width / image_height set to it; default '
             '1280x720)')
     train_range = (0.33, 1.0)
 
     @classmethod
-    def parse(cls, text):
+    def parse(cls, text: str) -> Any:
         """Return the shift of ``WxH`` text."""
         parts = str(text).lower().split('x')
         try:
@@ -535,7 +538,7 @@ class Resolution(Shift):
         return cls((width, height))
 
     @classmethod
-    def check(cls, value):
+    def check(cls, value: Any) -> Tuple[Any, Any]:
         """Return ``(W, H)`` if both are in [16, 100000]."""
         width, height = value
         if not (16 <= width <= 100000 and 16 <= height <= 100000):
@@ -544,21 +547,21 @@ class Resolution(Shift):
         return int(width), int(height)
 
     @classmethod
-    def draw(cls, rng):
+    def draw(cls, rng: Any) -> Tuple[Any, Any]:
         """Return a camera of the 1920x1080 one's aspect, scaled by the training range."""
         scale = rng.uniform(*cls.train_range)
         return int(round(1920 * scale)), int(round(1080 * scale))
 
     @property
-    def spec(self):
+    def spec(self) -> str:
         """Return ``resolution:WxH``."""
         return f'{self.name}:{self.value[0]}x{self.value[1]}'
 
-    def params(self):
+    def params(self) -> Dict[str, Any]:
         """Return the image size the recognizer must be told."""
         return {'image_width': self.value[0], 'image_height': self.value[1]}
 
-    def apply(self, clip, rng):
+    def apply(self, clip: Dict[str, Any], rng: Any) -> Any:
         height, width = _shape(clip)
         new_w, new_h = self.value
         scale = min(new_w / width, new_h / height)
@@ -581,7 +584,7 @@ class Noise(Shift):
            '(default {default})'
     train_range = (0.0, 0.02)
 
-    def apply(self, clip, rng):
+    def apply(self, clip: Dict[str, Any], rng: Any) -> Any:
         kp, score = _persons(clip)
         sigma = (self.value * body_sizes(kp, score))[:, None, None, None]
         moved = _inside(kp + rng.normal(size=kp.shape) * sigma, _shape(clip))
@@ -597,7 +600,7 @@ class Drift(Shift):
             'with an RMS of F x body size (default {default})')
     train_range = (0.0, 0.04)
 
-    def apply(self, clip, rng):
+    def apply(self, clip: Dict[str, Any], rng: Any) -> Any:
         kp, score = _persons(clip)
         m, t, v, _ = kp.shape
         rms = self.value * body_sizes(kp, score)
@@ -616,7 +619,7 @@ class MissJoints(Shift):
            '(default {default})'
     train_range = (0.0, 0.3)
 
-    def apply(self, clip, rng):
+    def apply(self, clip: Dict[str, Any], rng: Any) -> Any:
         kp, score = _persons(clip)
         miss = rng.random(score.shape) < self.value
         clip['keypoint_score'] = np.where(miss, 0.0, score).astype(np.float32)
@@ -634,7 +637,7 @@ class LowJoints(Shift):
             '(default {default})')
     train_range = (0.0, 0.2)
 
-    def apply(self, clip, rng):
+    def apply(self, clip: Dict[str, Any], rng: Any) -> Any:
         kp, score = _persons(clip)
         height, width = _shape(clip)
         present = seen(score)[..., None]
@@ -654,7 +657,7 @@ class MissObjects(Shift):
            '{default})'
     train_range = (0.0, 0.5)
 
-    def apply(self, clip, rng):
+    def apply(self, clip: Dict[str, Any], rng: Any) -> Any:
         score = np.asarray(clip['object_score'], np.float32)
         miss = rng.random(score.shape) < self.value
         clip['object_score'] = np.where(miss, 0.0, score).astype(np.float32)
@@ -672,7 +675,7 @@ class FalseObjects(Shift):
             f'{FALSE_OBJECT_SCORES[0]:g}-{FALSE_OBJECT_SCORES[1]:g} (default {{default}})')
     train_range = (0.0, 2.0)
 
-    def apply(self, clip, rng):
+    def apply(self, clip: Dict[str, Any], rng: Any) -> Any:
         height, width = _shape(clip)
         u = np.shape(clip['object_score'])[0]
         births = rng.poisson(self.value / 13.0, u)
@@ -699,7 +702,7 @@ class LateObjects(Shift):
             '{default})')
     train_range = (0.04, 0.4)
 
-    def apply(self, clip, rng):
+    def apply(self, clip: Dict[str, Any], rng: Any) -> Any:
         if 'stamp' in clip:  # a stream: delay the messages (perturb writes them later)
             clip['object_delay_s'] = float(clip.get('object_delay_s', 0.0)) + self.value
             return clip
@@ -718,7 +721,7 @@ SHIFTS = {cls.name: cls for cls in (Bystander, PasserBy, CoWorker, IdSwitch, Fra
                                     FalseObjects, LateObjects)}
 
 
-def parse_shift(spec):
+def parse_shift(spec: Any) -> Any:
     """Return the :class:`Shift` of ``NAME[:VALUE]``; ValueError (one line) on a bad spec."""
     name, sep, value = str(spec).strip().partition(':')
     if name not in SHIFTS:
@@ -729,7 +732,7 @@ def parse_shift(spec):
     return cls.parse(value)
 
 
-def help_lines():
+def help_lines() -> List[Any]:
     """Return one help line per shift."""
     return [cls.describe() for cls in SHIFTS.values()]
 
@@ -743,7 +746,8 @@ class RandomShifts:
     (the clip is returned unchanged). ``names`` limits the shifts drawn.
     """
 
-    def __init__(self, probability=0.1, rng=None, names=None):
+    def __init__(self, probability: float = 0.1, rng: Any = None,
+                 names: Optional[Sequence[str]] = None) -> None:
         if not 0.0 <= float(probability) <= 1.0:
             raise ValueError(f'shift probability must be in [0, 1], got {probability!r}')
         unknown = sorted(set(names or ()) - set(SHIFTS))
@@ -753,7 +757,7 @@ class RandomShifts:
         self.rng = np.random.default_rng(rng)
         self.names = tuple(names or SHIFTS)
 
-    def __call__(self, clip):
+    def __call__(self, clip: Dict[str, Any]) -> Any:
         if not self.probability:
             return clip
         for name in SHIFTS:

@@ -33,6 +33,8 @@ coordinates (about the main person's mean joint, up to
 left/right joint swap.
 """
 
+from typing import Any, Dict, Optional, Tuple
+
 import cv2
 import numpy as np
 
@@ -52,14 +54,14 @@ DEFAULT_INPUT_SIZE = (224, 224)
 _FULL = 255.0
 
 
-def _check_range(c_min, c_max):
+def _check_range(c_min: float, c_max: float) -> Tuple[Any, Any]:
     c_min, c_max = float(c_min), float(c_max)
     if not (np.isfinite(c_min) and np.isfinite(c_max) and c_max > c_min):
         raise ValueError(f'need finite c_min < c_max, got c_min={c_min!r}, c_max={c_max!r}')
     return c_min, c_max
 
 
-def skeleton_image(points, valid, c_min, c_max):
+def skeleton_image(points: Any, valid: Any, c_min: float, c_max: float) -> Any:
     """
     Encode ``points`` ``[T, R, 2]`` (pixels) as VA-CNN's image, float32 ``[3, R, T]`` in [0, 255].
 
@@ -82,7 +84,7 @@ def skeleton_image(points, valid, c_min, c_max):
     return image
 
 
-def main_person(score, threshold=HEATMAP_EPS):
+def main_person(score: Any, threshold: float = HEATMAP_EPS) -> Optional[int]:
     """
     Return the index of the person with the most confident joints, or None without persons.
 
@@ -98,7 +100,7 @@ def main_person(score, threshold=HEATMAP_EPS):
     return int(np.argmax(counted.sum(axis=(1, 2))))
 
 
-def coordinate_range(clips, threshold=HEATMAP_EPS):
+def coordinate_range(clips: Any, threshold: float = HEATMAP_EPS) -> Tuple[Any, Any]:
     """
     Return ``(c_min, c_max)``: the extremes of every valid joint coordinate of ``clips``.
 
@@ -122,10 +124,10 @@ def coordinate_range(clips, threshold=HEATMAP_EPS):
 class MainPerson:
     """Keep only the main person of the clip (see :func:`main_person`), as VA-CNN encodes one."""
 
-    def __init__(self, threshold=HEATMAP_EPS):
+    def __init__(self, threshold: float = HEATMAP_EPS) -> None:
         self.threshold = float(threshold)
 
-    def __call__(self, clip):
+    def __call__(self, clip: Dict[str, Any]) -> Any:
         out = dict(clip)
         if 'keypoint' not in clip:
             return out
@@ -148,12 +150,13 @@ class RandomRotate:
     where it was and only its orientation changes; objects turn with it.
     """
 
-    def __init__(self, max_angle=ROTATION_RAD, threshold=HEATMAP_EPS, rng=None):
+    def __init__(self, max_angle: Any = ROTATION_RAD, threshold: float = HEATMAP_EPS,
+                 rng: Any = None) -> None:
         self.max_angle = float(max_angle)
         self.threshold = float(threshold)
         self.rng = as_rng(rng)
 
-    def __call__(self, clip):
+    def __call__(self, clip: Dict[str, Any]) -> Any:
         angle = float(self.rng.uniform(-self.max_angle, self.max_angle))
         kp, score = clip_persons(clip)
         with np.errstate(invalid='ignore'):
@@ -189,9 +192,10 @@ class SkeletonImage:
     resizing.
     """
 
-    def __init__(self, c_min, c_max, input_size=DEFAULT_INPUT_SIZE, modality='both',
-                 num_joints=NUM_JOINTS, num_object_classes=len(IKEA_OBJECT_CLASSES),
-                 joint_threshold=HEATMAP_EPS):
+    def __init__(self, c_min: float, c_max: float, input_size: Any = DEFAULT_INPUT_SIZE,
+                 modality: str = 'both', num_joints: int = NUM_JOINTS,
+                 num_object_classes: int = len(IKEA_OBJECT_CLASSES),
+                 joint_threshold: Any = HEATMAP_EPS) -> None:
         if modality not in MODALITIES:
             raise ValueError(f'modality must be one of {MODALITIES}, got {modality!r}')
         self.c_min, self.c_max = _check_range(c_min, c_max)
@@ -204,7 +208,7 @@ class SkeletonImage:
         self.num_object_classes = int(num_object_classes)
         self.joint_threshold = float(joint_threshold)
 
-    def rows(self, clip):
+    def rows(self, clip: Dict[str, Any]) -> Tuple[Any, Any]:
         """Return ``(points [T, R, 2], valid [T, R])`` of the clip's encoded rows."""
         frames = int(clip['total_frames'])
         points, valid = [], []
@@ -239,7 +243,7 @@ class SkeletonImage:
             valid.append(ok)
         return np.concatenate(points, axis=1), np.concatenate(valid, axis=1)
 
-    def __call__(self, clip):
+    def __call__(self, clip: Dict[str, Any]) -> Any:
         points, valid = self.rows(clip)
         image = skeleton_image(points, valid, self.c_min, self.c_max)
         height, width = self.input_size
@@ -251,10 +255,11 @@ class SkeletonImage:
         return out
 
 
-def build_skeleton_image_pipeline(c_min, c_max, input_size=DEFAULT_INPUT_SIZE, modality='both',
-                                  object_mode='most_relevant', object_score_threshold=0.1,
-                                  train=False, rng=None, num_joints=NUM_JOINTS,
-                                  num_object_classes=len(IKEA_OBJECT_CLASSES)):
+def build_skeleton_image_pipeline(c_min: float, c_max: float, input_size: Any = DEFAULT_INPUT_SIZE,
+                                  modality: str = 'both', object_mode: str = 'most_relevant',
+                                  object_score_threshold: float = 0.1, train: bool = False,
+                                  rng: Any = None, num_joints: int = NUM_JOINTS,
+                                  num_object_classes: int = len(IKEA_OBJECT_CLASSES)) -> Any:
     """
     Build the 2D-CNN encoder as a :class:`Compose` (the counterpart of ``build_pipeline``).
 

@@ -7,11 +7,12 @@ about ROS messages.
 """
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 
-def _empty(shape, dtype=np.float32):
+def _empty(shape: Any, dtype: Any = np.float32) -> Any:
     return np.zeros(shape, dtype=dtype)
 
 
@@ -32,7 +33,7 @@ class Skeletons:
     received: float = 0.0  # wall time (time.monotonic()) the message arrived
 
     @property
-    def num_persons(self):
+    def num_persons(self) -> int:
         """Return the number of person rows."""
         return int(self.keypoints.shape[0])
 
@@ -48,7 +49,7 @@ class Objects:
     received: float = 0.0
 
     @property
-    def num_objects(self):
+    def num_objects(self) -> int:
         """Return the number of instances."""
         return int(self.xy.shape[0])
 
@@ -66,6 +67,6 @@ class Frame:
     objects: 'Objects | None' = None
 
     @property
-    def stamp(self):
+    def stamp(self) -> Any:
         """Return the capture time of the skeleton frame, seconds."""
         return self.skeletons.stamp

@@ -7,6 +7,7 @@ namespace or a remap places them).
 """
 
 from dataclasses import dataclass
+from typing import Any, Tuple
 
 #: Inputs of the recognizer (PointCloud2, see :mod:`skobj_ros.messages.clouds`).
 SKELETONS = 'skeletons'
@@ -46,7 +47,7 @@ def camera_topics(camera: str) -> CameraTopics:
                           for name in (SKELETONS, OBJECTS, ACTION, ACTION_RESULT)))
 
 
-def nearest_topics(wanted, available, n=3):
+def nearest_topics(wanted: Any, available: Any, n: int = 3) -> Any:
     """
     Return up to ``n`` of the ``available`` topic names nearest to any of ``wanted``, best first.
 
@@ -61,10 +62,10 @@ def nearest_topics(wanted, available, n=3):
     wanted = [w for w in wanted if w]
     others = [t for t in dict.fromkeys(available) if t not in wanted]
 
-    def base(name):
+    def base(name: str) -> Any:
         return name.rstrip('/').rsplit('/', 1)[-1]
 
-    def score(name):
+    def score(name: str) -> Tuple[Any, Any]:
         same_end = any(base(name) == base(w) for w in wanted)
         ratio = max(difflib.SequenceMatcher(None, name, w).ratio() for w in wanted)
         return (same_end, ratio)
