@@ -1,5 +1,7 @@
 """The command line as a user meets it: names, usage lines, defaults in --help, what is on PATH."""
 
+import argparse
+import importlib
 import sys
 
 import pytest
@@ -87,8 +89,8 @@ class _Terminal:
         return True
 
 
-def test_progress_bars_go_to_a_terminal_only_and_quiet_turns_them_off(monkeypatch, tmp_path,
-                                                                      capsys):
+def test_progress_bars_go_to_a_terminal_only_and_no_progress_turns_them_off(monkeypatch,
+                                                                            tmp_path, capsys):
     from skobj_ros.tools import synth as synth_cli
     argv = ['--out', str(tmp_path / 's.pkl'), '--train', '4', '--test', '2']
     terminal = _Terminal()
@@ -96,8 +98,105 @@ def test_progress_bars_go_to_a_terminal_only_and_quiet_turns_them_off(monkeypatc
     assert synth_cli.main(argv) == 0
     assert 'synth:' in terminal.text and '/6 ' in terminal.text  # the bar, whatever it reached
     terminal.text = ''
-    assert synth_cli.main(argv + ['--quiet']) == 0
+    assert synth_cli.main(argv + ['--no-progress']) == 0
+    assert terminal.text == ''
+    assert synth_cli.main(argv + ['--quiet']) == 0  # the old spelling, kept
     assert terminal.text == ''
     monkeypatch.undo()
     assert synth_cli.main(argv) == 0  # pytest's stderr is no terminal: no bar
     assert 'clip/s' not in capsys.readouterr().err
+
+
+def parsers():
+    """Return ``{command: its ArgumentParser}`` of every command but the nodes (none is run)."""
+    class Built(Exception):
+        """Carries the parser a command built, before it parses anything."""
+
+    def stop(self, args=None, namespace=None):
+        raise Built(self)
+    found = {}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(argparse.ArgumentParser, 'parse_args', stop)
+        mp.setattr(argparse.ArgumentParser, 'parse_known_args', stop)
+        for name, (module, function, _) in COMMANDS.items():
+            if name in ROS_NODES:
+                continue
+            with pytest.raises(Built) as built:
+                getattr(importlib.import_module(module), function)([])
+            found[name] = built.value.args[0]
+    return found
+
+
+def _kind(action):
+    """Return what a flag's value is: a switch, a number, a word from a list, or free text."""
+    if action.nargs == 0:
+        return 'switch'
+    if action.type in (int, float):
+        return 'number'
+    return 'choice' if action.choices else 'text'
+
+
+def _value(action):
+    """Return the coarse kind (a word, listed or not, is text) two commands must agree on."""
+    kind = _kind(action)
+    return 'text' if kind == 'choice' else kind
+
+
+#: Flags whose one meaning is spelled out: each is checked in every command that has it.
+MEANINGS = {
+    '--model': 'text',     # a checkpoint path (the model family is --family)
+    '--out': 'text',       # the output path
+    '--windows': 'number',  # a count of windows
+    '--cameras': 'text',   # camera names (demo: --num-cameras N)
+    '--classes': 'text',   # a class names file (make-checkpoint: --num-classes N)
+    '--objects': 'text',   # the object topic (demo: --object-source)
+    '--segments': 'text',  # a segments file (demo-source: --actions N)
+    '--size': 'number',    # the network's input size (render: --frame-size WxH)
+    '--labels': 'choice',  # the label set, actions or verbs (fit-task-model: --segments CSV)
+}
+
+
+def test_no_flag_name_has_two_meanings_across_the_commands():
+    kinds, detail = {}, {}
+    for command, parser in parsers().items():
+        for action in parser._actions:
+            if action.help == argparse.SUPPRESS:
+                continue  # an old spelling, kept for one release
+            for flag in action.option_strings:
+                kinds.setdefault(flag, {}).setdefault(_value(action), []).append(command)
+                detail.setdefault(flag, set()).add(_kind(action))
+    clashes = {flag: by for flag, by in kinds.items() if len(by) > 1}
+    assert clashes == {}
+    wrong = {flag: kind for flag, kind in detail.items()
+             if flag in MEANINGS and kind != {MEANINGS[flag]}}
+    assert wrong == {}
+    family_commands = ('train', 'ablation', 'make-checkpoint')
+    assert not set(kinds['--model']['text']) & set(family_commands)
+
+
+def test_every_output_is_out(capsys):
+    for command, parser in parsers().items():
+        positional = [a.dest for a in parser._actions if not a.option_strings
+                      and a.help != argparse.SUPPRESS]
+        assert not [d for d in positional if d in ('out', 'path')], command
+
+
+def test_the_old_spellings_still_work_with_one_note(tmp_path, capsys):
+    from skobj_ros.cli import _NOTED
+    from skobj_ros.tools import make_checkpoint
+    _NOTED.clear()
+    old = tmp_path / 'old.safetensors'
+    new = tmp_path / 'new.safetensors'
+    args = ['--base-channels', '4', '--size', '16', '--clip-len', '8']
+    assert make_checkpoint.main([str(old), '--model', 'pc3d', '--classes', '5'] + args) == 0
+    err = capsys.readouterr().err
+    assert '--model pc3d is now --family pc3d' in err and '--classes is now --num-classes' in err
+    assert 'the output is --out now' in err
+    assert make_checkpoint.main(['--out', str(new), '--family', 'pc3d', '--num-classes', '5']
+                                + args) == 0
+    assert old.read_bytes() == new.read_bytes()  # the same file either way
+    assert capsys.readouterr().err == ''
+    with pytest.raises(SystemExit) as exc:  # a checkpoint is never a family
+        make_checkpoint.main(['--out', str(new), '--model', str(old)])
+    assert exc.value.code == 2
+    assert '--model is a checkpoint path; the model family is --family' in capsys.readouterr().err

@@ -62,18 +62,18 @@ def test_relabel_by_verb_merges_classes():
 
 
 def test_cli_refuses_unknown_models(capsys, tmp_path):
-    assert main(['--data', 'x.pkl', '--out', str(tmp_path), '--models', 'pc3d,vit']) == 2
-    assert "unknown model 'vit'" in capsys.readouterr().err
+    assert main(['--data', 'x.pkl', '--out', str(tmp_path), '--family', 'pc3d,vit']) == 2
+    assert "unknown family 'vit'" in capsys.readouterr().err
 
 
-def test_model_flag_is_an_alias_of_models(monkeypatch, tmp_path):
+def test_family_flag_picks_the_families(monkeypatch, tmp_path):
     seen = {}
 
     def fake_run(data_path, out_dir, base_config, rows=None, configs=None, **kwargs):
         seen.update(configs=configs, rows=rows)
         return []
     monkeypatch.setattr('skobj_ros.tools.ablation.run_ablation', fake_run)
-    assert main(['--data', 'x.pkl', '--out', str(tmp_path), '--model', 'cnn2d', '--rows',
+    assert main(['--data', 'x.pkl', '--out', str(tmp_path), '--family', 'cnn2d', '--rows',
                  'skeleton,both_most_relevant', '--cnn2d-size', '64']) == 0
     assert list(seen['configs']) == ['cnn2d']
     assert seen['rows'] == ['skeleton', 'both_most_relevant']

@@ -131,12 +131,12 @@ def test_files_written_before_the_model_type_load_as_pc3d(tmp_path):
 
 def test_make_checkpoint_command_writes_a_cnn2d(tmp_path, capsys):
     path = tmp_path / 'r.safetensors'
-    assert make_checkpoint_main([str(path), '--model', 'cnn2d', '--base-channels', '4',
-                                 '--size', '64', '--classes', '5']) == 0
+    assert make_checkpoint_main(['--out', str(path), '--family', 'cnn2d', '--base-channels',
+                                 '4', '--size', '64', '--num-classes', '5']) == 0
     assert 'cnn2d' in capsys.readouterr().out
     meta, _ = read_checkpoint_meta(path)
     assert (meta.model_type, meta.input_size, meta.num_classes) == ('cnn2d', (64, 64), 5)
-    assert make_checkpoint_main([str(path), '--model', 'cnn2d', '--clip-len', '8']) == 2
+    assert make_checkpoint_main(['--out', str(path), '--family', 'cnn2d', '--clip-len', '8']) == 2
     assert 'pc3d setting' in capsys.readouterr().err
 
 

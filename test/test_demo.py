@@ -74,7 +74,7 @@ def test_demo_runs_headless_and_the_bundled_model_beats_the_floor(small_checkpoi
 def test_demo_with_masks_runs_segmenter_masks_through_mask_centers(small_checkpoint):
     proc = subprocess.run(
         [sys.executable, '-m', 'skobj_ros', 'demo', '--seconds', '4', '--stride', '0.5',
-         '--model', str(small_checkpoint), '--objects', 'masks'],
+         '--model', str(small_checkpoint), '--object-source', 'masks'],
         cwd=ROOT, env=dict(os.environ), stdin=subprocess.DEVNULL, capture_output=True, text=True,
         timeout=180)
     assert proc.returncode == 0, proc.stdout + proc.stderr

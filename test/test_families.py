@@ -20,7 +20,7 @@ REGISTRY = PACKAGE / 'families'
 #: Comparisons with a family's name that are about something else: the bench's section and
 #: model names happen to be spelled like the families.
 NOT_A_FAMILY_SWITCH = {
-    ('bench/__init__.py', "'cnn2d' not in skip"),
+    ('bench/runner.py', "'cnn2d' not in skip"),
     ('bench/scaling.py', "'cnn2d' not in paths"),
     ('bench/keys.py', "{'cnn2d': ...}"),
 }
@@ -141,7 +141,8 @@ def clip():
 def test_every_family_runs_end_to_end_from_its_registry_entry(name, tmp_path, clip):
     family = families.get(name)
     path = tmp_path / f'{name}.safetensors'
-    assert make_checkpoint([str(path), '--model', name, '--classes', '5'] + SMALL[name]) == 0
+    assert make_checkpoint(['--out', str(path), '--family', name, '--num-classes', '5']
+                           + SMALL[name]) == 0
     model, meta, _ = load_checkpoint(path)
     # Network, encoder and backends all come from the family's entry.
     assert meta.family is family and isinstance(model, family.network)

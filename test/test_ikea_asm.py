@@ -312,7 +312,7 @@ def test_view_option_copy_top_copies_the_top_view_objects(release, tmp_path, def
 
 
 def test_objects_none_leaves_the_object_fields_out(release, tmp_path):
-    assert run(release, tmp_path / 'none.pkl', '--objects', 'none', '--views', 'dev1') == 0
+    assert run(release, tmp_path / 'none.pkl', '--object-source', 'none', '--views', 'dev1') == 0
     data = pickle.loads((tmp_path / 'none.pkl').read_bytes())
     assert {a['view'] for a in data['annotations']} == {'dev1'}
     assert not any('object_xy' in a for a in data['annotations'])
@@ -320,7 +320,7 @@ def test_objects_none_leaves_the_object_fields_out(release, tmp_path):
 
 def test_predicted_masks_per_view_through_the_same_path(release, tmp_path):
     pattern = str(release / 'preds' / '{scan}' / '{view}.json')
-    assert run(release, tmp_path / 'pred.pkl', '--objects', pattern) == 0
+    assert run(release, tmp_path / 'pred.pkl', '--object-source', pattern) == 0
     data = pickle.loads((tmp_path / 'pred.pkl').read_bytes())
     scan = TRAIN[1]
     for view in rel.VIEWS:
@@ -332,7 +332,7 @@ def test_predicted_masks_per_view_through_the_same_path(release, tmp_path):
         assert np.abs(clip['object_xy'][t, 1] - polygon_centroid(top)).max() < 0.5
     # Without {view} the pattern is the top view's file: own gives the other views none.
     top_only = str(release / 'preds' / '{scan}' / 'dev3.json')
-    assert run(release, tmp_path / 'pred_top.pkl', '--objects', top_only) == 0
+    assert run(release, tmp_path / 'pred_top.pkl', '--object-source', top_only) == 0
     data = pickle.loads((tmp_path / 'pred_top.pkl').read_bytes())
     assert clip_of(data, scan, 'dev1', 36)['object_score'].shape[1] == 0
     assert clip_of(data, scan, 'dev3', 36)['object_score'].shape[1] == 2
@@ -378,7 +378,7 @@ def test_labels_verbs_and_drop_na(release, tmp_path, capsys):
 
 def test_exclusive_segment_end_option(release, tmp_path):
     assert run(release, tmp_path / 'x.pkl', '--segment-end', 'exclusive', '--views', 'dev3',
-               '--objects', 'none') == 0
+               '--object-source', 'none') == 0
     data = pickle.loads((tmp_path / 'x.pkl').read_bytes())
     assert clip_of(data, TRAIN[0], 'dev3', 5)['segment'] == [5, 10]
 
@@ -449,8 +449,8 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(case, tmp_path, capsys
 
 
 def test_bad_options_exit_2(release, tmp_path, capsys):
-    cases = [('--views', 'dev4'), ('--objects', str(release / '{bogus}.json')),
-             ('--objects', str(release / 'preds' / 'same.json')),
+    cases = [('--views', 'dev4'), ('--object-source', str(release / '{bogus}.json')),
+             ('--object-source', str(release / 'preds' / 'same.json')),
              ('--views', 'dev1', '--object-views', 'top')]
     for extra in cases:
         assert run(release, tmp_path / 'o.pkl', *extra) == 2
@@ -531,7 +531,7 @@ def test_bag_of_a_scan_is_scored_by_infer_bag(release, tmp_path, capsys):
     # Every detection instead of the active person: three persons a frame.
     all_path = tmp_path / 'all.mcap'
     assert import_ikea_asm.main([str(release), '--bag', str(all_path), '--scan', scan,
-                                 '--quiet', '--bag-persons', 'all', '--objects', 'none',
+                                 '--quiet', '--bag-persons', 'all', '--object-source', 'none',
                                  '--fps', '30']) == 0
     with open_bag(all_path) as bag:
         assert set(bag.topics) == {'/skeletons', '/ground_truth'}

@@ -65,7 +65,7 @@ def test_segments_become_clips_of_the_frames_the_node_parses(cell, tmp_path, cap
 def test_windows_are_cut_as_the_node_cuts_them(cell, tmp_path):
     root, streams = cell
     csv = write_csv(tmp_path / 'seg.csv', ['monday,0,4,a', 'monday,4,8,b'])
-    code, out = run(tmp_path, root / 'monday.mcap', '--segments', csv, '--windows', '2:0.5')
+    code, out = run(tmp_path, root / 'monday.mcap', '--segments', csv, '--online-windows', '2:0.5')
     assert code == 0
     data = load_annotations(out)
     wins = [a for a in data['annotations'] if a['frame_dir'] in data['split']['train_windows']]
@@ -118,7 +118,7 @@ def test_test_fraction_splits_by_bag(cell, tmp_path):
     root, _ = cell
     csv = write_csv(tmp_path / 'seg.csv', ['monday,0,4,a', 'tuesday,0,4,a', 'tuesday,4,8,b'])
     code, out = run(tmp_path, root / 'monday.mcap', root / 'tuesday.mcap', '--segments', csv,
-                    '--test-fraction', '0.5', '--windows', '2:1')
+                    '--test-fraction', '0.5', '--online-windows', '2:1')
     assert code == 0
     data = load_annotations(out)
     clips = {a['frame_dir']: a for a in data['annotations']}

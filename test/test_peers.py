@@ -46,7 +46,7 @@ def test_export_carries_the_metadata_and_a_dynamic_batch(small_checkpoint, cache
     from skobj_ros.networks.checkpoint import load_checkpoint
     from skobj_ros.tools.export_onnx import main
     out = tmp_path / 'm.onnx'
-    assert main([str(small_checkpoint), '--out', str(out)]) == 0
+    assert main(['--model', str(small_checkpoint), '--out', str(out)]) == 0
     printed = capsys.readouterr().out
     assert 'max |logit - eager|' in printed
     assert [p.name for p in tmp_path.iterdir()] == ['m.onnx']  # no temp file left behind
@@ -70,7 +70,7 @@ def test_export_refuses_what_is_not_a_checkpoint(tmp_path, capsys):
     from skobj_ros.tools.export_onnx import main
     bad = tmp_path / 'x.pt'
     bad.write_bytes(b'PK')
-    assert main([str(bad), '--out', str(tmp_path / 'm.onnx')]) == 2
+    assert main(['--model', str(bad), '--out', str(tmp_path / 'm.onnx')]) == 2
     assert 'pickle' in capsys.readouterr().err
     assert not (tmp_path / 'm.onnx').exists()
 

@@ -111,8 +111,8 @@ def test_every_object_class_stands_out_on_the_canvas_and_from_the_limbs():
 
 def test_render_size_gives_that_frame_size(demo_bag, tmp_path, capsys):
     out = tmp_path / 'sized.avi'
-    assert render.main([str(demo_bag), '--out', str(out), '--size', '320x240', '--no-recognize',
-                        '--quiet']) == 0
+    assert render.main([str(demo_bag), '--out', str(out), '--frame-size', '320x240',
+                        '--no-recognize', '--no-progress']) == 0
     assert '320x240' in capsys.readouterr().out
     frames = frames_of(out)
     assert len(frames) == 100 and frames[0].shape == (240, 320, 3)
@@ -121,8 +121,8 @@ def test_render_size_gives_that_frame_size(demo_bag, tmp_path, capsys):
     img = canvas.draw(None, None)
     assert tuple(img[2, 160]) == render.LETTERBOX and tuple(img[120, 160]) == render.BACKGROUND
     for bad, why in (('321x240', 'even'), ('320', 'WIDTHxHEIGHT'), ('8x8', 'must be in')):
-        assert render.main([str(demo_bag), '--out', str(out), '--size', bad, '--no-recognize',
-                            '--quiet']) == 2
+        assert render.main([str(demo_bag), '--out', str(out), '--frame-size', bad,
+                            '--no-recognize', '--no-progress']) == 2
         assert why in capsys.readouterr().err
 
 

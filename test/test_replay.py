@@ -96,7 +96,7 @@ def test_record_then_replay_round_trip(ros_context, tools, tmp_path, storage, si
     spin = SpinThread(node)
     bag = tmp_path / 'rec'
     try:
-        rec = tools('record', bag, '--storage', storage, '--topics', f'{ns}/skeletons',
+        rec = tools('record', '--out', bag, '--storage', storage, '--topics', f'{ns}/skeletons',
                     f'{ns}/objects')
         assert wait_until(lambda: pub_sk.get_subscription_count() == 1
                           and pub_obj.get_subscription_count() == 1, timeout=30), rec.proc.poll()
@@ -169,7 +169,7 @@ def test_a_recorder_killed_mid_stream_keeps_what_it_had_synced(ros_context, tool
             stop.wait(0.02)
     thread = threading.Thread(target=camera)
     try:
-        rec = tools('record', bag, '--topics', f'{ns}/skeletons')
+        rec = tools('record', '--out', bag, '--topics', f'{ns}/skeletons')
         assert wait_until(lambda: pub.get_subscription_count() == 1, timeout=30), rec.proc.poll()
         thread.start()
         assert wait_until(lambda: len(published) >= 450, timeout=120)
@@ -195,7 +195,7 @@ def test_record_warns_at_once_about_a_topic_nobody_publishes(ros_context, tools,
     pub = node.create_publisher(PointCloud2, '/typo/skeletons', RELIABLE)
     spin = SpinThread(node)
     try:
-        rec = tools('record', tmp_path / 'typo.mcap', '--topics', '/typo/skeletonz',
+        rec = tools('record', '--out', tmp_path / 'typo.mcap', '--topics', '/typo/skeletonz',
                     '/typo/skeletons', '--duration', '4')
         assert wait_until(lambda: pub.get_subscription_count() == 1, timeout=30), rec.proc.poll()
         assert rec.stop(signum=None, timeout=60) == 0, rec.err

@@ -78,8 +78,8 @@ def test_a_missing_bag_is_one_line_and_exit_2(tmp_path, capsys):
 def test_sweep_rows_equal_a_run_at_that_setting(tmp_path, capsys):
     base = ['--scenes', '1', '--seconds', '4', '--bag-dir', str(tmp_path),
             '-p', 'num_threads:=1', '-p', 'stride_sec:=0.25', '--json']
-    assert stream_report.main(base + ['--sweep', '--modes', 'agree,mean,task', '--windows',
-                                      '1,3', '--switch-scores', '1,0.5',
+    assert stream_report.main(base + ['--sweep', '--modes', 'agree,mean,task',
+                                      '--smoothing-windows', '1,3', '--switch-scores', '1,0.5',
                                       '--evidence-weights', '2', '--switch-ratios', '1,3',
                                       '--switch-margins', '1,5']) == 0
     rows = json.loads(capsys.readouterr().out)['sweep']
@@ -107,6 +107,7 @@ def test_sweep_rows_equal_a_run_at_that_setting(tmp_path, capsys):
 
 
 def test_a_bad_sweep_value_is_one_line_and_exit_2(tmp_path, capsys):
-    assert stream_report.main(['--sweep', '--windows', '0', str(tmp_path / 'x.mcap')]) == 2
+    assert stream_report.main(['--sweep', '--smoothing-windows', '0',
+                               str(tmp_path / 'x.mcap')]) == 2
     err = capsys.readouterr().err
     assert 'smoothing_windows=0' in err and err.count('\n') == 1

@@ -255,7 +255,7 @@ def make_peer_backend(kind: str, model: nn.Module, input_shape: Optional[Sequenc
     if kind == 'int8':
         if int8_model is None:
             raise BackendUnavailable('backend=int8: this checkpoint has no usable int8 model '
-                                     '(make one: python -m skobj_ros quantize CHECKPOINT '
+                                     '(make one: python -m skobj_ros quantize --model CHECKPOINT '
                                      '--data ANNOTATIONS.pkl)')
         return OpenVINOBackend(model, input_shape=input_shape, onnx_path=int8_model)
     if kind not in PEER_ENGINES:

@@ -13,7 +13,7 @@ scikit-learn and eight more packages for the same QDQ result).
 PC3D is quantized behind the sparse stem (the ``after_stem`` export): the
 stem stays the fp32 sparse kernel, everything after it runs int8.
 
-``quantize CHECKPOINT --data ANNOTATIONS.pkl`` (the command,
+``quantize --model CHECKPOINT --data ANNOTATIONS.pkl`` (the command,
 :mod:`skobj_ros.tools.quantize`, over :mod:`skobj_ros.training.quantize`,
 which feeds this module encoded windows) calibrates on windows of the
 data's train split, scores fp32 against int8 on its held-out split (top-1

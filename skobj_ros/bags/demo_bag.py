@@ -99,7 +99,7 @@ def make_demo_bag(out, seconds=60.0, seed=0, view=None, speed=None):
     detector publishes every frame) and one ground-truth label per frame, all
     stamped and logged at the frame's time, so replay and infer-bag line
     up.  MCAP with zstd chunks; 60 s is about 1 MB.  ``view`` (top, front,
-    side) writes what that camera of ``demo --cameras 3`` sees of the same
+    side) writes what that camera of ``demo --num-cameras 3`` sees of the same
     scene instead of the stream's own camera.  ``speed`` writes the scene of
     ``stream-report``'s sets instead: the worker of :func:`scene_subject` at
     that pace, filmed by one camera of kind ``view``.

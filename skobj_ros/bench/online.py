@@ -209,7 +209,7 @@ def prepare_int8(model_path, tmp, log=print, calibration=64, held_out=100):
     Make ``<model>.int8.onnx`` beside a checkpoint that has no usable one; return its figures.
 
     Calibrated on synthetic windows and scored on held-out ones, as
-    ``python -m skobj_ros quantize MODEL --data SYNTH.pkl`` does; the node
+    ``python -m skobj_ros quantize --model MODEL --data SYNTH.pkl`` does; the node
     then uses it under ``auto`` only if its top-1 agreement is >= 99 %.
     """
     from skobj_ros.backends.quantize import find_int8

@@ -25,7 +25,7 @@ scores windows).
 
 Clips
 -----
-One clip per segment (trimmed, as IKEA ASM's), and with ``--windows
+One clip per segment (trimmed, as IKEA ASM's), and with ``--online-windows
 WINDOW_SEC:STRIDE_SEC`` also the windows online recognition sees: cut every
 STRIDE_SEC of bag time the way the node cuts them
 (:func:`~skobj_ros.core.window.window_start`), labelled by the segment in
@@ -91,15 +91,15 @@ class View:
 
 
 def parse_windows(text):
-    """Return ``(window_sec, stride_sec)`` of ``--windows WINDOW_SEC:STRIDE_SEC``."""
+    """Return ``(window_sec, stride_sec)`` of ``--online-windows WINDOW_SEC:STRIDE_SEC``."""
     parts = str(text).split(':')
     try:
         window, stride = (float(p) for p in parts)
     except ValueError:
-        raise DatasetError(f'--windows {text!r}: expected WINDOW_SEC:STRIDE_SEC, e.g. 2:0.5') \
-            from None
+        raise DatasetError(f'--online-windows {text!r}: expected WINDOW_SEC:STRIDE_SEC, '
+                           'e.g. 2:0.5') from None
     if not (0 < window <= 60 and 0 < stride <= 60):
-        raise DatasetError(f'--windows {text!r}: both must be in (0, 60] seconds')
+        raise DatasetError(f'--online-windows {text!r}: both must be in (0, 60] seconds')
     return window, stride
 
 

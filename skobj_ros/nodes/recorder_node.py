@@ -1,5 +1,5 @@
 """
-``python -m skobj_ros record BAG --topics ...``: write the given topics into a bag.
+``python -m skobj_ros record --out BAG --topics ...``: write the given topics into a bag.
 
 Each topic is subscribed as soon as a publisher appears, with that
 publisher's type and a QoS every publisher on it can serve; messages are
@@ -115,12 +115,14 @@ class RecorderNode(Node):
 
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros record``."""
+    import argparse
     from skobj_ros.cli import command_parser
     parser = command_parser(
         'record',
         description='Record topics into a rosbag2 bag (or one .mcap file); Ctrl-C/SIGTERM '
                     'close it cleanly.')
-    parser.add_argument('bag', help='output: a new folder, or a file ending in .mcap')
+    parser.add_argument('bag', nargs='?', help=argparse.SUPPRESS)  # the old spelling of --out
+    parser.add_argument('--out', help='output: a new folder, or a file ending in .mcap')
     parser.add_argument('--topics', nargs='+', required=True, help='topics to record')
     parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
     parser.add_argument('--duration', type=float, default=0.0,
@@ -144,7 +146,9 @@ def _drain(executor, node, idle_rounds=3, limit_sec=2.0):
 def main(argv=None):
     """Run ``python -m skobj_ros record``; exit 2 with one line if the bag cannot be made."""
     parser = build_parser()
+    from skobj_ros.cli import positional_alias
     args = parser.parse_args(argv)
+    args.bag = positional_alias(parser, args, 'bag')
     if not args.chunk_sec > 0:
         parser.error(f'--chunk-sec {args.chunk_sec:g}: must be > 0 seconds')
     try:

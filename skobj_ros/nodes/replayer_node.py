@@ -134,7 +134,7 @@ def build_parser():
     parser.add_argument('--objects', help='object topic (checked; default: ends in "objects")')
     parser.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='S',
                         help='wait up to S seconds until every topic has a subscriber')
-    parser.add_argument('--quiet', action='store_true',
+    parser.add_argument('--no-progress', '--quiet', dest='quiet', action='store_true',
                         help='no progress bar (there is none either when stderr is no terminal)')
     return parser
 

@@ -19,7 +19,7 @@ def main(argv=None):
     from skobj_ros.training.config import config_from_args, PRESETS, TrainError
     from skobj_ros.training.device import PRECISIONS
     argv = list(sys.argv[1:] if argv is None else argv)
-    from skobj_ros.cli import command_parser
+    from skobj_ros.cli import command_parser, family_as_model, renamed
     p = command_parser(
         'ablation',
         description='Train and evaluate the five modality rows of the paper (skeleton only; '
@@ -31,9 +31,11 @@ def main(argv=None):
     p.add_argument('--out', required=True, help='directory, one run per row')
     p.add_argument('--preset', choices=sorted(PRESETS), default='cpu')
     p.add_argument('--rows', help='comma-separated subset of ' + ','.join(r[0] for r in ROWS))
-    p.add_argument('--models', '--model', dest='models', default=families.DEFAULT,
-                   help='comma list of pc3d, cnn2d (default pc3d); two models give the '
+    p.add_argument('--family', dest='models', default=families.DEFAULT,
+                   help='comma list of pc3d, cnn2d (default pc3d); two families give the '
                         "paper's table with a column pair each")
+    renamed(p, '--models', '--family', 'models')
+    family_as_model(p, 'models', families.NAMES, many=True)
     p.add_argument('--labels', choices=('actions', 'verbs'), default='actions',
                    help="verbs: map each class to its verb first (the paper's only-verbs study)")
     others = [name for name in families.NAMES if name != families.DEFAULT]
@@ -64,7 +66,7 @@ def main(argv=None):
     models = [m.strip() for m in args.models.split(',') if m.strip()]
     bad = [m for m in models if m not in families.NAMES]
     if bad or not models:
-        print(f'ablation: unknown model {bad[0] if bad else args.models!r} (one of '
+        print(f'ablation: unknown family {bad[0] if bad else args.models!r} (one of '
               f'{", ".join(families.NAMES)})', file=sys.stderr)
         return 2
     try:

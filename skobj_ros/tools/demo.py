@@ -18,7 +18,7 @@ stream (:mod:`skobj_ros.training.metrics`, as ``stream-report`` and
 the action a cobot must know about now, plus segmental F1, delay to each new
 action and missed actions of the published (smoothed) label.
 
-``demo --cameras N`` (1-3) films the same scene (one 3D body, one set of
+``demo --num-cameras N`` (1-3) films the same scene (one 3D body, one set of
 parts) through the generator's top, front and side cameras: the source
 publishes ``<view>/skeletons`` and ``<view>/objects`` per camera, the
 recognizer runs with ``cameras:=[...]``, and the demo prints the fused
@@ -186,7 +186,7 @@ def _stop(proc, timeout=5.0):
 
 def main(argv=None):
     """Run ``python -m skobj_ros demo``; return 0 on success, non-zero if the recognizer failed."""
-    from skobj_ros.cli import command_parser
+    from skobj_ros.cli import command_parser, renamed
     from skobj_ros.core.params import default
     parser = command_parser(
         'demo',
@@ -198,27 +198,30 @@ def main(argv=None):
                         help='stride_sec of the recognizer')
     parser.add_argument('--window', type=float, default=default('window_sec'),
                         help='window_sec of the recognizer')
-    parser.add_argument('--objects', choices=OBJECT_SOURCES, default='centers',
+    parser.add_argument('--object-source', dest='objects', choices=OBJECT_SOURCES,
+                        default='centers',
                         help='centers: the cell publishes object centers; masks: it publishes '
                              'segmentation masks and mask_centers turns them into centers')
     parser.add_argument('-p', dest='params', action='append', default=[],
                         metavar='NAME:=VALUE',
                         help='extra recognizer parameter, e.g. -p smoothing_windows:=1')
-    parser.add_argument('--cameras', type=int, default=0,
+    parser.add_argument('--num-cameras', dest='cameras', type=int, default=0,
                         help='film the cell with 1-3 cameras (top, front, side) and fuse them; '
                              '0 = one camera on the plain topics')
     parser.add_argument('--offline', action='store_true',
-                        help='with --cameras: the same stream through the same core without '
+                        help='with --num-cameras: the same stream through the same core without '
                              'ROS, every tick served (single-view vs fused accuracy)')
+    renamed(parser, '--objects', '--object-source', 'objects', choices=OBJECT_SOURCES)
+    renamed(parser, '--cameras', '--num-cameras', 'cameras', type=int)
     args = parser.parse_args(argv)
     if not 0 <= args.cameras <= len(CAMERA_VIEWS):
-        parser.error(f'--cameras {args.cameras}: must be 0-{len(CAMERA_VIEWS)}')
+        parser.error(f'--num-cameras {args.cameras}: must be 0-{len(CAMERA_VIEWS)}')
     if args.cameras and args.objects != 'centers':
-        parser.error('--cameras runs with object centers (--objects centers)')
+        parser.error('--num-cameras runs with object centers (--object-source centers)')
     views = CAMERA_VIEWS[:args.cameras]
     if args.offline:
         if not views:
-            parser.error('--offline needs --cameras 1-3')
+            parser.error('--offline needs --num-cameras 1-3')
         offline_accuracy(args.model, views, args.seconds, args.seed, args.stride, args.window,
                          log=lambda text: print(text, flush=True))
         return 0
@@ -274,7 +277,7 @@ def main(argv=None):
                 if centers.poll() is not None or time.monotonic() > deadline:
                     raise RuntimeError('mask_centers did not start')
         src = _start(['demo-source', '--seconds', str(args.seconds), '--seed', str(args.seed),
-                      '--objects', args.objects, '--cameras', str(len(views)),
+                      '--object-source', args.objects, '--num-cameras', str(len(views)),
                       '--ros-args', '-r', f'__ns:={ns}'])
         t_start = None
         print(f'{"time":>6}  {"recognized":<36} {"score":>5}   {"ground truth":<36}', flush=True)

@@ -3,7 +3,7 @@
 
 Skeletons, objects (ready-made centers, or masks for ``mask_centers``) and
 ``ground_truth``, from the synthetic generator, one camera or up to three
-(``--cameras``).  It waits for its subscribers first and says what it waits
+(``--num-cameras``).  It waits for its subscribers first and says what it waits
 for; ``demo`` (:mod:`skobj_ros.tools.demo`) starts it as a process.
 """
 
@@ -14,7 +14,7 @@ import time
 OBJECT_SOURCES = ('centers', 'masks')
 #: Mask size / camera image size in the masks demo (quarter size: 270 x 480 maps).
 MASK_SCALE = 0.25
-#: Camera namespaces of ``demo --cameras N``: the generator's views, in this order.
+#: Camera namespaces of ``demo --num-cameras N``: the generator's views, in this order.
 CAMERA_VIEWS = ('top', 'front', 'side')
 
 
@@ -49,33 +49,38 @@ def _wait_for_subscribers(node, publishers, seconds, truth=None):
 
 def main(argv=None):
     """Run ``demo-source``: publish a synthetic assembly stream in real time."""
-    from skobj_ros.cli import command_parser
+    from skobj_ros.cli import command_parser, renamed
     parser = command_parser(
         'demo-source',
         description='Publish a scripted synthetic assembly stream (skeletons, objects, '
                     'ground_truth) in real time.')
-    parser.add_argument('--segments', type=int, default=24, help='actions in the script')
+    parser.add_argument('--actions', dest='segments', type=int, default=24,
+                        help='actions in the script')
     parser.add_argument('--seconds', type=float, default=60.0, help='stop after this long')
     parser.add_argument('--seed', type=int, default=7)
     parser.add_argument('--wait', type=float, default=60.0,
                         help='wait this long for a subscriber on each perception topic '
                              '(skeletons and objects, or masks) before starting; ground_truth '
                              'only once something subscribes to it')
-    parser.add_argument('--objects', choices=OBJECT_SOURCES, default='centers',
+    parser.add_argument('--object-source', dest='objects', choices=OBJECT_SOURCES,
+                        default='centers',
                         help='centers: object clouds; masks: class + instance maps and score '
                              'images for mask_centers')
     parser.add_argument('--mask-scale', type=float, default=MASK_SCALE,
                         help='mask size / camera image size (masks only)')
-    parser.add_argument('--cameras', type=int, default=0,
+    parser.add_argument('--num-cameras', dest='cameras', type=int, default=0,
                         help='film the scene with this many cameras (1-3: top, front, side), '
                              'publishing <view>/skeletons and <view>/objects; 0 = one unnamed '
                              'stream')
+    renamed(parser, '--segments', '--actions', 'segments', type=int)
+    renamed(parser, '--objects', '--object-source', 'objects', choices=OBJECT_SOURCES)
+    renamed(parser, '--cameras', '--num-cameras', 'cameras', type=int)
     args, ros_args = parser.parse_known_args(argv)
     if not 0 <= args.cameras <= len(CAMERA_VIEWS):
-        parser.error(f'--cameras {args.cameras}: must be 0-{len(CAMERA_VIEWS)}')
+        parser.error(f'--num-cameras {args.cameras}: must be 0-{len(CAMERA_VIEWS)}')
     if args.cameras:
         if args.objects != 'centers':
-            parser.error('--cameras publishes object centers (--objects centers)')
+            parser.error('--num-cameras publishes object centers (--object-source centers)')
         return _source_cameras(args, ros_args)
 
     import numpy as np
@@ -145,7 +150,7 @@ def _publish_in_real_time(node, publishers, truth, wait, frames, fps, publish):
 
 
 def _source_cameras(args, ros_args):
-    """Publish the stream as seen by ``args.cameras`` cameras, frame for frame, same stamps."""
+    """Publish the stream as seen by ``--num-cameras`` cameras, frame for frame, same stamps."""
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import PointCloud2

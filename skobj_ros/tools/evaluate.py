@@ -40,7 +40,7 @@ def main(argv=None):
     parser.add_argument('--batch-size', type=int, default=16)
     parser.add_argument('--threads', type=int, default=2, help='torch CPU threads')
     parser.add_argument('--device', default='auto', help="'auto', 'cpu' or 'cuda'")
-    parser.add_argument('--quiet', action='store_true',
+    parser.add_argument('--no-progress', '--quiet', dest='quiet', action='store_true',
                         help='no progress bar (there is none either when stderr is no terminal)')
     args = parser.parse_args(argv)
 

@@ -1,5 +1,5 @@
 """
-``python -m skobj_ros export-onnx CHECKPOINT --out MODEL.onnx``: a checkpoint as checked ONNX.
+``python -m skobj_ros export-onnx --model CHECKPOINT --out MODEL.onnx``: a checked ONNX file.
 
 The export itself is the engines' (:mod:`skobj_ros.backends.onnx_export`:
 opset 17, dynamic batch, the checkpoint's metadata in ``metadata_props``);
@@ -8,6 +8,7 @@ real encoded window (:func:`~skobj_ros.encoding.example.example_window`
 through the checkpoint's own encoder) and writes it atomically.
 """
 
+import argparse
 from pathlib import Path
 import sys
 from typing import Any, Dict, Optional, Sequence, Union
@@ -15,7 +16,7 @@ from typing import Any, Dict, Optional, Sequence, Union
 import numpy as np
 from skobj_ros.backends.onnx_export import (check_export, export_bytes, ExportError, meta_props,
                                             OPSET, PARTS, with_metadata)
-from skobj_ros.cli import command_parser
+from skobj_ros.cli import command_parser, positional_alias
 from skobj_ros.encoding.example import example_window
 from skobj_ros.networks.checkfile import write_atomic
 from skobj_ros.networks.checkpoint import CheckpointError, load_checkpoint
@@ -44,18 +45,20 @@ def export_checkpoint(path: Union[str, Path], out: Union[str, Path], part: str =
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Run ``python -m skobj_ros export-onnx CHECKPOINT --out MODEL.onnx``."""
+    """Run ``python -m skobj_ros export-onnx --model CHECKPOINT --out MODEL.onnx``."""
     parser = command_parser(
         'export-onnx',
         description='Export a checkpoint (PC3D or 2D-CNN) to ONNX (opset 17, dynamic batch, '
                     'the checkpoint metadata in metadata_props), checked against eager '
                     'PyTorch on a real encoded window before it is written.')
-    parser.add_argument('checkpoint', help='checkpoint (.safetensors)')
+    parser.add_argument('checkpoint', nargs='?', help=argparse.SUPPRESS)  # old --model
+    parser.add_argument('--model', help='checkpoint (.safetensors)')
     parser.add_argument('--out', required=True, help='output .onnx file')
     parser.add_argument('--part', choices=PARTS, default='full',
                         help='full (window -> logits, default) or after_stem (PC3D: stem '
                              'output [N, T, H, W, C] -> logits)')
     args = parser.parse_args(argv)
+    args.checkpoint = positional_alias(parser, args, 'checkpoint', '--model', 'checkpoint')
     try:
         summary = export_checkpoint(args.checkpoint, args.out, args.part)
     except (CheckpointError, ExportError, OSError) as exc:

@@ -6,7 +6,7 @@ Counts which action follows which and how long each lasts
 
 * bags with a label topic (``ground_truth`` by default, one label per frame,
   as ``make-demo-bag`` and ``record`` write them), or
-* bags with a ``--labels`` segments CSV (``bag,start_sec,end_sec,label``,
+* bags with a ``--segments`` CSV (``bag,start_sec,end_sec,label``,
   the file ``make-dataset`` reads), or
 * ``--synth N``: N streams of the synthetic LACK program (the bundled file).
 
@@ -75,7 +75,7 @@ def _bag_recordings(bags, labels=None, topic=None):
             if not roles.ground_truth:
                 raise TaskModelError(f'{path}: no label topic (no topic name ends in '
                                      '"ground_truth"; name one with --ground-truth TOPIC, or '
-                                     'give --labels CSV)')
+                                     'give --segments CSV)')
             timeline = [(m.log_ns * 1e-9, str(msg.data))
                         for m, msg in bag.decoded([roles.ground_truth])]
         out.append(segments_from_timeline(timeline))
@@ -97,7 +97,7 @@ def synth_recordings(count, seed):
 
 def build_parser():
     """Return the argument parser (``--help`` lists the sources of truth)."""
-    from skobj_ros.cli import command_parser
+    from skobj_ros.cli import command_parser, renamed
     parser = command_parser('fit-task-model',
                             description="Fit the station's task model (which action follows "
                                         'which, how long each lasts) from labelled recordings.')
@@ -106,7 +106,9 @@ def build_parser():
     parser.add_argument('--classes', help='class names file (one a line) instead of --model')
     parser.add_argument('--out', help="task model file (default: the checkpoint's "
                                       'NAME.task.json)')
-    parser.add_argument('--labels', help='segments CSV (bag,start_sec,end_sec,label) of BAGs')
+    parser.add_argument('--segments', dest='labels',
+                        help='segments CSV (bag,start_sec,end_sec,label) of BAGs')
+    renamed(parser, '--labels', '--segments', 'labels')
     parser.add_argument('--ground-truth', help='label topic of the BAGs (default: the topic '
                                                'ending in "ground_truth")')
     parser.add_argument('--label-map', help='label,class file turning the labels into the '

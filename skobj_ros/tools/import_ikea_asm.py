@@ -16,7 +16,7 @@ from skobj_ros.datasets.ikea_asm import (BAG_PERSONS, build_dataset, export_bag,
 
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros import-ikea-asm``."""
-    from skobj_ros.cli import command_parser
+    from skobj_ros.cli import command_parser, renamed
     p = command_parser(
         'import-ikea-asm',
         description='Import the IKEA ASM release: one trimmed clip per action segment and view '
@@ -28,7 +28,7 @@ def build_parser():
     p.add_argument('--out', help='annotation pickle to write')
     p.add_argument('--views', nargs='+', default=list(rel.VIEWS), metavar='VIEW',
                    help='camera views to import (default: dev1 dev2 dev3; dev3 = top view)')
-    p.add_argument('--objects', default='gt', metavar='gt|none|PATTERN',
+    p.add_argument('--object-source', dest='objects', default='gt', metavar='gt|none|PATTERN',
                    help='object masks: the release ground truth (top view), none, or a '
                         'pattern of segmenter COCO files with {root} {furniture} {scan} '
                         '{scan_path} {view}, e.g. "preds/{scan}/{view}.json" (default gt)')
@@ -63,7 +63,9 @@ def build_parser():
                         'detection')
     p.add_argument('--fps', type=float, default=rel.FPS,
                    help=f"frame rate of the bag stamps (default {rel.FPS:g}, the release's)")
-    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    p.add_argument('--no-progress', '--quiet', dest='quiet', action='store_true',
+                   help='no progress bar (there is none either when stderr is no terminal)')
+    renamed(p, '--objects', '--object-source', 'objects')
     return p
 
 

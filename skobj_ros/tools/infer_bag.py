@@ -39,7 +39,7 @@ def build_parser():
     parser.add_argument('--metrics-json', metavar='FILE',
                         help='with ground truth: write the scores (top-1, mAcc, segment '
                              'metrics raw and smoothed_) to FILE as one JSON object')
-    parser.add_argument('--quiet', action='store_true',
+    parser.add_argument('--no-progress', '--quiet', dest='quiet', action='store_true',
                         help='no progress bar (there is none either when stderr is no terminal)')
     parser.add_argument('--lag', type=float, default=None,
                         help='delivery lead of replay --clock, bag seconds (match the replay; '

@@ -1,5 +1,5 @@
 """
-``python -m skobj_ros make-checkpoint PATH``: a checkpoint with deterministic random weights.
+``python -m skobj_ros make-checkpoint --out PATH``: a checkpoint with deterministic random weights.
 
 For bring-up and tests: the network a family builds from the flags, filled
 by :func:`~skobj_ros.networks.checkpoint.make_random_checkpoint` (seeded,
@@ -8,11 +8,12 @@ only one family takes are refused for the other with the family's message
 (``Family.cli_only``).
 """
 
+import argparse
 import sys
 from typing import Optional, Sequence
 
 from skobj_ros import families
-from skobj_ros.cli import command_parser
+from skobj_ros.cli import command_parser, family_as_model, positional_alias, renamed
 from skobj_ros.layout import MODALITIES, OBJECT_MODES
 from skobj_ros.networks.checkpoint import CheckpointError, make_random_checkpoint, MODEL_TYPES
 
@@ -23,12 +24,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         'make-checkpoint',
         description='Write a PC3D or 2D-CNN checkpoint with deterministic random weights '
                     '(bring-up and tests; it recognizes nothing).')
-    parser.add_argument('path', help='output .safetensors file')
-    parser.add_argument('--model', choices=MODEL_TYPES, default=families.DEFAULT,
+    parser.add_argument('path', nargs='?', help=argparse.SUPPRESS)  # the old spelling of --out
+    parser.add_argument('--out', help='output .safetensors file')
+    parser.add_argument('--family', choices=MODEL_TYPES, default=families.DEFAULT,
                         help='pc3d (heatmap volumes, SlowOnly) or cnn2d (skeleton image, '
                              'ResNet-50)')
+    family_as_model(parser, 'family', MODEL_TYPES)
     parser.add_argument('--seed', type=int, default=0)
-    parser.add_argument('--classes', type=int, default=33, help='number of action classes')
+    parser.add_argument('--num-classes', type=int, default=33, help='number of action classes')
+    renamed(parser, '--classes', '--num-classes', 'num_classes', type=int)
     parser.add_argument('--clip-len', type=int, help='pc3d: frames per clip (48)')
     parser.add_argument('--size', type=int,
                         help='heatmap (pc3d, 56) or input image (cnn2d, 224) height = width')
@@ -39,7 +43,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                         help='pc3d: all (default) or most_relevant; cnn2d: most_relevant')
     parser.add_argument('--base-channels', type=int, help='width (pc3d 32, cnn2d 64)')
     args = parser.parse_args(argv)
-    family = families.get(args.model)
+    out = positional_alias(parser, args, 'path')
+    family = families.get(args.family)
     settings = {'clip_len': args.clip_len, 'c_min': args.c_min, 'c_max': args.c_max}
     try:
         for other in families.FAMILIES.values():
@@ -49,12 +54,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if args.size is not None:
             settings[family.size_field] = (args.size, args.size)
         meta, cid = make_random_checkpoint(
-            args.path, seed=args.seed, class_names=[f'class_{i:02d}' for i in range(args.classes)],
+            out, seed=args.seed, class_names=[f'class_{i:02d}' for i in range(args.num_classes)],
             modality=args.modality, object_mode=args.object_mode,
-            base_channels=args.base_channels, model_type=args.model, **settings)
+            base_channels=args.base_channels, model_type=args.family, **settings)
     except CheckpointError as exc:
         print(f'make-checkpoint: {exc}', file=sys.stderr)
         return 2
-    print(f'wrote {args.path} ({meta.model_type}, model id {cid}, {meta.in_channels} channels, '
+    print(f'wrote {out} ({meta.model_type}, model id {cid}, {meta.in_channels} channels, '
           f'{len(meta.class_names)} classes)')
     return 0

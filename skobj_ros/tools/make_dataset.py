@@ -17,7 +17,7 @@ from skobj_ros.datasets.segments import DatasetError, write_segments_csv
 
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros make-dataset``."""
-    from skobj_ros.cli import command_parser
+    from skobj_ros.cli import command_parser, renamed
     from skobj_ros.core.params import default
     p = command_parser(
         'make-dataset',
@@ -42,7 +42,7 @@ def build_parser():
                    help='keep label-map classes that look like typos of one another')
     p.add_argument('--classes', metavar='FILE', help='class names, one a line, in this order '
                                                      '(default: the sorted labels)')
-    p.add_argument('--windows', metavar='WINDOW_SEC:STRIDE_SEC',
+    p.add_argument('--online-windows', dest='windows', metavar='WINDOW_SEC:STRIDE_SEC',
                    help='also cut the windows online recognition sees, e.g. 2:0.5 '
                         '(labelled by the action at the end of the window)')
     p.add_argument('--split', metavar='test=BAG,...', help='the test bags')
@@ -70,6 +70,7 @@ def build_parser():
     p.add_argument('--sync-slop', type=float, default=default('sync_slop'))
     p.add_argument('--image-width', type=int, default=default('image_width'))
     p.add_argument('--image-height', type=int, default=default('image_height'))
+    renamed(p, '--windows', '--online-windows', 'windows')
     return p
 
 

@@ -4,6 +4,7 @@
 The command line over :func:`skobj_ros.bags.demo_bag.make_demo_bag`.
 """
 
+import argparse
 from pathlib import Path
 import sys
 
@@ -12,21 +13,24 @@ from skobj_ros.bags.demo_bag import make_demo_bag
 
 
 def main(argv=None):
-    """Run ``python -m skobj_ros make-demo-bag OUT.mcap``."""
-    from skobj_ros.cli import command_parser
+    """Run ``python -m skobj_ros make-demo-bag --out OUT.mcap``."""
+    from skobj_ros.cli import command_parser, positional_alias
     parser = command_parser(
         'make-demo-bag',
         description='Write a demo bag (MCAP) of the synthetic assembly stream: skeletons, '
                     'objects and a ground_truth label topic.')
-    parser.add_argument('out', help='output: a file ending in .mcap, or a new folder')
+    parser.add_argument('path', nargs='?', help=argparse.SUPPRESS)  # the old spelling of --out
+    parser.add_argument('--out', help='output: a file ending in .mcap, or a new folder')
     parser.add_argument('--seconds', type=float, default=60.0)
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--view', choices=('top', 'front', 'side'),
-                        help="write this camera of demo --cameras 3 (default: the stream's own)")
+                        help='write this camera of demo --num-cameras 3 (default: the '
+                             "stream's own)")
     parser.add_argument('--speed', type=float,
                         help="the worker's pace (1 = the generator's middle; needs --view): a "
                              "scene of stream-report's sets, filmed by one camera of that kind")
     args = parser.parse_args(argv)
+    args.out = positional_alias(parser, args, 'path')
     try:
         frames, used = make_demo_bag(args.out, seconds=args.seconds, seed=args.seed,
                                      view=args.view, speed=args.speed)

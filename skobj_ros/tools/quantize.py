@@ -1,5 +1,5 @@
 """
-``python -m skobj_ros quantize CHECKPOINT --data ANNOTATIONS.pkl``: the checkpoint's int8 model.
+``python -m skobj_ros quantize --model CHECKPOINT --data ANNOTATIONS.pkl``: its int8 model.
 
 Calibrates on encoded windows of the data's train split, scores fp32
 against int8 on its held-out split (top-1 agreement, mAcc of both) and
@@ -10,11 +10,12 @@ and the checkpoint id in its ``metadata_props``, where the node finds it
 command line.
 """
 
+import argparse
 import sys
 from typing import Optional, Sequence
 
 from skobj_ros.backends.quantize import CALIBRATION_WINDOWS, MIN_AGREEMENT
-from skobj_ros.cli import command_parser
+from skobj_ros.cli import command_parser, positional_alias
 from skobj_ros.datasets.annotations import DataError
 from skobj_ros.networks.checkpoint import CheckpointError
 from skobj_ros.training.quantize import quantize_checkpoint
@@ -25,14 +26,15 @@ def _pct(value: Optional[float]) -> str:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Run ``python -m skobj_ros quantize CHECKPOINT --data ANNOTATIONS.pkl``."""
+    """Run ``python -m skobj_ros quantize --model CHECKPOINT --data ANNOTATIONS.pkl``."""
     parser = command_parser(
         'quantize',
         description='Post-training int8 quantization of a checkpoint, calibrated on encoded '
                     'windows of the train split, scored (top-1 agreement with fp32, mAcc) on '
                     'the held-out split; writes CHECKPOINT.int8.onnx, which the node uses '
                     'under backend auto (allow_int8) when agreement >= 99 %.')
-    parser.add_argument('checkpoint', help='checkpoint (.safetensors)')
+    parser.add_argument('checkpoint', nargs='?', help=argparse.SUPPRESS)  # old --model
+    parser.add_argument('--model', help='checkpoint (.safetensors)')
     parser.add_argument('--data', required=True, help='annotation pickle (trusted files only)')
     parser.add_argument('--out', help='output (default: <checkpoint>.int8.onnx beside it)')
     parser.add_argument('--windows', type=int, default=CALIBRATION_WINDOWS,
@@ -43,6 +45,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--engine', choices=('openvino', 'onnxruntime'), default='openvino',
                         help='runtime that scores fp32 against int8 (default openvino)')
     args = parser.parse_args(argv)
+    args.checkpoint = positional_alias(parser, args, 'checkpoint', '--model', 'checkpoint')
     try:
         f = quantize_checkpoint(args.checkpoint, args.data, args.out, args.windows,
                                 args.calibration_split, args.held_out_split,

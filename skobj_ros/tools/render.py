@@ -9,7 +9,7 @@ right arms and legs in two colours as MMPose draws them, so a person can
 tell which hand holds a part) and the object centers (one colour per
 class, every one legible on the canvas) of that frame, drawn on a dark
 canvas of the camera image's size scaled to ``--width`` (or fitted into
-``--size WxH``, centred); the label and
+``--frame-size WxH``, centred); the label and
 score of the newest window the recognizer had classified by then with what
 it expects next (``next: <label> in <s> s``, counted down frame by frame from
 that window's ``next_in_s``), and the ground-truth label when the bag has one. The labels come from
@@ -40,7 +40,7 @@ OBJECT_SLOP_SEC = 0.05
 #: Canvas colour (BGR); ``layout.OBJECT_CLASS_COLORS_RGB`` is chosen to stand out on it.
 BACKGROUND = (32, 32, 32)
 
-#: Outside the camera image when ``--size`` has another aspect: darker, so its edge shows.
+#: Outside the camera image when ``--frame-size`` has another aspect: darker, so its edge shows.
 LETTERBOX = (12, 12, 12)
 
 #: Limb colours (BGR) per side, MMPose's COCO palette for the arms and legs: left green,
@@ -249,18 +249,19 @@ def parse_size(text):
     """Return ``(width, height)`` of a ``WxH`` frame size; ValueError naming what is wrong."""
     match = re.fullmatch(r'\s*(\d+)\s*[xX]\s*(\d+)\s*', text)
     if match is None:
-        raise ValueError(f'--size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x720')
+        raise ValueError(f'--frame-size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x720')
     w, h = int(match.group(1)), int(match.group(2))
     if not (16 <= w <= 7680 and 16 <= h <= 4320):
-        raise ValueError(f'--size {text}: width must be in [16, 7680], height in [16, 4320]')
+        raise ValueError(f'--frame-size {text}: width must be in [16, 7680], height in [16, 4320]')
     if w % 2 or h % 2:
-        raise ValueError(f'--size {text}: width and height must be even (video codecs need it)')
+        raise ValueError(f'--frame-size {text}: width and height must be even (video codecs '
+                         'need it)')
     return w, h
 
 
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros render``."""
-    from skobj_ros.cli import command_parser
+    from skobj_ros.cli import command_parser, renamed
     parser = command_parser(
         'render',
         description='Render a bag to a video: per skeleton frame the skeletons and object '
@@ -272,9 +273,10 @@ def build_parser():
     frame.add_argument('--width', type=int, default=960,
                        help="video width in pixels, the height at the camera image's aspect "
                             '(default %(default)s)')
-    frame.add_argument('--size', metavar='WxH',
+    frame.add_argument('--frame-size', dest='size', metavar='WxH',
                        help='video frame size, e.g. 1280x720: the camera image fitted and '
                             'centred; both even (video codecs need it)')
+    renamed(parser, '--size', '--frame-size', 'size')
     parser.add_argument('--model', help='checkpoint (default: the bundled model)')
     parser.add_argument('--backend', help='inference backend (as the node parameter)')
     parser.add_argument('--skeletons', help='skeleton topic (default: ends in "skeletons")')
@@ -284,7 +286,8 @@ def build_parser():
                         help='recognizer parameter (repeatable), as for infer-bag')
     parser.add_argument('--no-recognize', action='store_true',
                         help='draw the recording only (no model needed)')
-    parser.add_argument('--quiet', action='store_true', help='no progress bar')
+    parser.add_argument('--no-progress', '--quiet', dest='quiet', action='store_true',
+                        help='no progress bar (there is none either when stderr is no terminal)')
     return parser
 
 

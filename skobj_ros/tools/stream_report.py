@@ -27,7 +27,7 @@ strength when none is named; ``perturb`` writes each shifted bag, cached
 under ``DIR/shifted/``), one row per shift beside the clean row.
 
 ``--sweep`` picks the smoothing settings by measurement: each bag is run
-once with raw labels, then every ``--modes`` x ``--windows`` x
+once with raw labels, then every ``--modes`` x ``--smoothing-windows`` x
 ``--switch-scores`` (agree) x ``--evidence-weights`` (task) x
 ``--min-scores`` setting replays the windows' probabilities through the
 core's own :class:`~skobj_ros.core.smoothing.LabelSmoother` (a causal
@@ -191,7 +191,7 @@ def format_sweep(rows):
 
 
 def _values(kind, text):
-    """Parse a comma-separated ``--modes`` / ``--windows`` / ``--min-scores`` value."""
+    """Parse a comma-separated ``--modes`` / ``--smoothing-windows`` / ``--min-scores`` value."""
     try:
         return [kind(v) for v in text.split(',') if v.strip()]
     except ValueError:
@@ -327,7 +327,7 @@ def _score_all(bags, params, core, results_dir=None, quiet=False, tag=''):
 
 def main(argv=None):
     """Run ``python -m skobj_ros stream-report [BAG...]``; exit 2 with one line on bad input."""
-    from skobj_ros.cli import command_parser
+    from skobj_ros.cli import command_parser, renamed
     from skobj_ros.tools import scene_sets
     parser = command_parser(
         'stream-report',
@@ -358,12 +358,13 @@ def main(argv=None):
                              'named: every shift at its default), a row each beside clean')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.add_argument('--sweep', action='store_true',
-                        help='score every smoothing setting of --modes x --windows x '
+                        help='score every smoothing setting of --modes x --smoothing-windows x '
                              '--min-scores from one raw-label pass (a row each, pooled)')
     parser.add_argument('--modes', default='mean,agree,task',
                         help='smoothing_mode values (--sweep)')
-    parser.add_argument('--windows', default='1,2,3,4',
+    parser.add_argument('--smoothing-windows', dest='windows', default='1,2,3,4',
                         help='smoothing_windows values (--sweep)')
+    renamed(parser, '--windows', '--smoothing-windows', 'windows')
     parser.add_argument('--switch-scores', default='1',
                         help='switch_score values (--sweep; used by agree)')
     parser.add_argument('--evidence-weights', default=f"{default('evidence_weight'):g}",

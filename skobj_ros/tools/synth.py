@@ -50,7 +50,7 @@ def main(argv=None):
                         help="how widely clips vary: demo (the demo's) or wide (cameras all "
                              'around the bench, slower and faster workers, body sizes, '
                              'always-17 estimators, bystanders, walkers, co-workers)')
-    parser.add_argument('--quiet', action='store_true',
+    parser.add_argument('--no-progress', '--quiet', dest='quiet', action='store_true',
                         help='no progress bar (there is none either when stderr is no terminal)')
     args = parser.parse_args(argv)
     from skobj_ros.progress import progress

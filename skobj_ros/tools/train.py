@@ -22,12 +22,12 @@ from skobj_ros.layout import MODALITIES, OBJECT_MODES
 
 
 def _parser():  # noqa: ANN202 - argparse's parser
-    from skobj_ros.cli import command_parser
+    from skobj_ros.cli import command_parser, family_as_model
     from skobj_ros.training.config import DEFAULT_LR, OPTIMIZERS, PRESETS
     from skobj_ros.training.device import PRECISIONS
     p = command_parser(
         'train',
-        description='Train a model (PC3D or 2D-CNN, --model) on a PYSKL annotation pickle '
+        description='Train a model (PC3D or 2D-CNN, --family) on a PYSKL annotation pickle '
                     '(synthetic or converted real data) with PYSKL augmentation, AdamW/SGD + '
                     'OneCycle, evaluation on the test split every epoch, best/last safetensors '
                     'checkpoints, a JSON-lines log and exact resume. Several processes: '
@@ -35,9 +35,10 @@ def _parser():  # noqa: ANN202 - argparse's parser
                     'NCCL on CUDA).')
     p.add_argument('--data', required=True, help='annotation pickle (trusted files only)')
     p.add_argument('--out', required=False, help='run directory (checkpoints, log.jsonl)')
-    p.add_argument('--model', choices=families.NAMES, default=families.DEFAULT,
+    p.add_argument('--family', dest='model', choices=families.NAMES, default=families.DEFAULT,
                    help='pc3d (PoseConv3D heatmaps, default) or cnn2d (VA-CNN skeleton image + '
                         "ResNet-50, the paper's 2D-CNN)")
+    family_as_model(p, 'model', families.NAMES)
     p.add_argument('--preset', choices=sorted(PRESETS), default='cpu',
                    help='input size and width: pc3d cpu = T16 24x24 base 16 batch 16 (the '
                         'default model: ~50 samples/s on 2 cores), full = the paper T48 56x56 '
