@@ -1,5 +1,5 @@
 """
-The models' logits on fixed windows are those recorded before the commands moved (issue 34).
+The models' logits and a training run are those recorded before the commands moved (issue 34).
 
 ``data/golden_logits.json`` holds the logits of the bundled models and of two
 seeded random checkpoints (``make_random_checkpoint``, one per family) on the
@@ -8,7 +8,9 @@ its checkpoint's own encoder, as main's code gave them before the layers
 moved (commit 067603f).  A restructuring that changes what a window encodes
 to, or what a network computes, fails here.  A bundled model that has been
 retrained since (its sha256 differs) is skipped with a note; the random
-checkpoints cover the code whatever the bundled weights are.
+checkpoints cover the code whatever the bundled weights are.  A two-epoch
+training run on a tiny synthetic set gives the losses and scores recorded
+from the same commit.
 """
 
 import hashlib
@@ -23,7 +25,8 @@ from skobj_ros.networks.checkpoint import load_checkpoint, make_random_checkpoin
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-GOLDEN = json.loads((Path(__file__).parent / 'data' / 'golden_logits.json').read_text())['models']
+RECORDED = json.loads((Path(__file__).parent / 'data' / 'golden_logits.json').read_text())
+GOLDEN = RECORDED['models']
 #: Float32 on the same code path: equal up to the summation order of the threads.
 ATOL = 1e-4
 
@@ -59,3 +62,21 @@ def test_seeded_random_checkpoints_give_the_recorded_logits(family, clips, tmp_p
                            model_type=family)
     np.testing.assert_allclose(logits_of(path, clips), GOLDEN[f'random_{family}']['logits'],
                                rtol=0, atol=ATOL)
+
+
+def test_a_training_run_gives_the_recorded_losses(tmp_path):
+    from skobj_ros.training.config import TrainConfig
+    from skobj_ros.training.loop import train
+    torch.set_num_threads(1)
+    data = tmp_path / 'tiny.pkl'
+    labels = ('pick up leg', 'flip table', 'spin leg')
+    synth.save_annotations(data, synth.generate_dataset(16, 6, seed=7, labels=labels))
+    config = TrainConfig(clip_len=8, size=24, base_channels=4, epochs=2, batch_size=4, lr=5e-3,
+                         precision='fp32', seed=0)
+    result = train(data, tmp_path / 'run', config, progress=False, threads=1, device='cpu')
+    got = [{k: e[k] for k in ('epoch', 'loss', 'mAcc', 'top1')} for e in result['history']]
+    want = RECORDED['train']['history']
+    assert [g['epoch'] for g in got] == [w['epoch'] for w in want]
+    for g, w in zip(got, want):
+        np.testing.assert_allclose([g['loss'], g['mAcc'], g['top1']],
+                                   [w['loss'], w['mAcc'], w['top1']], rtol=1e-5, atol=1e-7)
