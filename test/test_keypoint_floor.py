@@ -6,7 +6,7 @@ from skobj_ros.core.params import check_value, KEYPOINT_SCORE_RANGE, KEYPOINT_SC
 from skobj_ros.core.recognizer import RecognizerConfig
 from skobj_ros.datasets.synth import generate_clip
 from skobj_ros.encoding import pipeline_for
-from skobj_ros.encoding.pipeline import DropWeakJoints
+from skobj_ros.encoding.selection import DropWeakJoints
 from skobj_ros.networks.checkpoint import CheckpointError, ModelMeta
 from skobj_ros.training.config import TrainConfig, TrainError
 

@@ -17,7 +17,8 @@ draws the camera-pipeline shifts first
 
 from typing import Any, List, Optional
 
-from skobj_ros.encoding.pipeline import Compose, DropWeakJoints
+from skobj_ros.encoding.pipeline import Compose
+from skobj_ros.encoding.selection import DropWeakJoints
 
 
 def pipeline_for(meta: Any, object_mode: Optional[str] = None,

@@ -11,7 +11,7 @@ from typing import Any, Dict
 
 import numpy as np
 
-from skobj_ros.encoding.pipeline import HEATMAP_EPS
+from skobj_ros.encoding.heatmaps import HEATMAP_EPS
 
 
 def draw_gaussian(out: Any, mu_x: Any, mu_y: Any, value: Any, sigma: float,

@@ -38,8 +38,12 @@ from typing import Any, Dict, Optional, Tuple
 import cv2
 import numpy as np
 
-from skobj_ros.encoding.pipeline import (as_rng, clip_image_shape, clip_objects, clip_persons,
-                                         Compose, Flip, HEATMAP_EPS, map_xy, SelectObjects)
+from skobj_ros.encoding.clips import (as_rng, clip_image_shape, clip_objects, clip_persons,
+                                      map_xy)
+from skobj_ros.encoding.geometry import Flip
+from skobj_ros.encoding.heatmaps import HEATMAP_EPS
+from skobj_ros.encoding.pipeline import Compose
+from skobj_ros.encoding.selection import SelectObjects
 from skobj_ros.layout import IKEA_OBJECT_CLASSES, MODALITIES, NUM_JOINTS
 
 #: VA-CNN's ``center``: subtracted from every channel after resizing.

@@ -13,7 +13,8 @@ import numpy as np
 from skobj_ros.backends.base import EagerBackend
 from skobj_ros.backends.engines import ChannelsLastBackend, CompiledBackend
 from skobj_ros.backends.onednn import OneDNNBackend
-from skobj_ros.encoding.pipeline import build_pipeline, END_DENSITY_RANGE
+from skobj_ros.encoding.pipeline import build_pipeline
+from skobj_ros.encoding.sampling import END_DENSITY_RANGE
 from skobj_ros.families.base import Encoder, Family, Meta
 from skobj_ros.layout import num_channels, OBJECT_MODES
 from skobj_ros.networks.metafields import choice_field, float_field, int_field, ints_field

@@ -16,7 +16,7 @@ from typing import Any, Mapping, Optional
 from skobj_ros import families
 from skobj_ros.core.params import KEYPOINT_SCORE_RANGE, KEYPOINT_SCORE_THRESHOLD
 from skobj_ros.core.persons import PERSON_SELECTIONS
-from skobj_ros.encoding.pipeline import END_DENSITY_RANGE
+from skobj_ros.encoding.sampling import END_DENSITY_RANGE
 from skobj_ros.layout import MODALITIES, OBJECT_MODES
 from skobj_ros.training.device import PRECISIONS
 
