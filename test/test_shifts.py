@@ -155,3 +155,15 @@ def test_a_bag_without_objects_takes_every_shift(stream, tmp_path):
     with open_bag(out) as b:
         assert set(b.topics) == {'/skeletons', '/ground_truth'}
         assert b.topics['/skeletons'].count == 40
+
+
+@pytest.mark.parametrize('name', list(SHIFTS))
+@pytest.mark.parametrize('joints_seen', [0, 1])
+def test_a_worker_seen_as_one_joint_or_none_never_breaks_a_shift(stream, name, joints_seen):
+    """A clip whose person has at most one joint per frame (a far or cut-off worker) is valid."""
+    clip = dict(stream, keypoint_score=np.zeros_like(stream['keypoint_score']))
+    clip['keypoint_score'][:, :, :joints_seen] = 0.9
+    out = parse_shift(name)(clip, np.random.default_rng(0))
+    assert out['keypoint'].shape[-1] == 2 and np.isfinite(out['keypoint']).all()
+    if name in ('bystander', 'passer-by'):  # nobody to copy: nobody is added
+        assert out['keypoint'].shape[0] == clip['keypoint'].shape[0]

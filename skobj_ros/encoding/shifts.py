@@ -166,7 +166,12 @@ def _slow_noise(rng, times, shape, rms, fmax=0.5):
 
 def _main_row(score):
     present = seen(score)
-    return int(np.argmax(present.sum(axis=1))) if present.size else None
+    return int(np.argmax(present.sum(axis=1))) if present.any() else None
+
+
+#: A posture whose box is smaller than this (pixels; one joint seen in its best frame) is no
+#: body to copy: the shifts that place another person from it leave the clip as it is.
+MIN_POSTURE_PX = 4.0
 
 
 def _posture(kp, score, row):
@@ -310,6 +315,8 @@ class Bystander(Shift):
             return clip
         height, width = _shape(clip)
         joints, scores, size = _posture(kp, score, row)
+        if size < MIN_POSTURE_PX:
+            return clip
         cx, bottom = _worker_place(kp, score, row)
         times = frame_times(clip)
         toward = 1.0 if width / 2 >= cx else -1.0
@@ -341,6 +348,8 @@ class PasserBy(Shift):
             return clip
         height, width = _shape(clip)
         joints, scores, size = _posture(kp, score, row)
+        if size < MIN_POSTURE_PX:
+            return clip
         _, bottom = _worker_place(kp, score, row)
         times = frame_times(clip)
         speed = 0.8 * size                     # about 1.4 m/s for a 1.75 m person
