@@ -207,8 +207,9 @@ def test_init_with_other_classes_keeps_the_backbone_and_makes_a_new_head(tiny_ru
     data['classes'] = classes
     own = tmp_path / 'own.pkl'
     save_annotations(own, data)
-    result = train(own, tmp_path / 'ft', tiny_config(epochs=1, lr=1e-12), progress=False,
-                   threads=1, device='cpu', init=out / 'last.safetensors', stream=sys.stdout)
+    result = train(own, tmp_path / 'ft', tiny_config(epochs=2, lr=1e-12), progress=False,
+                   threads=1, device='cpu', init=out / 'last.safetensors', stream=sys.stdout,
+                   stop_after=1)
     assert 'backbone kept, new classifier head for 2 classes (the checkpoint has ' \
         f'{len(names)}; 1 shared by name kept their rows)' in capsys.readouterr().out
     tuned, meta, _ = load_checkpoint(result['last'])
@@ -223,6 +224,12 @@ def test_init_with_other_classes_keeps_the_backbone_and_makes_a_new_head(tiny_ru
     head = 'cls_head.fc_cls.weight'
     assert torch.allclose(new[head][1], old[head][flip], atol=1e-6)
     assert new[head].shape[0] == 2
+    # resumed, the run is still a fine-tune of that checkpoint, and says so
+    resumed = train(own, tmp_path / 'ft', resume=result['last'], progress=False, threads=1,
+                    device='cpu')
+    again = load_checkpoint(resumed['last'])[1].provenance
+    assert again['epochs'] == 2 and again['init'] == str(out / 'last.safetensors')
+    assert again['init_head'] == meta.provenance['init_head']
 
 
 def test_no_default_precision_resolves_to_emulated_bf16(monkeypatch):

@@ -252,8 +252,11 @@ def train(data_path: Any, out_dir: Any, config: Optional[TrainConfig] = None,
     net = build_model(meta, dropout=config.dropout)
     init_head = None
     if state is not None:
-        loaded, _, _ = load_checkpoint(resume)
+        loaded, resumed_meta, _ = load_checkpoint(resume)
         net.load_state_dict(loaded.state_dict())
+        # A resumed fine-tune is still one: where its weights came from stays in its provenance.
+        init = resumed_meta.provenance.get('init')
+        init_head = resumed_meta.provenance.get('init_head')
     elif init is not None:
         # Fine-tuning: a trained backbone (a new head for other classes), a fresh schedule.
         from skobj_ros.training.finetune import init_from
