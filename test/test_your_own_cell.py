@@ -33,7 +33,7 @@ COARSE = {'idle', 'fetch part', 'screw leg', 'attach shelf', 'move table'}
 SCALE = {
     'ROS_DOMAIN_ID=42': f'ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "42")}',
     'for day in monday tuesday wednesday thursday friday saturday': 'for day in monday friday',
-    '--seconds 100 --segments 52': '--seconds 6 --segments 6',
+    '--seconds 100 --actions 52': '--seconds 6 --actions 6',
     'test=friday,saturday': 'test=friday',
     '--epochs 6': '--epochs 1',
     'cell/monday.mcap cell/tuesday.mcap cell/wednesday.mcap cell/thursday.mcap':
