@@ -66,15 +66,17 @@ def test_batch_rows_equal_single_windows(kind, inputs, model, request):
     windows = request.getfixturevalue(inputs)
     backend = BUILDERS[kind](model)
     eager = make_backend('eager', model)
+    # fp32 engines agree to 1e-4; auto runs bf16 where the CPU has it natively (its tolerance)
+    atol = max(1e-4, backend.tolerance)
     single = np.stack([backend.logits(w) for w in windows])
     for n in (3, 2, 3):  # a second batch size, then the first again (its packing kept)
         batch = backend.logits_batch(windows[:n])
         assert batch.shape == (n, 5)
-        np.testing.assert_allclose(batch, single[:n], atol=1e-4, rtol=0)
+        np.testing.assert_allclose(batch, single[:n], atol=atol, rtol=0)
     np.testing.assert_allclose(backend.logits_batch(windows),
-                               np.stack([eager.logits(w) for w in windows]), atol=1e-4, rtol=0)
+                               np.stack([eager.logits(w) for w in windows]), atol=atol, rtol=0)
     probs = backend.probs_batch(windows)
-    np.testing.assert_allclose(probs, np.stack([backend(w) for w in windows]), atol=1e-4)
+    np.testing.assert_allclose(probs, np.stack([backend(w) for w in windows]), atol=atol)
     np.testing.assert_allclose(probs.sum(axis=1), 1.0)
 
 

@@ -52,7 +52,8 @@ def test_recognizer_core_encodes_skeleton_images(cnn2d_checkpoint):
 def test_node_publishes_cnn2d_results_from_an_in_process_publisher(ros_context,
                                                                    cnn2d_checkpoint):
     overrides = [Parameter(k, value=v) for k, v in dict(
-        PARAMS, model_path=str(cnn2d_checkpoint), stride_sec=0.2).items()]
+        PARAMS, model_path=str(cnn2d_checkpoint), stride_sec=0.2,
+        person_selection='all').items()]  # both persons into the image, not the worker alone
     node = RecognizerNode(context=ros_context, namespace='cnn2d_cell',
                           parameter_overrides=overrides)
     client = rclpy.create_node('cnn2d_client', namespace='cnn2d_cell', context=ros_context)

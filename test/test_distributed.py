@@ -126,10 +126,11 @@ def equal_runs(tmp_path_factory):
     """One process x batch 4 straight; two x 2 for 2 epochs, resumed by one to the end."""
     tmp = tmp_path_factory.mktemp('ddp')
     data = _arms_set(tmp / 'arms.pkl')
-    # Dropout off: its masks are drawn per process, the one difference left by design.
+    # Dropout off: its masks are drawn per process, the one difference left by design. fp32:
+    # on a CPU with native bf16 auto trains in bf16, whose rounding differs with the batch split.
     common = ['--data', str(data), '--modality', 'skeleton', '--clip-len', '8', '--size', '24',
               '--base-channels', '4', '--epochs', '3', '--lr', '1e-2', '--dropout', '0',
-              '--seed', '0', '--threads', '1', '--no-progress']
+              '--precision', 'fp32', '--seed', '0', '--threads', '1', '--no-progress']
     one, _ = _train(common + ['--batch-size', '4'], tmp / 'one')
     two, proc = _train(common + ['--batch-size', '2', '--stop-after', '2'], tmp / 'two',
                        processes=2)

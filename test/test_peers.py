@@ -159,16 +159,24 @@ def test_int8_agrees_with_fp32_and_is_found_beside_its_checkpoint(cnn2d, tmp_pat
     assert agree >= 0.9
 
 
+def own_plan():
+    """Return the label of auto's own plan on this CPU and the peers only native bf16 adds."""
+    from skobj_ros.backends.cpu import cpu_features
+    native = cpu_features()['native_bf16']
+    return ('bf16', ('openvino_bf16',)) if native else ('fp32', ())
+
+
 def test_auto_times_the_candidates_and_keeps_the_fastest(pc3d, monkeypatch):
     from skobj_ros.backends import make_backend
     monkeypatch.setenv('SKOBJ_ROS_AUTO_PEERS', '1')
     model, meta, _, window = pc3d
     auto = make_backend('auto', model, window=window)
     assert re.fullmatch(r'auto: (\S+ \d+\.\d ms, )+\S+ \d+\.\d ms -> \S+', auto.timing)
-    assert {'fp32', 'onnxruntime', 'openvino', 'openvino/full'} <= set(auto.timings)
+    own, extra = own_plan()
+    assert {own, 'onnxruntime', 'openvino', 'openvino/full', *extra} <= set(auto.timings)
     winner = min(auto.timings, key=auto.timings.get)
     assert auto.timing.endswith(f'-> {winner}')
-    assert winner.split('/')[0] in (auto.engine, auto.name)
+    assert winner.split('/')[0] in (auto.engine, auto.name, f'{auto.engine}_{auto.name}')
     assert auto.timing in auto.describe()
     ref = make_backend('eager', model)
     assert np.abs(auto(window) - ref(window)).max() <= auto.tolerance
@@ -176,18 +184,19 @@ def test_auto_times_the_candidates_and_keeps_the_fastest(pc3d, monkeypatch):
 
 def test_auto_passes_over_a_peer_that_cannot_build(pc3d, monkeypatch):
     from skobj_ros.backends import BackendUnavailable, make_backend
-    from skobj_ros.backends import peers
+    from skobj_ros.backends import timing
     monkeypatch.setenv('SKOBJ_ROS_AUTO_PEERS', '1')
 
     def broken(*args, **kwargs):
         raise BackendUnavailable('openvino is not installed (no module)')
-    monkeypatch.setattr(peers, 'OpenVINOBackend', broken)
+    monkeypatch.setattr(timing, 'OpenVINOBackend', broken)  # what auto's candidates build
     model, meta, _, window = pc3d
     auto = make_backend('auto', model, window=window)
     lines = [n for n in auto.notes if n.startswith('openvino')]
-    assert lines == ['openvino: BackendUnavailable: openvino is not installed (no module)',
-                     'openvino/full: BackendUnavailable: openvino is not installed (no module)']
-    assert 'openvino' not in auto.timings and 'fp32' in auto.timings
+    own, extra = own_plan()
+    assert lines == [f'{label}: BackendUnavailable: openvino is not installed (no module)'
+                     for label in ('openvino', 'openvino/full', *extra)]
+    assert 'openvino' not in auto.timings and own in auto.timings
     assert np.all(np.isfinite(auto(window)))
 
 
