@@ -398,9 +398,9 @@ def run_bench(model=None, threads=0, quick=False, windows=None, online_seconds=N
             _section(report, 'scaling', lambda: bench_scaling(
                 {'paper': model_path, 'bundled': bundled}, quick=quick, log=_log, tmp=tmp))
         if 'training' not in skip:
-            from skobj_ros.bench.training import bench_training
-            _section(report, 'training', lambda: bench_training(
-                quick=quick, threads=threads or 2, log=_log))
+            from skobj_ros.bench.training import run_fresh as training_fresh
+            _section(report, 'training', lambda: training_fresh(quick=quick,
+                                                                threads=threads or 2))
         if 'online' not in skip:
             from skobj_ros.bench.online import prepare_int8, run_fresh
 

@@ -68,6 +68,24 @@ def bench_training(quick: bool = False, threads: int = 2,
     return out
 
 
+#: Seconds the fresh process of :func:`run_fresh` may take before the section is an error.
+FRESH_TIMEOUT_S = 1200
+
+
+def run_fresh(quick: bool = False, threads: int = 2) -> Dict[str, Optional[float]]:
+    """Run :func:`bench_training` in a fresh Python process (``tools/bench_training.py``)."""
+    import json
+    import subprocess
+    import sys
+    cmd = [sys.executable, '-m', 'skobj_ros.tools.bench_training', '--threads', str(threads)]
+    proc = subprocess.run(cmd + (['--quick'] if quick else []), stdout=subprocess.PIPE,
+                          stderr=None, text=True, timeout=FRESH_TIMEOUT_S, env=dict(os.environ))
+    lines = [line for line in proc.stdout.splitlines() if line.startswith('{')]
+    if proc.returncode or not lines:
+        raise RuntimeError(f'training run failed (exit {proc.returncode})')
+    return json.loads(lines[-1])
+
+
 def goals(r: dict) -> Dict[str, bool]:
     """Return this section's goal verdicts."""
     if r.get('train_default_vs_best_precision') is None:
