@@ -37,15 +37,26 @@ def result(stamp, label, started, upcoming, next_in_s):
 
 
 def read_lines(proc, want, timeout=30.0):
-    """Return the stdout lines of ``proc`` once ``want`` of them came (or the timeout passed)."""
+    """
+    Return the stdout lines of ``proc`` once ``want`` of them came (or the timeout passed).
+
+    Reads the pipe's file descriptor itself (``os.read``), never the text
+    wrapper: two lines arriving in one chunk would leave the second in the
+    wrapper's buffer, which ``select`` does not see and ``communicate`` (reading
+    the descriptor) never returns. A part line waits in ``proc.partial``.
+    """
     lines, deadline = [], time.monotonic() + timeout
+    fd = proc.stdout.fileno()
     while len(lines) < want and time.monotonic() < deadline:
-        ready, _, _ = select.select([proc.stdout], [], [], 0.1)
-        if ready:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            lines.append(line.strip())
+        ready, _, _ = select.select([fd], [], [], 0.1)
+        if not ready:
+            continue
+        chunk = os.read(fd, 65536)
+        if not chunk:
+            break
+        text = getattr(proc, 'partial', '') + chunk.decode()
+        *done, proc.partial = text.split('\n')
+        lines += [line.strip() for line in done]
     return lines
 
 
@@ -87,6 +98,7 @@ def test_the_docs_client_raises_one_fetch_event_per_action(ros_context):
         except subprocess.TimeoutExpired:
             proc.kill()
             out, err = proc.communicate()
+        out = getattr(proc, 'partial', '') + out
         lines += [line.strip() for line in out.splitlines()]  # nothing more came
         spin.stop()
         node.destroy_node()

@@ -5,10 +5,10 @@ The models' logits and a training run are those recorded before the commands mov
 seeded random checkpoints (``make_random_checkpoint``, one per family) on the
 test clips of ``synth.generate_dataset(0, 2, seed=0)``, each encoded through
 its checkpoint's own encoder, as main's code gave them before the layers
-moved (commit 067603f).  A restructuring that changes what a window encodes
-to, or what a network computes, fails here.  A bundled model that has been
-retrained since (its sha256 differs) is skipped with a note; the random
-checkpoints cover the code whatever the bundled weights are.  A two-epoch
+moved (commit 067603f); the bundled models' rows are re-recorded when they are
+retrained (with their sha256).  A restructuring that changes what a window
+encodes to, or what a network computes, fails here.  A bundled file that
+differs from the recorded one fails too: retrain, then record its logits.  A two-epoch
 training run on a tiny synthetic set gives the losses and scores recorded
 from the same commit.
 """
@@ -50,8 +50,8 @@ def logits_of(path, clips):
 @pytest.mark.parametrize('name', ['pc3d_synth', 'cnn2d_synth'])
 def test_bundled_models_give_the_recorded_logits(name, clips):
     path = ROOT / 'models' / f'{name}.safetensors'
-    if hashlib.sha256(path.read_bytes()).hexdigest() != GOLDEN[name]['sha256']:
-        pytest.skip(f'{name} was retrained since the logits were recorded')
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == GOLDEN[name]['sha256'], (
+        f'{name} is not the file whose logits were recorded: record them again')
     np.testing.assert_allclose(logits_of(path, clips), GOLDEN[name]['logits'], rtol=0, atol=ATOL)
 
 
