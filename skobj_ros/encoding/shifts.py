@@ -302,6 +302,24 @@ class Shift:
         return f'{type(self).__name__}({self.value!r})'
 
 
+def _model_person(clip: Dict[str, Any]) -> Optional[Tuple[Any, Any, Any, float, Any]]:
+    """
+    Return ``((height, width), joints, scores, size, (centre x, bottom y))`` of the worker's pose.
+
+    What the shifts that add another person copy him from (:func:`_posture`,
+    :func:`_worker_place`); None when nobody is seen or his box is below
+    :data:`MIN_POSTURE_PX`: no body to copy, the clip stays as it is.
+    """
+    kp, score = _persons(clip)
+    row = _main_row(score)
+    if row is None:
+        return None
+    joints, scores, size = _posture(kp, score, row)
+    if size < MIN_POSTURE_PX:
+        return None
+    return _shape(clip), joints, scores, size, _worker_place(kp, score, row)
+
+
 class Bystander(Shift):
     """Idle persons standing beside the worker, toward the image centre first."""
 
@@ -311,15 +329,10 @@ class Bystander(Shift):
     train_range = (1, 2)
 
     def apply(self, clip: Dict[str, Any], rng: Any) -> Any:
-        kp, score = _persons(clip)
-        row = _main_row(score)
-        if row is None:
+        model = _model_person(clip)
+        if model is None:
             return clip
-        height, width = _shape(clip)
-        joints, scores, size = _posture(kp, score, row)
-        if size < MIN_POSTURE_PX:
-            return clip
-        cx, bottom = _worker_place(kp, score, row)
+        (height, width), joints, scores, size, (cx, bottom) = model
         times = frame_times(clip)
         toward = 1.0 if width / 2 >= cx else -1.0
         rows_kp, rows_score = [], []
@@ -344,15 +357,10 @@ class PasserBy(Shift):
     train_range = (2.0, 8.0)
 
     def apply(self, clip: Dict[str, Any], rng: Any) -> Any:
-        kp, score = _persons(clip)
-        row = _main_row(score)
-        if row is None:
+        model = _model_person(clip)
+        if model is None:
             return clip
-        height, width = _shape(clip)
-        joints, scores, size = _posture(kp, score, row)
-        if size < MIN_POSTURE_PX:
-            return clip
-        _, bottom = _worker_place(kp, score, row)
+        (height, width), joints, scores, size, (_, bottom) = model
         times = frame_times(clip)
         speed = 0.8 * size                     # about 1.4 m/s for a 1.75 m person
         span = (width + size) / speed          # seconds to cross
