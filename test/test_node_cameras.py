@@ -73,8 +73,11 @@ def test_cameras_equal_single_camera_nodes_and_fuse(ros_context, small_checkpoin
             msg = Clock()
             msg.clock.sec, msg.clock.nanosec = int(t), int(round((t % 1) * 1e9))
             clock.publish(msg)
+            # ... and both inference threads done with it: a tick that finds one still busy
+            # (results go out before the thread is free) is skipped by design, not queued.
             assert wait_until(lambda: len(alone.snapshot()) > k and len(fused.snapshot()) > k
-                              and all(len(r.snapshot()) > k for r in results.values()),
+                              and all(len(r.snapshot()) > k for r in results.values())
+                              and multi.worker.idle() and single.worker.idle(),
                               timeout=30), k
         for got, want in zip(results['cam_b'].snapshot(), alone.snapshot()):
             assert got['stamp'] == want['stamp'] and got['frames'] == want['frames']
