@@ -170,9 +170,13 @@ def test_end_density_moves_the_sampled_frames_toward_the_window_end():
     train = UniformSampleFrames(16, test_mode=False, rng=np.random.default_rng(0),
                                 end_density=2.0).frame_indices(37)
     assert np.mean(train) > 18
-    # Short clips keep PYSKL's sampling (no frame to spare); 1 is PYSKL's everywhere.
-    np.testing.assert_array_equal(UniformSampleFrames(16, end_density=2.0).frame_indices(20),
-                                  UniformSampleFrames(16).frame_indices(20))
+    # A window of fewer frames (1.5 s at 13 fps: 20) is moved the same way, its newest frames
+    # sampled twice rather than its oldest: a camera's frame rate must not switch the rule off.
+    short, plain = (UniformSampleFrames(16, end_density=d).frame_indices(20) for d in (2.0, 1.0))
+    assert np.sum(short >= 14) > np.sum(plain >= 14) and short.max() == 19
+    # Clips shorter than clip_len are looped as PYSKL loops them; 1 is PYSKL's everywhere.
+    np.testing.assert_array_equal(UniformSampleFrames(16, end_density=2.0).frame_indices(10),
+                                  UniformSampleFrames(16).frame_indices(10))
     with pytest.raises(ValueError, match='end_density'):
         UniformSampleFrames(16, end_density=0.5)
 

@@ -32,9 +32,11 @@ class UniformSampleFrames:
     Train mode draws from ``rng`` (a ``np.random.Generator``; None seeds a
     fresh one).  ``end_density`` above 1 (not PYSKL's) moves those frames
     toward the clip's end, a frame at fraction ``u`` of it to
-    ``1 - (1 - u) ** end_density`` (clips of ``2 * clip_len`` frames or
-    more): on a stream the window's newest part, the action to name, gets
-    more of the ``clip_len`` frames and its oldest part fewer.  The
+    ``1 - (1 - u) ** end_density`` (clips of ``clip_len`` frames or more;
+    below ``2 * clip_len`` the newest frames are then taken twice): on a
+    stream the window's newest part, the action to name, gets more of the
+    ``clip_len`` frames and its oldest part fewer, whatever the camera's
+    frame rate (a 1.5 s window at 15 fps has 22 frames).  The
     per-frame arrays (``keypoint`` and ``keypoint_score`` on axis 1,
     ``object_*`` on axis 0) are gathered; ``frame_inds`` keeps the
     chosen source indices and ``total_frames`` becomes ``num_clips *
@@ -90,7 +92,7 @@ class UniformSampleFrames:
                 state.randint(1)
             parts.append(self._one_clip(num_frames, index, state))
         inds = np.mod(np.concatenate(parts), num_frames).astype(np.int64)
-        if self.end_density != 1.0 and num_frames >= 2 * self.clip_len:
+        if self.end_density != 1.0 and num_frames >= self.clip_len:
             u = (inds + 0.5) / num_frames
             inds = np.floor((1.0 - (1.0 - u) ** self.end_density) * num_frames)
             inds = np.clip(inds, 0, num_frames - 1).astype(np.int64)
