@@ -26,6 +26,20 @@ def reference_image(points, valid, c_min, c_max):
     return image
 
 
+def reference_fill(points, valid):
+    """Fill each missing joint from its nearest valid frame (the earlier one on a tie; loops)."""
+    points, out = np.array(points, np.float64), np.array(valid)
+    frames, rows = valid.shape
+    for r in range(rows):
+        seen = [t for t in range(frames) if valid[t, r]]
+        for t in range(frames):
+            if seen and not valid[t, r]:
+                nearest = min(seen, key=lambda s: (abs(s - t), s))
+                points[t, r] = points[nearest, r]
+                out[t, r] = True
+    return points, out
+
+
 def reference_most_relevant(kp, kp_score, xy, score, cls, threshold, num_classes):
     """Pick, per frame and class, the instance nearest to both wrists (loops, one person)."""
     frames = xy.shape[0]
@@ -116,8 +130,9 @@ def test_rows_equal_reference_with_objects_and_missing_wrists():
         obj, obj_ok = reference_most_relevant(kp, kp_score, clip['object_xy'],
                                               clip['object_score'], clip['object_class'],
                                               threshold, NUM_CLASSES)
-        points = np.concatenate([kp, obj], axis=1)
-        valid = np.concatenate([kp_score >= HEATMAP_EPS, obj_ok], axis=1)
+        joints, joints_ok = reference_fill(kp, kp_score >= HEATMAP_EPS)
+        points = np.concatenate([joints, obj], axis=1)
+        valid = np.concatenate([joints_ok, obj_ok], axis=1)
         expected = reference_image(points, valid, C_MIN, C_MAX)
         assert out['skeleton_image'].shape == (3, NUM_JOINTS + NUM_CLASSES, clip['total_frames'])
         np.testing.assert_allclose(out['skeleton_image'], expected, atol=1e-3)
@@ -205,3 +220,20 @@ def test_coordinate_range_covers_valid_joints_only():
     assert high == pytest.approx(clip['keypoint'][ok].max())
     with pytest.raises(ValueError, match='no valid joint'):
         coordinate_range([{'total_frames': 3}])
+
+
+def test_a_missed_joint_is_drawn_where_it_was_nearest_seen():
+    """A joint missed in some frames takes its nearest seen frame; one never seen stays black."""
+    frames = 5
+    kp = np.zeros((1, frames, NUM_JOINTS, 2), np.float32)
+    kp[0, :, :, 0] = np.arange(frames)[:, None] * 100.0 + 100.0
+    kp[0, :, :, 1] = 300.0
+    score = np.ones((1, frames, NUM_JOINTS), np.float32)
+    score[0, 1:4, LEFT_WRIST] = 0.0   # missed in frames 1-3: 1 <- 0, 2 <- 0 (tie), 3 <- 4
+    score[0, :, RIGHT_WRIST] = 0.0    # never seen in the window
+    clip = {'keypoint': kp, 'keypoint_score': score, 'total_frames': frames,
+            'img_shape': (1080, 1920)}
+    image = SkeletonImage(C_MIN, C_MAX, (32, 32), 'skeleton')(clip)['skeleton_image']
+    red = 255.0 * (kp[0, :, LEFT_WRIST, 0] - C_MIN) / (C_MAX - C_MIN)
+    np.testing.assert_allclose(image[0, LEFT_WRIST], red[[0, 0, 0, 4, 4]], atol=1e-4)
+    assert not image[:, RIGHT_WRIST].any()
