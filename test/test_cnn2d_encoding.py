@@ -237,3 +237,15 @@ def test_a_missed_joint_is_drawn_where_it_was_nearest_seen():
     red = 255.0 * (kp[0, :, LEFT_WRIST, 0] - C_MIN) / (C_MAX - C_MIN)
     np.testing.assert_allclose(image[0, LEFT_WRIST], red[[0, 0, 0, 4, 4]], atol=1e-4)
     assert not image[:, RIGHT_WRIST].any()
+
+
+def test_a_smaller_camera_with_the_same_view_gives_the_same_image():
+    """Points are measured against a 1920-pixel side: the colours do not depend on the camera."""
+    clip = random_clip(np.random.default_rng(3))
+    small = dict(clip, keypoint=clip['keypoint'] * (2 / 3), object_xy=clip['object_xy'] * (2 / 3),
+                 img_shape=(720, 1280))
+    encode = build_skeleton_image_pipeline(C_MIN, C_MAX, (64, 80), modality='both')
+    np.testing.assert_allclose(encode(dict(small))['skeleton_image'],
+                               encode(dict(clip))['skeleton_image'], atol=1e-3)
+    # ... and the training range is measured the same way
+    assert coordinate_range([small]) == pytest.approx(coordinate_range([clip]))

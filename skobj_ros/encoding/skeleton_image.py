@@ -134,6 +134,22 @@ def main_person(score: Any, threshold: float = HEATMAP_EPS) -> Optional[int]:
     return int(np.argmax(counted.sum(axis=(1, 2))))
 
 
+#: Pixels of the longer image side the colour range is measured in: points of a camera of
+#: another size are scaled to it first, so a 1280x720 camera colours a worker as a 1920x1080
+#: camera with the same view does (a no-op on 1920-wide images, IKEA ASM's and the synthetic
+#: set's, so checkpoints' stored ranges keep their meaning).
+REFERENCE_SIDE = 1920.0
+
+
+def reference_scale(clip: Dict[str, Any]) -> float:
+    """Return the factor from the clip's pixels to :data:`REFERENCE_SIDE` (1 without img_shape)."""
+    shape = clip.get('img_shape')
+    if shape is None:
+        return 1.0
+    side = max(float(v) for v in shape)
+    return REFERENCE_SIDE / side if side > 0 else 1.0
+
+
 def coordinate_range(clips: Any, threshold: float = HEATMAP_EPS) -> Tuple[Any, Any]:
     """
     Return ``(c_min, c_max)``: the extremes of every valid joint coordinate of ``clips``.
@@ -148,7 +164,7 @@ def coordinate_range(clips: Any, threshold: float = HEATMAP_EPS) -> Tuple[Any, A
         with np.errstate(invalid='ignore'):
             ok = (np.asarray(score) >= threshold) & np.isfinite(kp).all(-1)
         if ok.any():
-            values = np.asarray(kp, np.float64)[ok]
+            values = np.asarray(kp, np.float64)[ok] * reference_scale(clip)
             low, high = min(low, float(values.min())), max(high, float(values.max()))
     if not high > low:
         raise ValueError('no valid joint coordinates to compute c_min / c_max from')
@@ -277,7 +293,8 @@ class SkeletonImage:
             ok[frame, cls[frame, slot]] = True
             points.append(obj)
             valid.append(ok)
-        return np.concatenate(points, axis=1), np.concatenate(valid, axis=1)
+        return (np.concatenate(points, axis=1) * reference_scale(clip),
+                np.concatenate(valid, axis=1))
 
     def __call__(self, clip: Dict[str, Any]) -> Any:
         points, valid = self.rows(clip)
