@@ -258,3 +258,26 @@ def test_auto_times_at_the_node_cadence_and_gives_the_close_ones_more_rounds(mon
     assert backends['a'].calls == backends['b'].calls > timing.MIN_ROUNDS  # close: ranked longer
     fast = timing.cadence_times({'x': Fake(300.0)}, None, cadence_s=0.2, sleep=sleep)
     assert fast == pytest.approx({'x': 300.0}) and pauses[-1] == timing.MIN_PAUSE_S
+
+
+def test_openvino_sends_no_telemetry_and_leaves_no_thread_at_exit(tmp_path):
+    """Its telemetry thread, alive at exit, crashed the node's Ctrl-C (SIGSEGV) now and then."""
+    import os
+    import subprocess
+    import sys
+    from skobj_ros.networks.checkpoint import make_random_checkpoint
+    path = tmp_path / 'small.safetensors'
+    make_random_checkpoint(path, seed=1, class_names=['a', 'b'], clip_len=8,
+                           heatmap_size=(24, 24), base_channels=4)
+    code = ('import threading, numpy as np\n'
+            'from skobj_ros.networks.checkpoint import load_checkpoint\n'
+            'from skobj_ros.backends.peers import OpenVINOBackend\n'
+            f'model, meta, _ = load_checkpoint({str(path)!r})\n'
+            'OpenVINOBackend(model, input_shape=meta.input_shape).logits('
+            'np.zeros(meta.input_shape, np.float32))\n'
+            'print(sorted(t.name for t in threading.enumerate()))\n')
+    env = {k: v for k, v in os.environ.items() if k != 'OPENVINO_TELEMETRY_OPTOUT'}
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert 'telemetry' not in out.stdout, out.stdout

@@ -23,6 +23,7 @@ only where the CPU has it natively, and ``int8`` for a quantized export
 are imported when a backend is built, never on the node's import path.
 """
 
+import os
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Type, Union
 
@@ -214,8 +215,15 @@ class OrtBackend(PeerBackend):
 _OV_CORE: List[Any] = []
 
 
+#: OpenVINO's usage telemetry off unless the user set the variable: it would try to reach the
+#: network from a robot cell's node, and its sender thread, still running when the process
+#: exits, crashed the interpreter's teardown (SIGSEGV on Ctrl-C, about 1 exit in 15 under load).
+TELEMETRY_ENV = 'OPENVINO_TELEMETRY_OPTOUT'
+
+
 def _ov_core() -> Any:
     if not _OV_CORE:
+        os.environ.setdefault(TELEMETRY_ENV, '1')
         try:  # optional and heavy: only when an OpenVINO backend is built
             import openvino
         except ImportError as exc:

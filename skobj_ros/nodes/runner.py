@@ -71,6 +71,11 @@ def run_node(prog, make_node, args=None, startup_errors=(ValueError, StartupErro
             executor.spin_until_future_complete(finished)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # SIGINT/SIGTERM shut the context down while the executor built its wait set: rcl
+        # says "context is not valid" instead of rclpy's ExternalShutdownException.
+        if rclpy.ok():
+            raise
     finally:
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
