@@ -119,6 +119,17 @@ def family_as_model(parser, dest, names, many=False):
                         help=argparse.SUPPRESS)
 
 
+def aliased_argument(parser, positional, flag='--out', text=None):
+    """
+    Add ``flag`` and, hidden from ``--help``, the positional argument it replaced.
+
+    What :func:`positional_alias` resolves after parsing (one release of the
+    old spelling; see there).
+    """
+    parser.add_argument(positional, nargs='?', help=argparse.SUPPRESS)
+    parser.add_argument(flag, help=text)
+
+
 def positional_alias(parser, args, positional, flag='--out', what='output'):
     """
     Resolve a path given positionally (the old way) or as ``flag``; return it.

@@ -115,14 +115,12 @@ class RecorderNode(Node):
 
 def build_parser():
     """Return the argparse parser of ``python -m skobj_ros record``."""
-    import argparse
-    from skobj_ros.cli import command_parser
+    from skobj_ros.cli import aliased_argument, command_parser
     parser = command_parser(
         'record',
         description='Record topics into a rosbag2 bag (or one .mcap file); Ctrl-C/SIGTERM '
                     'close it cleanly.')
-    parser.add_argument('bag', nargs='?', help=argparse.SUPPRESS)  # the old spelling of --out
-    parser.add_argument('--out', help='output: a new folder, or a file ending in .mcap')
+    aliased_argument(parser, 'bag', text='output: a new folder, or a file ending in .mcap')
     parser.add_argument('--topics', nargs='+', required=True, help='topics to record')
     parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
     parser.add_argument('--duration', type=float, default=0.0,

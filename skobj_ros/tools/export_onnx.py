@@ -8,7 +8,6 @@ real encoded window (:func:`~skobj_ros.encoding.example.example_window`
 through the checkpoint's own encoder) and writes it atomically.
 """
 
-import argparse
 from pathlib import Path
 import sys
 from typing import Any, Dict, Optional, Sequence, Union
@@ -16,7 +15,7 @@ from typing import Any, Dict, Optional, Sequence, Union
 import numpy as np
 from skobj_ros.backends.onnx_export import (check_export, export_bytes, ExportError, meta_props,
                                             OPSET, PARTS, with_metadata)
-from skobj_ros.cli import command_parser, positional_alias
+from skobj_ros.cli import aliased_argument, command_parser, positional_alias
 from skobj_ros.encoding.example import example_window
 from skobj_ros.networks.checkfile import write_atomic
 from skobj_ros.networks.checkpoint import CheckpointError, load_checkpoint
@@ -51,8 +50,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         description='Export a checkpoint (PC3D or 2D-CNN) to ONNX (opset 17, dynamic batch, '
                     'the checkpoint metadata in metadata_props), checked against eager '
                     'PyTorch on a real encoded window before it is written.')
-    parser.add_argument('checkpoint', nargs='?', help=argparse.SUPPRESS)  # old --model
-    parser.add_argument('--model', help='checkpoint (.safetensors)')
+    aliased_argument(parser, 'checkpoint', '--model', 'checkpoint (.safetensors)')
     parser.add_argument('--out', required=True, help='output .onnx file')
     parser.add_argument('--part', choices=PARTS, default='full',
                         help='full (window -> logits, default) or after_stem (PC3D: stem '

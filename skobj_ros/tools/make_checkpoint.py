@@ -8,12 +8,12 @@ only one family takes are refused for the other with the family's message
 (``Family.cli_only``).
 """
 
-import argparse
 import sys
 from typing import Optional, Sequence
 
 from skobj_ros import families
-from skobj_ros.cli import command_parser, family_as_model, positional_alias, renamed
+from skobj_ros.cli import (aliased_argument, command_parser, family_as_model, positional_alias,
+                           renamed)
 from skobj_ros.layout import MODALITIES, OBJECT_MODES
 from skobj_ros.networks.checkpoint import CheckpointError, make_random_checkpoint, MODEL_TYPES
 
@@ -24,8 +24,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         'make-checkpoint',
         description='Write a PC3D or 2D-CNN checkpoint with deterministic random weights '
                     '(bring-up and tests; it recognizes nothing).')
-    parser.add_argument('path', nargs='?', help=argparse.SUPPRESS)  # the old spelling of --out
-    parser.add_argument('--out', help='output .safetensors file')
+    aliased_argument(parser, 'path', text='output .safetensors file')
     parser.add_argument('--family', choices=MODEL_TYPES, default=families.DEFAULT,
                         help='pc3d (heatmap volumes, SlowOnly) or cnn2d (skeleton image, '
                              'ResNet-50)')

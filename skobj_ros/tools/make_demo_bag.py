@@ -4,7 +4,6 @@
 The command line over :func:`skobj_ros.bags.demo_bag.make_demo_bag`.
 """
 
-import argparse
 from pathlib import Path
 import sys
 
@@ -14,13 +13,12 @@ from skobj_ros.bags.demo_bag import make_demo_bag
 
 def main(argv=None):
     """Run ``python -m skobj_ros make-demo-bag --out OUT.mcap``."""
-    from skobj_ros.cli import command_parser, positional_alias
+    from skobj_ros.cli import aliased_argument, command_parser, positional_alias
     parser = command_parser(
         'make-demo-bag',
         description='Write a demo bag (MCAP) of the synthetic assembly stream: skeletons, '
                     'objects and a ground_truth label topic.')
-    parser.add_argument('path', nargs='?', help=argparse.SUPPRESS)  # the old spelling of --out
-    parser.add_argument('--out', help='output: a file ending in .mcap, or a new folder')
+    aliased_argument(parser, 'path', text='output: a file ending in .mcap, or a new folder')
     parser.add_argument('--seconds', type=float, default=60.0)
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--view', choices=('top', 'front', 'side'),

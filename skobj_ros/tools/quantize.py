@@ -10,12 +10,11 @@ and the checkpoint id in its ``metadata_props``, where the node finds it
 command line.
 """
 
-import argparse
 import sys
 from typing import Optional, Sequence
 
 from skobj_ros.backends.quantize import CALIBRATION_WINDOWS, MIN_AGREEMENT
-from skobj_ros.cli import command_parser, positional_alias
+from skobj_ros.cli import aliased_argument, command_parser, positional_alias
 from skobj_ros.datasets.annotations import DataError
 from skobj_ros.networks.checkpoint import CheckpointError
 from skobj_ros.training.quantize import quantize_checkpoint
@@ -33,8 +32,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     'windows of the train split, scored (top-1 agreement with fp32, mAcc) on '
                     'the held-out split; writes CHECKPOINT.int8.onnx, which the node uses '
                     'under backend auto (allow_int8) when agreement >= 99 %.')
-    parser.add_argument('checkpoint', nargs='?', help=argparse.SUPPRESS)  # old --model
-    parser.add_argument('--model', help='checkpoint (.safetensors)')
+    aliased_argument(parser, 'checkpoint', '--model', 'checkpoint (.safetensors)')
     parser.add_argument('--data', required=True, help='annotation pickle (trusted files only)')
     parser.add_argument('--out', help='output (default: <checkpoint>.int8.onnx beside it)')
     parser.add_argument('--windows', type=int, default=CALIBRATION_WINDOWS,
