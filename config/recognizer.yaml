@@ -29,7 +29,7 @@
     smoothing_windows: 3        # action is decided over the last k windows; 1 = raw labels
     smoothing_mode: task        # task (filter through the task model) | agree (newest k agree) | mean
     switch_score: 0.6           # agree: a window this sure of a new class switches at once; 1 = off
-    evidence_weight: 2.0        # task: exponent on window probabilities (higher = quicker)
+    evidence_weight: 3.0        # task: exponent on window probabilities (higher = quicker)
     switch_ratio: 1.5           # task: switch when the new belief is 1.5x the current one
     switch_margin: 5.0          # task: ...and 5x every other class's; 1 = off
     task_model_path: ''         # task: fit-task-model JSON; '' = the model's NAME.task.json

@@ -127,7 +127,7 @@ PARAMS = (
     Param('switch_score', 0.6,
           'agree: also switch at once when the newest window alone names a new class with at '
           'least this probability; 1 = off (agreement only)', bounds=(0.0, 1.0)),
-    Param('evidence_weight', 2.0,
+    Param('evidence_weight', 3.0,
           "task: exponent on each window's probabilities in the filter (higher = quicker, "
           'more switches)', bounds=(0.1, 100.0)),
     Param('switch_ratio', 1.5,
