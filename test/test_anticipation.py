@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from skobj_ros.core.anticipation import anticipate, baselines, next_probabilities, NONE
+from skobj_ros.core.anticipation import (anticipate, baselines, next_probabilities, NONE, Pace,
+                                         PACE_BOUNDS, PACE_MIN_ACTION_S, PACE_PRIOR_ACTIONS)
 from skobj_ros.core.recognizer import Recognizer, RecognizerConfig, Snapshot
 from skobj_ros.core.task_model import fit, load, QUANTILE_LEVELS, save, TaskModel, uniform
 from skobj_ros.training.metrics import (anticipation_counts, ANTICIPATION_KEYS,
@@ -84,7 +85,8 @@ def test_next_in_s_is_the_median_rest_and_counts_down_to_zero():
 def test_a_script_free_model_says_so_instead_of_guessing():
     task = uniform(NAMES)
     assert not task.scripted and anticipate(task, sure(0), 0, 1.0) == NONE
-    assert NONE.as_result() == {'next_actions': [], 'next_in_s': None, 'next_source': 'none'}
+    assert NONE.as_result() == {'next_actions': [], 'next_in_s': None, 'next_source': 'none',
+                                'pace': None}
     assert baselines(task) == {'successors': None, 'frequent': None, 'durations': None}
 
 
@@ -132,6 +134,7 @@ def test_the_recognizer_result_counts_down_as_the_action_goes_on():
     core.config, core.meta, core.checkpoint_id = RecognizerConfig(), _Meta(), 'test'
     from skobj_ros.core.smoothing import LabelSmoother, settings_of
     core.smoother = LabelSmoother(NAMES, task=script(), **settings_of(core.config))
+    core._pace = Pace()
     results = [core.make_result(_snap(10.0 + 0.25 * i), [0.85, 0.05, 0.05, 0.05])
                for i in range(10)]
     assert all(r['schema'] == 'skobj_ros/action_result/2' for r in results)
@@ -147,6 +150,60 @@ def test_the_recognizer_result_counts_down_as_the_action_goes_on():
         r = core.make_result(_snap(10.0 + 0.25 * i), [0.05, 0.85, 0.05, 0.05])
     assert r['smoothed_label'] == 'b' and r['next_actions'][0]['label'] == 'c'
     assert 'b' not in [n['label'] for n in r['next_actions']]
+    # a took 2.5 s against the script's 3 s median: one measure, shrunk toward 1
+    assert r['pace'] == pytest.approx((2.5 / 3.0) ** (1 / (1 + PACE_PRIOR_ACTIONS)), abs=2e-3)
+    assert results[0]['pace'] == 1.0  # nothing finished yet: the script's pace
+
+
+# -- the worker's pace ------------------------------------------------------------------------
+def _decisions(lengths, labels=None, start=0.0, stream=0):
+    """Return SmoothedDecisions, one per 0.25 s, of published actions of these lengths."""
+    from skobj_ros.core.smoothing import SmoothedDecision
+    out, t = [], start
+    for k, length in enumerate(lengths):
+        index = k % 3
+        label = NAMES[index] if labels is None else labels[k]
+        for s in np.arange(t, t + length - 1e-9, 0.25):
+            out.append(SmoothedDecision(label=label, label_index=index, score=0.9, windows=1,
+                                        started=t, stream=stream))
+        t += length
+    return out
+
+
+def test_pace_follows_a_slow_worker_and_stretches_the_countdown():
+    task, pace = script(), Pace()  # every action 2-4 s: the median 3 s
+    factors = [pace.update(task, d) for d in _decisions([4.5] * 12)]  # 1.5x slower throughout
+    assert factors[0] == 1.0  # no action finished yet
+    assert all(b >= a for a, b in zip(factors, factors[1:]))  # more evidence, nearer 1.5
+    n = 11  # finished actions
+    assert factors[-1] == pytest.approx(1.5 ** (n / (n + PACE_PRIOR_ACTIONS)))
+    slow = anticipate(task, sure(0), 0, 1.0, pace=1.5)
+    assert slow.next_in_s == pytest.approx(1.5 * task.remaining_s(0, 1.0 / 1.5))
+    assert slow.next_in_s > anticipate(task, sure(0), 0, 1.0).next_in_s
+    assert slow.as_result()['pace'] == 1.5
+    fast = Pace()
+    for d in _decisions([0.75] * 200):  # 4x faster than the script: held at the bound
+        got = fast.update(task, d)
+    assert got == PACE_BOUNDS[0]
+
+
+def test_pace_ignores_flicker_and_the_unknown_label_and_restarts_with_the_stream():
+    task, pace = script(), Pace()
+    flicker = PACE_MIN_ACTION_S - 0.25
+    for d in _decisions([3.0, flicker, 3.0, flicker, 3.0]):
+        pace.update(task, d)
+    assert pace.factor == 1.0  # two 3 s actions (the median) finished, the flickers not counted
+    unknown = Pace()
+    for d in _decisions([6.0, 6.0, 6.0], labels=['unknown', 'unknown', 'b']):
+        unknown.update(task, d)
+    assert unknown.factor == 1.0  # the unknown label's lengths measure nothing
+    for d in _decisions([6.0] * 4, start=9.5):
+        pace.update(task, d)
+    # the 3 s action going on ends at 9.5 s (one more measure of 1), then three of 6 s (2x)
+    assert pace.factor == pytest.approx(2.0 ** (3 / 6 * 6 / (6 + PACE_PRIOR_ACTIONS)))
+    restarted = _decisions([3.0], start=100.0, stream=1)[0]
+    assert pace.update(task, restarted) == 1.0  # a new stream: the worker may be another
+    assert Pace().update(uniform(NAMES), _decisions([3.0])[0]) == 1.0  # no script: no pace
 
 
 # -- the scores ---------------------------------------------------------------------------------

@@ -26,7 +26,7 @@ RESULT_KEYS = {'schema', 'stamp', 'window_start', 'label', 'label_index', 'score
                'frames', 'persons', 'object_frames', 'object_mode', 'modality', 'encode_ms',
                'inference_ms', 'latency_ms', 'model', 'model_type', 'smoothed_label',
                'smoothed_score', 'smoothing_windows', 'action_started', 'person_selection',
-               'next_actions', 'next_in_s', 'next_source', 'person_track', 'person_tracks'}
+               'next_actions', 'next_in_s', 'next_source', 'pace', 'person_track', 'person_tracks'}
 
 
 def frame_ns(i):

@@ -327,6 +327,7 @@ def test_replay_with_clock_gives_the_windows_of_infer_bag(sim_cell, tools, demo,
                 n['label'] for n in o['next_actions']]
             assert r['smoothed_label'] not in [n['label'] for n in r['next_actions']]
             assert abs(r['next_in_s'] - o['next_in_s']) < 1e-3
+            assert r['pace'] == o['pace']  # the worker's pace: the same finished actions
             compared += 1
     assert compared >= 3
     assert sim_cell.results.labels[:len(online)] == [r['smoothed_label'] for r in online]

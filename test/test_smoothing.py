@@ -132,3 +132,13 @@ def test_action_started_for_the_mean_and_after_a_reset():
     assert [d.started for d in got] == [0.0, 0.0, 0.0, 2.0, 2.0]
     s.reset()
     assert s.update(onehot(1), 10.0).started == 10.0
+
+
+def test_each_decision_names_its_stream_so_followers_restart_with_the_history():
+    s = LabelSmoother(NAMES, mode='task')
+    first, same = s.update(onehot(0), 1.0), s.update(onehot(0), 1.25)
+    back = s.update(onehot(0), 0.5)  # stamps went back: a new stream (a bag loop)
+    s.reset()
+    after_reset = s.update(onehot(0), 2.0)
+    assert first.stream == same.stream
+    assert len({first.stream, back.stream, after_reset.stream}) == 3

@@ -15,7 +15,7 @@ from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
-from skobj_ros.core.anticipation import anticipate
+from skobj_ros.core.anticipation import anticipate, Pace
 from skobj_ros.core.params import default, validate
 from skobj_ros.core.persons import resolve_selection
 from skobj_ros.core.smoothing import check_settings, LabelSmoother, settings_of
@@ -101,6 +101,7 @@ class Recognizer:
         self._worker = None  # the track id the last window held as the worker
         self._worker_since = None  # stamp of the first window that held it
         self.smoother = LabelSmoother(meta.class_names, task=task, **settings_of(self.config))
+        self._pace = Pace()  # the worker's pace on this stream, for next_in_s
         self._build_pipeline()
 
     # -- configuration -------------------------------------------------------------------------
@@ -249,15 +250,17 @@ class Recognizer:
         decision over the last ``smoothing_windows`` windows (what ``action``
         publishes) and ``action_started`` the stamp at which that decision's action is
         estimated to have begun (:mod:`skobj_ros.core.smoothing`); ``next_actions``,
-        ``next_in_s`` and ``next_source`` what comes after it and when
+        ``next_in_s``, ``next_source`` and ``pace`` what comes after it and when
         (:mod:`skobj_ros.core.anticipation`). Call it once per window, in window
         order: it advances the smoother.
         """
         names = self.meta.class_names
         best = int(np.argmax(probs))
         smoothed = self.smoother.update(probs, snap.stamp)
-        upcoming = anticipate(self.smoother.task, smoothed.belief, smoothed.label_index,
-                              snap.stamp - smoothed.started)
+        task = self.smoother.task
+        pace = self._pace.update(task, smoothed)
+        upcoming = anticipate(task, smoothed.belief, smoothed.label_index,
+                              snap.stamp - smoothed.started, pace=pace)
         return {
             'schema': RESULT_SCHEMA,
             'stamp': snap.stamp,

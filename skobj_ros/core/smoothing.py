@@ -72,6 +72,7 @@ class SmoothedDecision:
     started: Optional[float] = None  # estimated stamp at which the decided action began
     # the distribution decided on: task: the belief, else the mean
     belief: Optional[np.ndarray] = None
+    stream: int = 0  # how many times the history restarted before this window (a new stream)
 
 
 #: Decision rules over the last k windows (see the module docstring).
@@ -150,6 +151,7 @@ class LabelSmoother:
         self._last_stamp: Optional[float] = None
         self._belief: Optional[np.ndarray] = None  # task mode: the filtered class probabilities
         self._count = 0  # windows since the last restart
+        self._streams = 0  # restarts so far (what follows the decisions learns of one here)
         self.windows = 1
         self.min_score = 0.0
         self.unknown_label = 'unknown'
@@ -209,6 +211,7 @@ class LabelSmoother:
         self._held = self._label = self._started = None
         self._last_stamp = self._belief = None
         self._count = 0
+        self._streams += 1
 
     def update(self, probs: np.ndarray, stamp: float) -> Any:
         """
@@ -259,9 +262,9 @@ class LabelSmoother:
             label = self.class_names[best] if score >= self.min_score else self.unknown_label
             if label != self._label:
                 self._label, self._started = label, self._run_start(best, stamp)
-            started = self._started
+            started, stream = self._started, self._streams
         return SmoothedDecision(label=label, label_index=best, score=score, windows=count,
-                                started=started, belief=np.array(mean))
+                                started=started, belief=np.array(mean), stream=stream)
 
     def _task_decision(self, belief: np.ndarray) -> Any:
         """Return the class the task decision holds: the argmax once it clears both ratios."""
